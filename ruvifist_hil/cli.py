@@ -1,0 +1,51 @@
+"""The ``ruvifist-hil`` command: one entry point, one module per subcommand.
+
+Each subcommand lives in its own module exposing ``register(subparsers)``, which adds a parser
+and sets ``func`` to a callable taking the parsed arguments and returning an exit code. Modules
+are imported lazily so that ``ruvifist-hil bench ...`` does not pay for the plant's JIT, and a
+subcommand whose module is not present yet is simply not listed.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: subcommand name -> module providing ``register(subparsers)``
+SUBCOMMANDS: dict[str, str] = {
+    "demo": "ruvifist_hil.commands.demo",
+    "run": "ruvifist_hil.commands.run",
+    "sim": "ruvifist_hil.commands.sim",
+    "control": "ruvifist_hil.commands.control",
+    "bench": "ruvifist_hil.bench.cli",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ruvifist-hil",
+        description="Hardware-in-the-loop bridge for the RUVIFIST AUV.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module_name in SUBCOMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name and module_name.startswith(exc.name):
+                continue  # subcommand not built yet
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of the ruvifist-hil CLI, one module each."""
