@@ -1,0 +1,144 @@
+"""The mission as the vehicle stores it: MAVLink mission items, plus their meaning in NED.
+
+One type is shared by every path a mission takes: the MAVLink mission service stores
+:class:`MissionItem` values exactly as MISSION_ITEM_INT carries them (bit-exact, NaN yaw
+included), mission files (QGC ``.plan``, ``QGC WPL 110``) load into the same type, and the
+guidance turns them into a path with :func:`to_local_ned`.
+
+Coordinates follow MISSION_ITEM_INT: for global frames ``x``/``y`` are latitude/longitude in
+degE7 and ``z`` is altitude in metres (positive up, so depth is ``-z`` relative to home); for
+``MAV_FRAME_LOCAL_NED`` ``x``/``y`` are north/east in metres x 1e4 and ``z`` is down in metres.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from .geo import Home
+
+#: Commands the vehicle executes (anything else is MAV_MISSION_UNSUPPORTED).
+SUPPORTED_COMMANDS = {
+    mavlink.MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT",
+    mavlink.MAV_CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME",
+    mavlink.MAV_CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
+}
+#: Commands that carry a position in x/y/z.
+POSITION_COMMANDS = {mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME}
+
+GLOBAL_ABS_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT}
+GLOBAL_REL_FRAMES = {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+LOCAL_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
+#: MAV_FRAME_MISSION (2) is the frame of items without a position (DO_* commands).
+SUPPORTED_FRAMES = GLOBAL_ABS_FRAMES | GLOBAL_REL_FRAMES | LOCAL_FRAMES | {mavlink.MAV_FRAME_MISSION}
+
+#: Deepest position item accepted, m (the vehicle is rated far shallower; this catches sign errors).
+MAX_DEPTH_M = 300.0
+LOCAL_SCALE = 1e4  # MISSION_ITEM_INT local frames: metres * 1e4
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item with the fields of MISSION_ITEM_INT (without the target ids)."""
+
+    seq: int
+    frame: int
+    command: int
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    current: int = 0
+    autocontinue: int = 1
+    mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION
+
+    @property
+    def has_position(self) -> bool:
+        return self.command in POSITION_COMMANDS
+
+
+class MissionItemError(ValueError):
+    """An item the vehicle cannot accept; ``result`` is the MAV_MISSION_RESULT to send back."""
+
+    def __init__(self, seq: int, result: int, reason: str) -> None:
+        super().__init__(f"mission item {seq}: {reason}")
+        self.seq = seq
+        self.result = result
+        self.reason = reason
+
+
+def check_item(item: MissionItem) -> None:
+    """Raise :class:`MissionItemError` (with the spec's result code) if the item is unusable.
+
+    Position checks apply to position commands only; param4 (yaw) may be NaN, as QGC sends it.
+    """
+    name = SUPPORTED_COMMANDS.get(item.command)
+    if name is None:
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED,
+                               f"command {item.command} is not supported "
+                               f"(supported: {', '.join(sorted(SUPPORTED_COMMANDS.values()))})")
+    if item.frame not in SUPPORTED_FRAMES:
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
+                               f"frame {item.frame} is not supported for {name}")
+    if not item.has_position:
+        return
+    if item.frame == mavlink.MAV_FRAME_MISSION:
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
+                               f"{name} needs a position frame, got MAV_FRAME_MISSION")
+    if item.frame in LOCAL_FRAMES:
+        limit = 1e5 * LOCAL_SCALE  # 100 km from home
+        if not abs(item.x) <= limit:
+            raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM5_X,
+                                   f"north {item.x / LOCAL_SCALE} m is more than 100 km from home")
+        if not abs(item.y) <= limit:
+            raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM6_Y,
+                                   f"east {item.y / LOCAL_SCALE} m is more than 100 km from home")
+    else:
+        if not -90e7 <= item.x <= 90e7:
+            raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM5_X,
+                                   f"latitude {item.x / 1e7} deg is outside [-90, 90]")
+        if not -180e7 <= item.y <= 180e7:
+            raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM6_Y,
+                                   f"longitude {item.y / 1e7} deg is outside [-180, 180]")
+    if not math.isfinite(item.z):
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM7,
+                               f"altitude/depth {item.z!r} is not a number")
+    depth = item.z if item.frame in LOCAL_FRAMES else -item.z
+    if item.frame in GLOBAL_REL_FRAMES | LOCAL_FRAMES and not -10.0 <= depth <= MAX_DEPTH_M:
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM7,
+                               f"depth {depth} m is outside [-10, {MAX_DEPTH_M}] m")
+    if item.command == mavlink.MAV_CMD_NAV_WAYPOINT and not (
+            math.isfinite(item.param2) and item.param2 >= 0.0):
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM2,
+                               f"acceptance radius {item.param2!r} m must be a number >= 0")
+
+
+def to_local_ned(item: MissionItem, home: Home) -> tuple[float, float, float]:
+    """(north, east, down) in metres of a position item, relative to ``home``."""
+    if item.frame in LOCAL_FRAMES:
+        return item.x / LOCAL_SCALE, item.y / LOCAL_SCALE, float(item.z)
+    n, e, _ = home.to_ned(item.x / 1e7, item.y / 1e7, home.alt_m)
+    if item.frame in GLOBAL_REL_FRAMES:
+        return n, e, -float(item.z)
+    if item.frame in GLOBAL_ABS_FRAMES:
+        return n, e, home.alt_m - float(item.z)
+    raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
+                           f"frame {item.frame} has no position")
+
+
+def waypoint_from_local(seq: int, north_m: float, east_m: float, depth_m: float, home: Home,
+                        acceptance_radius_m: float = 0.5,
+                        frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) -> MissionItem:
+    """A NAV_WAYPOINT at a local NED point, in a global-relative frame as QGC writes it."""
+    if frame in LOCAL_FRAMES:
+        return MissionItem(seq, frame, mavlink.MAV_CMD_NAV_WAYPOINT, 0.0, acceptance_radius_m,
+                           0.0, math.nan, round(north_m * LOCAL_SCALE), round(east_m * LOCAL_SCALE),
+                           depth_m)
+    lat, lon, _ = home.to_geodetic(north_m, east_m, 0.0)
+    z = -depth_m if frame in GLOBAL_REL_FRAMES else home.alt_m - depth_m
+    return MissionItem(seq, frame, mavlink.MAV_CMD_NAV_WAYPOINT, 0.0, acceptance_radius_m, 0.0,
+                       math.nan, round(lat * 1e7), round(lon * 1e7), z)
