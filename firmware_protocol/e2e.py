@@ -1,0 +1,35 @@
+"""Rolling counter and checksum of the data frames.
+
+Every data frame carries, AUTOSAR E2E profile 2 style, a CRC-8/AUTOSAR (polynomial 0x2F) in
+byte 0 computed over bytes 1..7 followed by one data-id byte, and a 4-bit rolling counter in the
+low nibble of byte 1. The data id is the low byte of the frame id, so a frame copied to another
+id fails its check. The CRC itself is cantools' ``compute_profile2_crc``; the firmware side is
+the hand-written table in ``firmware/bench_e2e.h``.
+"""
+from __future__ import annotations
+
+from cantools.autosar.end_to_end import compute_profile2_crc
+
+COUNTER_MODULO = 16
+
+
+def data_id(frame_id: int) -> int:
+    """The E2E data id of a frame: its low byte."""
+    return frame_id & 0xFF
+
+
+def checksum(frame_id: int, payload: bytes) -> int:
+    """CRC-8/AUTOSAR of ``payload[1:]`` plus the frame's data id."""
+    crc = compute_profile2_crc(bytes(payload), data_id(frame_id))
+    if crc is None:  # profile 2 needs two bytes; our data frames have eight
+        raise ValueError(f"a protected frame needs at least 2 data bytes, got {len(payload)}")
+    return crc
+
+
+def counter_gap(previous: int, current: int) -> int:
+    """Number of frames missing between two counter values (0 if consecutive).
+
+    >>> counter_gap(14, 1)
+    2
+    """
+    return (current - previous - 1) % COUNTER_MODULO
