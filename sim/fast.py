@@ -1,0 +1,294 @@
+"""Compiled fast path of the plant: the equations of ``dynamics.py`` in scalar form, JIT-compiled.
+
+Same model, same RK4, same sub-stepping rule as the reference (``dynamics.py`` +
+``integrator.py``); the test suite checks the two agree on random states. Everything a step needs
+is packed into one float64 parameter vector (:func:`pack`) so a call from Python costs one
+dispatch. The full plant state is 21 numbers: the 13 of the rigid body plus the 8 actual
+thruster forces (first-order lag towards the steady T200 thrust of the delayed command).
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .integrator import MAX_SUBSTEPS, STABILITY_MARGIN
+
+N_BODY = 13
+N_THR = 8
+N_FULL = N_BODY + N_THR
+
+# Offsets in the packed parameter vector.
+P_M, P_W, P_B = 0, 1, 2
+P_RG, P_RB = 3, 6
+P_MINV = 9  # 36, row-major
+P_IO = 45  # 9
+P_MA = 54  # 36
+P_DL, P_DQ = 90, 96  # 6 each
+P_TCM = 102  # 48, row-major 6x8
+P_INV_TAU = 150  # 1/time constant of the thruster lag (0: thrust applied directly)
+P_CUR = 151  # NED current, 3
+P_MDIAG = 154  # diag(M), 6
+P_SIZE = 160
+# Scratch rows: k1..k4, trial state, ESC chain, backup; columns: state + 12 scratch numbers.
+WORK_ROWS, WORK_COLS = 7, N_FULL + 12
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+def pack(vehicle, current_ned=(0.0, 0.0, 0.0), lag: bool = True) -> np.ndarray:
+    """Flatten a :class:`~sim.vehicle.Vehicle` into the parameter vector of the kernels."""
+    p = np.zeros(P_SIZE)
+    p[P_M], p[P_W], p[P_B] = vehicle.m, vehicle.W, vehicle.B
+    p[P_RG:P_RG + 3] = vehicle.r_g
+    p[P_RB:P_RB + 3] = vehicle.r_b
+    p[P_MINV:P_MINV + 36] = vehicle.M_inv.ravel()
+    p[P_IO:P_IO + 9] = vehicle.I_o.ravel()
+    p[P_MA:P_MA + 36] = vehicle.M_A.ravel()
+    p[P_DL:P_DL + 6] = vehicle.D_lin
+    p[P_DQ:P_DQ + 6] = vehicle.D_quad
+    p[P_TCM:P_TCM + 48] = vehicle.tcm.ravel()
+    p[P_INV_TAU] = 1.0 / vehicle.time_constant_s if lag else 0.0
+    p[P_CUR:P_CUR + 3] = current_ned
+    p[P_MDIAG:P_MDIAG + 6] = np.diag(vehicle.M)
+    return p
+
+
+@_jit
+def derivative(x, F_ss, p, out):
+    """ẋ of the 21-state plant into ``out``; see dynamics.derivative for the equations."""
+    e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
+    u, v, w, pr, qr, rr = x[7], x[8], x[9], x[10], x[11], x[12]
+    # R(q), body -> NED (Fossen (2.72))
+    r00 = 1 - 2 * (e2 * e2 + e3 * e3); r01 = 2 * (e1 * e2 - e3 * e0); r02 = 2 * (e1 * e3 + e2 * e0)
+    r10 = 2 * (e1 * e2 + e3 * e0); r11 = 1 - 2 * (e1 * e1 + e3 * e3); r12 = 2 * (e2 * e3 - e1 * e0)
+    r20 = 2 * (e1 * e3 - e2 * e0); r21 = 2 * (e2 * e3 + e1 * e0); r22 = 1 - 2 * (e1 * e1 + e2 * e2)
+    # current in body axes, ν_r (2.35), and ν̇_c = [-ω × v_c; 0]
+    cn, ce, cd = p[P_CUR], p[P_CUR + 1], p[P_CUR + 2]
+    vcx = r00 * cn + r10 * ce + r20 * cd
+    vcy = r01 * cn + r11 * ce + r21 * cd
+    vcz = r02 * cn + r12 * ce + r22 * cd
+    ur, vr, wr = u - vcx, v - vcy, w - vcz
+    acx = -(qr * vcz - rr * vcy)
+    acy = -(rr * vcx - pr * vcz)
+    acz = -(pr * vcy - qr * vcx)
+    m = p[P_M]
+    gx, gy, gz = p[P_RG], p[P_RG + 1], p[P_RG + 2]
+    # τ = T F (2.51)
+    rhs = out[N_FULL:N_FULL + 6]  # scratch behind the derivative
+    for i in range(6):
+        s = 0.0
+        for j in range(N_THR):
+            s += p[P_TCM + 8 * i + j] * x[N_BODY + j]
+        rhs[i] = s
+    # C_RB(ν)ν = [m ω×v + m ω×(ω×r_g); ω×(I_o ω) + m r_g×(ω×v)]   (2.20)
+    wxv_x = qr * w - rr * v; wxv_y = rr * u - pr * w; wxv_z = pr * v - qr * u
+    wxr_x = qr * gz - rr * gy; wxr_y = rr * gx - pr * gz; wxr_z = pr * gy - qr * gx
+    wwr_x = qr * wxr_z - rr * wxr_y; wwr_y = rr * wxr_x - pr * wxr_z; wwr_z = pr * wxr_y - qr * wxr_x
+    Iw_x = p[P_IO] * pr + p[P_IO + 1] * qr + p[P_IO + 2] * rr
+    Iw_y = p[P_IO + 3] * pr + p[P_IO + 4] * qr + p[P_IO + 5] * rr
+    Iw_z = p[P_IO + 6] * pr + p[P_IO + 7] * qr + p[P_IO + 8] * rr
+    rhs[0] -= m * (wxv_x + wwr_x)
+    rhs[1] -= m * (wxv_y + wwr_y)
+    rhs[2] -= m * (wxv_z + wwr_z)
+    rhs[3] -= (qr * Iw_z - rr * Iw_y) + m * (gy * wxv_z - gz * wxv_y)
+    rhs[4] -= (rr * Iw_x - pr * Iw_z) + m * (gz * wxv_x - gx * wxv_z)
+    rhs[5] -= (pr * Iw_y - qr * Iw_x) + m * (gx * wxv_y - gy * wxv_x)
+    # C_A(ν_r)ν_r = [ω×a; v_r×a + ω×b], a = A11 v_r + A12 ω, b = A21 v_r + A22 ω   (2.31)
+    a = out[N_FULL + 6:N_FULL + 12]  # scratch
+    nur = (ur, vr, wr, pr, qr, rr)
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += p[P_MA + 6 * i + j] * nur[j]
+        a[i] = s
+    ax, ay, az, bx, by, bz = a[0], a[1], a[2], a[3], a[4], a[5]
+    rhs[0] -= qr * az - rr * ay
+    rhs[1] -= rr * ax - pr * az
+    rhs[2] -= pr * ay - qr * ax
+    rhs[3] -= (vr * az - wr * ay) + (qr * bz - rr * by)
+    rhs[4] -= (wr * ax - ur * az) + (rr * bx - pr * bz)
+    rhs[5] -= (ur * ay - vr * ax) + (pr * by - qr * bx)
+    # D(ν_r)ν_r (2.32)
+    for i in range(6):
+        rhs[i] -= (p[P_DL + i] + p[P_DQ + i] * abs(nur[i])) * nur[i]
+    # g(q) (2.25): f_g = W Rᵀe3, f_b = -B Rᵀe3;  g = -[f_g + f_b; r_g×f_g + r_b×f_b]
+    W, B = p[P_W], p[P_B]
+    fgx, fgy, fgz = W * r20, W * r21, W * r22
+    fbx, fby, fbz = -B * r20, -B * r21, -B * r22
+    bx_, by_, bz_ = p[P_RB], p[P_RB + 1], p[P_RB + 2]
+    rhs[0] += fgx + fbx
+    rhs[1] += fgy + fby
+    rhs[2] += fgz + fbz
+    rhs[3] += (gy * fgz - gz * fgy) + (by_ * fbz - bz_ * fby)
+    rhs[4] += (gz * fgx - gx * fgz) + (bz_ * fbx - bx_ * fbz)
+    rhs[5] += (gx * fgy - gy * fgx) + (bx_ * fby - by_ * fbx)
+    # + M_A ν̇_c
+    for i in range(6):
+        rhs[i] += p[P_MA + 6 * i] * acx + p[P_MA + 6 * i + 1] * acy + p[P_MA + 6 * i + 2] * acz
+    # ν̇ = M⁻¹ rhs
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += p[P_MINV + 6 * i + j] * rhs[j]
+        out[7 + i] = s
+    # kinematics: ṗ = R v, q̇ = T_q(q) ω
+    out[0] = r00 * u + r01 * v + r02 * w
+    out[1] = r10 * u + r11 * v + r12 * w
+    out[2] = r20 * u + r21 * v + r22 * w
+    out[3] = 0.5 * (-e1 * pr - e2 * qr - e3 * rr)
+    out[4] = 0.5 * (e0 * pr - e3 * qr + e2 * rr)
+    out[5] = 0.5 * (e3 * pr + e0 * qr - e1 * rr)
+    out[6] = 0.5 * (-e2 * pr + e1 * qr + e0 * rr)
+    # thruster lag: Ḟ = (F_ss - F)/τ
+    k = p[P_INV_TAU]
+    for j in range(N_THR):
+        out[N_BODY + j] = k * (F_ss[j] - x[N_BODY + j])
+
+
+@_jit
+def n_substeps(x, p, dt):
+    """Sub-steps that keep RK4 stable (integrator.fastest_rate / substeps, compiled)."""
+    e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
+    cn, ce, cd = p[P_CUR], p[P_CUR + 1], p[P_CUR + 2]
+    vcx = (1 - 2 * (e2 * e2 + e3 * e3)) * cn + 2 * (e1 * e2 + e3 * e0) * ce + 2 * (e1 * e3 - e2 * e0) * cd
+    vcy = 2 * (e1 * e2 - e3 * e0) * cn + (1 - 2 * (e1 * e1 + e3 * e3)) * ce + 2 * (e2 * e3 + e1 * e0) * cd
+    vcz = 2 * (e1 * e3 + e2 * e0) * cn + 2 * (e2 * e3 - e1 * e0) * ce + (1 - 2 * (e1 * e1 + e2 * e2)) * cd
+    rate = p[P_INV_TAU]
+    for i in range(6):
+        nr = x[7 + i]
+        if i == 0:
+            nr -= vcx
+        elif i == 1:
+            nr -= vcy
+        elif i == 2:
+            nr -= vcz
+        lam = (p[P_DL + i] + 2.0 * p[P_DQ + i] * abs(nr)) / p[P_MDIAG + i]
+        if lam > rate:
+            rate = lam
+    if not math.isfinite(rate):
+        return MAX_SUBSTEPS + 1
+    n = int(math.ceil(dt * rate / STABILITY_MARGIN))
+    return max(n, 1)
+
+
+@_jit
+def rk4_step(x, F_ss, p, dt, work):
+    """One RK4 step of the 21-state plant in place; ``work`` is a :func:`new_work` scratch."""
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    derivative(x, F_ss, p, k1)
+    for i in range(N_FULL):
+        xt[i] = x[i] + 0.5 * dt * k1[i]
+    derivative(xt, F_ss, p, k2)
+    for i in range(N_FULL):
+        xt[i] = x[i] + 0.5 * dt * k2[i]
+    derivative(xt, F_ss, p, k3)
+    for i in range(N_FULL):
+        xt[i] = x[i] + dt * k3[i]
+    derivative(xt, F_ss, p, k4)
+    for i in range(N_FULL):
+        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@_jit
+def step(x, F_ss, p, dt, work):
+    """Advance ``x`` by dt with sub-steps; renormalise q. Returns sub-steps used, -1 on divergence."""
+    n = n_substeps(x, p, dt)
+    if n > MAX_SUBSTEPS:
+        return -1
+    h = dt / n
+    for _ in range(n):
+        rk4_step(x, F_ss, p, h, work)
+    norm = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+    for i in range(3, 7):
+        x[i] /= norm
+    for i in range(N_FULL):
+        if not math.isfinite(x[i]):
+            return -1
+    return n
+
+
+@_jit
+def steady_thrust(pwm, grid_n, out):
+    """T200 steady thrust by linear interpolation on the 1100..1900 µs grid (uniform step)."""
+    n = grid_n.shape[0]
+    step_us = 800.0 / (n - 1)
+    for j in range(N_THR):
+        s = (min(max(pwm[j], 1100.0), 1900.0) - 1100.0) / step_us
+        i = min(int(s), n - 2)
+        f = s - i
+        out[j] = (1.0 - f) * grid_n[i] + f * grid_n[i + 1]
+
+
+@_jit
+def plant_steps(x, pwm_cmd, ring, head, grid_n, p, dt, n, work):
+    """n steps with the ESC chain: dead time (ring of past commands) -> T200 map -> lag.
+
+    ``ring`` holds the last ``len(ring)`` commands (empty ring: no dead time); ``head`` is the
+    oldest. Returns the new head, or -1 - head on divergence (state left at the last good step);
+    ``work[6, -1]`` holds the number of steps completed.
+    """
+    nd = ring.shape[0]
+    applied = work[5, :N_THR]
+    F_ss = work[5, N_THR:2 * N_THR]
+    backup = work[6, :N_FULL]
+    work[6, -1] = 0.0
+    for _ in range(n):
+        if nd > 0:
+            for j in range(N_THR):
+                applied[j] = ring[head, j]
+                ring[head, j] = pwm_cmd[j]
+            head = (head + 1) % nd
+        else:
+            for j in range(N_THR):
+                applied[j] = pwm_cmd[j]
+        steady_thrust(applied, grid_n, F_ss)
+        for i in range(N_FULL):
+            backup[i] = x[i]
+        if step(x, F_ss, p, dt, work) < 0:
+            for i in range(N_FULL):
+                x[i] = backup[i]
+            return -1 - head
+        work[6, -1] += 1.0
+    return head
+
+
+@_jit
+def direct_steps(x, p, dt, n, work):
+    """n steps with the forces in x[13:21] held constant (p[P_INV_TAU] must be 0)."""
+    F_ss = work[5, N_THR:2 * N_THR]
+    for j in range(N_THR):
+        F_ss[j] = x[N_BODY + j]
+    for _ in range(n):
+        if step(x, F_ss, p, dt, work) < 0:
+            return -1
+    return 0
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def batch_steps(X, PWM, grid_n, P, dt, n):
+    """Step N vehicles at once (no dead time): X (N, 21), PWM (N, 8), P (N, P_SIZE).
+
+    Each vehicle has its own parameters (a tuning sweep, a Monte Carlo over currents). Returns
+    the number of vehicles that diverged (each is left at its last good step).
+    """
+    N = X.shape[0]
+    bad = np.zeros(N, dtype=np.int64)
+    for k in numba.prange(N):
+        work = np.empty((WORK_ROWS, WORK_COLS))
+        x = X[k]
+        F_ss = np.empty(N_THR)
+        backup = np.empty(N_FULL)
+        steady_thrust(PWM[k], grid_n, F_ss)
+        for _ in range(n):
+            backup[:] = x
+            if step(x, F_ss, P[k], dt, work) < 0:
+                x[:] = backup
+                bad[k] = 1
+                break
+    return bad.sum()
+
+
+def new_work() -> np.ndarray:
+    return np.zeros((WORK_ROWS, WORK_COLS))
