@@ -1,0 +1,187 @@
+"""The bench report: tables 7.1-7.4 / 9.1, the modulus chain (7.2)-(7.21), figure 7.4.
+
+Tables are printed in the thesis's units (kg, deg); ``report.json`` carries both those and SI.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from ruvifist_hil.bench import pulley
+from ruvifist_hil.bench.geometry import RigGeometry
+from ruvifist_hil.bench.results import BenchTest
+
+REPORT_JSON = "report.json"
+REPORT_TEXT = "report.txt"
+FIGURE_PNG = "opening_vs_torque.png"
+
+
+def test_report(test: BenchTest, rig: RigGeometry) -> dict[str, Any]:
+    """One test as a JSON-ready dict."""
+    rows = []
+    for step, fc_n in zip(test.steps, test.rope_forces_n(rig)):
+        rows.append({
+            "direction": step.direction,
+            "fd_kg": rig.n_to_kg(step.disturbance_force_n),
+            "fc_kg": rig.n_to_kg(fc_n),                         # (7.1)
+            "opening_deg": math.degrees(step.opening_rad),
+            "torque_nm": step.disturbance_force_n * rig.bd_m,
+            "fd_n": step.disturbance_force_n, "fc_n": fc_n, "opening_rad": step.opening_rad,
+            "start_s": step.start_s, "end_s": step.end_s,
+        })
+    out: dict[str, Any] = {"name": test.name, "rows": rows, "notes": list(test.notes)}
+    loss = test.preload_loss_fraction()
+    out["preload"] = {
+        "before_kg": None if test.preload_before_n is None else rig.n_to_kg(test.preload_before_n),
+        "after_kg": None if test.preload_after_n is None else rig.n_to_kg(test.preload_after_n),
+        "loss_percent": None if loss is None else 100 * loss,   # table 7.4
+    }
+    chain = test.modulus_chain(rig)
+    if chain is None:
+        out["modulus"] = None
+        out["notes"].append("the joint did not open: no strain, no experimental modulus")
+    else:
+        out["modulus"] = {
+            "si": chain.as_dict(),
+            "stress_mpa": chain.stress_pa / 1e6,
+            "rotation_deg": math.degrees(chain.rotation_rad),
+            "elongation_ex_mm": chain.elongation_ex_m * 1e3,
+            "initial_length_mm": chain.initial_length_m * 1e3,
+            "strain_ex": chain.strain_ex,
+            "modulus_ex_gpa": chain.modulus_ex_pa / 1e9,
+            "modulus_th_gpa": chain.modulus_th_pa / 1e9,
+            "modulus_ratio_ex_to_th": chain.modulus_ex_pa / chain.modulus_th_pa,
+            "strain_th": chain.strain_th,
+            "elongation_th_mm": chain.elongation_th_m * 1e3,
+        }
+    return out
+
+
+def build_report(tests: list[BenchTest], rig: RigGeometry, source: str) -> dict[str, Any]:
+    """The whole report as a dict (what ``report.json`` holds)."""
+    return {
+        "source": source,
+        "rig": {"bd_m": rig.bd_m, "bc_m": rig.bc_m, "fork_length_m": rig.fork_length_m,
+                "centre_distance_m": rig.centre_distance_m, "rope_diameter_m": rig.rope_diameter_m,
+                "rope_modulus_pa": rig.rope_modulus_pa, "g_m_s2": rig.g_m_s2},
+        "tests": [test_report(t, rig) for t in tests],
+    }
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """Plain-text tables in the thesis layout."""
+    lines = [f"Bench report ({report['source']})", ""]
+    for test in report["tests"]:
+        lines.append(test["name"])
+        lines.append(f"  {'Fd [kg]':>8} {'Fc [kg]':>8} {'opening [deg]':>14}  step")
+        for r in test["rows"]:
+            lines.append(f"  {r['fd_kg']:8.2f} {r['fc_kg']:8.2f} {r['opening_deg']:14.3f}  {r['direction']}")
+        p = test["preload"]
+        if p["before_kg"] is not None or p["after_kg"] is not None:
+            fmt = lambda v: "   -  " if v is None else f"{v:6.2f}"
+            loss = "-" if p["loss_percent"] is None else f"{p['loss_percent']:.1f} %"
+            lines.append(f"  preload before {fmt(p['before_kg'])} kg, after {fmt(p['after_kg'])} kg, loss {loss}")
+        m = test["modulus"]
+        if m:
+            lines.append(
+                f"  sigma {m['stress_mpa']:.2f} MPa, beta {m['rotation_deg']:.3f} deg, "
+                f"dL_ex {m['elongation_ex_mm']:.2f} mm, L0 {m['initial_length_mm']:.2f} mm, "
+                f"eps_ex {m['strain_ex']:.5f}, E_ex {m['modulus_ex_gpa']:.2f} GPa "
+                f"({100 * m['modulus_ratio_ex_to_th']:.0f} % of E_th {m['modulus_th_gpa']:.2f} GPa)")
+        for note in test["notes"]:
+            lines.append(f"  note: {note}")
+        lines.append("")
+    preloads = [t for t in report["tests"] if t["preload"]["loss_percent"] is not None]
+    if preloads:
+        lines.append("Preload of the rope (table 7.4)")
+        lines.append(f"  {'':22} {'before [kg]':>11} {'after [kg]':>10} {'loss':>7}")
+        for t in preloads:
+            p = t["preload"]
+            lines.append(f"  {t['name']:22} {p['before_kg']:11.2f} {p['after_kg']:10.2f} {p['loss_percent']:6.1f}%")
+    return "\n".join(lines) + "\n"
+
+
+def plot_opening_vs_torque(report: dict[str, Any], path: Path) -> None:
+    """Figure 7.4: joint opening against the applied torque Fd bd, one line per test."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for test in report["tests"]:
+        rows = test["rows"]
+        ax.plot([r["torque_nm"] for r in rows], [r["opening_deg"] for r in rows], marker="o", label=test["name"])
+    ax.set_xlabel("torque Fd·bd [N·m]")
+    ax.set_ylabel("joint opening [deg]")
+    ax.set_title("Joint opening under disturbance torque (cf. thesis fig. 7.4)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_report(tests: list[BenchTest], rig: RigGeometry, out_dir: str | Path, source: str,
+                 plot: bool = True) -> dict[str, Any]:
+    """Write ``report.json``, ``report.txt`` and the PNG into ``out_dir``; return the report."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report = build_report(tests, rig, source)
+    (out_dir / REPORT_JSON).write_text(json.dumps(report, indent=2))
+    (out_dir / REPORT_TEXT).write_text(format_report(report))
+    if plot and report["tests"]:
+        plot_opening_vs_torque(report, out_dir / FIGURE_PNG)
+    return report
+
+
+def design_report(rig: RigGeometry) -> dict[str, Any]:
+    """Chapter 6 and 8 numbers plus the check of every printed result (``bench design``)."""
+    from ruvifist_hil.bench.thesis_check import check_printed_results, check_printed_tables
+
+    design = pulley.design_numbers(rig)
+    return {
+        "design_si": design.as_dict(),
+        "design": {
+            "groove_depth_mm": design.groove_depth_m * 1e3,
+            "groove_radius_mm": design.groove_radius_m * 1e3,
+            "winding_radius_mm": design.winding_radius_m * 1e3,
+            "alpha_rad": design.alpha_rad, "alpha_deg": math.degrees(design.alpha_rad),
+            "embrace_angle_deg": math.degrees(design.embrace_angle_rad),
+            "min_rope_length_mm": design.min_rope_length_m * 1e3,
+            "rope_length_exact_mm": design.rope_length_exact_m * 1e3,
+            "ratchet_rope_force_n": design.ratchet_rope_force_n,
+            "ratchet_tooth_force_n": design.ratchet_tooth_force_n,
+            "pawl_reaction_n": design.pawl_reaction_n,
+            "ratchet_pitch_deg": math.degrees(design.ratchet_pitch_rad),
+        },
+        "printed_results": [c.__dict__ for c in check_printed_results(rig)],
+        "printed_tables": [c.__dict__ for c in check_printed_tables(rig) if not c.follows],
+    }
+
+
+def format_design(d: dict[str, Any]) -> str:
+    x = d["design"]
+    lines = [
+        "Pulley design (thesis ch. 6 and 8)",
+        f"  groove depth h (6.1)        {x['groove_depth_mm']:.2f} mm",
+        f"  groove radius r (6.2)       {x['groove_radius_mm']:.2f} mm",
+        f"  winding radius RR (6.5)     {x['winding_radius_mm']:.2f} mm",
+        f"  alpha (6.7)                 {x['alpha_rad']:.4f} rad = {x['alpha_deg']:.2f} deg",
+        f"  embrace angle (6.3)         {x['embrace_angle_deg']:.2f} deg",
+        f"  min rope length L (6.11)    {x['min_rope_length_mm']:.1f} mm (exact (6.8): {x['rope_length_exact_mm']:.1f} mm)",
+        f"  ratchet rope force FR (8.1) {x['ratchet_rope_force_n']:.2f} N",
+        f"  tooth force FD (8.3)        {x['ratchet_tooth_force_n']:.2f} N",
+        f"  pawl reaction FL (8.6)      {x['pawl_reaction_n']:.2f} N",
+        f"  ratchet pitch               {x['ratchet_pitch_deg']:.1f} deg",
+        "",
+        "Printed results of the thesis against their formulas",
+    ]
+    for c in d["printed_results"]:
+        mark = "ok " if c["follows"] else "OFF"
+        lines.append(f"  {mark} ({c['equation']}) {c['key']}: printed {c['printed']:g}, formula {c['computed']:.6g} {c['unit']}"
+                     + (f"  -- {c['note']}" if c["note"] else ""))
+    for c in d["printed_tables"]:
+        lines.append(f"  OFF {c['key']}: printed {c['printed']:g}, formula {c['computed']:.4f} kg")
+    return "\n".join(lines) + "\n"

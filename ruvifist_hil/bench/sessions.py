@@ -1,0 +1,180 @@
+"""From a logged session to bench tests: load steps found as plateaus of the force signal.
+
+The thesis procedure (7.1): preload measured at rest, load steps applied and held, load
+removed, preload measured again, rope re-tensioned before the next test. In the log that is:
+
+* a *step* is a plateau of the disturbance force Fd (load cell node 3) lasting at least
+  ``min_plateau_s``; its opening is the mean free-joint encoder angle (node 2) over the
+  plateau's central part;
+* a *rest* plateau has |Fd| below ``rest_force_n``; a test runs from one rest plateau through
+  its loaded plateaus to the next rest plateau;
+* the preload after a test is the rope tension (node 4) at the start of the following rest
+  plateau, the preload before the next test the tension at its end (after re-tensioning).
+"""
+from __future__ import annotations
+
+import csv
+import math
+from bisect import bisect_left, bisect_right
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ruvifist_hil.bench.results import BenchTest, LoadStep
+
+SAMPLES_FILE = "samples.csv"
+SAMPLE_COLUMNS = ("timestamp", "node", "quantity", "value", "unit")
+
+#: which node plays which part in the analysis (firmware_protocol.database.NODES)
+DISTURBANCE_NODE, FREE_JOINT_NODE, TENSION_NODE = 3, 2, 4
+
+
+class SessionError(ValueError):
+    """The session directory does not hold what a report needs."""
+
+
+@dataclass(frozen=True)
+class Series:
+    t_s: np.ndarray
+    value: np.ndarray
+
+    def mean_between(self, t0: float, t1: float) -> float | None:
+        i, j = bisect_left(self.t_s, t0), bisect_right(self.t_s, t1)
+        return float(np.mean(self.value[i:j])) if j > i else None
+
+
+def read_samples(path: str | Path) -> dict[tuple[int, str], Series]:
+    """Read a decoded-samples CSV into one time series per (node, quantity), in SI units.
+
+    Degrees become radians here (the CSV keeps the protocol's units, stated per row).
+    A last line cut short by a crash is skipped.
+    """
+    path = Path(path)
+    columns: dict[tuple[int, str], tuple[list[float], list[float]]] = {}
+    try:
+        handle = path.open(newline="")
+    except OSError as exc:
+        raise SessionError(f"cannot read {path}: {exc.strerror}") from None
+    with handle:
+        reader = csv.reader(handle)
+        header = next(reader, None)
+        if header is None or tuple(header) != SAMPLE_COLUMNS:
+            raise SessionError(f"{path} is not a bench samples file (expected header {','.join(SAMPLE_COLUMNS)})")
+        for row in reader:
+            if len(row) != 5:
+                continue  # torn last line of a killed logger
+            try:
+                t, node, value = float(row[0]), int(row[1]), float(row[3])
+            except ValueError:
+                continue
+            if row[4] in ("deg", "deg/s"):
+                value = math.radians(value)
+            ts, vs = columns.setdefault((node, row[2]), ([], []))
+            ts.append(t)
+            vs.append(value)
+    return {k: Series(np.asarray(ts), np.asarray(vs)) for k, (ts, vs) in columns.items()}
+
+
+@dataclass(frozen=True)
+class Plateau:
+    start_s: float
+    end_s: float
+    force_n: float
+
+
+def find_plateaus(series: Series, min_duration_s: float = 0.6, tolerance_n: float = 2.0,
+                  relative_tolerance: float = 0.02) -> list[Plateau]:
+    """Maximal runs where the force stays within a band (``tolerance_n`` or a fraction of it)."""
+    t, f = series.t_s, series.value
+    plateaus = []
+    i, n = 0, len(f)
+    while i < n:
+        lo = hi = f[i]
+        j = i + 1
+        while j < n:
+            lo2, hi2 = min(lo, f[j]), max(hi, f[j])
+            if hi2 - lo2 > max(tolerance_n, relative_tolerance * abs(0.5 * (lo2 + hi2))):
+                break
+            lo, hi = lo2, hi2
+            j += 1
+        if t[j - 1] - t[i] >= min_duration_s:
+            trim = 0.1 * (t[j - 1] - t[i])
+            mid = (t >= t[i] + trim) & (t <= t[j - 1] - trim)
+            plateaus.append(Plateau(float(t[i]), float(t[j - 1]), float(np.mean(f[mid]))))
+        i = j
+    return plateaus
+
+
+def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float = 9.81,
+                      min_plateau_s: float = 0.6, preload_window_s: float = 0.3) -> list[BenchTest]:
+    """Split a session into bench tests (see the module docstring)."""
+    try:
+        force = series[(DISTURBANCE_NODE, "force")]
+        angle = series[(FREE_JOINT_NODE, "joint_angle")]
+    except KeyError as exc:
+        raise SessionError(f"the session has no samples of node {exc.args[0][0]} {exc.args[0][1]}: "
+                           "was that node connected and publishing?") from None
+    tension = series.get((TENSION_NODE, "force"))
+    plateaus = find_plateaus(force, min_plateau_s)
+    # merge consecutive rest plateaus (re-tensioning can break one rest into several)
+    merged: list[Plateau] = []
+    for p in plateaus:
+        if merged and abs(p.force_n) < rest_force_n and abs(merged[-1].force_n) < rest_force_n:
+            merged[-1] = Plateau(merged[-1].start_s, p.end_s, 0.5 * (merged[-1].force_n + p.force_n))
+        else:
+            merged.append(p)
+
+    def step(p: Plateau, direction: str) -> LoadStep:
+        trim = 0.1 * (p.end_s - p.start_s)
+        if direction == "rest":  # opening and tension at rest: the end, after any re-tensioning
+            t0, t1 = max(p.start_s, p.end_s - preload_window_s), p.end_s
+        else:
+            t0, t1 = p.start_s + trim, p.end_s - trim
+        opening = angle.mean_between(t0, t1)
+        if opening is None:
+            raise SessionError(f"no encoder samples between {t0:.2f} s and {t1:.2f} s")
+        return LoadStep(p.force_n, opening, direction, p.start_s, p.end_s,
+                        tension.mean_between(t0, t1) if tension is not None else None)
+
+    def tension_at(t0: float, t1: float) -> float | None:
+        return tension.mean_between(t0, t1) if tension is not None else None
+
+    tests: list[BenchTest] = []
+    k = 0
+    while k < len(merged):
+        if abs(merged[k].force_n) >= rest_force_n:
+            k += 1  # a load applied before any rest: no preload reference, skip it
+            continue
+        rest = merged[k]
+        loaded = []
+        m = k + 1
+        while m < len(merged) and abs(merged[m].force_n) >= rest_force_n:
+            loaded.append(merged[m])
+            m += 1
+        if not loaded:
+            break
+        steps = [step(rest, "rest")]
+        previous = 0.0
+        for p in loaded:
+            steps.append(step(p, "unloading" if p.force_n < previous - 2.0 else "loading"))
+            previous = p.force_n
+        after = None
+        notes = []
+        if m < len(merged):
+            nxt = merged[m]
+            after = tension_at(nxt.start_s, min(nxt.end_s, nxt.start_s + preload_window_s))
+        else:
+            notes.append("the log ends before the load was removed: no preload after the test")
+        before = tension_at(max(rest.start_s, rest.end_s - preload_window_s), rest.end_s)
+        tests.append(BenchTest(f"test {len(tests) + 1}", tuple(steps), before, after, tuple(notes)))
+        k = m
+    return tests
+
+
+def tests_from_session(directory: str | Path, **kwargs) -> list[BenchTest]:
+    """Read ``samples.csv`` of a session directory (live or finished) and find its tests."""
+    path = Path(directory) / SAMPLES_FILE
+    if not path.exists():
+        raise SessionError(f"{directory} has no {SAMPLES_FILE}: is it a 'bench log' output directory?")
+    return tests_from_series(read_samples(path), **kwargs)
