@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import fast
+from . import fast, integrator
 from .integrator import SimulationDiverged
 from .plant import Plant, rest_state
 from .vehicle import Vehicle, VehicleConfigError, load_vehicle
@@ -63,6 +63,9 @@ def simulate(x0, thrust_n, current_ned=(0.0, 0.0, 0.0), t_end: float = 20.0, sam
     out[0] = x[:fast.N_BODY]
     for k in range(1, n_samples + 1):
         if fast.direct_steps(x, p, dt, per_sample, work) < 0:
-            raise SimulationDiverged(f"open-loop run diverged before t = {k * sample_dt:g} s")
+            raise SimulationDiverged(
+                f"open-loop run diverged before t = {k * sample_dt:g} s: the state needs more than "
+                f"{integrator.MAX_SUBSTEPS} RK4 sub-steps per step or became non-finite "
+                f"(last good state {x[:fast.N_BODY].tolist()})")
         out[k] = x[:fast.N_BODY]
     return out

@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-from .integrator import MAX_SUBSTEPS, STABILITY_MARGIN
+from . import integrator
 
 N_BODY = 13
 N_THR = 8
@@ -30,7 +30,9 @@ P_TCM = 102  # 48, row-major 6x8
 P_INV_TAU = 150  # 1/time constant of the thruster lag (0: thrust applied directly)
 P_CUR = 151  # NED current, 3
 P_MDIAG = 154  # diag(M), 6
-P_SIZE = 160
+P_MARGIN = 160  # integrator.STABILITY_MARGIN (passed as data: numba's cache freezes imported globals)
+P_MAXSUB = 161  # integrator.MAX_SUBSTEPS
+P_SIZE = 162
 # Scratch rows: k1..k4, trial state, ESC chain, backup; columns: state + 12 scratch numbers.
 WORK_ROWS, WORK_COLS = 7, N_FULL + 12
 
@@ -52,6 +54,8 @@ def pack(vehicle, current_ned=(0.0, 0.0, 0.0), lag: bool = True) -> np.ndarray:
     p[P_INV_TAU] = 1.0 / vehicle.time_constant_s if lag else 0.0
     p[P_CUR:P_CUR + 3] = current_ned
     p[P_MDIAG:P_MDIAG + 6] = np.diag(vehicle.M)
+    p[P_MARGIN] = integrator.STABILITY_MARGIN
+    p[P_MAXSUB] = integrator.MAX_SUBSTEPS
     return p
 
 
@@ -167,10 +171,10 @@ def n_substeps(x, p, dt):
         lam = (p[P_DL + i] + 2.0 * p[P_DQ + i] * abs(nr)) / p[P_MDIAG + i]
         if lam > rate:
             rate = lam
-    if not math.isfinite(rate):
-        return MAX_SUBSTEPS + 1
-    n = int(math.ceil(dt * rate / STABILITY_MARGIN))
-    return max(n, 1)
+    limit = dt * rate / p[P_MARGIN]
+    if not limit <= p[P_MAXSUB]:  # also catches NaN
+        return int(p[P_MAXSUB]) + 1
+    return max(int(math.ceil(limit)), 1)
 
 
 @_jit
@@ -195,7 +199,7 @@ def rk4_step(x, F_ss, p, dt, work):
 def step(x, F_ss, p, dt, work):
     """Advance ``x`` by dt with sub-steps; renormalise q. Returns sub-steps used, -1 on divergence."""
     n = n_substeps(x, p, dt)
-    if n > MAX_SUBSTEPS:
+    if n > p[P_MAXSUB]:
         return -1
     h = dt / n
     for _ in range(n):

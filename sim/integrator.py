@@ -14,8 +14,9 @@ import math
 
 import numpy as np
 
-#: dt·|λ| kept below this (RK4's real-axis stability limit is 2.785).
-STABILITY_MARGIN = 2.5
+#: dt·|λ| kept below this: RK4 is stable up to 2.785 but only accurate (amplification 0.375
+#: against e^-1 = 0.368) near 1.
+STABILITY_MARGIN = 1.0
 #: More sub-steps than this in one step means the parameters, not the motion, are wrong.
 MAX_SUBSTEPS = 10_000
 

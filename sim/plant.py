@@ -128,7 +128,7 @@ class Plant:
         if pwm.shape != (N_THRUSTERS,):
             raise ValueError(f"expected {N_THRUSTERS} ESC commands, got shape {pwm.shape}")
         if not np.all(np.isfinite(pwm)):
-            bad = [i + 1 for i in np.flatnonzero(~np.isfinite(pwm))]
+            bad = [int(i) + 1 for i in np.flatnonzero(~np.isfinite(pwm))]
             raise ValueError(f"ESC command of thruster(s) {bad} is not a number: {pwm.tolist()}")
         np.clip(pwm, PWM_MIN_US, PWM_MAX_US, out=self._pwm)
 
