@@ -1,0 +1,170 @@
+"""HIL microservice: the controller link (simulator -> controller state, controller -> ESCs).
+
+Direction is reversed with respect to PX4 HIL: here the *simulator* is the vehicle and sends
+the sensors, the controller process sends the actuators.
+
+Per physics step ``k`` the sim sends, to controller links only, with
+``time_usec = k * dt`` in µs (the step counter travels in ``time_usec``):
+
+* ``HIL_STATE_QUATERNION`` - ground truth (attitude, rates, lat/lon/alt, NED velocity, specific force);
+* ``HIL_SENSOR`` - accelerometer (specific force, m/s²), gyro (rad/s), magnetometer (gauss),
+  absolute pressure (hPa, depth), with noise and bias from the SIM_* parameters;
+* ``ODOMETRY`` - the same state in float32 SI units (position NED m, quaternion, body FRD
+  velocity m/s, rates), so a controller needs no integer rounding of degE7 / cm/s.
+
+The controller answers with ``HIL_ACTUATOR_CONTROLS``: ``controls[0..7]`` in [-1, 1] are the
+eight ESC commands, PWM = 1500 + 400 c µs; ``time_usec`` echoes the state it was computed from;
+``flags`` bit ``HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP`` asks for lockstep (as PX4 uses it).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from ..geo import Home
+from .message import Out, Peer, Role, Scope, statustext
+from .telemetry import GRAVITY_M_S2, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa, rotation
+
+HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS})
+
+#: Earth magnetic field in NED at the default home (Florence, WMM 2025), gauss.
+EARTH_FIELD_NED_G = np.array([0.2290, 0.0123, 0.4020])
+N_ESC = 8
+NEUTRAL_US = 1500.0
+FULL_SCALE_US = 400.0
+HIL_SENSOR_FIELDS = 0x1FFF  # acc, gyro, mag (x, y, z), abs/diff pressure, pressure alt, temperature
+_NAN_COV = [math.nan] + [0.0] * 20
+
+
+def pwm_from_controls(controls) -> np.ndarray:
+    """ESC commands in µs from HIL_ACTUATOR_CONTROLS.controls[0..7] (NaN -> neutral)."""
+    c = np.asarray(controls[:N_ESC], dtype=float)
+    c = np.where(np.isfinite(c), np.clip(c, -1.0, 1.0), 0.0)
+    return NEUTRAL_US + FULL_SCALE_US * c
+
+
+def time_usec_of_step(step: int, dt_s: float) -> int:
+    """``time_usec`` carrying physics step ``step``."""
+    return int(round(step * dt_s * 1e6))
+
+
+def step_of_time_usec(time_usec: int, dt_s: float) -> int:
+    return int(round(time_usec / (dt_s * 1e6)))
+
+
+class SensorModel:
+    """Noise and bias of the HIL sensors (parameters SIM_*_NOISE, SIM_*_BIAS_*, SIM_NOISE_SEED)."""
+
+    def __init__(self, params) -> None:
+        self.params = params
+        self._seed = None
+        self.rng = None
+
+    def _rng(self) -> np.random.Generator:
+        seed = int(self.params["SIM_NOISE_SEED"])
+        if seed != self._seed:
+            self._seed, self.rng = seed, np.random.default_rng(seed)
+        return self.rng
+
+    def noisy(self, value: np.ndarray, noise: str, bias: tuple[str, ...] = ()) -> np.ndarray:
+        p = self.params
+        out = value + (np.array([p[b] for b in bias]) if bias else 0.0)
+        sd = p[noise]
+        return out + self._rng().normal(0.0, sd, np.shape(value)) if sd > 0 else out
+
+
+def specific_force_body(s: PlantSnapshot) -> np.ndarray:
+    """What an accelerometer at the origin of the body frame reads: a - g, in body FRD, m/s²."""
+    v, w = s.x[7:10], s.x[10:13]
+    accel = s.nu_dot[0:3] + np.cross(w, v)
+    g_body = rotation(s.x[3:7]).T @ np.array([0.0, 0.0, GRAVITY_M_S2])
+    return accel - g_body
+
+
+class HilService:
+    """State out to the controller, actuator commands in.
+
+    Parameters
+    ----------
+    params : mapping
+        SIM_* noise parameters (a :class:`~ruvifist_hil.mavlink.param.ParamStore`).
+    home : callable
+        The current home position.
+    dt_s : float
+        Physics step, s.
+    """
+
+    handles = HANDLES
+
+    def __init__(self, params, home, dt_s: float) -> None:
+        self.params = params
+        self.home = home
+        self.dt_s = float(dt_s)
+        self.sensors = SensorModel(params)
+        self.controls_pwm: np.ndarray | None = None
+        self.last_time_usec: int | None = None
+        self.last_rx_s: float | None = None
+        self.lockstep_requested = False
+        self.received = 0
+        self._peer: Peer | None = None
+
+    # ------------------------------------------------------------------ in
+    def handle(self, msg, peer: Peer, now: float) -> list[Out]:
+        if peer.role is not Role.CONTROLLER:
+            return []
+        outs = []
+        if self._peer is None or not self._peer.same_endpoint(peer):
+            lock = bool(msg.flags & mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+            outs += statustext(f"Controller {peer.sysid}/{peer.compid} connected "
+                               f"({'lockstep' if lock else 'real time'}, first time_usec {msg.time_usec})")
+            self._peer = peer
+        self.controls_pwm = pwm_from_controls(msg.controls)
+        self.last_time_usec = int(msg.time_usec)
+        self.last_rx_s = now
+        self.lockstep_requested = bool(msg.flags & mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+        self.received += 1
+        return outs
+
+    def fresh(self, now: float, timeout_s: float) -> bool:
+        """A command arrived within ``timeout_s``."""
+        return self.last_rx_s is not None and now - self.last_rx_s <= timeout_s
+
+    def has_command_for(self, step: int) -> bool:
+        """Lockstep: the command computed from the state of ``step`` has arrived."""
+        return self.last_time_usec is not None and self.last_time_usec >= time_usec_of_step(step, self.dt_s)
+
+    # ------------------------------------------------------------------ out
+    def state_messages(self, s: PlantSnapshot) -> list:
+        """HIL_STATE_QUATERNION, HIL_SENSOR and ODOMETRY of step ``s.step``."""
+        tu = time_usec_of_step(s.step, self.dt_s)
+        home: Home = self.home()
+        x = s.x
+        q = [float(v) for v in x[3:7]]
+        R = rotation(x[3:7])
+        v_ned = R @ x[7:10]
+        f_b = specific_force_body(s)
+        lat, lon, alt = home.to_geodetic(float(x[0]), float(x[1]), float(x[2]))
+        spd_cms = min(65535, int(round(float(np.linalg.norm(x[7:10])) * 100)))
+        mg = [int(max(-32768, min(32767, round(a / GRAVITY_M_S2 * 1000)))) for a in f_b]
+        cms = [int(max(-32768, min(32767, round(v * 100)))) for v in v_ned]
+        hsq = mavlink.MAVLink_hil_state_quaternion_message(
+            tu, q, float(x[10]), float(x[11]), float(x[12]), int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round(alt * 1000)), *cms, spd_cms, spd_cms, *mg)
+        sm = self.sensors
+        acc = sm.noisy(f_b, "SIM_ACC_NOISE", ("SIM_ACC_BIAS_X", "SIM_ACC_BIAS_Y", "SIM_ACC_BIAS_Z"))
+        gyr = sm.noisy(x[10:13], "SIM_GYR_NOISE", ("SIM_GYR_BIAS_X", "SIM_GYR_BIAS_Y", "SIM_GYR_BIAS_Z"))
+        mag = sm.noisy(R.T @ EARTH_FIELD_NED_G, "SIM_MAG_NOISE")
+        p_hpa = float(sm.noisy(np.array([pressure_pa(float(x[2])) / 100.0]), "SIM_BARO_NOISE")[0])
+        sensor = mavlink.MAVLink_hil_sensor_message(
+            tu, *map(float, acc), *map(float, gyr), *map(float, mag), p_hpa, 0.0, float(-x[2]),
+            WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0)
+        odo = mavlink.MAVLink_odometry_message(
+            tu, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, float(x[0]), float(x[1]),
+            float(x[2]), q, float(x[7]), float(x[8]), float(x[9]), float(x[10]), float(x[11]),
+            float(x[12]), _NAN_COV, _NAN_COV, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        return [hsq, sensor, odo]
+
+    def state_outs(self, s: PlantSnapshot) -> list[Out]:
+        return [Out(m, None, Scope.CONTROLLER) for m in self.state_messages(s)]

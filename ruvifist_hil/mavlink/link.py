@@ -1,0 +1,139 @@
+"""A MAVLink link: a transport plus the pymavlink codec, one parser per peer.
+
+Garbage never raises here: pymavlink's parser runs in robust mode (bad CRC, bad prefix,
+unknown incompat flags, bad lengths and failed signatures come out as ``BAD_DATA`` and are
+counted, not delivered), and each UDP datagram starts with a fresh parser so that a truncated
+frame cannot swallow the next one.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Callable, Hashable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from .message import COMPONENT_ID, SYSTEM_ID, Peer, Role
+from .transport import Transport, open_transport
+from .url import LinkUrl
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class LinkStats:
+    received: int = 0
+    dropped_bad: int = 0
+    sent: int = 0
+
+
+class _Writer:
+    """File-like sink for pymavlink's encoder (we pack ourselves; nothing is written here)."""
+
+    def write(self, data: bytes) -> None:  # pragma: no cover - not used
+        pass
+
+
+def _new_parser(configure: Callable[[mavlink.MAVLink], None] | None) -> mavlink.MAVLink:
+    mav = mavlink.MAVLink(_Writer(), SYSTEM_ID, COMPONENT_ID)
+    mav.robust_parsing = True
+    if configure:
+        configure(mav)
+    return mav
+
+
+def _reset(mav: mavlink.MAVLink) -> None:
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+
+
+@dataclass
+class Link:
+    """One MAVLink link of the vehicle.
+
+    Parameters
+    ----------
+    transport : Transport
+        Where bytes go.
+    index : int
+        Position among the vehicle's links (part of every :class:`Peer`).
+    role : Role
+        Ground-station link or controller link.
+    name : str
+        The connection string, for messages.
+    configure_codec : callable, optional
+        Called with every new pymavlink ``MAVLink`` object (sender and per-peer parsers);
+        signing uses it to install the key.
+    recorder : callable, optional
+        ``recorder(raw_frame_bytes)`` for every frame sent or received (the .tlog).
+    """
+
+    transport: Transport
+    index: int
+    role: Role = Role.GCS
+    name: str = ""
+    configure_codec: Callable[[mavlink.MAVLink], None] | None = None
+    recorder: Callable[[bytes], None] | None = None
+    stats: LinkStats = field(default_factory=LinkStats)
+
+    def __post_init__(self) -> None:
+        self._sender = _new_parser(self.configure_codec)
+        self._parsers: dict[Hashable, mavlink.MAVLink] = {}
+
+    @classmethod
+    def open(cls, url: LinkUrl, index: int, role: Role = Role.GCS, **kw) -> "Link":
+        return cls(open_transport(url), index, role, str(url), **kw)
+
+    def filenos(self) -> list[int]:
+        return self.transport.filenos()
+
+    def receive(self) -> list[tuple[Peer, mavlink.MAVLink_message]]:
+        """Decode everything readable now; bad frames are counted and dropped."""
+        out = []
+        for chunk in self.transport.read():
+            mav = self._parsers.get(chunk.peer)
+            if mav is None:
+                mav = self._parsers[chunk.peer] = _new_parser(self.configure_codec)
+            if chunk.datagram:
+                _reset(mav)
+            try:
+                msgs = mav.parse_buffer(chunk.data) or []
+            except Exception as exc:  # robust mode should not raise; never let garbage kill us
+                log.debug("parser error on %s: %s", self.name, exc)
+                _reset(mav)
+                self.stats.dropped_bad += 1
+                continue
+            for m in msgs:
+                if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN"):
+                    self.stats.dropped_bad += 1
+                    continue
+                self.stats.received += 1
+                if self.recorder is not None:
+                    self.recorder(bytes(m.get_msgbuf()))
+                out.append((Peer(self.index, chunk.peer, self.role, m.get_srcSystem(),
+                                 m.get_srcComponent()), m))
+        return out
+
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        """Encode (and sign, if configured) with this link's sequence numbers."""
+        buf = msg.pack(self._sender)
+        self._sender.seq = (self._sender.seq + 1) % 256
+        return buf
+
+    def send(self, msg: mavlink.MAVLink_message, peer: Hashable | None = None) -> None:
+        """Send to one peer key of this link, or to all its peers."""
+        buf = self.pack(msg)
+        self.send_bytes(buf, peer)
+
+    def send_bytes(self, buf: bytes, peer: Hashable | None = None) -> None:
+        self.transport.write(buf, peer)
+        self.stats.sent += 1
+        if self.recorder is not None:
+            self.recorder(buf)
+
+    def local_address(self):
+        return self.transport.local_address()
+
+    def close(self) -> None:
+        self.transport.close()

@@ -1,0 +1,385 @@
+"""Mission microservice, vehicle side (https://mavlink.io/en/services/mission.html).
+
+Sans-IO: :meth:`MissionService.handle` takes a received message, :meth:`MissionService.poll`
+the time, and both return the messages to send. Time is injected, so the spec's timeouts and
+retries are tested without sleeping.
+
+Behaviour (spec, and where it differs from ArduPilot / PX4 / MAVSDK):
+
+* Upload ``MISSION_COUNT -> MISSION_REQUEST_INT -> MISSION_ITEM_INT ... -> MISSION_ACK``.
+  The item timeout is 250 ms; the request is resent up to 5 times, then the upload is dropped
+  with ``MAV_MISSION_OPERATION_CANCELLED`` and a STATUSTEXT.
+* **Atomic**: the new mission replaces the stored one only when the last item is accepted.
+  Rejected (bad item), cancelled (GCS ``MISSION_ACK``), abandoned (timeouts) and denied uploads
+  leave the previous mission exactly as it was (ArduPilot mixes old and new; MAVSDK keeps a
+  partial mission on cancel).
+* Out-of-sequence items are dropped and the expected one re-requested; a duplicate of the item
+  just accepted is ignored (its successor is already requested, so no request storm).
+  A lost final ACK is repeated when the GCS resends the last item.
+* One upload at a time: a second ground station's ``MISSION_COUNT`` during an upload gets
+  ``MAV_MISSION_DENIED`` and a STATUSTEXT naming who is uploading; nothing is mixed.
+  The same ground station may restart its upload with a new COUNT at any time.
+* Download is served from a snapshot taken at ``MISSION_REQUEST_LIST`` (so an upload finishing
+  meanwhile cannot mix missions) and needs no closing ACK (MAVProxy never sends it); a new
+  REQUEST_LIST is accepted at any time.
+* Legacy ``MISSION_ITEM`` / ``MISSION_REQUEST`` (float lat/lon) are accepted and answered in
+  kind, as the spec requires.
+* Item 0 is a normal item (not home, unlike ArduPilot).
+* ``mission_type`` fence and rally: answered ``MAV_MISSION_UNSUPPORTED`` (not declared in
+  AUTOPILOT_VERSION).
+* ``MISSION_COUNT(0)`` and ``MISSION_CLEAR_ALL`` clear; ``MISSION_SET_CURRENT`` and
+  ``MAV_CMD_DO_SET_MISSION_CURRENT`` set the current item; MISSION_CURRENT is broadcast on
+  every change; MISSION_ITEM_REACHED is broadcast when the controller reports an item reached.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from ..mission_items import LOCAL_FRAMES, MissionItem, MissionItemError, check_item
+from . import persist
+from .heartbeat import CustomMode, VehicleState
+from .message import Out, Peer, Role, Scope, statustext
+
+log = logging.getLogger(__name__)
+
+HANDLES = frozenset({
+    mavlink.MAVLINK_MSG_ID_MISSION_COUNT,
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST,
+    mavlink.MAVLINK_MSG_ID_MISSION_ACK,
+    mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL,
+    mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT,
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED,
+})
+
+_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+_GLOBAL_FLOAT_SCALE = 1e7
+_LOCAL_SCALE = 1e4
+_INT32 = (-(2**31), 2**31 - 1)
+
+
+@dataclass(frozen=True)
+class MissionTimeouts:
+    """Spec defaults: 250 ms per item, 5 retries."""
+
+    item_s: float = 0.25
+    max_retries: int = 5
+
+
+@dataclass
+class _Upload:
+    peer: Peer
+    count: int
+    items: list
+    deadline: float
+    retries: int = 0
+    legacy: bool = False
+
+    @property
+    def expected(self) -> int:
+        return len(self.items)
+
+
+def _endpoint(peer: Peer) -> tuple:
+    return (peer.link, peer.key, peer.sysid, peer.compid)
+
+
+def item_from_int(msg) -> MissionItem:
+    """A MissionItem carrying MISSION_ITEM_INT's fields exactly."""
+    return MissionItem(msg.seq, msg.frame, msg.command, msg.param1, msg.param2, msg.param3,
+                       msg.param4, msg.x, msg.y, msg.z, msg.current, msg.autocontinue,
+                       msg.mission_type)
+
+
+def item_from_legacy(msg) -> MissionItem:
+    """A MissionItem from a legacy float MISSION_ITEM (lat/lon degrees -> degE7, local m -> 1e-4 m).
+
+    Raises
+    ------
+    MissionItemError
+        x or y not a finite number.
+    """
+    scale = _LOCAL_SCALE if msg.frame in LOCAL_FRAMES else (
+        1.0 if msg.frame == mavlink.MAV_FRAME_MISSION else _GLOBAL_FLOAT_SCALE)
+    coords = []
+    for value, code, name in ((msg.x, mavlink.MAV_MISSION_INVALID_PARAM5_X, "x (latitude)"),
+                              (msg.y, mavlink.MAV_MISSION_INVALID_PARAM6_Y, "y (longitude)")):
+        if not math.isfinite(value):
+            raise MissionItemError(msg.seq, code, f"{name} {value!r} is not a number")
+        coords.append(min(max(round(value * scale), _INT32[0]), _INT32[1]))
+    return MissionItem(msg.seq, msg.frame, msg.command, msg.param1, msg.param2, msg.param3,
+                       msg.param4, coords[0], coords[1], msg.z, msg.current, msg.autocontinue,
+                       msg.mission_type)
+
+
+def item_message(item: MissionItem, peer: Peer, current: int, legacy: bool):
+    """MISSION_ITEM_INT (or legacy MISSION_ITEM) for a download."""
+    cur = 1 if item.seq == current else 0
+    if not legacy:
+        return mavlink.MAVLink_mission_item_int_message(
+            peer.sysid, peer.compid, item.seq, item.frame, item.command, cur, item.autocontinue,
+            item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z,
+            item.mission_type)
+    scale = _LOCAL_SCALE if item.frame in LOCAL_FRAMES else (
+        1.0 if item.frame == mavlink.MAV_FRAME_MISSION else _GLOBAL_FLOAT_SCALE)
+    return mavlink.MAVLink_mission_item_message(
+        peer.sysid, peer.compid, item.seq, item.frame, item.command, cur, item.autocontinue,
+        item.param1, item.param2, item.param3, item.param4, item.x / scale, item.y / scale,
+        item.z, item.mission_type)
+
+
+class MissionService:
+    """The vehicle's mission: storage, transfers, current item, progress.
+
+    Parameters
+    ----------
+    state : VehicleState
+        Mode, for MISSION_CURRENT.mission_state / mission_mode.
+    capacity : callable
+        Returns the largest accepted item count (parameter MIS_CAPACITY).
+    path : Path, optional
+        Where the mission persists (atomic JSON); loaded at start.
+    timeouts : MissionTimeouts
+    on_change : callable, optional
+        Called with the new item tuple after every accepted upload or clear.
+    """
+
+    handles = HANDLES
+
+    def __init__(self, state: VehicleState, capacity: Callable[[], int] = lambda: 1000,
+                 path: Path | None = None, timeouts: MissionTimeouts = MissionTimeouts(),
+                 on_change: Callable[[tuple], None] | None = None) -> None:
+        self.state = state
+        self.capacity = capacity
+        self.path = Path(path) if path is not None else None
+        self.timeouts = timeouts
+        self.on_change = on_change
+        self.items: tuple[MissionItem, ...] = ()
+        self.current = 0
+        self.started = False
+        self.complete = False
+        self.version = 0
+        self.upload: _Upload | None = None
+        self._snapshots: dict[tuple, tuple[MissionItem, ...]] = {}
+        self._last_result: tuple | None = None  # (endpoint, seq, result) of the last finished upload
+        if self.path is not None:
+            loaded = persist.load_mission(self.path)
+            if loaded is not None:
+                self.items, self.current = loaded
+
+    # ------------------------------------------------------------------ dispatch
+    def handle(self, msg, peer: Peer, now: float) -> list[Out]:
+        mid = msg.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED:
+            return self.item_reached(msg.seq, peer) if peer.role is Role.CONTROLLER else []
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT:
+            return self.set_current(msg.seq, peer)[1]
+        mtype = getattr(msg, "mission_type", _MISSION)
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_ACK:
+            return self._on_ack(msg, peer)
+        if mtype != _MISSION:
+            if mid in (mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM):
+                return []
+            return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mtype)] + statustext(
+                f"Mission type {mtype} (fence/rally) is not supported", mavlink.MAV_SEVERITY_WARNING, peer)
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_COUNT:
+            return self._on_count(msg.count, peer, now)
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT:
+            return self._on_item(msg, peer, now, legacy=False)
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM:
+            return self._on_item(msg, peer, now, legacy=True)
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
+            snap = self._snapshots[_endpoint(peer)] = self.items
+            return [Out(mavlink.MAVLink_mission_count_message(peer.sysid, peer.compid, len(snap), _MISSION), peer)]
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT:
+            return self._on_request(msg.seq, peer, legacy=False)
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST:
+            return self._on_request(msg.seq, peer, legacy=True)
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL:
+            return self._commit((), peer, "Mission cleared")
+        return []
+
+    def poll(self, now: float) -> list[Out]:
+        up = self.upload
+        if up is None or now < up.deadline:
+            return []
+        up.retries += 1
+        if up.retries > self.timeouts.max_retries:
+            self.upload = None
+            self._last_result = None
+            return [self._ack(up.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED)] + statustext(
+                f"Mission upload stopped: no item {up.expected} after {self.timeouts.max_retries} "
+                "retries; previous mission kept", mavlink.MAV_SEVERITY_WARNING, up.peer)
+        up.deadline = now + self.timeouts.item_s
+        return [self._request(up)]
+
+    def next_deadline(self) -> float:
+        return self.upload.deadline if self.upload is not None else math.inf
+
+    # ------------------------------------------------------------------ upload
+    def _on_count(self, count: int, peer: Peer, now: float) -> list[Out]:
+        up = self.upload
+        if up is not None and not up.peer.same_endpoint(peer):
+            return [self._ack(peer, mavlink.MAV_MISSION_DENIED)] + statustext(
+                f"Mission upload refused: {up.peer.where} is uploading now, retry later",
+                mavlink.MAV_SEVERITY_WARNING, peer)
+        self.upload = None
+        if count == 0:
+            return self._commit((), peer, "Mission cleared")
+        cap = int(self.capacity())
+        if count > cap:
+            return [self._ack(peer, mavlink.MAV_MISSION_NO_SPACE)] + statustext(
+                f"Mission of {count} items refused: capacity is {cap} (MIS_CAPACITY)",
+                mavlink.MAV_SEVERITY_WARNING, peer)
+        self.upload = _Upload(peer, count, [], now + self.timeouts.item_s)
+        self._last_result = None
+        return [self._request(self.upload)]
+
+    def _on_item(self, msg, peer: Peer, now: float, legacy: bool) -> list[Out]:
+        up = self.upload
+        if up is None or not up.peer.same_endpoint(peer):
+            last = self._last_result
+            if up is None and last is not None and last[0] == _endpoint(peer) and msg.seq == last[1]:
+                return [self._ack(peer, last[2])]  # our final ACK was lost; say it again
+            return []
+        up.legacy = legacy
+        if msg.seq != up.expected:
+            if msg.seq == up.expected - 1:
+                return []  # duplicate of the item just taken; its successor is already requested
+            up.deadline = now + self.timeouts.item_s
+            return [self._request(up)]
+        try:
+            item = item_from_legacy(msg) if legacy else item_from_int(msg)
+            check_item(item)
+        except MissionItemError as err:
+            self.upload = None
+            self._last_result = (_endpoint(peer), msg.seq, err.result)
+            return [self._ack(peer, err.result)] + statustext(
+                f"Mission rejected, item {err.seq}: {err.reason}; previous mission kept",
+                mavlink.MAV_SEVERITY_ERROR, peer)
+        up.items.append(item)
+        up.retries = 0
+        if up.expected < up.count:
+            up.deadline = now + self.timeouts.item_s
+            return [self._request(up)]
+        self.upload = None
+        self._last_result = (_endpoint(peer), msg.seq, mavlink.MAV_MISSION_ACCEPTED)
+        return self._commit(tuple(up.items), peer, None)
+
+    def _on_ack(self, msg, peer: Peer) -> list[Out]:
+        up = self.upload
+        if up is not None and up.peer.same_endpoint(peer):
+            self.upload = None
+            return statustext(f"Mission upload cancelled by {peer.where}; previous mission kept",
+                              mavlink.MAV_SEVERITY_INFO, peer)
+        self._snapshots.pop(_endpoint(peer), None)  # end of a download
+        return []
+
+    def _commit(self, items: tuple, peer: Peer, text: str | None) -> list[Out]:
+        """Replace the stored mission (persist first, then ACK)."""
+        if self.path is not None:
+            try:
+                persist.save_mission(self.path, items, 0)
+            except OSError as exc:
+                return [self._ack(peer, mavlink.MAV_MISSION_ERROR)] + statustext(
+                    f"Mission not stored ({exc.strerror}); previous mission kept",
+                    mavlink.MAV_SEVERITY_ERROR, peer)
+        self.items = items
+        self.current = 0
+        self.complete = False
+        if not items:
+            self.started = False
+        self.version += 1
+        if self.on_change is not None:
+            self.on_change(items)
+        outs = [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED), self.current_out()]
+        outs += statustext(text or f"Mission of {len(items)} items accepted", peer=None)
+        return outs
+
+    # ------------------------------------------------------------------ download
+    def _on_request(self, seq: int, peer: Peer, legacy: bool) -> list[Out]:
+        items = self._snapshots.get(_endpoint(peer), self.items)
+        if not 0 <= seq < len(items):
+            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE)] + statustext(
+                f"Mission item {seq} requested, the mission has {len(items)}",
+                mavlink.MAV_SEVERITY_WARNING, peer)
+        return [Out(item_message(items[seq], peer, self.current, legacy), peer)]
+
+    # ------------------------------------------------------------------ progress
+    def set_current(self, seq: int, peer: Peer | None = None) -> tuple[int, list[Out]]:
+        """Make ``seq`` the current item. Returns (MAV_RESULT, messages)."""
+        if not 0 <= seq < len(self.items):
+            return mavlink.MAV_RESULT_DENIED, [self.current_out(peer)] + statustext(
+                f"Cannot set current item {seq}: the mission has {len(self.items)} items",
+                mavlink.MAV_SEVERITY_WARNING, peer)
+        self.current = int(seq)
+        self.complete = False
+        return mavlink.MAV_RESULT_ACCEPTED, [self.current_out()]
+
+    def start(self, first: int = 0) -> tuple[int, list[Out]]:
+        """MAV_CMD_MISSION_START: begin at ``first`` (0 = from the current item)."""
+        if not self.items:
+            return mavlink.MAV_RESULT_DENIED, statustext(
+                "Cannot start: no mission uploaded", mavlink.MAV_SEVERITY_WARNING)
+        if first and not 0 <= first < len(self.items):
+            return mavlink.MAV_RESULT_DENIED, statustext(
+                f"Cannot start at item {first}: the mission has {len(self.items)} items",
+                mavlink.MAV_SEVERITY_WARNING)
+        if first or self.complete:
+            self.current = int(first)
+        self.started = True
+        self.complete = False
+        return mavlink.MAV_RESULT_ACCEPTED, [self.current_out()]
+
+    def item_reached(self, seq: int, peer: Peer | None = None) -> list[Out]:
+        """The controller reached item ``seq``: broadcast it and advance the current item."""
+        if not 0 <= seq < len(self.items):
+            return []
+        outs = [Out(mavlink.MAVLink_mission_item_reached_message(seq), None, Scope.ALL)]
+        if seq == len(self.items) - 1:
+            self.complete = True
+            self.current = seq
+            outs += [self.current_out()] + statustext(f"Mission complete ({len(self.items)} items)")
+        elif seq >= self.current:
+            self.current = seq + 1
+            outs.append(self.current_out())
+        return outs
+
+    @property
+    def mission_state(self) -> int:
+        if not self.items:
+            return mavlink.MISSION_STATE_NO_MISSION
+        if self.complete:
+            return mavlink.MISSION_STATE_COMPLETE
+        if not self.started:
+            return mavlink.MISSION_STATE_NOT_STARTED
+        return mavlink.MISSION_STATE_ACTIVE if self.state.mode is CustomMode.AUTO else mavlink.MISSION_STATE_PAUSED
+
+    def current_message(self):
+        mode = 1 if self.state.mode is CustomMode.AUTO else 2
+        return mavlink.MAVLink_mission_current_message(self.current, len(self.items),
+                                                       self.mission_state, mode)
+
+    def current_out(self, peer: Peer | None = None) -> Out:
+        return Out(self.current_message(), peer, Scope.ALL)
+
+    # ------------------------------------------------------------------ helpers
+    def _request(self, up: _Upload) -> Out:
+        cls = mavlink.MAVLink_mission_request_message if up.legacy else mavlink.MAVLink_mission_request_int_message
+        return Out(cls(up.peer.sysid, up.peer.compid, up.expected, _MISSION), up.peer)
+
+    @staticmethod
+    def _ack(peer: Peer, result: int, mission_type: int = _MISSION) -> Out:
+        return Out(mavlink.MAVLink_mission_ack_message(peer.sysid, peer.compid, result, mission_type), peer)
+
+
+__all__ = ["MissionService", "MissionTimeouts", "item_from_int", "item_from_legacy", "item_message"]

@@ -1,0 +1,223 @@
+"""Parameter microservice, vehicle side (https://mavlink.io/en/services/parameter.html).
+
+``PARAM_REQUEST_LIST`` streams every ``PARAM_VALUE(index, count)``; ``PARAM_REQUEST_READ``
+by index, or by id with index -1; ``PARAM_SET`` is answered by broadcasting the new
+``PARAM_VALUE``. Out-of-range, non-finite or non-integral (for INT32) values are refused: the
+unchanged value is sent back and a STATUSTEXT says why. Integer parameters travel C-cast in the
+float field (``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST``, as ArduPilot and MAVProxy do);
+every INT32 parameter here is below 2**24, so the cast is exact.
+
+Values persist to a JSON file with an atomic write (survive restart and ``kill -9``). REAL32
+values are stored rounded to float32, exactly what the wire carries.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from . import persist
+from .message import Out, Peer, Scope, statustext
+
+log = logging.getLogger(__name__)
+
+HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
+                     mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+                     mavlink.MAVLINK_MSG_ID_PARAM_SET})
+
+REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+INT32 = mavlink.MAV_PARAM_TYPE_INT32
+ID_LEN = 16
+
+
+def f32(value: float) -> float:
+    """``value`` rounded to IEEE single precision (what PARAM_VALUE carries)."""
+    return struct.unpack("<f", struct.pack("<f", value))[0]
+
+
+@dataclass(frozen=True)
+class ParamDef:
+    """One parameter: id (<= 16 chars), type, default, range, unit and meaning."""
+
+    name: str
+    type: int
+    default: float
+    min: float
+    max: float
+    unit: str
+    doc: str
+
+    def check(self, value: float) -> str | None:
+        """None if ``value`` is acceptable, else the reason in words."""
+        if not math.isfinite(value):
+            return f"{value!r} is not a number"
+        if self.type == INT32 and value != int(value):
+            return f"{value:g} is not a whole number"
+        if not self.min <= value <= self.max:
+            return f"{value:g} is outside {self.min:g}..{self.max:g} {self.unit}".rstrip()
+        return None
+
+
+def _r(name, default, lo, hi, unit, doc):
+    return ParamDef(name, REAL32, f32(default), lo, hi, unit, doc)
+
+
+def _i(name, default, lo, hi, unit, doc):
+    return ParamDef(name, INT32, default, lo, hi, unit, doc)
+
+
+#: Every parameter of the vehicle, in PARAM_VALUE index order.
+PARAMS: tuple[ParamDef, ...] = (
+    _i("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id (takes effect at the next start)"),
+    _r("HOME_LAT", 43.7680, -90, 90, "deg", "home latitude: origin of the local NED frame"),
+    _r("HOME_LON", 11.2531, -180, 180, "deg", "home longitude"),
+    _r("HOME_ALT", 0.0, -500, 9000, "m", "home altitude AMSL (water surface)"),
+    _i("MIS_CAPACITY", 5000, 1, 65535, "items", "largest mission accepted (else MAV_MISSION_NO_SPACE)"),
+    _r("WP_ACCEPT_RAD", 0.5, 0.01, 100, "m", "acceptance radius for items whose param2 is 0"),
+    _r("WP_SPEED", 0.3, 0.01, 3, "m/s", "cruise surge speed until a DO_CHANGE_SPEED"),
+    _r("LOS_LOOKAHEAD", 0.05, 0.01, 100, "m", "LOS lookahead distance (thesis default 0.05 m)"),
+    _r("CTL_SPD_P", 40.0, 0, 10000, "N/(m/s)", "surge speed PID: proportional gain"),
+    _r("CTL_SPD_I", 4.0, 0, 10000, "N/m", "surge speed PID: integral gain"),
+    _r("CTL_SPD_D", 0.0, 0, 10000, "N/(m/s2)", "surge speed PID: derivative gain"),
+    _r("CTL_YAW_P", 8.0, 0, 10000, "Nm/rad", "heading PID: proportional gain"),
+    _r("CTL_YAW_I", 0.5, 0, 10000, "Nm/(rad s)", "heading PID: integral gain"),
+    _r("CTL_YAW_D", 4.0, 0, 10000, "Nm/(rad/s)", "heading PID: derivative gain"),
+    _r("CTL_DEP_P", 80.0, 0, 10000, "N/m", "depth PID: proportional gain"),
+    _r("CTL_DEP_I", 8.0, 0, 10000, "N/(m s)", "depth PID: integral gain"),
+    _r("CTL_DEP_D", 40.0, 0, 10000, "N/(m/s)", "depth PID: derivative gain"),
+    _r("CTL_ROL_P", 4.0, 0, 10000, "Nm/rad", "roll PID: proportional gain"),
+    _r("CTL_ROL_D", 1.0, 0, 10000, "Nm/(rad/s)", "roll PID: derivative gain"),
+    _r("CTL_PIT_P", 4.0, 0, 10000, "Nm/rad", "pitch PID: proportional gain"),
+    _r("CTL_PIT_D", 1.0, 0, 10000, "Nm/(rad/s)", "pitch PID: derivative gain"),
+    _r("FS_TIMEOUT", 0.5, 0.02, 60, "s", "thrusters neutral when actuator commands stop this long"),
+    _r("SIM_VOLTAGE", 16.0, 10, 20, "V", "thruster supply voltage (T200 table range)"),
+    _r("SIM_CUR_N", 0.0, -3, 3, "m/s", "water current, north component"),
+    _r("SIM_CUR_E", 0.0, -3, 3, "m/s", "water current, east component"),
+    _r("SIM_CUR_D", 0.0, -3, 3, "m/s", "water current, down component"),
+    _r("SIM_ACC_NOISE", 0.0, 0, 10, "m/s2", "HIL_SENSOR accelerometer white noise, std"),
+    _r("SIM_ACC_BIAS_X", 0.0, -5, 5, "m/s2", "HIL_SENSOR accelerometer bias, x"),
+    _r("SIM_ACC_BIAS_Y", 0.0, -5, 5, "m/s2", "HIL_SENSOR accelerometer bias, y"),
+    _r("SIM_ACC_BIAS_Z", 0.0, -5, 5, "m/s2", "HIL_SENSOR accelerometer bias, z"),
+    _r("SIM_GYR_NOISE", 0.0, 0, 1, "rad/s", "HIL_SENSOR gyro white noise, std"),
+    _r("SIM_GYR_BIAS_X", 0.0, -0.5, 0.5, "rad/s", "HIL_SENSOR gyro bias, x"),
+    _r("SIM_GYR_BIAS_Y", 0.0, -0.5, 0.5, "rad/s", "HIL_SENSOR gyro bias, y"),
+    _r("SIM_GYR_BIAS_Z", 0.0, -0.5, 0.5, "rad/s", "HIL_SENSOR gyro bias, z"),
+    _r("SIM_MAG_NOISE", 0.0, 0, 1, "gauss", "HIL_SENSOR magnetometer white noise, std"),
+    _r("SIM_BARO_NOISE", 0.0, 0, 100, "hPa", "HIL_SENSOR pressure white noise, std"),
+    _i("SIM_NOISE_SEED", 1, 0, 2**24 - 1, "", "seed of the sensor noise generator"),
+    _r("SR_SYS_STATUS", 1.0, 0, 50, "Hz", "SYS_STATUS rate to ground stations"),
+    _r("SR_ATTITUDE", 10.0, 0, 50, "Hz", "ATTITUDE and ATTITUDE_QUATERNION rate"),
+    _r("SR_POSITION", 5.0, 0, 50, "Hz", "LOCAL_POSITION_NED and GLOBAL_POSITION_INT rate"),
+    _r("SR_PRESSURE", 2.0, 0, 50, "Hz", "SCALED_PRESSURE rate"),
+    _r("SR_VFR_HUD", 4.0, 0, 50, "Hz", "VFR_HUD rate"),
+    _r("SR_OUTPUTS", 4.0, 0, 50, "Hz", "SERVO_OUTPUT_RAW and RC_CHANNELS rate"),
+    _r("SR_MISSION", 1.0, 0, 50, "Hz", "MISSION_CURRENT rate"),
+)
+assert all(len(p.name) <= ID_LEN for p in PARAMS)
+assert len({p.name for p in PARAMS}) == len(PARAMS)
+
+
+def param_id_str(raw) -> str:
+    """PARAM_* ``param_id`` as text (pymavlink may hand bytes; ids of 16 chars have no NUL)."""
+    if isinstance(raw, (bytes, bytearray)):
+        raw = bytes(raw).split(b"\0", 1)[0].decode("ascii", "replace")
+    return str(raw).split("\0", 1)[0]
+
+
+class ParamStore:
+    """Current values, validation and persistence (no protocol)."""
+
+    def __init__(self, path: Path | None = None, defs: tuple[ParamDef, ...] = PARAMS) -> None:
+        self.defs = defs
+        self.index = {p.name: i for i, p in enumerate(defs)}
+        self.values: dict[str, float] = {p.name: p.default for p in defs}
+        self.path = Path(path) if path is not None else None
+        self._listeners: list[Callable[[str, float], None]] = []
+        if self.path is not None:
+            saved = persist.read_json(self.path)
+            if isinstance(saved, dict):
+                for name, value in saved.get("params", {}).items():
+                    p = self.defs[self.index[name]] if name in self.index else None
+                    if p is None or not isinstance(value, (int, float)) or p.check(float(value)):
+                        log.warning("ignoring stored parameter %s = %r", name, value)
+                        continue
+                    self.values[name] = self._coerce(p, float(value))
+
+    def __getitem__(self, name: str) -> float:
+        return self.values[name]
+
+    def subscribe(self, listener: Callable[[str, float], None]) -> None:
+        """``listener(name, value)`` after every accepted change."""
+        self._listeners.append(listener)
+
+    @staticmethod
+    def _coerce(p: ParamDef, value: float) -> float:
+        return int(value) if p.type == INT32 else f32(value)
+
+    def set(self, name: str, value: float) -> str | None:
+        """Set and persist; None on success, else why it was refused (value unchanged)."""
+        if name not in self.index:
+            return f"unknown parameter {name}"
+        p = self.defs[self.index[name]]
+        reason = p.check(float(value))
+        if reason:
+            return reason
+        new = self._coerce(p, float(value))
+        old = self.values[name]
+        self.values[name] = new
+        if self.path is not None:
+            try:
+                self.save()
+            except OSError as exc:
+                self.values[name] = old
+                return f"cannot store parameters ({exc.strerror})"
+        for fn in self._listeners:
+            fn(name, new)
+        return None
+
+    def save(self) -> None:
+        persist.atomic_write_json(self.path, {"format": 1, "params": dict(self.values)})
+
+
+class ParamService:
+    """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET over a :class:`ParamStore`."""
+
+    handles = HANDLES
+
+    def __init__(self, store: ParamStore) -> None:
+        self.store = store
+
+    def value_message(self, i: int):
+        p = self.store.defs[i]
+        return mavlink.MAVLink_param_value_message(
+            p.name.encode("ascii"), float(self.store.values[p.name]), p.type, len(self.store.defs), i)
+
+    def handle(self, msg, peer: Peer, now: float) -> list[Out]:
+        mid = msg.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            return [Out(self.value_message(i), peer) for i in range(len(self.store.defs))]
+        if mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            if msg.param_index >= 0:
+                if msg.param_index < len(self.store.defs):
+                    return [Out(self.value_message(msg.param_index), peer)]
+                return statustext(f"No parameter with index {msg.param_index} "
+                                  f"(there are {len(self.store.defs)})", mavlink.MAV_SEVERITY_WARNING, peer)
+            name = param_id_str(msg.param_id)
+            if name in self.store.index:
+                return [Out(self.value_message(self.store.index[name]), peer)]
+            return statustext(f"No parameter named {name!r}", mavlink.MAV_SEVERITY_WARNING, peer)
+        # PARAM_SET
+        name = param_id_str(msg.param_id)
+        reason = self.store.set(name, msg.param_value)
+        if name not in self.store.index:
+            return statustext(f"PARAM_SET refused: {reason}", mavlink.MAV_SEVERITY_WARNING, peer)
+        i = self.store.index[name]
+        if reason:
+            return [Out(self.value_message(i), peer)] + statustext(
+                f"{name} not changed: {reason}", mavlink.MAV_SEVERITY_WARNING, peer)
+        return [Out(self.value_message(i), None, Scope.ALL)]

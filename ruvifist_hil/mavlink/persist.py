@@ -1,0 +1,105 @@
+"""Atomic persistence of the mission and the parameters (the vehicle's "EEPROM").
+
+Files are written to a temporary file in the same directory, fsynced, then renamed over the
+old one with :func:`os.replace`, and the directory is fsynced: after a crash or ``kill -9`` the
+file is either the old or the new version, never a mix.
+
+Mission items are stored bit-exact: float fields (MISSION_ITEM_INT's float32 params and z) as the
+hex of their IEEE-754 single-precision bits, so NaN yaw and every rounding survive a restart.
+"""
+from __future__ import annotations
+
+import json
+import os
+import struct
+import tempfile
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+from ..mission_items import MissionItem
+
+FORMAT_VERSION = 1
+_FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "z")
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically (temp file, fsync, os.replace, dir fsync)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(obj, f, indent=1, sort_keys=True, allow_nan=False)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    try:
+        dfd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+
+
+def read_json(path: str | os.PathLike) -> Any | None:
+    """The JSON in ``path``, or None if it does not exist or is unreadable."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def f32_hex(value: float) -> str:
+    """IEEE-754 single bits of ``value`` as 8 hex digits (NaN payload kept)."""
+    return struct.pack(">f", value).hex()
+
+
+def f32_from_hex(text: str) -> float:
+    return struct.unpack(">f", bytes.fromhex(text))[0]
+
+
+def item_to_json(item: MissionItem) -> dict:
+    d = {}
+    for f in fields(MissionItem):
+        v = getattr(item, f.name)
+        d[f.name] = f32_hex(v) if f.name in _FLOAT_FIELDS else int(v)
+    return d
+
+
+def item_from_json(d: dict) -> MissionItem:
+    kw = {}
+    for f in fields(MissionItem):
+        v = d[f.name]
+        kw[f.name] = f32_from_hex(v) if f.name in _FLOAT_FIELDS else int(v)
+    return MissionItem(**kw)
+
+
+def save_mission(path: str | os.PathLike, items: tuple[MissionItem, ...], current: int) -> None:
+    atomic_write_json(path, {"format": FORMAT_VERSION, "current": int(current),
+                             "items": [item_to_json(i) for i in items]})
+
+
+def load_mission(path: str | os.PathLike) -> tuple[tuple[MissionItem, ...], int] | None:
+    """(items, current) from ``path``; None if absent or unreadable (then start empty)."""
+    d = read_json(path)
+    if not isinstance(d, dict) or d.get("format") != FORMAT_VERSION:
+        return None
+    try:
+        items = tuple(item_from_json(x) for x in d["items"])
+        current = int(d.get("current", 0))
+    except (KeyError, TypeError, ValueError):
+        return None
+    if any(it.seq != i for i, it in enumerate(items)):
+        return None
+    return items, (current if 0 <= current < max(len(items), 1) else 0)

@@ -1,0 +1,323 @@
+"""Byte transports for MAVLink links: UDP in/out, TCP server/client, serial.
+
+Each transport is non-blocking and reports the peers it talks to, so that one link can serve
+several ground stations at once (two MAVProxy instances sending to the same ``udpin`` port get
+their own replies). A *peer key* is an opaque hashable value (a UDP address, a TCP socket id).
+
+Datagram transports return one chunk per datagram (``datagram=True``): the link resets its
+parser at each datagram so that a truncated frame cannot swallow the next one.
+"""
+from __future__ import annotations
+
+import socket
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Hashable
+
+from .url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
+
+#: A UDP peer that has not sent anything for this long no longer receives broadcasts, s.
+UDP_PEER_TIMEOUT_S = 30.0
+
+
+@dataclass(frozen=True)
+class Chunk:
+    peer: Hashable
+    data: bytes
+    datagram: bool
+
+
+class Transport(ABC):
+    """Non-blocking byte transport with peers."""
+
+    @abstractmethod
+    def filenos(self) -> list[int]:
+        """File descriptors to wait on with ``select``."""
+
+    @abstractmethod
+    def read(self) -> list[Chunk]:
+        """Everything that can be read now without blocking."""
+
+    @abstractmethod
+    def write(self, data: bytes, peer: Hashable | None = None) -> None:
+        """Send to one peer, or to every peer when ``peer`` is None. Never raises on I/O errors."""
+
+    @abstractmethod
+    def peers(self) -> list[Hashable]:
+        """Peers currently reachable."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release sockets / devices."""
+
+    def local_address(self) -> tuple[str, int] | None:
+        """Bound address (host, port) for socket transports, e.g. to learn an ephemeral port."""
+        return None
+
+
+class _UdpBase(Transport):
+    MAX_READS = 256
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.setblocking(False)
+        self._seen: dict[Hashable, float] = {}
+
+    def filenos(self) -> list[int]:
+        return [self.sock.fileno()]
+
+    def read(self) -> list[Chunk]:
+        out = []
+        for _ in range(self.MAX_READS):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                continue  # e.g. ICMP errors reported on the socket
+            self._seen[addr] = time.monotonic()
+            out.append(Chunk(addr, data, True))
+        return out
+
+    def _sendto(self, data: bytes, addr) -> None:
+        try:
+            self.sock.sendto(data, addr)
+        except OSError:
+            pass  # nobody listening, buffer full: UDP is lossy by contract
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def local_address(self) -> tuple[str, int]:
+        return self.sock.getsockname()[:2]
+
+
+class UdpInTransport(_UdpBase):
+    """Bind to a port and answer whoever sends to it."""
+
+    def __init__(self, url: UdpIn) -> None:
+        super().__init__()
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind((url.host, url.port))
+
+    def peers(self) -> list[Hashable]:
+        now = time.monotonic()
+        return [a for a, t in self._seen.items() if now - t < UDP_PEER_TIMEOUT_S]
+
+    def write(self, data: bytes, peer: Hashable | None = None) -> None:
+        for addr in ([peer] if peer is not None else self.peers()):
+            self._sendto(data, addr)
+
+
+class UdpOutTransport(_UdpBase):
+    """Send to a fixed address (replies from any address are accepted as their own peers)."""
+
+    def __init__(self, url: UdpOut) -> None:
+        super().__init__()
+        self.sock.bind(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+        self.target = (socket.gethostbyname(url.host), url.port)
+
+    def peers(self) -> list[Hashable]:
+        now = time.monotonic()
+        extra = [a for a, t in self._seen.items() if a != self.target and now - t < UDP_PEER_TIMEOUT_S]
+        return [self.target] + extra
+
+    def write(self, data: bytes, peer: Hashable | None = None) -> None:
+        for addr in ([peer] if peer is not None else self.peers()):
+            self._sendto(data, addr)
+
+
+class _Stream:
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        sock.setblocking(False)
+        try:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        except OSError:
+            pass
+
+    def recv(self) -> bytes | None:
+        """Bytes available now; b'' if none; None if the connection closed."""
+        chunks = []
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                return None
+            if not data:
+                return None if not chunks else b"".join(chunks)
+            chunks.append(data)
+        return b"".join(chunks)
+
+    def send(self, data: bytes) -> bool:
+        try:
+            self.sock.sendall(data)  # non-blocking: may raise when the peer is not reading
+            return True
+        except (BlockingIOError, InterruptedError):
+            return True  # drop: a peer that does not read loses telemetry, like a radio
+        except OSError:
+            return False
+
+
+class TcpInTransport(Transport):
+    """Accept TCP clients; each connection is a peer."""
+
+    def __init__(self, url: TcpIn) -> None:
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.server.bind((url.host, url.port))
+        self.server.listen(8)
+        self.server.setblocking(False)
+        self.clients: dict[int, _Stream] = {}
+        self._next = 0
+
+    def filenos(self) -> list[int]:
+        return [self.server.fileno()] + [c.sock.fileno() for c in self.clients.values()]
+
+    def read(self) -> list[Chunk]:
+        while True:
+            try:
+                sock, _ = self.server.accept()
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            self._next += 1
+            self.clients[self._next] = _Stream(sock)
+        out = []
+        for key, c in list(self.clients.items()):
+            data = c.recv()
+            if data is None:
+                c.sock.close()
+                del self.clients[key]
+            elif data:
+                out.append(Chunk(key, data, False))
+        return out
+
+    def write(self, data: bytes, peer: Hashable | None = None) -> None:
+        for key in ([peer] if peer is not None else list(self.clients)):
+            c = self.clients.get(key)
+            if c is not None and not c.send(data):
+                c.sock.close()
+                del self.clients[key]
+
+    def peers(self) -> list[Hashable]:
+        return list(self.clients)
+
+    def close(self) -> None:
+        for c in self.clients.values():
+            c.sock.close()
+        self.server.close()
+
+    def local_address(self) -> tuple[str, int]:
+        return self.server.getsockname()[:2]
+
+
+class TcpOutTransport(Transport):
+    """Connect to a TCP server; reconnect once a second while it is away."""
+
+    PEER = "tcp"
+    RETRY_S = 1.0
+
+    def __init__(self, url: TcpOut) -> None:
+        self.url = url
+        self.stream: _Stream | None = None
+        self._last_try = -1e9
+        self._connect()
+
+    def _connect(self) -> None:
+        now = time.monotonic()
+        if self.stream is not None or now - self._last_try < self.RETRY_S:
+            return
+        self._last_try = now
+        try:
+            sock = socket.create_connection((self.url.host, self.url.port), timeout=1.0)
+        except OSError:
+            return
+        self.stream = _Stream(sock)
+
+    def filenos(self) -> list[int]:
+        self._connect()
+        return [self.stream.sock.fileno()] if self.stream else []
+
+    def read(self) -> list[Chunk]:
+        if self.stream is None:
+            return []
+        data = self.stream.recv()
+        if data is None:
+            self.stream.sock.close()
+            self.stream = None
+            return []
+        return [Chunk(self.PEER, data, False)] if data else []
+
+    def write(self, data: bytes, peer: Hashable | None = None) -> None:
+        self._connect()
+        if self.stream is not None and not self.stream.send(data):
+            self.stream.sock.close()
+            self.stream = None
+
+    def peers(self) -> list[Hashable]:
+        return [self.PEER] if self.stream else []
+
+    def close(self) -> None:
+        if self.stream:
+            self.stream.sock.close()
+
+
+class SerialTransport(Transport):
+    """A serial port (pyserial, which pymavlink already depends on for serial links)."""
+
+    PEER = "serial"
+
+    def __init__(self, url: Serial) -> None:
+        import serial  # pyserial; imported here so that network-only use does not need it
+
+        self.port = serial.Serial(url.device, url.baud, timeout=0, write_timeout=0)
+
+    def filenos(self) -> list[int]:
+        try:
+            return [self.port.fileno()]
+        except Exception:
+            return []
+
+    def read(self) -> list[Chunk]:
+        try:
+            n = self.port.in_waiting
+            data = self.port.read(n) if n else b""
+        except Exception:
+            return []
+        return [Chunk(self.PEER, data, False)] if data else []
+
+    def write(self, data: bytes, peer: Hashable | None = None) -> None:
+        try:
+            self.port.write(data)
+        except Exception:
+            pass
+
+    def peers(self) -> list[Hashable]:
+        return [self.PEER]
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def open_transport(url: LinkUrl) -> Transport:
+    """Open the transport a parsed URL names."""
+    if isinstance(url, UdpIn):
+        return UdpInTransport(url)
+    if isinstance(url, UdpOut):
+        return UdpOutTransport(url)
+    if isinstance(url, TcpIn):
+        return TcpInTransport(url)
+    if isinstance(url, TcpOut):
+        return TcpOutTransport(url)
+    if isinstance(url, Serial):
+        return SerialTransport(url)
+    raise TypeError(f"not a link URL: {url!r}")
+
+
+__all__ = ["Chunk", "Transport", "open_transport"]

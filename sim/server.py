@@ -1,0 +1,241 @@
+"""The sim process: the plant behind the vehicle's MAVLink face (``ruvifist-hil sim``).
+
+Thin by design: the protocol lives in :mod:`ruvifist_hil.mavlink` (sans-IO services behind
+:class:`~ruvifist_hil.mavlink.vehicle.Autopilot`); this module owns the sockets, the clock and
+the plant, and runs one loop:
+
+1. receive everything readable on every link and hand it to the autopilot (answers go out at
+   once, so a mission transfer never waits for the physics);
+2. step the physics when due - in real time on the wall clock with the latest command, or in
+   lockstep when the step's actuator command has arrived - and publish the new state to the
+   controller links (HIL_STATE_QUATERNION, HIL_SENSOR, ODOMETRY);
+3. run the timers (heartbeat, mission retries, telemetry streams, failsafe);
+4. ``select`` until the next deadline or the next datagram.
+
+Lockstep (``lockstep=True``): the sim publishes the state of step k and integrates k -> k+1
+only once a HIL_ACTUATOR_CONTROLS with ``time_usec >= k * dt`` has arrived. Before the first
+command it waits (re-publishing the state every FS_TIMEOUT so a late controller gets it). If
+commands stop for FS_TIMEOUT it falls back to real time with the thrusters neutral, and
+resumes lockstep when they come back.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import select
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Iterable
+
+from ruvifist_hil.mavlink.link import Link
+from ruvifist_hil.mavlink.message import Out, Role, statustext
+from ruvifist_hil.mavlink.mission import MissionTimeouts
+from ruvifist_hil.mavlink.signing import configure as signing_codec
+from ruvifist_hil.mavlink.telemetry import PlantSnapshot
+from ruvifist_hil.mavlink.tlog import TlogWriter
+from ruvifist_hil.mavlink.url import LinkUrl, parse_url
+from ruvifist_hil.mavlink.vehicle import Autopilot
+
+log = logging.getLogger(__name__)
+
+DEFAULT_GCS = "udpout:127.0.0.1:14550"
+#: Real time: if the loop falls further behind than this, drop the backlog instead of racing.
+MAX_LAG_S = 0.25
+
+
+class SimServer:
+    """Plant + autopilot + links.
+
+    Parameters
+    ----------
+    gcs : iterable of str or LinkUrl
+        Ground-station links (default ``udpout:127.0.0.1:14550``).
+    controller : iterable of str or LinkUrl
+        Controller links (HIL messages go only there).
+    state_dir : Path, optional
+        Where mission and parameters persist.
+    tlog : Path, optional
+        Record all traffic there.
+    signing_key : bytes, optional
+    lockstep : bool
+    plant : sim.Plant, optional
+        Default: ``sim.Plant(dt=dt)`` with the shipped vehicle.
+    dt : float
+        Physics step, s.
+    clock : callable
+        Monotonic clock, s (injectable for tests).
+    """
+
+    def __init__(self, gcs: Iterable[str | LinkUrl] = (DEFAULT_GCS,), controller: Iterable[str | LinkUrl] = (),
+                 state_dir: Path | None = None, tlog: Path | None = None, signing_key: bytes | None = None,
+                 lockstep: bool = False, plant=None, dt: float = 0.01,
+                 clock: Callable[[], float] = time.monotonic,
+                 mission_timeouts: MissionTimeouts = MissionTimeouts()) -> None:
+        import sim  # the plant (numba JIT on first use)
+
+        urls = [(parse_url(u) if isinstance(u, str) else u, Role.GCS) for u in gcs]
+        urls += [(parse_url(u) if isinstance(u, str) else u, Role.CONTROLLER) for u in controller]
+        self.plant = plant if plant is not None else sim.Plant(dt=dt)
+        self.dt = float(self.plant.dt)
+        self.clock = clock
+        self.lockstep = lockstep
+        self.autopilot = Autopilot(state_dir, self.dt, self.plant.vehicle.tcm, signing_key, mission_timeouts)
+        p = self.autopilot.params
+        self.plant.set_voltage(p["SIM_VOLTAGE"])
+        self.plant.current_ned = (p["SIM_CUR_N"], p["SIM_CUR_E"], p["SIM_CUR_D"])
+        p.subscribe(self._on_param)
+        self.tlog = TlogWriter(tlog) if tlog else None
+        self.links: list[Link] = []
+        try:
+            for i, (url, role) in enumerate(urls):
+                self.links.append(Link.open(
+                    url, i, role, configure_codec=signing_codec(signing_key, i) if signing_key else None,
+                    recorder=self.tlog))
+        except OSError:
+            self.close()
+            raise
+        self.has_controller = any(link.role is Role.CONTROLLER for link in self.links)
+        self.step_index = 0
+        self.running = False
+        self._next_step_s = None
+        self._lockstep_waiting_since = None
+        self._lockstep_active = lockstep
+        self.autopilot.snapshot = PlantSnapshot.of(self.plant, 0)
+
+    # ------------------------------------------------------------------ params -> plant
+    def _on_param(self, name: str, value: float) -> None:
+        p = self.autopilot.params
+        if name == "SIM_VOLTAGE":
+            self.plant.set_voltage(value)
+        elif name.startswith("SIM_CUR_"):
+            self.plant.current_ned = (p["SIM_CUR_N"], p["SIM_CUR_E"], p["SIM_CUR_D"])
+
+    # ------------------------------------------------------------------ I/O
+    def describe_links(self) -> list[dict]:
+        """URL, role and bound address of every link (ephemeral ports resolved)."""
+        out = []
+        for link in self.links:
+            addr = link.local_address()
+            out.append({"url": link.name, "role": link.role.value,
+                        "address": list(addr) if addr else None})
+        return out
+
+    def send(self, outs: list[Out]) -> None:
+        for o in outs:
+            if o.peer is not None:
+                self.links[o.peer.link].send(o.msg, o.peer.key)
+                continue
+            for link in self.links:
+                if o.scope.includes(link.role):
+                    link.send(o.msg)
+
+    def receive(self) -> int:
+        n = 0
+        for link in self.links:
+            for peer, msg in link.receive():
+                n += 1
+                self.send(self.autopilot.handle(msg, peer, self.clock()))
+        return n
+
+    # ------------------------------------------------------------------ physics
+    def _publish_state(self) -> None:
+        snap = PlantSnapshot.of(self.plant, self.step_index)
+        self.autopilot.snapshot = snap
+        if self.has_controller:
+            self.send(self.autopilot.hil.state_outs(snap))
+
+    def step_physics(self, now: float) -> None:
+        """Apply the current output and integrate one step, then publish the new state."""
+        self.plant.set_pwm(self.autopilot.output_pwm(now))
+        self.plant.step()
+        self.step_index += 1
+        self._publish_state()
+
+    def _physics(self, now: float) -> None:
+        hil = self.autopilot.hil
+        timeout = self.autopilot.params["FS_TIMEOUT"]
+        if self.lockstep and self.has_controller:
+            if hil.last_rx_s is None:  # no controller yet: hold step 0, repeat its state
+                if self._lockstep_waiting_since is None or now - self._lockstep_waiting_since >= timeout:
+                    self._lockstep_waiting_since = now
+                    self._publish_state()
+                self._next_step_s = now + self.dt
+                return
+            if hil.fresh(now, timeout) and hil.lockstep_requested:
+                if not self._lockstep_active:
+                    self._lockstep_active = True
+                    self.send(statustext("Lockstep resumed"))
+                while hil.has_command_for(self.step_index):
+                    self.step_physics(now)
+                self._next_step_s = now + self.dt
+                return
+            if self._lockstep_active:
+                self._lockstep_active = False
+                self.send(statustext("Lockstep: controller silent, running in real time",
+                                     severity=4))
+        if self._next_step_s is None:
+            self._next_step_s = now
+        if now - self._next_step_s > MAX_LAG_S:
+            self._next_step_s = now
+        while now >= self._next_step_s:
+            self.step_physics(now)
+            self._next_step_s += self.dt
+
+    # ------------------------------------------------------------------ loop
+    def run_once(self, max_wait_s: float = 0.05) -> None:
+        """One loop iteration (wait at most ``max_wait_s`` for input)."""
+        now = self.clock()
+        self._physics(now)
+        self.send(self.autopilot.poll(now))
+        deadline = min(self._next_step_s if self._next_step_s is not None else now,
+                       self.autopilot.next_deadline())
+        wait = max(0.0, min(max_wait_s, deadline - self.clock()))
+        fds = [fd for link in self.links for fd in link.filenos()]
+        if fds:
+            try:
+                ready, _, _ = select.select(fds, [], [], wait)
+            except (OSError, ValueError):
+                ready = fds
+        else:
+            time.sleep(wait)
+            ready = []
+        if ready:
+            self.receive()
+            if self.lockstep:
+                self._physics(self.clock())
+
+    def start_banner(self) -> None:
+        self.send(statustext("RUVIFIST sim ready"))
+
+    def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
+        """Loop until ``should_stop()`` or :meth:`stop`."""
+        self.running = True
+        self._publish_state()
+        self.start_banner()
+        try:
+            while self.running and not should_stop():
+                self.run_once()
+        finally:
+            self.close()
+
+    def stop(self) -> None:
+        self.running = False
+
+    def close(self) -> None:
+        for link in self.links:
+            try:
+                link.close()
+            except OSError:
+                pass
+        if self.tlog:
+            self.tlog.close()
+
+
+def print_ready(server: SimServer, stream=sys.stdout) -> None:
+    """One JSON line announcing the links (tests and scripts read the ephemeral ports from it)."""
+    stream.write(json.dumps({"ready": True, "links": server.describe_links()}) + "\n")
+    stream.flush()
+
+
+__all__ = ["SimServer", "DEFAULT_GCS", "print_ready"]
