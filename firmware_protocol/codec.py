@@ -219,3 +219,22 @@ def decode(frame_id: int, data: bytes) -> DecodedFrame:
 def frame_names() -> list[str]:
     """All frame names of the protocol, in DBC order."""
     return [m.name for m in load_database().messages]
+
+
+def encode_unchecked(frame: str, values: Mapping[str, float], *, counter: int | None = None,
+                     corrupt_checksum: bool = False) -> bytes:
+    """Encode without the range check, for fault injection by the bench emulator only.
+
+    Values must still fit the signal's bit width (cantools packs them, ``strict=False``).
+    With ``corrupt_checksum`` the CRC byte is inverted, so receivers must reject the frame.
+    """
+    _, by_name = _specs()
+    spec = by_name[frame]
+    values = dict(values)
+    if spec.protected:
+        values["Counter"] = counter
+        values["Checksum"] = 0
+    data = bytearray(spec.message.encode(values, scaling=True, strict=False))
+    if spec.protected:
+        data[0] = e2e.checksum(spec.message.frame_id, data) ^ (0xFF if corrupt_checksum else 0)
+    return bytes(data)

@@ -1,0 +1,206 @@
+"""The bench-node emulator: a scripted test played by all four nodes on any python-can bus.
+
+Simulated time drives everything: the rig model moves with the scripted load, each node
+publishes at its own rate, faults fire at their scripted times. Frame timestamps are the
+simulated times (offset to the epoch), so a receiver that keeps them (``preserve_timestamps``
+on the virtual bus, socketcand's own timestamps) sees the same session at any ``speed``.
+``speed=1`` paces frames in real time, ``speed=0`` sends as fast as the bus takes them.
+"""
+from __future__ import annotations
+
+import bisect
+import heapq
+import random
+import threading
+import time
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+
+import can
+
+from firmware_protocol.database import COMMAND_BASE_ID, NODES, NodeKind
+from ruvifist_hil.bench.nodes import EmulatedNode, EncoderNode, LoadCellNode
+from ruvifist_hil.bench.rig_model import RigModel
+from ruvifist_hil.bench.script import Script
+
+HELD_JOINT, FREE_JOINT, DISTURBANCE, TENSION = 1, 2, 3, 4
+HEARTBEAT_PERIOD_S = 0.1
+WRONG_DLC_LENGTH = 6
+
+
+@dataclass
+class EmulationSummary:
+    """What the emulator did: ground truth for the logger's counters."""
+
+    duration_s: float = 0.0
+    frames_sent: int = 0
+    frames_by_node: Counter = field(default_factory=Counter)
+    injected: dict[int, Counter] = field(default_factory=lambda: defaultdict(Counter))
+    acks_sent: int = 0
+
+    def as_dict(self) -> dict:
+        return {"duration_s": self.duration_s, "frames_sent": self.frames_sent,
+                "frames_by_node": {str(k): v for k, v in self.frames_by_node.items()},
+                "injected": {str(k): dict(v) for k, v in self.injected.items()},
+                "acks_sent": self.acks_sent}
+
+
+class _LoadProfile:
+    def __init__(self, script: Script):
+        points = script.profile()
+        self.t = [p[0] for p in points]
+        self.f = [p[1] for p in points]
+        self.retensions = [(p[0], p[2]) for p in points if p[2] is not None]
+
+    def force_n(self, t_s: float) -> float:
+        i = bisect.bisect_right(self.t, t_s)
+        if i <= 0:
+            return self.f[0]
+        if i >= len(self.t):
+            return self.f[-1]
+        t0, t1, f0, f1 = self.t[i - 1], self.t[i], self.f[i - 1], self.f[i]
+        return f0 if t1 <= t0 else f0 + (f1 - f0) * (t_s - t0) / (t1 - t0)
+
+
+class BenchEmulator:
+    """Plays a :class:`Script` on a bus.
+
+    Parameters
+    ----------
+    bus
+        Anything with python-can's ``send(msg)`` and ``recv(timeout)`` (a ``can.BusABC`` or
+        :class:`~ruvifist_hil.bench.socketcand_server.SocketcandServer`).
+    script : Script
+    speed : float
+        Simulated seconds per wall-clock second; 0 for as fast as possible.
+    """
+
+    def __init__(self, bus, script: Script, speed: float = 1.0, t0_epoch_s: float | None = None):
+        if speed < 0:
+            raise ValueError(f"speed must be >= 0 (0 = as fast as possible), got {speed}")
+        self.bus = bus
+        self.script = script
+        self.speed = speed
+        self.t0_epoch_s = time.time() if t0_epoch_s is None else t0_epoch_s
+        self.rng = random.Random(script.seed)
+        self.rig = RigModel(script.params, 0.0)
+        self.profile = _LoadProfile(script)
+        self._retension_index = 0
+        self.fd_n = 0.0
+        self.nodes: dict[int, EmulatedNode] = {}
+        for node_id, node in NODES.items():
+            if node.kind is NodeKind.ENCODER:
+                read = (lambda: self.rig.opening_rad) if node_id == FREE_JOINT else (lambda: self.rig.params.rest_opening_rad)
+                self.nodes[node_id] = EncoderNode(node_id, self.rng, read, script.angle_noise_deg)
+            else:
+                read = (lambda: self.fd_n) if node_id == DISTURBANCE else (lambda: self.rig.rope_tension_n)
+                self.nodes[node_id] = LoadCellNode(node_id, self.rng, read, script.force_noise_n)
+        self.summary = EmulationSummary()
+        self._pending = {n: Counter() for n in self.nodes}
+
+    # -- simulation ---------------------------------------------------------------------
+    def _advance_rig(self, t_s: float) -> None:
+        while (self._retension_index < len(self.profile.retensions)
+               and self.profile.retensions[self._retension_index][0] <= t_s):
+            self.rig.apply(0.0)
+            self.rig.retension(self.profile.retensions[self._retension_index][1])
+            self._retension_index += 1
+        self.fd_n = self.profile.force_n(t_s)
+        self.rig.apply(self.fd_n)
+
+    def _active(self, node_id: int, kind: str, t_s: float):
+        for f in self.script.faults:
+            if f.node_id == node_id and f.kind == kind and f.at_s <= t_s < f.at_s + f.duration_s:
+                return f
+        return None
+
+    def _send(self, frame_id: int, data: bytes, t_s: float, node_id: int) -> None:
+        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
+                          timestamp=self.t0_epoch_s + t_s)
+        self.bus.send(msg)
+        self.summary.frames_sent += 1
+        self.summary.frames_by_node[node_id] += 1
+
+    def _data(self, node: EmulatedNode, t_s: float) -> None:
+        nid = node.node_id
+        injected, pending = self.summary.injected[nid], self._pending[nid]
+        for f in self.script.faults:   # arm one-shot faults whose time has come
+            key = ("armed", id(f))
+            if f.node_id == nid and f.at_s <= t_s and not pending[key] and f.kind not in ("dropout", "babbling"):
+                pending[key] = 1
+                pending[f.kind] += f.frames
+        if self._active(nid, "dropout", t_s):
+            node.next_counter()          # the node runs on; its frames just do not arrive
+            return
+        if pending["counter_gap"]:
+            skip = pending.pop("counter_gap")
+            node.counter = (node.counter + skip) % 16
+            injected["counter_gaps"] += 1
+            injected["missing_frames"] += skip
+        kwargs = {}
+        for kind, arg, value in (("bad_checksum", "corrupt_checksum", True),
+                                 ("out_of_range", "out_of_range", True),
+                                 ("wrong_dlc", "truncate_to", WRONG_DLC_LENGTH)):
+            if pending[kind]:
+                pending[kind] -= 1
+                injected[kind] += 1
+                kwargs[arg] = value
+                break
+        frame_id, data = node.data_frame(t_s, **kwargs)
+        self._send(frame_id, data, t_s, nid)
+
+    def _heartbeat(self, node: EmulatedNode, t_s: float) -> None:
+        if not self._active(node.node_id, "dropout", t_s):
+            self._send(*node.heartbeat(t_s), t_s, node.node_id)
+
+    def _serve_commands(self, t_s: float) -> None:
+        while True:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                return
+            node = self.nodes.get(msg.arbitration_id - COMMAND_BASE_ID)
+            if node is None or msg.is_extended_id:
+                continue
+            try:
+                frame_id, data = node.command(bytes(msg.data))
+            except ValueError:
+                continue  # malformed command: a real node ignores it
+            self._send(frame_id, data, t_s, node.node_id)
+            self.summary.acks_sent += 1
+
+    def run(self, stop: threading.Event | None = None) -> EmulationSummary:
+        """Play the whole script (or until ``stop`` is set); return the ground truth."""
+        stop = stop or threading.Event()
+        end_s = self.script.duration_s
+        for f in self.script.faults:
+            if f.kind in ("dropout", "babbling"):
+                self.summary.injected[f.node_id][{"dropout": "dropouts", "babbling": "babbling"}[f.kind]] += 1
+        queue: list[tuple[float, int, str, int]] = []
+        seq = 0
+        for nid, node in self.nodes.items():
+            heapq.heappush(queue, (0.001 * nid, seq, "data", nid)); seq += 1
+            heapq.heappush(queue, (0.0005 * nid, seq, "heartbeat", nid)); seq += 1
+        wall0 = time.monotonic()
+        while queue and not stop.is_set():
+            t_s, _, what, nid = heapq.heappop(queue)
+            if t_s > end_s:
+                break
+            if self.speed > 0:
+                delay = wall0 + t_s / self.speed - time.monotonic()
+                if delay > 0 and stop.wait(delay):
+                    break
+            self._advance_rig(t_s)
+            node = self.nodes[nid]
+            if what == "data":
+                if node.publish_rate_hz > 0:
+                    self._data(node, t_s)
+                babble = self._active(nid, "babbling", t_s)
+                rate = babble.rate_hz if babble else (node.publish_rate_hz or 10.0)
+                heapq.heappush(queue, (t_s + 1.0 / rate, seq, "data", nid))
+            else:
+                self._heartbeat(node, t_s)
+                self._serve_commands(t_s)
+                heapq.heappush(queue, (t_s + HEARTBEAT_PERIOD_S, seq, "heartbeat", nid))
+            seq += 1
+        self.summary.duration_s = min(end_s, t_s if queue else end_s)
+        return self.summary

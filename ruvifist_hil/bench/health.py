@@ -1,0 +1,164 @@
+"""Node health from the frames themselves: heartbeat timeouts, counter gaps, checksum
+failures, out-of-range values, wrong DLC, babbling. Pure: time comes in with each frame.
+
+Counting rules (what the emulator's fault injection is checked against):
+
+* a node is *lost* when nothing arrived from it for ``timeout_s``; each loss counts once, and
+  the first frame after it is a *return*, whose counter re-synchronises without a gap;
+* a *counter gap* is a data frame whose rolling counter is not the previous one + 1; it
+  counts one gap and ``counter_gap()`` missing frames;
+* a frame with a bad checksum or a wrong data length takes its slot in the counter sequence
+  (the node did send a frame) but yields no samples;
+* *babbling*: more than ``babble_factor`` x the expected data frames in one
+  ``babble_window_s`` window; one episode until a window is back under half that.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from firmware_protocol.e2e import counter_gap
+
+DEFAULT_TIMEOUT_S = 0.35     # 3.5 heartbeat periods of 100 ms
+BABBLE_WINDOW_S = 0.1
+BABBLE_FACTOR = 4.0
+
+
+@dataclass
+class NodeHealth:
+    """Counters of one node (all exact counts since the session started)."""
+
+    node_id: int
+    frames: int = 0
+    data_frames: int = 0
+    heartbeats: int = 0
+    timeouts: int = 0
+    returns: int = 0
+    counter_gaps: int = 0
+    missing_frames: int = 0
+    checksum_failures: int = 0
+    out_of_range: int = 0
+    wrong_dlc: int = 0
+    babbling_episodes: int = 0
+    lost: bool = False
+    babbling: bool = False
+    last_seen_s: float | None = None
+    last_counter: int | None = None
+    node_state: int | None = None
+    fault_bits: int = 0
+    expected_rate_hz: float = 100.0
+    _window_start_s: float | None = field(default=None, repr=False)
+    _window_count: int = field(default=0, repr=False)
+
+    def summary(self) -> dict:
+        d = asdict(self)
+        for k in ("_window_start_s", "_window_count"):
+            d.pop(k, None)
+        return d
+
+
+@dataclass(frozen=True)
+class HealthEvent:
+    t_s: float
+    node_id: int
+    kind: str
+    detail: dict
+
+
+class HealthMonitor:
+    """Tracks every node; each ``observe_*`` call returns the events it caused."""
+
+    def __init__(self, node_ids, timeout_s: float = DEFAULT_TIMEOUT_S,
+                 data_rate_hz: float = 100.0):
+        self.timeout_s = timeout_s
+        self.nodes = {n: NodeHealth(n, expected_rate_hz=data_rate_hz) for n in node_ids}
+
+    def _seen(self, node: NodeHealth, t_s: float, events: list) -> bool:
+        """Mark the node as heard from; True if this frame is its return after a loss."""
+        node.frames += 1
+        returned = node.lost
+        if returned:
+            node.lost = False
+            node.returns += 1
+            events.append(HealthEvent(t_s, node.node_id, "node_returned",
+                                      {"silent_s": None if node.last_seen_s is None else t_s - node.last_seen_s}))
+        node.last_seen_s = t_s
+        return returned
+
+    def check_timeouts(self, now_s: float) -> list[HealthEvent]:
+        """Declare nodes lost that have been silent for longer than the timeout."""
+        events = []
+        for node in self.nodes.values():
+            if not node.lost and node.last_seen_s is not None and now_s - node.last_seen_s > self.timeout_s:
+                node.lost = True
+                node.timeouts += 1
+                node.last_counter = None
+                events.append(HealthEvent(now_s, node.node_id, "node_lost",
+                                          {"last_seen_s": node.last_seen_s, "timeout_s": self.timeout_s}))
+        return events
+
+    def _count_rate(self, node: NodeHealth, t_s: float, events: list) -> None:
+        if node._window_start_s is None or t_s - node._window_start_s >= BABBLE_WINDOW_S:
+            if node._window_start_s is not None:
+                limit = BABBLE_FACTOR * node.expected_rate_hz * BABBLE_WINDOW_S
+                if node._window_count > limit and not node.babbling:
+                    node.babbling = True
+                    node.babbling_episodes += 1
+                    events.append(HealthEvent(t_s, node.node_id, "babbling_start",
+                                              {"frames_in_window": node._window_count, "window_s": BABBLE_WINDOW_S}))
+                elif node.babbling and node._window_count <= limit / 2:
+                    node.babbling = False
+                    events.append(HealthEvent(t_s, node.node_id, "babbling_end", {}))
+            node._window_start_s = t_s
+            node._window_count = 0
+        node._window_count += 1
+
+    def observe_data(self, node_id: int, t_s: float, counter: int | None, checksum_ok: bool,
+                     out_of_range: tuple[str, ...] = (), wrong_dlc: bool = False) -> list[HealthEvent]:
+        """A data frame (or one with the data frame's id but a wrong length) from ``node_id``."""
+        events = self.check_timeouts(t_s)
+        node = self.nodes[node_id]
+        returned = self._seen(node, t_s, events)
+        node.data_frames += 1
+        self._count_rate(node, t_s, events)
+        if wrong_dlc or not checksum_ok:
+            if wrong_dlc:
+                node.wrong_dlc += 1
+                events.append(HealthEvent(t_s, node_id, "wrong_dlc", {}))
+            else:
+                node.checksum_failures += 1
+                events.append(HealthEvent(t_s, node_id, "checksum_failure", {}))
+            if node.last_counter is not None:  # it took a slot in the sequence
+                node.last_counter = (node.last_counter + 1) % 16
+            return events
+        if node.last_counter is not None and not returned:
+            missing = counter_gap(node.last_counter, counter)
+            if missing:
+                node.counter_gaps += 1
+                node.missing_frames += missing
+                events.append(HealthEvent(t_s, node_id, "counter_gap",
+                                          {"expected": (node.last_counter + 1) % 16, "got": counter, "missing": missing}))
+        node.last_counter = counter
+        if out_of_range:
+            node.out_of_range += 1
+            events.append(HealthEvent(t_s, node_id, "out_of_range", {"signals": list(out_of_range)}))
+        return events
+
+    def observe_heartbeat(self, node_id: int, t_s: float, node_state: int, fault_bits: int) -> list[HealthEvent]:
+        events = self.check_timeouts(t_s)
+        node = self.nodes[node_id]
+        self._seen(node, t_s, events)
+        node.heartbeats += 1
+        if node.node_state != node_state or node.fault_bits != fault_bits:
+            events.append(HealthEvent(t_s, node_id, "node_state",
+                                      {"state": node_state, "fault_bits": fault_bits}))
+        node.node_state, node.fault_bits = node_state, fault_bits
+        return events
+
+    def observe_other(self, node_id: int, t_s: float) -> list[HealthEvent]:
+        """Any other frame from the node (acks): it is alive."""
+        events = self.check_timeouts(t_s)
+        self._seen(self.nodes[node_id], t_s, events)
+        return events
+
+    def summary(self) -> dict:
+        return {str(n): h.summary() for n, h in self.nodes.items()}

@@ -1,0 +1,386 @@
+"""The crash-safe bench logger: raw frames, decoded samples, events, node health.
+
+Composition of python-can parts: ``can.Notifier(bus, [SessionRecorder])``, where the recorder
+hands each frame to python-can's own ``CanutilsLogWriter`` (candump ``.log``) and decodes it
+with :mod:`firmware_protocol`. Crash safety: all files are written in whole lines and flushed
+at least every ``flush_interval_s`` (default 50 ms) and every 4096 frames, so a kill -9 loses
+at most that much and leaves every file readable. BLF/MF4 (which lose whole blocks, or
+everything, on a kill) are only written by converting the primary log when the session ends.
+
+The logger stops with a clear reason when the transport dies: python-can's Notifier thread
+either dies (``notifier.exception``) or, with socketcand, spins silently; a receive-silence
+watchdog on the wall clock catches the latter, and unplugged adapters or a wrong bitrate too.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from firmware_protocol import codec
+from firmware_protocol.database import (
+    ACK_BASE_ID, DATA_BASE_ID, HEARTBEAT_BASE_ID, NODES, NodeKind,
+)
+from ruvifist_hil.bench.health import HealthEvent, HealthMonitor
+from ruvifist_hil.bench.sessions import SAMPLE_COLUMNS, SAMPLES_FILE
+
+RAW_LOG = "raw.log"
+EVENTS_FILE = "events.jsonl"
+HEALTH_FILE = "health.json"
+RIG_FILE = "rig.yaml"
+FILE_BUFFER_BYTES = 1 << 20
+FLUSH_EVERY_FRAMES = 4096
+CONVERTIBLE = ("asc", "blf", "csv", "mf4", "trc")
+MAX_UNKNOWN_IDS = 256
+
+
+class LoggerError(RuntimeError):
+    """The logger cannot start or had to stop; the message says why in lab terms."""
+
+
+@dataclass
+class LoggerResult:
+    reason: str
+    ok: bool
+    frames: int
+    health: dict
+    unknown_ids: dict = field(default_factory=dict)
+    error_frames: int = 0
+
+
+class SessionRecorder(can.Listener):
+    """Writes every frame raw, decodes it into samples and health events (one listener)."""
+
+    def __init__(self, out_dir: Path, monitor: HealthMonitor, flush_interval_s: float = 0.05):
+        self.out_dir = out_dir
+        self.monitor = monitor
+        self.flush_interval_s = flush_interval_s
+        self.lock = threading.Lock()
+        self._raw_file = open(out_dir / RAW_LOG, "w", buffering=FILE_BUFFER_BYTES, newline="")
+        self.raw_writer = can.CanutilsLogWriter(self._raw_file)
+        self._samples = open(out_dir / SAMPLES_FILE, "w", buffering=FILE_BUFFER_BYTES, newline="")
+        self._samples.write(",".join(SAMPLE_COLUMNS) + "\n")
+        self._events = open(out_dir / EVENTS_FILE, "w", buffering=FILE_BUFFER_BYTES, newline="")
+        self.frames = 0
+        self.error_frames = 0
+        self.unknown_ids: dict[str, int] = {}
+        self.latest: dict[tuple[int, str], float] = {}
+        self.fatal: str | None = None
+        self.stop_requested = threading.Event()
+        self.last_frame_wall_s = time.monotonic()
+        self.last_frame_t_s: float | None = None
+        self._since_flush = 0
+        self._last_flush_wall_s = time.monotonic()
+        self.flush()
+
+    # -- writing ------------------------------------------------------------------------
+    def event(self, t_s: float | None, kind: str, **detail) -> None:
+        self._events.write(json.dumps({"t": t_s, "type": kind, **detail}) + "\n")
+
+    def _health_events(self, events: list[HealthEvent]) -> None:
+        for e in events:
+            self.event(e.t_s, e.kind, node=e.node_id, **e.detail)
+
+    def flush(self) -> None:
+        """Push whole lines to the OS (survives a process kill; not a power cut)."""
+        for f in (self._raw_file, self._samples, self._events):
+            f.flush()
+        self._since_flush = 0
+        self._last_flush_wall_s = time.monotonic()
+
+    def flush_if_due(self) -> None:
+        with self.lock:
+            if self._since_flush and time.monotonic() - self._last_flush_wall_s >= self.flush_interval_s:
+                self.flush()
+
+    # -- python-can Listener -------------------------------------------------------------
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.fatal:
+            return
+        try:
+            with self.lock:
+                self._record(msg)
+                self._since_flush += 1
+                if (self._since_flush >= FLUSH_EVERY_FRAMES
+                        or time.monotonic() - self._last_flush_wall_s >= self.flush_interval_s):
+                    self.flush()
+        except OSError as exc:
+            self._fail(f"cannot write the session files in {self.out_dir}: {exc.strerror or exc}"
+                       + (" (disk full)" if getattr(exc, "errno", None) == 28 else ""))
+
+    def on_error(self, exc: Exception) -> None:
+        self._fail(f"the CAN interface reported an error and stopped delivering frames: {exc} "
+                   "(adapter unplugged, bus-off, or the transport closed)")
+
+    def _fail(self, reason: str) -> None:
+        if self.fatal is None:
+            self.fatal = reason
+        self.stop_requested.set()
+
+    def _record(self, msg: can.Message) -> None:
+        t = msg.timestamp
+        self.frames += 1
+        self.last_frame_wall_s = time.monotonic()
+        self.last_frame_t_s = t
+        self.raw_writer.on_message_received(msg)
+        if msg.is_error_frame:
+            self.error_frames += 1
+            if self.error_frames in (1, 10, 100, 1000):
+                self.event(t, "error_frames", count=self.error_frames,
+                           hint="error frames on the bus: check the bitrate and the termination")
+            return
+        fid = msg.arbitration_id
+        base, node_id = fid & ~0x7F, fid & 0x7F
+        if msg.is_extended_id or node_id not in NODES or base not in (DATA_BASE_ID, HEARTBEAT_BASE_ID, ACK_BASE_ID, 0x600):
+            self._unknown(fid, t)
+            return
+        data = bytes(msg.data)
+        try:
+            frame = codec.decode(fid, data)
+        except codec.FrameLengthError:
+            if base == DATA_BASE_ID:
+                self._health_events(self.monitor.observe_data(node_id, t, None, False, wrong_dlc=True))
+            else:
+                self.event(t, "wrong_dlc", node=node_id, frame_id=fid, dlc=len(data))
+            return
+        if base == DATA_BASE_ID:
+            self._health_events(self.monitor.observe_data(
+                node_id, t, frame.counter, frame.checksum_ok, frame.out_of_range))
+            if frame.checksum_ok and not frame.out_of_range:
+                self._samples_of(node_id, t, frame.signals)
+        elif base == HEARTBEAT_BASE_ID:
+            s = frame.signals
+            self._health_events(self.monitor.observe_heartbeat(node_id, t, int(s["NodeState"]), int(s["FaultBits"])))
+        elif base == ACK_BASE_ID:
+            self._health_events(self.monitor.observe_other(node_id, t))
+            self.event(t, "command_ack", node=node_id, **{k: v for k, v in frame.signals.items()})
+
+    def _unknown(self, fid: int, t: float) -> None:
+        key = f"0x{fid:X}"
+        if key in self.unknown_ids or len(self.unknown_ids) < MAX_UNKNOWN_IDS:
+            first = key not in self.unknown_ids
+            self.unknown_ids[key] = self.unknown_ids.get(key, 0) + 1
+            if first:
+                self.event(t, "unknown_frame", frame_id=key)
+
+    def _samples_of(self, node_id: int, t: float, s: dict) -> None:
+        if NODES[node_id].kind is NodeKind.ENCODER:
+            rows = (("joint_angle", s["Angle"], "deg"), ("angular_rate", s["AngularRate"], "deg/s"))
+        else:
+            rows = (("force", s["Force"], "N"), ("raw_adc", s["RawAdc"], "count"), ("tare_state", s["TareState"], ""))
+        w = self._samples.write
+        for quantity, value, unit in rows:
+            w(f"{t:.6f},{node_id},{quantity},{value:.6g},{unit}\n")
+            self.latest[(node_id, quantity)] = value
+
+    def close(self) -> None:
+        with self.lock:
+            try:
+                self.raw_writer.stop()       # flushes and closes the raw file
+            except OSError:
+                pass
+            for f in (self._samples, self._events):
+                try:
+                    f.close()
+                except OSError:
+                    pass
+
+
+def _write_json_atomically(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+class LiveStep:
+    """Progress of the test step for the status line: holding a plateau or ramping."""
+
+    def __init__(self, tolerance_n: float = 2.0, hold_s: float = 0.6):
+        self.tolerance_n, self.hold_s = tolerance_n, hold_s
+        self.ref_n: float | None = None
+        self.since_s = 0.0
+        self.steps = 0
+        self.counted = False
+
+    def update(self, t_s: float, force_n: float) -> str:
+        if self.ref_n is None or abs(force_n - self.ref_n) > max(self.tolerance_n, 0.02 * abs(self.ref_n)):
+            self.ref_n, self.since_s, self.counted = force_n, t_s, False
+            return "ramping"
+        if t_s - self.since_s >= self.hold_s:
+            if not self.counted:
+                self.steps += 1
+                self.counted = True
+            return f"step {self.steps}: holding {force_n / 9.81:.2f} kg for {t_s - self.since_s:.1f} s"
+        return "settling"
+
+
+class BenchLogger:
+    """Record a bench session from ``bus`` into ``out_dir``.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        Any python-can bus (injected: tests pass a virtual bus).
+    out_dir : path
+        Created if missing; holds raw.log, samples.csv, events.jsonl, health.json, rig.yaml.
+    rig_path : path, optional
+        Rig YAML copied into the session for the report.
+    silence_timeout_s : float
+        Stop with an explanation when no frame arrived for this long (wall clock).
+    """
+
+    def __init__(self, bus: can.BusABC, out_dir: str | Path, rig_path: str | Path | None = None,
+                 silence_timeout_s: float = 2.0, flush_interval_s: float = 0.05,
+                 heartbeat_timeout_s: float = 0.35, status_stream=None, convert: tuple[str, ...] = ()):
+        bad = [c for c in convert if c not in CONVERTIBLE]
+        if bad:
+            raise LoggerError(f"cannot convert to {', '.join(bad)}; choose from {', '.join(CONVERTIBLE)}")
+        self.bus = bus
+        self.out_dir = Path(out_dir)
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise LoggerError(f"cannot create the output directory {self.out_dir}: {exc.strerror}") from None
+        from ruvifist_hil.bench.geometry import DEFAULT_RIG_PATH, load_rig
+        rig_source = Path(rig_path) if rig_path else DEFAULT_RIG_PATH
+        load_rig(rig_source)  # refuse a bad rig file before recording anything
+        shutil.copyfile(rig_source, self.out_dir / RIG_FILE)
+        self.silence_timeout_s = silence_timeout_s
+        self.status_stream = status_stream
+        self.convert = convert
+        self.monitor = HealthMonitor(NODES, timeout_s=heartbeat_timeout_s)
+        self.recorder = SessionRecorder(self.out_dir, self.monitor, flush_interval_s)
+        self.notifier: can.Notifier | None = None
+        self.live_step = LiveStep()
+        self._stopped = False
+        # python-can's socketcand driver warns on every TCP segment boundary
+        logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
+
+    def start(self) -> None:
+        with self.recorder.lock:
+            self.recorder.event(time.time(), "session_start", channel=str(getattr(self.bus, "channel_info", "")))
+        self.recorder.last_frame_wall_s = time.monotonic()
+        self.notifier = can.Notifier(self.bus, [self.recorder], timeout=0.05)
+
+    def run(self, duration_s: float | None = None, stop: threading.Event | None = None,
+            until=None) -> LoggerResult:
+        """Log until ``duration_s`` (wall clock), ``stop`` is set, ``until()`` is true, or a failure."""
+        if self.notifier is None:
+            self.start()
+        stop = stop or threading.Event()
+        t_end = None if duration_s is None else time.monotonic() + duration_s
+        reason, next_status, next_health = "stopped", time.monotonic() + 1.0, time.monotonic() + 1.0
+        try:
+            while True:
+                if self.recorder.stop_requested.wait(0.05):
+                    reason = self.recorder.fatal or "stopped"
+                    break
+                now = time.monotonic()
+                self.recorder.flush_if_due()
+                if stop.is_set() or (until is not None and until()):
+                    reason = "stopped"
+                    break
+                if t_end is not None and now >= t_end:
+                    reason = "duration reached"
+                    break
+                if self.notifier.exception is not None and self.recorder.fatal is None:
+                    self.recorder._fail(f"the CAN receive thread died: {self.notifier.exception!r}")
+                    continue
+                silent = now - self.recorder.last_frame_wall_s
+                if silent > self.silence_timeout_s:
+                    hint = ("only error frames: wrong bitrate?" if self.recorder.error_frames and self.recorder.frames == self.recorder.error_frames
+                            else "adapter unplugged, wrong bitrate, nodes unpowered, or the transport (e.g. socketcand server) died")
+                    self.recorder._fail(f"no CAN frame for {silent:.1f} s: {hint}")
+                    continue
+                if now >= next_status:
+                    next_status = now + 1.0
+                    self._status()
+                if now >= next_health:
+                    next_health = now + 1.0
+                    with self.recorder.lock:
+                        health = self.monitor.summary()
+                    _write_json_atomically(self.out_dir / HEALTH_FILE, {"running": True, "nodes": health})
+        except KeyboardInterrupt:
+            reason = "interrupted by the operator"
+        return self.stop(reason)
+
+    def _status(self) -> None:
+        if self.status_stream is None:
+            return
+        r = self.recorder
+        with r.lock:
+            parts = [f"frames {r.frames}"]
+            for nid, h in self.monitor.nodes.items():
+                state = "LOST" if h.lost else ("BABBLING" if h.babbling else "ok")
+                q = "joint_angle" if NODES[nid].kind is NodeKind.ENCODER else "force"
+                unit = "deg" if q == "joint_angle" else "N"
+                value = r.latest.get((nid, q))
+                reading = "-" if value is None else f"{value:.3f} {unit}"
+                faults = h.counter_gaps + h.checksum_failures + h.out_of_range + h.wrong_dlc
+                parts.append(f"n{nid} {NODES[nid].role} {state} {reading} faults {faults}")
+            fd = r.latest.get((3, "force"))
+            progress = self.live_step.update(r.last_frame_t_s or 0.0, fd) if fd is not None else "no load cell data"
+        print(" | ".join(parts) + " | " + progress, file=self.status_stream, flush=True)
+
+    def stop(self, reason: str = "stopped") -> LoggerResult:
+        """Stop receiving, flush and close every file, convert if asked. Idempotent."""
+        r = self.recorder
+        if not self._stopped:
+            self._stopped = True
+            if self.notifier is not None:
+                self.notifier.stop(timeout=2.0)
+            with r.lock:
+                if r.last_frame_t_s is not None:
+                    self.recorder._health_events(self.monitor.check_timeouts(r.last_frame_t_s))
+                try:
+                    r.event(time.time(), "session_end", reason=reason, frames=r.frames)
+                except OSError:
+                    pass
+            r.close()
+            try:
+                _write_json_atomically(self.out_dir / HEALTH_FILE, {
+                    "running": False, "reason": reason, "frames": r.frames, "error_frames": r.error_frames,
+                    "unknown_ids": r.unknown_ids, "nodes": self.monitor.summary()})
+            except OSError:
+                pass
+            for fmt in self.convert:
+                convert_raw_log(self.out_dir / RAW_LOG, self.out_dir / f"raw.{fmt}")
+        ok = r.fatal is None
+        return LoggerResult(r.fatal or reason, ok, r.frames, self.monitor.summary(), dict(r.unknown_ids), r.error_frames)
+
+
+def convert_raw_log(source: Path, target: Path) -> int:
+    """Convert the primary candump log to another python-can format (by suffix)."""
+    n = 0
+    with can.LogReader(source) as reader, can.Logger(target) as writer:
+        for msg in reader:
+            writer.on_message_received(msg)
+            n += 1
+    return n
+
+
+def open_bus(interface: str, channel: str, bitrate: int | None = None, **options) -> can.BusABC:
+    """Open a python-can bus with an error message a lab engineer can act on."""
+    kwargs = dict(options)
+    if bitrate:
+        kwargs["bitrate"] = bitrate
+    if interface == "virtual":
+        kwargs.setdefault("preserve_timestamps", True)
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except (can.CanInterfaceNotImplementedError, ImportError) as exc:
+        raise LoggerError(f"CAN interface '{interface}' is not available here: {exc}") from None
+    except (can.CanInitializationError, can.CanOperationError, OSError, ValueError, TimeoutError) as exc:
+        raise LoggerError(f"cannot open CAN interface '{interface}' channel '{channel}': {exc}") from None
+
+
+def main_stream():
+    return sys.stderr
