@@ -79,7 +79,10 @@ _BAUDS = {9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 100
 
 def _host_port(scheme: str, rest: str, text: str) -> tuple[str, int]:
     host, sep, port_s = rest.rpartition(":")
-    if not sep or not host:
+    if rest.startswith("//"):
+        raise LinkUrlError(f"{text!r}: write {scheme}:HOST:PORT (pymavlink spelling), "
+                           f"not the MAVSDK {scheme}:// form")
+    if not sep or not host or any(c.isspace() or c == "/" for c in host):
         raise LinkUrlError(f"{text!r}: expected {scheme}:HOST:PORT")
     if host.startswith("[") and host.endswith("]"):
         host = host[1:-1]

@@ -1,0 +1,139 @@
+"""Fixtures of the MAVLink tests: wire round trips for sans-IO tests, an in-process sim on
+ephemeral loopback ports, pymavlink ground stations; everything is closed also on failure."""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink clients speak MAVLink 2 from the first frame
+
+import threading  # noqa: E402
+import time  # noqa: E402
+
+import pytest  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from ruvifist_hil.mavlink.message import Peer, Role  # noqa: E402
+
+GCS_SYSID, GCS_COMPID = 255, 190
+_ENC = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
+
+
+def wire(msg, sysid: int = GCS_SYSID, compid: int = GCS_COMPID):
+    """``msg`` as the vehicle receives it: packed by a GCS and parsed back (header included)."""
+    enc = mavlink.MAVLink(None, sysid, compid)
+    dec = mavlink.MAVLink(None, 1, 1)
+    out = dec.parse_buffer(msg.pack(enc))
+    assert out and len(out) == 1, out
+    return out[0]
+
+
+def gcs_peer(n: int = 0, role: Role = Role.GCS, sysid: int = GCS_SYSID, compid: int = GCS_COMPID) -> Peer:
+    return Peer(0, ("127.0.0.1", 40000 + n), role, sysid, compid)
+
+
+def of_type(outs, name: str):
+    return [o.msg for o in outs if o.msg.get_type() == name]
+
+
+def texts(outs) -> list[str]:
+    """Full STATUSTEXT texts among ``outs`` (chunks of one id joined)."""
+    result, by_id = [], {}
+    for o in outs:
+        m = o.msg
+        if m.get_type() != "STATUSTEXT":
+            continue
+        t = m.text.decode() if isinstance(m.text, bytes) else m.text
+        if m.id == 0:
+            result.append(t)
+        elif m.id in by_id:
+            result[by_id[m.id]] += t
+        else:
+            by_id[m.id] = len(result)
+            result.append(t)
+    return result
+
+
+class SimHandle:
+    """An in-process SimServer running in a thread."""
+
+    def __init__(self, server) -> None:
+        self.server = server
+        self.thread = threading.Thread(target=server.run, name="sim", daemon=True)
+
+    def port(self, link: int = 0) -> int:
+        return self.server.links[link].local_address()[1]
+
+    def call(self, fn, timeout: float = 5.0):
+        """Not needed for reads of simple attributes; kept for clarity in tests."""
+        return fn()
+
+
+@pytest.fixture
+def make_sim(tmp_path):
+    """Factory: ``make_sim(**SimServer kwargs)`` -> SimHandle; stopped at teardown."""
+    from sim.server import SimServer
+
+    handles = []
+
+    def factory(**kw):
+        kw.setdefault("gcs", ["udpin:127.0.0.1:0", "udpin:127.0.0.1:0"])
+        kw.setdefault("controller", ["udpin:127.0.0.1:0"])
+        kw.setdefault("state_dir", tmp_path / "state")
+        h = SimHandle(SimServer(**kw))
+        handles.append(h)
+        h.thread.start()
+        return h
+
+    try:
+        yield factory
+    finally:
+        for h in handles:
+            h.server.stop()
+        for h in handles:
+            h.thread.join(10)
+
+
+@pytest.fixture
+def sim(make_sim):
+    return make_sim()
+
+
+@pytest.fixture
+def connect():
+    """Factory: ``connect(port, sysid=255)`` -> pymavlink connection that has said hello."""
+    conns = []
+
+    def factory(port: int, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, **kw):
+        c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid,
+                                       source_component=compid, dialect="common", **kw)
+        conns.append(c)
+        c.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        return c
+
+    try:
+        yield factory
+    finally:
+        for c in conns:
+            c.close()
+
+
+def recv(conn, type, timeout: float = 10.0, condition=None):
+    """Next message of ``type`` (str or list) from the vehicle satisfying ``condition``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = conn.recv_match(type=type, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+        if m is None:
+            break
+        if m.get_srcSystem() != 1:
+            continue
+        if condition is None or condition(m):
+            return m
+    raise AssertionError(f"no {type} from the vehicle within {timeout} s")
+
+
+def command(conn, cmd: int, *params, timeout: float = 10.0):
+    """COMMAND_LONG -> the matching COMMAND_ACK."""
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(1, 1, cmd, 0, *p)
+    return recv(conn, "COMMAND_ACK", timeout, lambda m: m.command == cmd)
