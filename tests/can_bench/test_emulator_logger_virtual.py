@@ -1,0 +1,210 @@
+"""Emulator -> logger on python-can's virtual bus: the session, its files and its health."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import can
+import pytest
+
+from firmware_protocol import decode, encode
+from ruvifist_hil.bench import report as bench_report
+from ruvifist_hil.bench.geometry import load_rig
+from ruvifist_hil.bench.logger import (
+    EVENTS_FILE, HEALTH_FILE, RAW_LOG, BenchLogger, LoggerError, SessionRecorder,
+)
+from ruvifist_hil.bench.script import ScriptError, load_script, parse_script
+from ruvifist_hil.bench import sessions
+from ruvifist_hil.bench.sessions import SAMPLES_FILE
+from ruvifist_hil.bench.thesis_data import TESTS
+
+
+RIG = load_rig()
+
+
+@pytest.fixture(scope="module")
+def thesis_session(tmp_path_factory, session_runner):
+    """One emulated run of the chapter 7 script, logged (shared by the tests below)."""
+    out = tmp_path_factory.mktemp("ch7")
+    channel = f"module-ch7-{id(out)}"
+    with can.Bus(interface="virtual", channel=channel, preserve_timestamps=True) as tx, \
+            can.Bus(interface="virtual", channel=channel) as rx:
+        summary, result = session_runner(tx, rx, load_script("thesis_ch7"), out)
+    return out, summary, result
+
+
+def test_scripted_chapter_7_session_reproduces_tables_7_1_to_7_4(thesis_session):
+    out, _, result = thesis_session
+    assert result.ok, result.reason
+    tests = sessions.tests_from_session(out)
+    assert len(tests) == 3
+    report = bench_report.write_report(tests, RIG, out, "emulated ch. 7")
+    for got, printed in zip(report["tests"], TESTS[:3]):
+        fd = [r["fd_kg"] for r in got["rows"]]
+        assert fd == pytest.approx([row[0] for row in printed.rows], abs=0.02)
+        assert [r["fc_kg"] for r in got["rows"]] == pytest.approx([f * 115 / 45 for f in fd])
+        # shape and magnitude of the openings: within 1.7 deg of the thesis at every step
+        assert [r["opening_deg"] for r in got["rows"]] == pytest.approx([row[2] for row in printed.rows], abs=1.7)
+        openings = [r["opening_deg"] for r in got["rows"]]
+        # opens monotonically with load (to within the encoder noise)
+        assert all(b > a - 0.01 for a, b in zip(openings, openings[1:]))
+        assert got["preload"]["before_kg"] == pytest.approx(printed.preload_before_kg, abs=0.05)
+        assert 0 < got["preload"]["loss_percent"] < 60           # micro-sliding loses preload
+        assert 9 < got["modulus"]["modulus_ex_gpa"] < 15         # thesis: 13.38 GPa (test 3)
+    assert (out / bench_report.FIGURE_PNG).stat().st_size > 0
+
+
+def test_every_sent_frame_is_in_the_raw_log_and_decoded_samples(thesis_session):
+    out, summary, result = thesis_session
+    assert result.frames == summary.frames_sent
+    with can.LogReader(out / RAW_LOG) as reader:
+        frames = list(reader)
+    assert len(frames) == summary.frames_sent
+    data_frames = [m for m in frames if 0x181 <= m.arbitration_id <= 0x184]
+    assert all(decode(m.arbitration_id, bytes(m.data)).checksum_ok for m in data_frames)
+    with open(out / SAMPLES_FILE, newline="") as f:
+        rows = list(csv.DictReader(f))
+    # two quantities per encoder frame, three per load-cell frame
+    encoders = sum(1 for m in data_frames if m.arbitration_id in (0x181, 0x182))
+    assert len(rows) == 2 * encoders + 3 * (len(data_frames) - encoders)
+    units = {(r["quantity"], r["unit"]) for r in rows}
+    assert units == {("joint_angle", "deg"), ("angular_rate", "deg/s"), ("force", "N"),
+                     ("raw_adc", "count"), ("tare_state", "")}
+    health = json.loads((out / HEALTH_FILE).read_text())
+    assert health["running"] is False and health["frames"] == summary.frames_sent
+    for node in health["nodes"].values():
+        assert node["timeouts"] == node["counter_gaps"] == node["checksum_failures"] == 0
+
+
+#: emulator truth key -> logger health counter
+TRUTH_TO_HEALTH = {"dropouts": "timeouts", "counter_gaps": "counter_gaps", "missing_frames": "missing_frames",
+                   "bad_checksum": "checksum_failures", "out_of_range": "out_of_range",
+                   "wrong_dlc": "wrong_dlc", "babbling": "babbling_episodes"}
+
+
+def test_every_injected_fault_is_detected_and_counted_exactly(virtual_pair, tmp_path, session_runner):
+    tx, rx = virtual_pair
+    summary, result = session_runner(tx, rx, load_script("faults_demo"), tmp_path)
+    assert result.ok, result.reason
+    injected = summary.as_dict()["injected"]
+    assert sum(sum(v.values()) for v in injected.values()) >= 7   # every kind is in the script
+    for node, counts in result.health.items():
+        expected = {h: injected.get(node, {}).get(t, 0) for t, h in TRUTH_TO_HEALTH.items()}
+        got = {h: counts[h] for h in TRUTH_TO_HEALTH.values()}
+        assert got == expected, f"node {node}"
+        assert counts["returns"] == counts["timeouts"]   # every dropped node came back
+    kinds = [json.loads(line)["type"] for line in (tmp_path / EVENTS_FILE).read_text().splitlines()]
+    for kind in ("node_lost", "node_returned", "counter_gap", "checksum_failure", "out_of_range",
+                 "wrong_dlc", "babbling_start", "babbling_end"):
+        assert kind in kinds
+
+
+def test_a_dropout_longer_than_the_test_is_one_loss_and_one_return(virtual_pair, tmp_path, session_runner):
+    tx, rx = virtual_pair
+    script = parse_script({"hold_s": 0.5, "ramp_s": 0.1, "rest_s": 0.6,
+                           "tests": [{"preload_kg": 5, "loads_kg": [10]}],
+                           "faults": [{"at_s": 0.3, "node": 3, "kind": "dropout", "duration_s": 0.9},
+                                      {"at_s": 1.3, "node": 3, "kind": "counter_gap", "frames": 14}]})
+    _, result = session_runner(tx, rx, script, tmp_path)
+    h = result.health["3"]
+    assert (h["timeouts"], h["returns"], h["counter_gaps"], h["missing_frames"]) == (1, 1, 1, 14)
+
+
+def test_host_commands_are_acknowledged_and_change_the_publish_rate(virtual_pair, tmp_path, session_runner):
+    tx, rx = virtual_pair
+    rx.send(can.Message(arbitration_id=0x603, is_extended_id=False,
+                        data=encode("Command_3", {"CommandCode": 3, "Sequence": 7, "PublishRate": 50})))
+    rx.send(can.Message(arbitration_id=0x601, is_extended_id=False,
+                        data=encode("Command_1", {"CommandCode": 1, "Sequence": 8, "PublishRate": 0})))
+    script = parse_script({"hold_s": 0.5, "ramp_s": 0.1, "rest_s": 0.4, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
+    summary, result = session_runner(tx, rx, script, tmp_path)
+    acks = [e for e in map(json.loads, (tmp_path / EVENTS_FILE).read_text().splitlines()) if e["type"] == "command_ack"]
+    by_seq = {a["Sequence"]: a for a in acks}
+    assert by_seq[7]["node"] == 3 and by_seq[7]["Result"] == 0 and by_seq[7]["PublishRate"] == 50
+    assert by_seq[8]["node"] == 1 and by_seq[8]["Result"] == 1        # an encoder cannot tare
+    assert summary.frames_by_node[3] < summary.frames_by_node[4]      # node 3 now publishes at 50 Hz
+
+
+def test_the_raw_log_converts_to_blf_with_every_frame(virtual_pair, tmp_path, session_runner):
+    tx, rx = virtual_pair
+    script = parse_script({"hold_s": 0.3, "ramp_s": 0.1, "rest_s": 0.4, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
+    summary, _ = session_runner(tx, rx, script, tmp_path, convert=("blf",))
+    with can.LogReader(tmp_path / "raw.blf") as reader:
+        assert sum(1 for _ in reader) == summary.frames_sent
+
+
+def test_a_silent_bus_stops_the_logger_with_an_explanation(virtual_pair, tmp_path, session_runner):
+    _, rx = virtual_pair
+    logger = BenchLogger(rx, tmp_path, silence_timeout_s=0.3)
+    result = logger.run(duration_s=30)
+    assert not result.ok
+    assert "no CAN frame for" in result.reason and "transport" in result.reason
+    assert json.loads((tmp_path / HEALTH_FILE).read_text())["reason"] == result.reason
+
+
+class _FailingBus(can.BusABC):
+    """A transport that delivers a few frames, then fails like an unplugged USB adapter."""
+
+    def __init__(self, frames):
+        super().__init__(channel="failing")
+        self._frames = list(frames)
+
+    def _recv_internal(self, timeout):
+        if self._frames:
+            return self._frames.pop(0), False
+        raise can.CanOperationError("device not found (USB adapter unplugged)")
+
+    def send(self, msg, timeout=None):
+        raise can.CanOperationError("device not found")
+
+
+def test_a_failing_adapter_stops_the_logger_with_a_readable_log(tmp_path):
+    frames = [can.Message(arbitration_id=0x704, is_extended_id=False, timestamp=1.0 + i,
+                          data=encode("Heartbeat_4", {"NodeState": 5, "FaultBits": 0, "FirmwareMajor": 1,
+                                                      "FirmwareMinor": 2, "Uptime": float(i)}))
+              for i in range(3)]
+    bus = _FailingBus(frames)
+    try:
+        result = BenchLogger(bus, tmp_path).run(duration_s=30)
+    finally:
+        bus.shutdown()
+    assert not result.ok and "USB adapter unplugged" in result.reason
+    with can.LogReader(tmp_path / RAW_LOG) as reader:
+        assert [m.arbitration_id for m in reader] == [0x704] * 3
+
+
+def test_disk_full_stops_the_logger_and_names_the_problem(virtual_pair, tmp_path, monkeypatch, session_runner):
+    tx, rx = virtual_pair
+    written = {"n": 0}
+    original = SessionRecorder._samples_of
+
+    def fill_disk(self, node_id, t, signals):
+        written["n"] += 1
+        if written["n"] > 50:
+            raise OSError(28, "No space left on device")
+        original(self, node_id, t, signals)
+
+    monkeypatch.setattr(SessionRecorder, "_samples_of", fill_disk)
+    script = parse_script({"hold_s": 0.5, "ramp_s": 0.1, "rest_s": 0.4, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
+    _, result = session_runner(tx, rx, script, tmp_path)
+    assert not result.ok and "disk full" in result.reason
+    with can.LogReader(tmp_path / RAW_LOG) as reader:
+        assert sum(1 for _ in reader) > 50
+
+
+def test_bad_scripts_and_options_are_refused_in_plain_words(tmp_path):
+    with pytest.raises(ScriptError, match="'tests' must be a non-empty list"):
+        parse_script({"tests": []})
+    with pytest.raises(ScriptError, match="kind must be one of"):
+        parse_script({"tests": [{"loads_kg": [1]}], "faults": [{"at_s": 1, "node": 1, "kind": "meltdown"}]})
+    with pytest.raises(ScriptError, match="node must be one of"):
+        parse_script({"tests": [{"loads_kg": [1]}], "faults": [{"at_s": 1, "node": 9, "kind": "dropout", "duration_s": 1}]})
+    with pytest.raises(ScriptError, match="at most 14"):
+        parse_script({"tests": [{"loads_kg": [1]}], "faults": [{"at_s": 1, "node": 1, "kind": "counter_gap", "frames": 16}]})
+    with pytest.raises(ScriptError, match="duration_s' is required"):
+        parse_script({"tests": [{"loads_kg": [1]}], "faults": [{"at_s": 1, "node": 1, "kind": "dropout"}]})
+    with pytest.raises(ScriptError, match="within 0..200 kg"):
+        parse_script({"tests": [{"loads_kg": [-3]}]})
+    with pytest.raises(LoggerError, match="cannot convert to xlsx"):
+        BenchLogger(None, tmp_path, convert=("xlsx",))
