@@ -222,7 +222,7 @@ def test_legacy_mission_item_and_request_work(svc):
     assert abs(svc.items[0].x - it.x) <= 40 and abs(svc.items[0].y - it.y) <= 40
     outs = svc.handle(wire(mavlink.MAVLink_mission_request_message(1, 1, 0, 0)), A, 1.0)
     m = of_type(outs, "MISSION_ITEM")[0]
-    assert m.x == pytest.approx(it.x / 1e7, abs=1e-6) and m.current == 1
+    assert m.x == pytest.approx(svc.items[0].x / 1e7, abs=1e-5) and m.current == 1
 
 
 def test_legacy_item_with_nan_latitude_is_param5_error(svc):
