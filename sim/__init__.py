@@ -53,16 +53,15 @@ def simulate(x0, thrust_n, current_ned=(0.0, 0.0, 0.0), t_end: float = 20.0, sam
         raise ValueError(f"sample_dt={sample_dt} s is not a whole number of steps of dt={dt} s")
     if n_samples < 0 or abs(n_samples * sample_dt - t_end) > 1e-9 * max(1.0, t_end):
         raise ValueError(f"t_end={t_end} s is not a whole number of samples of {sample_dt} s")
-    p = fast.pack(vehicle, current_ned, lag=False)
-    x = np.zeros(fast.N_FULL)
+    buf = fast.new_buffer(fast.pack(vehicle, current_ned, lag=False), np.zeros(2), 0, dt, direct=True)
+    x = buf[fast.O_X:fast.O_X + fast.N_FULL]
     x[:fast.N_BODY] = x0
     x[3:7] /= np.linalg.norm(x[3:7])
     x[fast.N_BODY:] = thrust
-    work = fast.new_work()
     out = np.empty((n_samples + 1, fast.N_BODY))
     out[0] = x[:fast.N_BODY]
     for k in range(1, n_samples + 1):
-        if fast.direct_steps(x, p, dt, per_sample, work) < 0:
+        if fast.advance(buf, per_sample) < 0:
             raise SimulationDiverged(
                 f"open-loop run diverged before t = {k * sample_dt:g} s: the state needs more than "
                 f"{integrator.MAX_SUBSTEPS} RK4 sub-steps per step or became non-finite "

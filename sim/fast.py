@@ -33,8 +33,11 @@ P_MDIAG = 154  # diag(M), 6
 P_MARGIN = 160  # integrator.STABILITY_MARGIN (passed as data: numba's cache freezes imported globals)
 P_MAXSUB = 161  # integrator.MAX_SUBSTEPS
 P_SIZE = 162
-# Scratch rows: k1..k4, trial state, ESC chain, backup; columns: state + 12 scratch numbers.
-WORK_ROWS, WORK_COLS = 7, N_FULL + 12
+# Scratch rows: k1..k4, trial state, ESC chain, backup; columns: state + 18 scratch numbers.
+WORK_ROWS, WORK_COLS = 7, N_FULL + 18
+
+#: Magnitudes below this are flushed to zero after each step (far below any physical meaning).
+TINY = 1e-150
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -101,7 +104,8 @@ def derivative(x, F_ss, p, out):
     rhs[5] -= (pr * Iw_y - qr * Iw_x) + m * (gx * wxv_y - gy * wxv_x)
     # C_A(ν_r)ν_r = [ω×a; v_r×a + ω×b], a = A11 v_r + A12 ω, b = A21 v_r + A22 ω   (2.31)
     a = out[N_FULL + 6:N_FULL + 12]  # scratch
-    nur = (ur, vr, wr, pr, qr, rr)
+    nur = out[N_FULL + 12:N_FULL + 18]  # scratch: ν_r
+    nur[0], nur[1], nur[2], nur[3], nur[4], nur[5] = ur, vr, wr, pr, qr, rr
     for i in range(6):
         s = 0.0
         for j in range(6):
@@ -208,8 +212,11 @@ def step(x, F_ss, p, dt, work):
     for i in range(3, 7):
         x[i] /= norm
     for i in range(N_FULL):
-        if not math.isfinite(x[i]):
+        xi = x[i]
+        if not math.isfinite(xi):
             return -1
+        if abs(xi) < TINY:
+            x[i] = 0.0  # decaying rates would otherwise crawl through subnormals (~20x slower)
     return n
 
 
@@ -296,3 +303,55 @@ def batch_steps(X, PWM, grid_n, P, dt, n):
 
 def new_work() -> np.ndarray:
     return np.zeros((WORK_ROWS, WORK_COLS))
+
+
+# ---------------------------------------------------------------- one buffer, one dispatch
+# A Python call into numba costs ~0.1 µs per array argument. The plant therefore keeps all it
+# needs in one float64 buffer: header | x (21) | pwm (8) | p | work | T200 grid | dead-time ring.
+H_ND, H_HEAD, H_DT, H_NGRID, H_DIRECT, H_DONE = 0, 1, 2, 3, 4, 5
+O_X = 8
+O_PWM = O_X + N_FULL
+O_P = O_PWM + N_THR
+O_WORK = O_P + P_SIZE
+O_GRID = O_WORK + WORK_ROWS * WORK_COLS
+
+
+def new_buffer(p: np.ndarray, grid_n: np.ndarray, delay_steps: int, dt: float, direct: bool = False) -> np.ndarray:
+    """Allocate and fill the buffer of :func:`advance`."""
+    ng = len(grid_n)
+    buf = np.zeros(O_GRID + ng + delay_steps * N_THR)
+    buf[H_ND], buf[H_DT], buf[H_NGRID], buf[H_DIRECT] = delay_steps, dt, ng, 1.0 if direct else 0.0
+    buf[O_P:O_P + P_SIZE] = p
+    buf[O_GRID:O_GRID + ng] = grid_n
+    buf[O_PWM:O_PWM + N_THR] = 1500.0
+    buf[O_GRID + ng:] = 1500.0
+    return buf
+
+
+@_jit
+def advance(buf, n):
+    """n steps of the plant held in ``buf`` (see :func:`new_buffer`); returns 0, or -1 on divergence.
+
+    ``buf[H_DONE]`` holds the steps completed; the state is left at the last good step.
+    """
+    nd = int(buf[H_ND])
+    ng = int(buf[H_NGRID])
+    dt = buf[H_DT]
+    x = buf[O_X:O_X + N_FULL]
+    p = buf[O_P:O_P + P_SIZE]
+    work = buf[O_WORK:O_GRID].reshape((WORK_ROWS, WORK_COLS))
+    if buf[H_DIRECT] != 0.0:
+        buf[H_DONE] = 0.0
+        status = direct_steps(x, p, dt, n, work)
+        buf[H_DONE] = n if status == 0 else 0.0
+        return status
+    pwm = buf[O_PWM:O_PWM + N_THR]
+    grid = buf[O_GRID:O_GRID + ng]
+    ring = buf[O_GRID + ng:O_GRID + ng + nd * N_THR].reshape((nd, N_THR))
+    head = plant_steps(x, pwm, ring, int(buf[H_HEAD]), grid, p, dt, n, work)
+    buf[H_DONE] = work[6, WORK_COLS - 1]
+    if head < 0:
+        buf[H_HEAD] = -1 - head
+        return -1
+    buf[H_HEAD] = head
+    return 0

@@ -47,9 +47,16 @@ class Plant:
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         self.vehicle = vehicle if vehicle is not None else load_vehicle()
         self.dt = float(dt)
-        self._p = fast.pack(self.vehicle, current_ned, lag=True)
-        self._work = fast.new_work()
-        self._delay_steps = int(round(self.vehicle.dead_time_s / self.dt))
+        delay_steps = int(round(self.vehicle.dead_time_s / self.dt))
+        t200 = self.vehicle.t200
+        self._buf = fast.new_buffer(fast.pack(self.vehicle, current_ned, lag=True),
+                                    t200.at_voltage(self.vehicle.voltage_v)[0], delay_steps, self.dt)
+        # views into the one buffer the compiled kernel steps
+        self._x = self._buf[fast.O_X:fast.O_X + fast.N_FULL]
+        self._pwm = self._buf[fast.O_PWM:fast.O_PWM + N_THRUSTERS]
+        self._p = self._buf[fast.O_P:fast.O_P + fast.P_SIZE]
+        self._grid = self._buf[fast.O_GRID:fast.O_GRID + len(t200.pwm_grid)]
+        self._ring = self._buf[fast.O_GRID + len(t200.pwm_grid):]
         self.set_voltage(self.vehicle.voltage_v)
         self.reset(x0)
 
@@ -62,12 +69,12 @@ class Plant:
         norm = np.linalg.norm(x0[3:7])
         if norm < 1e-9:
             raise ValueError("initial quaternion is zero; a unit quaternion is expected (e.g. [1, 0, 0, 0])")
-        self._x = np.zeros(fast.N_FULL)
+        self._x[:] = 0.0
         self._x[:fast.N_BODY] = x0
         self._x[3:7] /= norm
-        self._pwm = np.full(N_THRUSTERS, PWM_NEUTRAL_US)
-        self._ring = np.full((self._delay_steps, N_THRUSTERS), PWM_NEUTRAL_US)
-        self._head = 0
+        self._pwm[:] = PWM_NEUTRAL_US
+        self._ring[:] = PWM_NEUTRAL_US
+        self._buf[fast.H_HEAD] = 0
         self.steps = 0
 
     @property
@@ -99,7 +106,7 @@ class Plant:
     def nu_dot(self) -> np.ndarray:
         """Body acceleration [u̇ v̇ ẇ ṗ q̇ ṙ] at the current state (6,)."""
         out = np.zeros(fast.WORK_COLS)
-        fast.derivative(self._x, self.thrust_n.copy(), self._p, out)
+        fast.derivative(self._x, np.zeros(N_THRUSTERS), self._p, out)
         return out[7:13].copy()
 
     @property
@@ -120,7 +127,7 @@ class Plant:
         if not t200.v_min <= voltage_v <= t200.v_max:
             raise ValueError(f"supply voltage {voltage_v!r} V is outside the T200 table ({t200.v_min:g}-{t200.v_max:g} V)")
         self.voltage_v = float(voltage_v)
-        self._grid = np.ascontiguousarray(t200.at_voltage(self.voltage_v)[0])
+        self._grid[:] = t200.at_voltage(self.voltage_v)[0]
 
     def set_pwm(self, pwm_us: Sequence[float]) -> None:
         """Command the eight ESCs, µs; saturated at 1100/1900 µs like the Basic ESC."""
@@ -135,13 +142,9 @@ class Plant:
     # ------------------------------------------------------------------ time
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps of ``dt`` with the current command."""
-        head = fast.plant_steps(self._x, self._pwm, self._ring, self._head, self._grid,
-                                self._p, self.dt, n, self._work)
-        if head < 0:
-            self.steps += int(self._work[6, -1])
-            self._head = -1 - head
+        if fast.advance(self._buf, n) < 0:
+            self.steps += int(self._buf[fast.H_DONE])
             raise SimulationDiverged(
                 f"the plant cannot be integrated at t = {self.t:.3f} s (state kept at the last good "
                 f"step): {self.x.tolist()}")
-        self._head = head
         self.steps += n

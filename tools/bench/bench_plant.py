@@ -1,0 +1,82 @@
+"""Plant speed: compiled RK4 step vs the readable numpy reference, single vehicle and batch.
+
+    .venv/bin/python tools/bench/bench_plant.py [--quick]
+
+Both implementations are measured in the same run on the same state; the ratio is printed.
+The first call of each kernel (JIT load/compile) is excluded.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numba
+import numpy as np
+
+import sim
+from sim import fast, integrator
+
+
+def per_call(fn, repeat: int) -> float:
+    """Best of 5 rounds of the mean time per call, s."""
+    fn()
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    args = parser.parse_args()
+    k = 0.1 if args.quick else 1.0
+
+    vehicle = sim.load_vehicle()
+    x13 = sim.rest_state()
+    x13[7:13] = [0.5, 0.05, 0.02, 0.02, 0.01, 0.1]
+    forces = np.array([20.0, 18.0, -15.0, -17.0, 3.0, 3.5, 2.5, 3.0])
+    tau = vehicle.tcm @ forces
+    current = (0.1, 0.05, 0.0)
+
+    ref = per_call(lambda: integrator.reference_step(x13.copy(), tau, vehicle, current, 0.01), int(2000 * k))
+
+    buf = fast.new_buffer(fast.pack(vehicle, current, lag=False), np.zeros(2), 0, 0.01, direct=True)
+    buf[fast.O_X:fast.O_X + fast.N_FULL] = np.concatenate([x13, forces])
+    one = per_call(lambda: fast.advance(buf, 1), int(200_000 * k))
+    many = per_call(lambda: fast.advance(buf, 1000), int(300 * k)) / 1000
+
+    plant = sim.Plant(vehicle)
+    plant.set_pwm([1700, 1700, 1300, 1300, 1550, 1550, 1550, 1550])
+    plant_one = per_call(lambda: plant.step(1), int(200_000 * k))
+
+    rows = [
+        ("numpy reference RK4 step (integrator.reference_step)", ref, 1.0),
+        ("compiled RK4 step, one Python call per step (fast.advance)", one, ref / one),
+        ("compiled RK4 step, 1000 steps per call", many, ref / many),
+        ("Plant.step(1): ESC dead time + T200 map + lag + RK4", plant_one, ref / plant_one),
+    ]
+
+    n = 1000
+    X = np.tile(np.concatenate([x13, forces]), (n, 1))
+    PWM = np.tile(np.array([1700.0, 1700, 1300, 1300, 1550, 1550, 1550, 1550]), (n, 1))
+    P = np.tile(fast.pack(vehicle, current), (n, 1))
+    grid = np.ascontiguousarray(vehicle.t200.at_voltage(16.0)[0])
+    steps = 20
+    for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
+        numba.set_num_threads(threads)
+        t = per_call(lambda: fast.batch_steps(X, PWM, grid, P, 0.01, steps), max(1, int(20 * k)))
+        per = t / (n * steps)
+        rows.append((f"batch of {n} vehicles, {threads} thread(s), per vehicle-step", per, ref / per))
+
+    print(f"{'what':<66} {'µs/step':>10} {'speed-up vs numpy':>18}")
+    for name, seconds, ratio in rows:
+        print(f"{name:<66} {seconds * 1e6:>10.3f} {ratio:>17.0f}x")
+    print("goals: <= 1 µs per single-vehicle step from Python; <= 0.3 µs per vehicle-step in batch (N = 1000)")
+
+
+if __name__ == "__main__":
+    main()
