@@ -178,3 +178,41 @@ def tests_from_session(directory: str | Path, **kwargs) -> list[BenchTest]:
     if not path.exists():
         raise SessionError(f"{directory} has no {SAMPLES_FILE}: is it a 'bench log' output directory?")
     return tests_from_series(read_samples(path), **kwargs)
+
+
+def series_from_raw_log(path: str | Path) -> dict[tuple[int, str], Series]:
+    """Decode a python-can log file of any format (.log, .asc, .blf, .trc, ...) into series.
+
+    Frames that fail their checksum or carry out-of-range values are skipped, as the live
+    logger does.
+    """
+    import can
+
+    from firmware_protocol import codec
+    from firmware_protocol.database import DATA_BASE_ID, NODES, NodeKind
+
+    columns: dict[tuple[int, str], tuple[list[float], list[float]]] = {}
+    try:
+        reader = can.LogReader(path)
+    except (OSError, ValueError) as exc:
+        raise SessionError(f"cannot read CAN log {path}: {exc}") from None
+    with reader:
+        for msg in reader:
+            node_id = msg.arbitration_id - DATA_BASE_ID
+            if msg.is_error_frame or msg.is_extended_id or node_id not in NODES:
+                continue
+            try:
+                frame = codec.decode(msg.arbitration_id, bytes(msg.data))
+            except codec.ProtocolError:
+                continue
+            if not frame.checksum_ok or frame.out_of_range:
+                continue
+            if NODES[node_id].kind is NodeKind.ENCODER:
+                items = (("joint_angle", math.radians(frame.signals["Angle"])),)
+            else:
+                items = (("force", frame.signals["Force"]),)
+            for quantity, value in items:
+                ts, vs = columns.setdefault((node_id, quantity), ([], []))
+                ts.append(msg.timestamp)
+                vs.append(value)
+    return {k: Series(np.asarray(ts), np.asarray(vs)) for k, (ts, vs) in columns.items()}

@@ -1,0 +1,198 @@
+"""``ruvifist-hil bench emulate | log | report | design``: thin commands over the library."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT (e.g. 127.0.0.1:0), got {text!r}")
+    return host or "127.0.0.1", int(port)
+
+
+def register(subparsers) -> None:
+    bench = subparsers.add_parser("bench", help="CAN pulley bench: emulate nodes, log, report",
+                                  description="CAN pulley bench (thesis ch. 6-9).")
+    sub = bench.add_subparsers(dest="bench_command", metavar="BENCH_COMMAND")
+    bench.set_defaults(func=lambda args: (bench.print_help(), EXIT_BAD_INPUT)[1])
+
+    em = sub.add_parser("emulate", help="play the bench nodes (encoders, load cells) on a CAN bus")
+    where = em.add_mutually_exclusive_group(required=True)
+    where.add_argument("--interface", help="python-can interface (socketcan, pcan, slcan, virtual, ...)")
+    where.add_argument("--serve-socketcand", type=_host_port, metavar="HOST:PORT",
+                       help="serve the nodes over the socketcand protocol (port 0: any free port)")
+    em.add_argument("--channel", default="can0", help="CAN channel (default can0)")
+    em.add_argument("--bitrate", type=int, default=None)
+    em.add_argument("--script", default="thesis_ch7",
+                    help="test script YAML, or a packaged one: thesis_ch7, thesis_ch9, faults_demo")
+    em.add_argument("--speed", type=float, default=1.0, help="simulated s per wall s; 0 = as fast as possible")
+    em.add_argument("--wait-clients", type=int, default=1,
+                    help="with --serve-socketcand: start once this many clients connected")
+    em.add_argument("--truth", type=Path, help="write what was sent and injected as JSON here")
+    em.set_defaults(func=cmd_emulate)
+
+    lg = sub.add_parser("log", help="record a bench session from any python-can interface")
+    lg.add_argument("--interface", required=True)
+    lg.add_argument("--channel", required=True)
+    lg.add_argument("--bitrate", type=int, default=None)
+    lg.add_argument("--host", help="socketcand server host")
+    lg.add_argument("--port", type=int, help="socketcand server port")
+    lg.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    lg.add_argument("--out", type=Path, required=True, help="session directory")
+    lg.add_argument("--rig", type=Path, default=None, help="rig geometry YAML (default: packaged rig.yaml)")
+    lg.add_argument("--convert", default="", help="also write the raw log as e.g. blf,asc,mf4 at the end")
+    lg.add_argument("--silence-timeout", type=float, default=2.0,
+                    help="stop with an explanation when no frame arrives for this long (s)")
+    lg.add_argument("--quiet", action="store_true", help="no live status line")
+    lg.set_defaults(func=cmd_log)
+
+    rp = sub.add_parser("report", help="tables 7.1-7.4/9.1, modulus chain and fig. 7.4 from a session")
+    rp.add_argument("source", nargs="?", type=Path, help="session directory or a python-can log file")
+    rp.add_argument("--thesis", action="store_true", help="report on the thesis's own tables instead")
+    rp.add_argument("--out", type=Path, default=None, help="where to write report.json/txt/png")
+    rp.add_argument("--rig", type=Path, default=None)
+    rp.add_argument("--rest-force-kg", type=float, default=1.0, help="below this Fd counts as no load")
+    rp.add_argument("--min-plateau-s", type=float, default=0.6, help="shortest load step")
+    rp.add_argument("--no-plot", action="store_true")
+    rp.add_argument("--json", action="store_true", help="print report.json to stdout")
+    rp.set_defaults(func=cmd_report)
+
+    ds = sub.add_parser("design", help="chapter 6 and 8 numbers, and the thesis's printed values checked")
+    ds.add_argument("--rig", type=Path, default=None)
+    ds.add_argument("--json", action="store_true")
+    ds.set_defaults(func=cmd_design)
+
+
+def _error(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def cmd_emulate(args) -> int:
+    from ruvifist_hil.bench.emulator import BenchEmulator
+    from ruvifist_hil.bench.logger import LoggerError, open_bus
+    from ruvifist_hil.bench.script import ScriptError, load_script
+
+    try:
+        script = load_script(args.script)
+    except ScriptError as exc:
+        return _error(str(exc))
+    if args.serve_socketcand:
+        from ruvifist_hil.bench.socketcand_server import SocketcandServer
+        host, port = args.serve_socketcand
+        try:
+            bus = SocketcandServer(host, port, args.channel)
+        except OSError as exc:
+            return _error(f"cannot listen on {host}:{port}: {exc.strerror}")
+        print(f"socketcand server listening on {bus.host}:{bus.port} channel {args.channel}", flush=True)
+        if not bus.wait_for_clients(args.wait_clients, timeout_s=120):
+            bus.shutdown()
+            return _error(f"no client connected to {bus.host}:{bus.port} within 120 s")
+    else:
+        try:
+            bus = open_bus(args.interface, args.channel, args.bitrate)
+        except LoggerError as exc:
+            return _error(str(exc))
+    stop = threading.Event()
+    try:
+        print(f"playing '{script.name}' ({script.duration_s:.1f} s simulated) at speed {args.speed:g}",
+              file=sys.stderr, flush=True)
+        summary = BenchEmulator(bus, script, speed=args.speed).run(stop)
+    except KeyboardInterrupt:
+        stop.set()
+        return EXIT_FAILED
+    finally:
+        bus.shutdown()
+    if args.truth:
+        args.truth.write_text(json.dumps(summary.as_dict(), indent=2))
+    print(f"sent {summary.frames_sent} frames", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_log(args) -> int:
+    from ruvifist_hil.bench.geometry import RigConfigError
+    from ruvifist_hil.bench.logger import BenchLogger, LoggerError, open_bus
+
+    options = {}
+    if args.interface == "socketcand":
+        if args.host is None or args.port is None:
+            return _error("the socketcand interface needs --host and --port of the socketcand server")
+        options = {"host": args.host, "port": args.port}
+    convert = tuple(c.strip().lstrip(".") for c in args.convert.split(",") if c.strip())
+    try:
+        bus = open_bus(args.interface, args.channel, args.bitrate, **options)
+    except LoggerError as exc:
+        return _error(str(exc))
+    try:
+        logger = BenchLogger(bus, args.out, rig_path=args.rig, silence_timeout_s=args.silence_timeout,
+                             status_stream=None if args.quiet else sys.stderr, convert=convert)
+    except (LoggerError, RigConfigError) as exc:
+        bus.shutdown()
+        return _error(str(exc))
+    try:
+        result = logger.run(duration_s=args.duration)
+    finally:
+        logger.stop()
+        bus.shutdown()
+    print(f"{'stopped' if result.ok else 'STOPPED'}: {result.reason}; {result.frames} frames in {args.out}",
+          file=sys.stderr)
+    return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def cmd_report(args) -> int:
+    from ruvifist_hil.bench import report, sessions
+    from ruvifist_hil.bench.geometry import RigConfigError, load_rig
+    from ruvifist_hil.bench.results import from_printed
+    from ruvifist_hil.bench.thesis_data import TESTS
+
+    try:
+        if args.thesis:
+            rig = load_rig(args.rig)
+            tests, source, out = [from_printed(t, rig) for t in TESTS], "thesis tables 7.1-7.4, 9.1", args.out or Path("out/bench_thesis_report")
+        elif args.source is None:
+            return _error("give a session directory or a CAN log file, or --thesis")
+        elif args.source.is_dir():
+            rig_path = args.rig or (args.source / "rig.yaml" if (args.source / "rig.yaml").exists() else None)
+            rig = load_rig(rig_path)
+            tests = sessions.tests_from_session(args.source, rest_force_n=args.rest_force_kg * rig.g_m_s2,
+                                                min_plateau_s=args.min_plateau_s)
+            source, out = str(args.source), args.out or args.source
+        elif args.source.exists():
+            rig = load_rig(args.rig)
+            tests = sessions.tests_from_series(sessions.series_from_raw_log(args.source),
+                                               rest_force_n=args.rest_force_kg * rig.g_m_s2,
+                                               min_plateau_s=args.min_plateau_s)
+            source, out = str(args.source), args.out or args.source.parent
+        else:
+            return _error(f"{args.source} does not exist")
+    except (sessions.SessionError, RigConfigError) as exc:
+        return _error(str(exc))
+    if not tests:
+        return _error("no test found: the log needs a rest period, load steps held for "
+                      f"{args.min_plateau_s:g} s or more, and the load removed again")
+    data = report.write_report(tests, rig, out, source, plot=not args.no_plot)
+    print(json.dumps(data, indent=2) if args.json else report.format_report(data), end="" if not args.json else "\n")
+    if not args.json:
+        print(f"written: {out / report.REPORT_JSON}, {out / report.REPORT_TEXT}"
+              + ("" if args.no_plot else f", {out / report.FIGURE_PNG}"))
+    return EXIT_OK
+
+
+def cmd_design(args) -> int:
+    from ruvifist_hil.bench import report
+    from ruvifist_hil.bench.geometry import RigConfigError, load_rig
+
+    try:
+        rig = load_rig(args.rig)
+    except RigConfigError as exc:
+        return _error(str(exc))
+    data = report.design_report(rig)
+    print(json.dumps(data, indent=2) if args.json else report.format_design(data), end="" if not args.json else "\n")
+    return EXIT_OK
