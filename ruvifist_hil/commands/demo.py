@@ -1,0 +1,96 @@
+"""``ruvifist-hil demo``: the main job of the README's first command.
+
+Until the controller process exists this is the open-loop plant demo: a scripted sequence of
+ESC commands (dive, surge, turn, surface) through the full ESC chain (dead time, T200 table,
+lag), printed as a table and written as CSV and a PNG plot.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+
+#: (start time s, label, eight ESC commands in µs); thrusters 3 and 4 push backwards.
+SCRIPT = [
+    (0.0, "dive", [1500, 1500, 1500, 1500, 1640, 1640, 1640, 1640]),
+    (5.0, "surge", [1700, 1700, 1300, 1300, 1557, 1557, 1557, 1557]),
+    (25.0, "turn right", [1700, 1580, 1420, 1300, 1557, 1557, 1557, 1557]),
+    (40.0, "surge", [1700, 1700, 1300, 1300, 1557, 1557, 1557, 1557]),
+    (55.0, "stop", [1500] * 8),
+]
+DURATION_S = 70.0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("demo", help="run the demo (open-loop plant run; plots and CSV)",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
+    p.add_argument("--vehicle", type=Path, default=None, help="vehicle YAML (default: shipped RUVIFIST)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import sim
+    from sim.kinematics import euler_from_quat
+
+    vehicle = sim.load_vehicle(args.vehicle)
+    plant = sim.Plant(vehicle, dt=0.01)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    print(f"RUVIFIST open-loop demo: {vehicle.name}, {vehicle.voltage_v:g} V, dt = {plant.dt} s")
+    print(f"{'t s':>6} {'phase':<11} {'N m':>7} {'E m':>7} {'depth m':>8} {'yaw deg':>8} {'u m/s':>6} {'I A':>6}")
+    script = list(SCRIPT)
+    phase = ""
+    for k in range(int(DURATION_S / plant.dt) + 1):
+        t = plant.t
+        while script and t >= script[0][0] - 1e-9:
+            _, phase, pwm = script.pop(0)
+            plant.set_pwm(pwm)
+        x = plant.x
+        phi, theta, psi = euler_from_quat(x[3:7])
+        current = float(plant.current_a.sum())
+        rows.append([t, *x, np.degrees(phi), np.degrees(theta), np.degrees(psi), *plant.pwm_us,
+                     *plant.thrust_n, current])
+        if k % 500 == 0:
+            print(f"{t:6.1f} {phase:<11} {x[0]:7.2f} {x[1]:7.2f} {x[2]:8.3f} {np.degrees(psi):8.1f} "
+                  f"{x[7]:6.3f} {current:6.1f}")
+        plant.step()
+    header = (["t_s", "north_m", "east_m", "down_m", "q0", "q1", "q2", "q3", "u_mps", "v_mps", "w_mps",
+               "p_radps", "q_radps", "r_radps", "roll_deg", "pitch_deg", "yaw_deg"]
+              + [f"pwm{i}_us" for i in range(1, 9)] + [f"thrust{i}_n" for i in range(1, 9)] + ["current_a"])
+    with (out / "open_loop.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows(np.round(rows, 6).tolist())
+    _plot(np.array(rows), out / "open_loop.png")
+    print(f"wrote {out / 'open_loop.csv'} and {out / 'open_loop.png'}")
+    return 0
+
+
+def _plot(data: np.ndarray, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = data[:, 0]
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7))
+    ax[0, 0].plot(data[:, 2], data[:, 1])
+    ax[0, 0].set(xlabel="east (m)", ylabel="north (m)", title="path (NED, top view)", aspect="equal")
+    ax[0, 1].plot(t, data[:, 3])
+    ax[0, 1].invert_yaxis()
+    ax[0, 1].set(xlabel="t (s)", ylabel="depth (m)", title="depth")
+    ax[1, 0].plot(t, data[:, 16], label="yaw")
+    ax[1, 0].plot(t, data[:, 8] * 100, label="surge speed (cm/s)")
+    ax[1, 0].legend()
+    ax[1, 0].set(xlabel="t (s)", title="yaw (deg) and surge speed")
+    for i in range(8):
+        ax[1, 1].plot(t, data[:, 25 + i], label=f"T{i + 1}")
+    ax[1, 1].legend(ncol=4, fontsize=7)
+    ax[1, 1].set(xlabel="t (s)", ylabel="thrust (N)", title="thruster forces (after dead time and lag)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
