@@ -122,9 +122,9 @@ class MissionClient:
             seq = len(items)
             for _ in range(self.retries + 1):
                 self._send(req_cls(self.target_system, self.target_component, seq, mission_type))
-                m = self._recv([want, "MISSION_ACK"], self.item_timeout_s * 4)
+                m = self._recv([want, "MISSION_ACK"], self.item_timeout_s * 2)
                 while m is not None and m.get_type() == want and m.seq != seq:
-                    m = self._recv([want, "MISSION_ACK"], self.item_timeout_s * 4)
+                    m = self._recv([want, "MISSION_ACK"], self.item_timeout_s * 2)
                 if m is not None:
                     break
             else:
