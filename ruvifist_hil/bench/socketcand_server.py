@@ -106,7 +106,7 @@ class SocketcandServer:
             clients, self._clients = self._clients, []
         for c in clients:
             try:
-                c.sock.shutdown(socket.SHUT_RDWR)
+                c.sock.shutdown(socket.SHUT_WR)   # frames already sent still reach the client
             except OSError:
                 pass
             c.sock.close()
