@@ -1,0 +1,396 @@
+"""The controller: mission progress, LOS + PID in the horizontal plane, depth and attitude hold,
+allocation and PWM, as one pure object.
+
+``Controller.step(t, x, current_seq) -> (pwm_us (8,), diag)`` does no I/O and keeps only
+integrator states and the leg origin; the waypoint being tracked is an input and an output (so a
+controller process can resume a mission from the vehicle's MISSION_CURRENT). Gains and guidance
+parameters can be changed between steps with :meth:`Controller.set_param`.
+
+Per step (thesis ch. 3, with the errata of shared/design/EQUATIONS.md):
+
+* leg from the previous waypoint (or the position at the first step) to the target waypoint;
+  LOS errors and desired heading (3.17)-(3.25), beta = atan2(v, u);
+* yaw PID (3.27) on the wrapped heading error (3.26) -> N;
+* surge PID (3.27) on the distance still to go along the path to the next *stop point* -> X,
+  multiplied by the **surge gate**: 1 while |heading error| <= ``gate_full_rad``, 0 from
+  ``gate_zero_rad`` on, linear in between (turn first, then surge, thesis §4.1-4.2).
+  Stop points are the last waypoint, waypoints with a hold time, and waypoints where the path
+  turns by more than ``stop_turn_rad`` (the L-shape's corner); densely sampled curves are passed
+  through without stopping. A DO_CHANGE_SPEED caps X at ``speed_kp (v_max - U)``;
+* depth PID on NED down (+ the ``heave_trim_n`` feed-forward for B - W), roll and pitch PIDs
+  to level -> Z, K, M for thrusters 5-8;
+* allocation (``bounded`` or ``pinv``) and the inverse T200 table -> 8 ESC commands;
+* progress: a pass-through waypoint is reached inside its acceptance radius or once the vehicle
+  has passed the perpendicular at the waypoint; a stop point needs the radius and a horizontal
+  speed below ``settle_speed_mps``, then its hold time.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .allocation import Allocator, PwmMap, allocate_pinv, allocate_structured, pwm_from_forces
+from .guidance.los import los, sideslip, wrap_angle
+from .guidance.path import (COL_CUM, COL_D, COL_E, COL_HOLD, COL_N, COL_RADIUS, COL_SEQ,
+                            COL_SPEED, COL_TURN, Path)
+from .guidance.pid import pid_update
+
+#: Tunable parameters (SI units) and their defaults; surge and yaw gains are thesis table 3.1.
+DEFAULT_PARAMS: dict[str, float] = {
+    # Delta_h (3.22). The thesis uses 0.05 m; with the T200s' 0.1 s dead time and 0.15 s lag that
+    # makes heading oscillate and no mission completes (docs/control.md), so 1 m is the default.
+    "los_lookahead_m": 1.0,
+    "los_lookahead_time_s": 0.0,  # optional: + this x surge speed (0: constant Delta_h)
+    "crab_compensation": 1.0,  # 1: subtract beta in (3.25), 0: plain (3.22)
+    "beta_min_speed_mps": 0.2,  # u is floored at this in beta = atan2(v, u)
+    "beta_filter_s": 5.0,  # time constant of the low-pass on beta (turns make transient sway)
+    "surge_kp": 35.0, "surge_ki": 0.10, "surge_kd": 20.0,  # table 3.1, N/m, N/(m s), N s/m
+    "yaw_kp": 80.0, "yaw_ki": 0.15, "yaw_kd": 35.0,  # table 3.1, N m/rad, ...
+    "depth_kp": 1000.0, "depth_ki": 100.0, "depth_kd": 0.0,
+    "roll_kp": 50.0, "roll_ki": 2.0, "roll_kd": 0.0,
+    "pitch_kp": 300.0, "pitch_ki": 10.0, "pitch_kd": 0.0,
+    "heave_trim_n": 12.2,  # B - W (table 2.2): downward thrust that holds a level vehicle
+    "surge_max_n": math.nan,  # output limits; NaN: the allocator's capacity
+    "yaw_max_nm": math.nan,
+    "heave_max_n": math.nan,
+    "roll_max_nm": math.nan,
+    "pitch_max_nm": math.nan,
+    "gate_full_rad": math.radians(2.0),  # surge gate: full surge below this heading error
+    "gate_zero_rad": math.radians(10.0),  # ... no surge above this one
+    "stop_turn_rad": math.radians(30.0),  # waypoints turning more than this are stop points
+    "settle_speed_mps": 0.05,  # a stop point is reached below this horizontal speed
+    "capture_m": 1.0,  # closer than this to a stop point: steer at the point itself
+    "settle_time_s": 3.0,  # ... or inside its radius this long (a current may never let it rest)
+    "brake_kd": 100.0,  # N s/m: while the surge gate is closed, X = -(1 - gate) brake_kd u
+    "speed_kp": 300.0,  # N per m/s above a DO_CHANGE_SPEED cap
+}
+PARAM_NAMES = tuple(DEFAULT_PARAMS)
+_P = {name: i for i, name in enumerate(PARAM_NAMES)}
+(P_LOOKAHEAD, P_LATIME, P_CRAB, P_BETA_MIN, P_BETA_TAU, P_SKP, P_SKI, P_SKD, P_YKP, P_YKI, P_YKD, P_DKP, P_DKI, P_DKD,
+ P_RKP, P_RKI, P_RKD, P_PKP, P_PKI, P_PKD, P_TRIM, P_SMAX, P_YMAX, P_HMAX, P_RMAX, P_PMAX,
+ P_GFULL, P_GZERO, P_STOPTURN, P_SETTLE, P_CAPTURE, P_SETTLE_T, P_BRAKE,
+ P_SPEEDKP) = range(len(PARAM_NAMES))
+
+#: Diagnostics, one float each (``Controller.step`` returns them as an array in this order).
+DIAG_NAMES = (
+    "current_seq", "reached_seq", "complete", "waypoint_index",
+    "along_track_m", "cross_track_m", "to_go_m", "gamma_p_rad", "psi_d_rad", "heading_error_rad",
+    "surge_gate", "ref_n_m", "ref_e_m", "depth_ref_m", "depth_error_m",
+    "roll_rad", "pitch_rad", "yaw_rad",
+    "tau_x_n", "tau_y_n", "tau_z_n", "tau_k_nm", "tau_m_nm", "tau_n_nm",
+    "f1_n", "f2_n", "f3_n", "f4_n", "f5_n", "f6_n", "f7_n", "f8_n",
+)
+D = {name: i for i, name in enumerate(DIAG_NAMES)}
+_D_TAU = D["tau_x_n"]
+_D_F = D["f1_n"]
+
+# integrator slots and other state
+(I_SURGE, I_YAW, I_DEPTH, I_ROLL, I_PITCH, S_TPREV, S_HOLD_T, S_ORIGIN_N, S_ORIGIN_E, S_ORIGIN_K,
+ S_BETA, S_PSI_HOLD, S_TERM_DIR, S_INSIDE_T) = range(14)
+N_STATE = 14
+ALLOC_STRUCTURED, ALLOC_PINV, ALLOC_EXTERNAL = 0, 1, 2
+
+
+@njit(cache=True)
+def _surge_gate(err_abs, full, zero):
+    """Share of the surge command allowed at heading error |e| (turn first, then surge)."""
+    if err_abs <= full:
+        return 1.0
+    if err_abs >= zero:
+        return 0.0
+    return (zero - err_abs) / (zero - full)
+
+
+@njit(cache=True)
+def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
+                 thrust_fwd, pwm_fwd, thrust_rev, pwm_rev, pwm_out):
+    """One controller step (see the module docstring). Returns the new waypoint index.
+
+    ``diag`` receives the diagnostics (``DIAG_NAMES``), tau and the 8 forces; ``pwm_out`` the
+    8 ESC commands (left untouched with ``alloc_mode == ALLOC_EXTERNAL``).
+    """
+    n = wp.shape[0]
+    qe, q1, q2, q3 = x[3], x[4], x[5], x[6]
+    u, v, w, p, q, r = x[7], x[8], x[9], x[10], x[11], x[12]
+    # Euler angles (zyx) of the body->NED quaternion
+    phi = math.atan2(2.0 * (qe * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
+    theta = math.asin(min(max(2.0 * (qe * q2 - q3 * q1), -1.0), 1.0))
+    psi = math.atan2(2.0 * (qe * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+    # NED velocity R(q) nu_1 (2.14, corrected form)
+    vn = (1.0 - 2.0 * (q2 * q2 + q3 * q3)) * u + 2.0 * (q1 * q2 - q3 * qe) * v \
+        + 2.0 * (q1 * q3 + q2 * qe) * w
+    ve = 2.0 * (q1 * q2 + q3 * qe) * u + (1.0 - 2.0 * (q1 * q1 + q3 * q3)) * v \
+        + 2.0 * (q2 * q3 - q1 * qe) * w
+    vd = 2.0 * (q1 * q3 - q2 * qe) * u + 2.0 * (q2 * q3 + q1 * qe) * v \
+        + (1.0 - 2.0 * (q1 * q1 + q2 * q2)) * w
+    dt = t - st[S_TPREV] if st[S_TPREV] == st[S_TPREV] else 0.0
+    dt = max(dt, 0.0)
+    st[S_TPREV] = t
+
+    # ---- the leg: previous waypoint (or the start position) -> target waypoint
+    kk = min(k, n - 1)
+    if kk == st[S_ORIGIN_K]:  # leg from a recorded position (the start, or a re-approach)
+        xa, ya, za = st[S_ORIGIN_N], st[S_ORIGIN_E], wp[kk, COL_D]
+    else:
+        xa, ya, za = wp[kk - 1, COL_N], wp[kk - 1, COL_E], wp[kk - 1, COL_D]
+    xb, yb, zb = wp[kk, COL_N], wp[kk, COL_E], wp[kk, COL_D]
+    leg = math.hypot(xb - xa, yb - ya)
+    # side-slip (3.24), low-passed so that the sway of a turn does not feed back into heading
+    st[S_BETA] += (sideslip(u, v, prm[P_BETA_MIN]) - st[S_BETA]) * min(dt / max(
+        prm[P_BETA_TAU], 1e-9), 1.0)
+    beta = prm[P_CRAB] * st[S_BETA]
+    if leg > 1e-6:
+        lookahead = prm[P_LOOKAHEAD] + prm[P_LATIME] * max(u, 0.0)
+        x_e, y_e, gamma, psi_d = los(x[0], x[1], xa, ya, xb, yb, lookahead, beta)
+        u_along = vn * math.cos(gamma) + ve * math.sin(gamma)
+        frac = min(max(x_e / leg, 0.0), 1.0)
+    else:  # zero-length leg (already at the waypoint): hold heading
+        x_e, y_e, gamma, psi_d = 0.0, 0.0, psi, psi
+        u_along = u
+        frac = 1.0
+    # distance to go along the path to the next stop point j >= kk
+    j = kk
+    while j < n - 1 and not (wp[j, COL_TURN] > prm[P_STOPTURN] or wp[j, COL_HOLD] > 0.0):
+        j += 1
+    to_go = (leg - x_e) + wp[j, COL_CUM] - wp[kk, COL_CUM]
+    # terminal phase at a stop point: face the point (or back onto it when it is behind: no
+    # U-turn for an overshoot), surge on the distance along the heading; hold the heading
+    # inside half the acceptance radius, where the bearing is meaningless
+    dist = math.hypot(xb - x[0], yb - x[1])
+    if j == kk and dist < prm[P_CAPTURE]:
+        bearing = math.atan2(yb - x[1], xb - x[0])
+        rel = wrap_angle(bearing - psi)
+        if st[S_TERM_DIR] == 0.0:
+            st[S_TERM_DIR] = 1.0 if math.cos(rel) >= 0.0 else -1.0
+        elif st[S_TERM_DIR] * math.cos(rel) < -0.35:  # hysteresis of +-20 deg about abeam
+            st[S_TERM_DIR] = -st[S_TERM_DIR]
+        if dist > 0.5 * wp[kk, COL_RADIUS]:
+            aim = bearing if st[S_TERM_DIR] > 0.0 else bearing + math.pi
+            st[S_PSI_HOLD] = wrap_angle(aim - beta)
+        elif st[S_PSI_HOLD] != st[S_PSI_HOLD]:
+            st[S_PSI_HOLD] = wrap_angle(gamma - beta)
+        psi_d = st[S_PSI_HOLD]
+        to_go = dist * math.cos(rel)
+    else:
+        st[S_TERM_DIR] = 0.0
+        st[S_PSI_HOLD] = math.nan
+
+    # ---- horizontal: yaw PID, gated surge PID
+    e_psi = wrap_angle(psi_d - psi)  # (3.26)
+    tau_n = pid_update(st, I_YAW, prm[P_YKP], prm[P_YKI], prm[P_YKD], e_psi, r, dt,
+                       -prm[P_YMAX], prm[P_YMAX])
+    gate = _surge_gate(abs(e_psi), prm[P_GFULL], prm[P_GZERO])
+    dt_s = dt if gate >= 1.0 else 0.0  # no surge integration while turning
+    tau_x = gate * pid_update(st, I_SURGE, prm[P_SKP], prm[P_SKI], prm[P_SKD], to_go, u_along,
+                              dt_s, -prm[P_SMAX], prm[P_SMAX]) - (1.0 - gate) * prm[P_BRAKE] * u
+    v_cap = wp[kk, COL_SPEED]
+    if v_cap < 1e300:
+        tau_x = min(tau_x, prm[P_SPEEDKP] * (v_cap - u_along))
+
+    # ---- vertical: depth (NED down) and level attitude with thrusters 5-8
+    z_ref = za + (zb - za) * frac
+    e_z = z_ref - x[2]
+    f_down = prm[P_TRIM] + pid_update(st, I_DEPTH, prm[P_DKP], prm[P_DKI], prm[P_DKD], e_z, vd,
+                                      dt, -prm[P_HMAX], prm[P_HMAX])
+    tau_z = f_down / max(math.cos(phi) * math.cos(theta), 0.5)
+    tau_k = pid_update(st, I_ROLL, prm[P_RKP], prm[P_RKI], prm[P_RKD], -phi, p, dt,
+                       -prm[P_RMAX], prm[P_RMAX])
+    tau_m = pid_update(st, I_PITCH, prm[P_PKP], prm[P_PKI], prm[P_PKD], -theta, q, dt,
+                       -prm[P_PMAX], prm[P_PMAX])
+
+    tau = diag[_D_TAU:_D_TAU + 6]
+    tau[0], tau[1], tau[2], tau[3], tau[4], tau[5] = tau_x, 0.0, tau_z, tau_k, tau_m, tau_n
+    forces = diag[_D_F:_D_F + 8]
+    if alloc_mode == ALLOC_STRUCTURED:
+        allocate_structured(tau, arms[0], arms[1], arms[2], lim[0], lim[1], forces)
+    elif alloc_mode == ALLOC_PINV:
+        allocate_pinv(tau, tcm_pinv, lim[0], lim[1], forces)
+    if alloc_mode != ALLOC_EXTERNAL:
+        pwm_from_forces(forces, thrust_fwd, pwm_fwd, thrust_rev, pwm_rev, pwm_out)
+
+    # ---- mission progress
+    reached = -1.0
+    if k < n:
+        stop = k == n - 1 or wp[k, COL_TURN] > prm[P_STOPTURN] or wp[k, COL_HOLD] > 0.0
+        if dist > wp[k, COL_RADIUS]:
+            st[S_INSIDE_T] = math.nan
+        elif st[S_INSIDE_T] != st[S_INSIDE_T]:
+            st[S_INSIDE_T] = t
+        if stop:
+            arrived = dist <= wp[k, COL_RADIUS] and (math.hypot(vn, ve) <= prm[P_SETTLE] or
+                                                     t - st[S_INSIDE_T] >= prm[P_SETTLE_T])
+        else:
+            arrived = dist <= wp[k, COL_RADIUS] or (leg > 1e-6 and x_e >= leg)
+        if stop and not arrived and abs(leg - x_e) <= wp[k, COL_RADIUS] and \
+                math.hypot(vn, ve) <= prm[P_SETTLE]:
+            # at rest abreast of the stop point but beside it: a new leg from here to it
+            st[S_ORIGIN_N], st[S_ORIGIN_E], st[S_ORIGIN_K] = x[0], x[1], k
+        if arrived or st[S_HOLD_T] == st[S_HOLD_T]:
+            if st[S_HOLD_T] != st[S_HOLD_T]:
+                st[S_HOLD_T] = t
+            if t - st[S_HOLD_T] >= wp[k, COL_HOLD]:
+                reached = wp[k, COL_SEQ]
+                k += 1
+                st[S_HOLD_T] = math.nan
+                st[S_INSIDE_T] = math.nan
+    diag[0] = wp[min(k, n - 1), COL_SEQ]
+    diag[1] = reached
+    diag[2] = 1.0 if k >= n else 0.0
+    diag[3] = k
+    diag[4], diag[5], diag[6] = x_e, y_e, to_go
+    diag[7], diag[8], diag[9], diag[10] = gamma, psi_d, e_psi, gate
+    diag[11] = xa + x_e * math.cos(gamma) if leg > 1e-6 else xb
+    diag[12] = ya + x_e * math.sin(gamma) if leg > 1e-6 else yb
+    diag[13], diag[14] = z_ref, e_z
+    diag[15], diag[16], diag[17] = phi, theta, psi
+    return k
+
+
+class Controller:
+    """Mission-following controller for RUVIFIST (see the module docstring).
+
+    Parameters
+    ----------
+    path : Path
+        The mission's waypoints (:func:`~ruvifist_hil.guidance.path_from_mission`).
+    tcm : array_like (6, 8)
+        Thrust configuration matrix (2.52).
+    pwm_map : PwmMap
+        Inverse T200 curve at the supply voltage; also gives the thrust limits.
+    params : dict, optional
+        Overrides of :data:`DEFAULT_PARAMS`.
+    allocation : {"bounded", "pinv"}
+        Allocator (see :mod:`ruvifist_hil.allocation`).
+    """
+
+    def __init__(self, path: Path, tcm, pwm_map: PwmMap, params: dict | None = None,
+                 allocation: str = "bounded") -> None:
+        self.path = path
+        self.pwm_map = pwm_map
+        self.allocator = Allocator(tcm, pwm_map.f_min_n, pwm_map.f_max_n, allocation)
+        self._wp = path.table()
+        self._prm = np.array([DEFAULT_PARAMS[name] for name in PARAM_NAMES], dtype=float)
+        span = pwm_map.f_max_n - pwm_map.f_min_n
+        if self.allocator.arms is not None:
+            l_n, l_k, l_m = self.allocator.arms
+            capacity = {"surge_max_n": 2 * span, "yaw_max_nm": 2 * abs(l_n) * span,
+                        "heave_max_n": 4 * min(pwm_map.f_max_n, -pwm_map.f_min_n),
+                        "roll_max_nm": abs(l_k) * span, "pitch_max_nm": abs(l_m) * span}
+        else:
+            capacity = dict.fromkeys(("surge_max_n", "yaw_max_nm", "heave_max_n", "roll_max_nm",
+                                      "pitch_max_nm"), 8 * span)
+        self._capacity = capacity
+        for name, value in (params or {}).items():
+            self.set_param(name, value)
+        self._apply_capacity_defaults()
+        if allocation == "pinv":
+            self._mode = ALLOC_PINV
+        elif self.allocator.arms is not None:
+            self._mode = ALLOC_STRUCTURED
+        else:
+            self._mode = ALLOC_EXTERNAL
+        self._arms = np.array(self.allocator.arms or (1.0, 1.0, 1.0))
+        self._lim = np.array([pwm_map.f_min_n, pwm_map.f_max_n])
+        self._pwm = np.full(8, 1500.0)
+        self._diag = np.zeros(len(DIAG_NAMES))
+        self._state = np.zeros(N_STATE)
+        self.reset()
+
+    @classmethod
+    def for_vehicle(cls, path: Path, vehicle, **kwargs) -> "Controller":
+        """A controller for a :mod:`sim` vehicle description (its TCM, T200 table and voltage)."""
+        return cls(path, vehicle.tcm, PwmMap.from_t200(vehicle.t200, vehicle.voltage_v), **kwargs)
+
+    # ------------------------------------------------------------------ parameters
+    def _apply_capacity_defaults(self) -> None:
+        for name, value in self._capacity.items():
+            if math.isnan(self._prm[_P[name]]):
+                self._prm[_P[name]] = value
+
+    @property
+    def params(self) -> dict[str, float]:
+        """Current parameter values (a copy)."""
+        return {name: float(self._prm[i]) for i, name in enumerate(PARAM_NAMES)}
+
+    def set_param(self, name: str, value: float) -> None:
+        """Change one parameter; takes effect at the next :meth:`step`."""
+        if name not in _P:
+            raise KeyError(f"unknown controller parameter {name!r} (known: {', '.join(PARAM_NAMES)})")
+        value = float(value)
+        if name.endswith("_max_n") or name.endswith("_max_nm"):
+            if math.isnan(value):
+                value = self._capacity[name]
+        if not math.isfinite(value):
+            raise ValueError(f"controller parameter {name} must be a finite number, got {value!r}")
+        if name == "los_lookahead_m" and value <= 0:
+            raise ValueError(f"los_lookahead_m must be > 0 m, got {value}")
+        if value < 0 and name != "heave_trim_n":
+            raise ValueError(f"controller parameter {name} must be >= 0, got {value}")
+        self._prm[_P[name]] = value
+        if self._prm[P_GZERO] <= self._prm[P_GFULL]:
+            self._prm[P_GZERO] = self._prm[P_GFULL] + 1e-6
+
+    # ------------------------------------------------------------------ running
+    def reset(self) -> None:
+        """Forget integrators, the hold timer and the start position (next step sets it)."""
+        self._state[:] = 0.0
+        self._state[S_TPREV] = math.nan
+        self._state[S_HOLD_T] = math.nan
+        self._state[S_ORIGIN_N] = math.nan
+        self._state[S_ORIGIN_K] = 0
+        self._state[S_PSI_HOLD] = math.nan
+        self._state[S_INSIDE_T] = math.nan
+        self._k = 0
+        self._diag[:] = 0.0
+
+    @property
+    def current_seq(self) -> int:
+        """Sequence number of the item being tracked (the last one once complete)."""
+        return int(self._wp[min(self._k, len(self._wp) - 1), COL_SEQ])
+
+    @property
+    def complete(self) -> bool:
+        return self._k >= len(self._wp)
+
+    def step(self, t: float, x, current_seq: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Control for state ``x`` (13,) at time ``t``, s.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (monotone; the PIDs integrate over its increments).
+        x : array (13)
+            Plant state ``[x y z, qη qε1 qε2 qε3, u v w, p q r]`` (NED, FRD body).
+        current_seq : int, optional
+            Mission item to track (MISSION_CURRENT); ``None`` keeps the controller's own.
+
+        Returns
+        -------
+        pwm_us : ndarray (8)
+            ESC commands, µs (the controller's buffer: copy it to keep it).
+        diag : ndarray
+            Diagnostics in the order of :data:`DIAG_NAMES` (index with ``D[name]``); also a
+            buffer reused by the next step.
+        """
+        if current_seq is not None and current_seq != self.current_seq:
+            self._k = self.path.index_of_seq(current_seq)
+            self._state[S_HOLD_T] = math.nan
+            self._state[S_ORIGIN_K] = -1
+        if self._state[S_ORIGIN_N] != self._state[S_ORIGIN_N]:
+            self._state[S_ORIGIN_N], self._state[S_ORIGIN_E] = x[0], x[1]
+        m = self.pwm_map
+        self._k = control_step(float(t), x, self._k, self._wp, self._prm, self._state,
+                               self._diag, self._mode, self._arms, self._lim,
+                               self.allocator.tcm_pinv, m.thrust_fwd, m.pwm_fwd, m.thrust_rev,
+                               m.pwm_rev, self._pwm)
+        if self._mode == ALLOC_EXTERNAL:
+            forces = self.allocator.forces(self._diag[_D_TAU:_D_TAU + 6])
+            self._diag[_D_F:_D_F + 8] = forces
+            self._pwm[:] = m.pwm(forces)
+        return self._pwm, self._diag
+
+    def diagnostics(self) -> dict[str, float]:
+        """The last step's diagnostics by name."""
+        return {name: float(self._diag[i]) for i, name in enumerate(DIAG_NAMES)}

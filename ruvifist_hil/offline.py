@@ -1,0 +1,294 @@
+"""Offline closed loop: plant and controller in lockstep in one process, plus its outputs.
+
+:func:`run_offline` steps ``sim.Plant`` and :class:`~ruvifist_hil.control.Controller` at the
+plant's ``dt`` (100 Hz) until the mission completes or ``t_max_s`` passes, recording every step.
+:func:`write_outputs` writes the CSV time series, the PNG plots (like thesis figures 4.1-4.11) and
+``metrics.json``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .control import D, DIAG_NAMES, Controller
+from .geo import DEFAULT_HOME, Home
+from .guidance.path import Path as GuidancePath
+from .guidance.path import path_from_mission
+from .mission_items import MissionItem
+
+# columns of the record: plant state, controller diagnostics, actual thrust, PWM
+_NX, _ND = 13, len(DIAG_NAMES)
+_C_X, _C_D = 1, 1 + _NX
+_C_F = _C_D + _ND
+_C_PWM = _C_F + 8
+_N_COLS = _C_PWM + 8
+
+
+@dataclass
+class RunResult:
+    """What an offline run produced.
+
+    Attributes
+    ----------
+    metrics : dict
+        ``completed``, ``duration_s``, ``wall_s``, ``max_cross_track_m``, ``rms_cross_track_m``,
+        ``max_depth_error_m``, ``energy_wh`` and more (see :func:`run_offline`).
+    record : ndarray (steps, n)
+        One row per step: t, plant state (13), diagnostics (``DIAG_NAMES``), actual thrust (8),
+        PWM (8).
+    current_a : ndarray (steps, 8)
+        Thruster currents, A.
+    path : Path
+        The mission's path.
+    """
+
+    metrics: dict
+    record: np.ndarray
+    current_a: np.ndarray
+    path: GuidancePath
+    timing: dict = field(default_factory=dict)
+
+    def column(self, name: str) -> np.ndarray:
+        """A diagnostics column by name (``DIAG_NAMES``)."""
+        return self.record[:, _C_D + D[name]]
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.record[:, 0]
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.record[:, _C_X:_C_X + _NX]
+
+    @property
+    def thrust_n(self) -> np.ndarray:
+        return self.record[:, _C_F:_C_F + 8]
+
+    @property
+    def pwm_us(self) -> np.ndarray:
+        return self.record[:, _C_PWM:_C_PWM + 8]
+
+
+def default_t_max(path: GuidancePath) -> float:
+    """Time budget of a mission: 60 s plus 6 s per metre of path plus the hold times."""
+    return 60.0 + 6.0 * float(path.cumulative_m[-1]) + float(np.sum(path.hold_s))
+
+
+def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle=None,
+                current_ned=(0.0, 0.0, 0.0), params: dict | None = None,
+                allocation: str = "bounded", t_max_s: float | None = None, x0=None,
+                dt: float = 0.01, profile: bool = False) -> RunResult:
+    """Run a mission offline and measure it.
+
+    Parameters
+    ----------
+    items : sequence of MissionItem
+        The mission (as loaded by :mod:`~ruvifist_hil.mission_files`).
+    home : Home
+        Origin of the local NED frame.
+    vehicle : sim.Vehicle, optional
+        Default: the shipped RUVIFIST description.
+    current_ned : 3 floats
+        Constant ocean current, NED m/s.
+    params : dict, optional
+        Controller parameter overrides (:data:`~ruvifist_hil.control.DEFAULT_PARAMS`).
+    allocation : {"bounded", "pinv"}
+    t_max_s : float, optional
+        Give up after this simulated time (default :func:`default_t_max`).
+    x0 : array (13), optional
+        Initial state; default at home, at the first waypoint's depth, level, facing north.
+    dt : float
+        Plant and control step, s.
+    profile : bool
+        Also time plant and controller separately (adds two clock reads per step each).
+    """
+    import sim
+
+    vehicle = vehicle if vehicle is not None else sim.load_vehicle()
+    path = path_from_mission(items, home)
+    controller = Controller.for_vehicle(path, vehicle, params=params, allocation=allocation)
+    if x0 is None:
+        x0 = sim.rest_state()
+        x0[2] = path.ned[0, 2]
+    plant = sim.Plant(vehicle, x0=x0, current_ned=current_ned, dt=dt)
+    t_max_s = default_t_max(path) if t_max_s is None else float(t_max_s)
+    n_max = int(math.ceil(t_max_s / dt)) + 1
+    rec = np.empty((n_max, _N_COLS))
+    reached: list[tuple[int, float]] = []
+    step_c, step_p = controller.step, plant.step
+    set_pwm = plant.set_pwm
+    i_reached = D["reached_seq"]
+    t_ctrl = t_plant = 0.0
+    clock = time.perf_counter
+    start = clock()
+    k = 0
+    while k < n_max:
+        t, x = plant.t, plant.x
+        row = rec[k]
+        row[0] = t
+        row[_C_X:_C_D] = x  # state at t, before the step
+        row[_C_F:_C_PWM] = plant.thrust_n
+        if profile:
+            c0 = clock()
+            pwm, diag = step_c(t, x)
+            c1 = clock()
+            set_pwm(pwm)
+            step_p()
+            t_ctrl += c1 - c0
+            t_plant += clock() - c1
+        else:
+            pwm, diag = step_c(t, x)
+            set_pwm(pwm)
+            step_p()
+        row[_C_D:_C_F] = diag
+        row[_C_PWM:] = pwm
+        if diag[i_reached] >= 0:
+            reached.append((int(diag[i_reached]), t))
+        k += 1
+        if controller.complete:
+            break
+    wall_s = clock() - start
+    rec = rec[:k]
+    current = np.asarray(vehicle.t200.current_for_thrust_a(rec[:, _C_F:_C_PWM],
+                                                           plant.voltage_v))
+    cross = rec[:, _C_D + D["cross_track_m"]]
+    depth_err = rec[:, _C_D + D["depth_error_m"]]
+    end = plant.x
+    final = path.ned[-1]
+    metrics = {
+        "completed": bool(controller.complete),
+        "duration_s": round(float(plant.t), 6),
+        "wall_s": wall_s,
+        "steps": k,
+        "real_time_factor": float(plant.t) / wall_s if wall_s > 0 else math.inf,
+        "max_cross_track_m": float(np.max(np.abs(cross))),
+        "rms_cross_track_m": float(np.sqrt(np.mean(cross ** 2))),
+        "max_depth_error_m": float(np.max(np.abs(depth_err))),
+        "energy_wh": float(np.sum(current) * plant.voltage_v * dt / 3600.0),
+        "final_position_error_m": float(np.hypot(end[0] - final[0], end[1] - final[1])),
+        "max_roll_deg": float(np.degrees(np.max(np.abs(rec[:, _C_D + D["roll_rad"]])))),
+        "max_pitch_deg": float(np.degrees(np.max(np.abs(rec[:, _C_D + D["pitch_rad"]])))),
+        "path_length_m": float(path.cumulative_m[-1]),
+        "waypoints": len(path),
+        "waypoints_reached": [{"seq": s, "t_s": round(tr, 6)} for s, tr in reached],
+        "allocation": allocation,
+        "current_ned_mps": [float(c) for c in current_ned],
+        "voltage_v": float(plant.voltage_v),
+        "params": controller.params,
+    }
+    timing = {"controller_s": t_ctrl, "plant_s": t_plant} if profile else {}
+    return RunResult(metrics, rec, current, path, timing)
+
+
+# ---------------------------------------------------------------------------------- outputs
+def _csv_header() -> list[str]:
+    cols = ["t_s", "x_m", "y_m", "z_m", "q_eta", "q_eps1", "q_eps2", "q_eps3", "u_mps", "v_mps",
+            "w_mps", "p_radps", "q_radps", "r_radps"]
+    cols += list(DIAG_NAMES)
+    cols = [c.replace("f", "fcmd", 1) if c in {f"f{i}_n" for i in range(1, 9)} else c
+            for c in cols]
+    cols += [f"thrust{i}_n" for i in range(1, 9)] + [f"pwm{i}_us" for i in range(1, 9)]
+    cols += [f"current{i}_a" for i in range(1, 9)]
+    return cols
+
+
+def write_csv(result: RunResult, path: str | Path) -> None:
+    """The time series, one row per control step (SI units; PWM in µs)."""
+    data = np.hstack([result.record, result.current_a])
+    np.savetxt(path, data, delimiter=",", header=",".join(_csv_header()), comments="",
+               fmt="%.6g")
+
+
+def write_plots(result: RunResult, out_dir: str | Path, title: str = "") -> list[Path]:
+    """PNG plots like thesis figures 4.1-4.11; returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    t, x = result.t, result.x
+    ref_n, ref_e = result.column("ref_n_m"), result.column("ref_e_m")
+    files = []
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(result.path.ned[:, 1], result.path.ned[:, 0], "o--", ms=3, color="0.5",
+            label="reference (waypoints)")
+    ax.plot(x[:, 1], x[:, 0], color="C0", label="vehicle")
+    ax.set_xlabel("East Y (m)")
+    ax.set_ylabel("North X (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True)
+    ax.legend()
+    ax.set_title(f"{title} trajectories comparison".strip())
+    files.append(out_dir / "xy.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for ax, ref, val, name in ((axes[0], ref_n, x[:, 0], "X north (m)"),
+                               (axes[1], ref_e, x[:, 1], "Y east (m)")):
+        ax.plot(t, ref, "--", color="0.5", label="reference")
+        ax.plot(t, val, color="C0", label="vehicle")
+        ax.set_ylabel(name)
+        ax.grid(True)
+    axes[0].legend()
+    axes[2].plot(t, result.column("depth_ref_m"), "--", color="0.5")
+    axes[2].plot(t, x[:, 2], color="C0")
+    axes[2].set_ylabel("depth Z (m)")
+    axes[2].invert_yaxis()
+    axes[2].grid(True)
+    axes[2].set_xlabel("time (s)")
+    axes[0].set_title(f"{title} evolution of X and Y".strip())
+    files.append(out_dir / "xy_time.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for name, label in (("tau_x_n", "X"), ("tau_y_n", "Y"), ("tau_z_n", "Z")):
+        axes[0].plot(t, result.column(name), label=label)
+    for name, label in (("tau_k_nm", "K"), ("tau_m_nm", "M"), ("tau_n_nm", "N")):
+        axes[1].plot(t, result.column(name), label=label)
+    axes[0].set_ylabel("force (N)")
+    axes[1].set_ylabel("moment (N m)")
+    axes[1].set_xlabel("time (s)")
+    for ax in axes:
+        ax.grid(True)
+        ax.legend(ncol=3)
+    axes[0].set_title(f"{title} propulsion: commanded forces and moments".strip())
+    files.append(out_dir / "forces.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for i in range(8):
+        axes[0 if i < 4 else 1].plot(t, result.pwm_us[:, i], label=f"motor {i + 1}")
+    axes[0].set_ylabel("horizontal ESC (µs)")
+    axes[1].set_ylabel("vertical ESC (µs)")
+    axes[1].set_xlabel("time (s)")
+    for ax in axes:
+        ax.grid(True)
+        ax.legend(ncol=4)
+    axes[0].set_title(f"{title} motor commands".strip())
+    files.append(out_dir / "motors.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return files
+
+
+def write_outputs(result: RunResult, out_dir: str | Path, title: str = "",
+                  plots: bool = True) -> Path:
+    """``run.csv``, the plots and ``metrics.json`` into ``out_dir`` (created); returns it."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_csv(result, out_dir / "run.csv")
+    if plots:
+        write_plots(result, out_dir, title)
+    (out_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
+    return out_dir
