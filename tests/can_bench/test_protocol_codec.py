@@ -67,6 +67,13 @@ def test_any_corrupted_byte_of_a_data_frame_fails_its_checksum(message, data):
     assert decode(message.frame_id, bytes(payload)).checksum_ok is False
 
 
+@settings(max_examples=300, deadline=None)
+@given(frame_id=st.sampled_from([m.frame_id for m in DB.messages if is_protected(m)]),
+       payload=st.binary(min_size=2, max_size=8))
+def test_table_checksum_equals_cantools_profile2_crc(frame_id, payload):
+    assert e2e.checksum(frame_id, payload) == e2e.reference_checksum(frame_id, payload)
+
+
 def test_a_data_frame_replayed_under_another_node_id_fails_its_checksum():
     payload = encode("EncoderData_1", {"Angle": 1.0, "AngularRate": 0.0, "ZeroSet": 1}, counter=0)
     assert decode(0x181, payload).checksum_ok
