@@ -1,0 +1,74 @@
+"""``ruvifist-hil bench ...``: what a lab engineer types, and the errors they get."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from ruvifist_hil.cli import main
+
+
+def run(capsys, *argv):
+    code = main(["bench", *argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_design_prints_chapter_6_and_8_numbers_as_json(capsys):
+    code, out, _ = run(capsys, "design", "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert round(data["design"]["min_rope_length_mm"]) == 1437
+    assert data["design"]["pawl_reaction_n"] == pytest.approx(526.42, abs=0.01)
+    assert {c["equation"] for c in data["printed_results"] if not c["follows"]} == {"7.20", "7.21", "7.22"}
+
+
+def test_design_text_marks_the_printed_values_that_are_off(capsys):
+    code, out, _ = run(capsys, "design")
+    assert code == 0
+    assert "OFF (7.22)" in out and "ok  (8.6)" in out
+
+
+def test_report_on_the_thesis_tables_writes_json_text_and_png(capsys, tmp_path):
+    code, out, _ = run(capsys, "report", "--thesis", "--out", str(tmp_path), "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert [t["name"] for t in data["tests"]][:3] == ["test 1 (table 7.1)", "test 2 (table 7.2)", "test 3 (table 7.3)"]
+    assert data["tests"][2]["modulus"]["modulus_ex_gpa"] == pytest.approx(13.32, abs=0.01)
+    assert {p.name for p in tmp_path.iterdir()} == {"report.json", "report.txt", "opening_vs_torque.png"}
+
+
+def test_report_on_a_missing_or_empty_session_explains_itself(capsys, tmp_path):
+    code, _, err = run(capsys, "report", str(tmp_path / "nope"))
+    assert code == 2 and "does not exist" in err
+    code, _, err = run(capsys, "report", str(tmp_path))
+    assert code == 2 and "no samples.csv" in err and "bench log" in err
+
+
+def test_log_with_socketcand_needs_the_server_address(capsys, tmp_path):
+    code, _, err = run(capsys, "log", "--interface", "socketcand", "--channel", "can0", "--out", str(tmp_path))
+    assert code == 2 and "--host and --port" in err
+
+
+def test_log_on_an_unknown_interface_names_it(capsys, tmp_path):
+    code, _, err = run(capsys, "log", "--interface", "no_such_adapter", "--channel", "x", "--out", str(tmp_path))
+    assert code == 2 and "no_such_adapter" in err
+
+
+def test_emulate_with_a_broken_script_names_the_problem(capsys, tmp_path, channel):
+    script = tmp_path / "bad.yaml"
+    script.write_text("tests:\n  - preload_kg: 5\n")
+    code, _, err = run(capsys, "emulate", "--interface", "virtual", "--channel", channel, "--script", str(script))
+    assert code == 2 and "loads_kg" in err
+
+
+def test_emulate_on_a_virtual_bus_plays_the_whole_script(capsys, tmp_path, channel):
+    script = tmp_path / "short.yaml"
+    script.write_text("hold_s: 0.3\nramp_s: 0.1\nrest_s: 0.4\ntests:\n  - {preload_kg: 5, loads_kg: [10]}\n")
+    truth = tmp_path / "truth.json"
+    code, _, err = run(capsys, "emulate", "--interface", "virtual", "--channel", channel, "--script", str(script),
+                       "--speed", "0", "--truth", str(truth))
+    assert code == 0
+    data = json.loads(truth.read_text())
+    # rest 0.4 + ramp 0.1 + hold 0.3 + ramp 0.1 + rest 0.4 = 1.3 s; 4 nodes x (100 Hz data + 10 Hz heartbeat)
+    assert data["frames_sent"] == pytest.approx(1.3 * 4 * 110, abs=4)
