@@ -104,11 +104,14 @@ def connect():
     """Factory: ``connect(port, sysid=255)`` -> pymavlink connection that has said hello."""
     conns = []
 
-    def factory(port: int, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, **kw):
+    def factory(port: int, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, hello: bool = True, **kw):
         c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid,
                                        source_component=compid, dialect="common", **kw)
         conns.append(c)
         c.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        if hello:  # a round trip, so the vehicle knows this peer before the test starts
+            c.mav.param_request_read_send(1, 1, b"", 0)
+            recv(c, "PARAM_VALUE", condition=lambda m: m.param_index == 0)
         return c
 
     try:
@@ -133,7 +136,27 @@ def recv(conn, type, timeout: float = 10.0, condition=None):
 
 
 def command(conn, cmd: int, *params, timeout: float = 10.0):
-    """COMMAND_LONG -> the matching COMMAND_ACK."""
+    """COMMAND_LONG -> the matching COMMAND_ACK; ``ack.before`` lists the messages received
+    before it (a REQUEST_MESSAGE answer comes just before its ACK)."""
     p = list(params) + [0.0] * (7 - len(params))
     conn.mav.command_long_send(1, 1, cmd, 0, *p)
-    return recv(conn, "COMMAND_ACK", timeout, lambda m: m.command == cmd)
+    before = []
+
+    def match(m):
+        if m.get_type() == "COMMAND_ACK" and m.command == cmd:
+            return True
+        before.append(m)
+        return False
+
+    ack = recv(conn, ["COMMAND_ACK", "AUTOPILOT_VERSION", "MESSAGE_INTERVAL", "STATUSTEXT",
+                      "HEARTBEAT", "MISSION_CURRENT"], timeout, match)
+    ack.before = before
+    return ack
+
+
+def after(conn, ack, type, condition=lambda m: True, timeout: float = 10.0):
+    """A ``type`` message seen before ``ack`` (from :func:`command`) or received next."""
+    for m in ack.before:
+        if m.get_type() == type and condition(m):
+            return m
+    return recv(conn, type, timeout, condition)
