@@ -128,15 +128,15 @@ class SessionRecorder(can.Listener):
     def _record(self, msg: can.Message) -> None:
         t = msg.timestamp
         self.frames += 1
-        self.last_frame_wall_s = time.monotonic()
-        self.last_frame_t_s = t
         self.raw_writer.on_message_received(msg)
-        if msg.is_error_frame:
+        if msg.is_error_frame:   # error frames do not count as a live bus for the watchdog
             self.error_frames += 1
             if self.error_frames in (1, 10, 100, 1000):
                 self.event(t, "error_frames", count=self.error_frames,
                            hint="error frames on the bus: check the bitrate and the termination")
             return
+        self.last_frame_wall_s = time.monotonic()
+        self.last_frame_t_s = t
         fid = msg.arbitration_id
         base, node_id = fid & ~0x7F, fid & 0x7F
         if msg.is_extended_id or node_id not in NODES or base not in (DATA_BASE_ID, HEARTBEAT_BASE_ID, ACK_BASE_ID, 0x600):
@@ -296,9 +296,12 @@ class BenchLogger:
                     continue
                 silent = now - self.recorder.last_frame_wall_s
                 if silent > self.silence_timeout_s:
-                    hint = ("only error frames: wrong bitrate?" if self.recorder.error_frames and self.recorder.frames == self.recorder.error_frames
-                            else "adapter unplugged, wrong bitrate, nodes unpowered, or the transport (e.g. socketcand server) died")
-                    self.recorder._fail(f"no CAN frame for {silent:.1f} s: {hint}")
+                    if self.recorder.error_frames:
+                        self.recorder._fail(f"no valid CAN frame for {silent:.1f} s but {self.recorder.error_frames} "
+                                            "error frames: wrong bitrate (check --bitrate against the nodes) or bad termination")
+                    else:
+                        self.recorder._fail(f"no CAN frame for {silent:.1f} s: adapter unplugged, wrong bitrate, "
+                                            "nodes unpowered, or the transport (e.g. socketcand server) died")
                     continue
                 if now >= next_status:
                     next_status = now + 1.0

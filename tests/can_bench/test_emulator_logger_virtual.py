@@ -208,3 +208,29 @@ def test_bad_scripts_and_options_are_refused_in_plain_words(tmp_path):
         parse_script({"tests": [{"loads_kg": [-3]}]})
     with pytest.raises(LoggerError, match="cannot convert to xlsx"):
         BenchLogger(None, tmp_path, convert=("xlsx",))
+
+
+class _WrongBitrateBus(can.BusABC):
+    """What a controller at the wrong bitrate delivers: error frames, never a valid frame."""
+
+    def __init__(self):
+        super().__init__(channel="wrong-bitrate")
+        self._t = 0.0
+
+    def _recv_internal(self, timeout):
+        self._t += 0.01
+        return can.Message(is_error_frame=True, timestamp=self._t), False
+
+    def send(self, msg, timeout=None):
+        pass
+
+
+def test_only_error_frames_stop_the_logger_pointing_at_the_bitrate(tmp_path):
+    bus = _WrongBitrateBus()
+    try:
+        result = BenchLogger(bus, tmp_path, silence_timeout_s=0.3).run(duration_s=30)
+    finally:
+        bus.shutdown()
+    assert not result.ok and "wrong bitrate" in result.reason and result.error_frames > 0
+    kinds = [json.loads(line)["type"] for line in (tmp_path / EVENTS_FILE).read_text().splitlines()]
+    assert "error_frames" in kinds
