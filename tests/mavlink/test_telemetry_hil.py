@@ -1,0 +1,175 @@
+"""Telemetry streams to ground stations; the HIL controller link; failsafe; lockstep; .tlog."""
+import math
+import time
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from ruvifist_hil.geo import DEFAULT_HOME
+from ruvifist_hil.mavlink.client import MissionClient
+from ruvifist_hil.mavlink.hil import pwm_from_controls, specific_force_body, time_usec_of_step
+from ruvifist_hil.mavlink.telemetry import PlantSnapshot
+from ruvifist_hil.mission_items import waypoint_from_local
+
+from .conftest import command, recv
+
+STREAMS = ["SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
+           "SCALED_PRESSURE", "VFR_HUD", "SERVO_OUTPUT_RAW", "RC_CHANNELS", "MISSION_CURRENT", "HEARTBEAT"]
+CTL_SYSID, CTL_COMPID = 1, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+def controls_send(conn, value, time_usec, flags=0):
+    conn.mav.hil_actuator_controls_send(time_usec, [value] * 8 + [0.0] * 8, 0, flags)
+
+
+def test_ground_station_receives_every_stream(sim, connect):
+    c = connect(sim.port(0))
+    missing = set(STREAMS)
+    deadline = time.monotonic() + 10
+    while missing and time.monotonic() < deadline:
+        m = c.recv_match(type=list(missing), blocking=True, timeout=1)
+        if m is not None and m.get_srcSystem() == 1:
+            missing.discard(m.get_type())
+    assert not missing
+    p = recv(c, "SCALED_PRESSURE")
+    depth = float(sim.server.plant.x[2])
+    assert p.press_abs == pytest.approx((101325 + 1000 * 9.80665 * max(depth, 0)) / 100, abs=0.5)
+    s = recv(c, "SYS_STATUS")
+    assert s.voltage_battery == 16000
+
+
+def test_hil_state_and_sensors_reach_the_controller_at_the_physics_rate(sim, connect):
+    ctl = connect(sim.port(2), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)
+    got = {"HIL_STATE_QUATERNION": [], "HIL_SENSOR": [], "ODOMETRY": []}
+    while min(len(v) for v in got.values()) < 20:
+        m = recv(ctl, list(got))
+        got[m.get_type()].append(m)
+    for name, msgs in got.items():
+        steps = [m.time_usec / 10_000 for m in msgs]
+        assert all(s == int(s) for s in steps), name  # time_usec carries the 10 ms step
+        assert all(b > a for a, b in zip(steps, steps[1:])), name
+    sensor = got["HIL_SENSOR"][-1]
+    assert sensor.zacc == pytest.approx(-9.80665, abs=0.2)  # at rest, level: specific force up
+    assert sensor.abs_pressure >= 1013.0
+    q = got["HIL_STATE_QUATERNION"][-1].attitude_quaternion
+    assert math.isclose(sum(v * v for v in q), 1.0, rel_tol=1e-5)
+    # a ground station does not get the 100 Hz HIL traffic
+    gcs = connect(sim.port(0))
+    assert gcs.recv_match(type=list(got), blocking=True, timeout=0.3) is None
+
+
+def test_actuator_controls_drive_the_escs_only_when_armed_and_failsafe_on_silence(sim, connect):
+    gcs = connect(sim.port(0))
+    ctl = connect(sim.port(2), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)
+    srv = sim.server
+    srv.autopilot.params.set("FS_TIMEOUT", 0.3)
+    controls_send(ctl, 0.5, 0)
+    recv(ctl, "STATUSTEXT", condition=lambda m: "Controller" in m.text)  # first contact is reported
+    assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+    for k in range(1, 200):  # keep commanding until the plant applies it
+        controls_send(ctl, 0.5, k * 10_000)
+        m = recv(gcs, "SERVO_OUTPUT_RAW")
+        if m.servo1_raw == 1700:
+            break
+    assert [getattr(m, f"servo{i}_raw") for i in range(1, 9)] == [1700] * 8
+    assert np.all(srv.plant.pwm_us == 1700)
+    # the controller dies: after FS_TIMEOUT every ESC goes to 1500 and it is reported
+    t = recv(gcs, "STATUSTEXT", timeout=10, condition=lambda m: "Failsafe" in m.text)
+    assert t.severity == mavlink.MAV_SEVERITY_CRITICAL
+    s = recv(gcs, "SYS_STATUS", condition=lambda m: not m.onboard_control_sensors_health
+             & mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+    assert s is not None
+    recv(gcs, "SERVO_OUTPUT_RAW", condition=lambda m: m.servo1_raw == 1500)
+    assert recv(gcs, "HEARTBEAT", condition=lambda m: m.system_status == mavlink.MAV_STATE_CRITICAL)
+
+
+def test_mission_item_reached_from_controller_is_broadcast_to_ground_stations(sim, connect):
+    gcs = connect(sim.port(0))
+    ctl = connect(sim.port(2), sysid=CTL_SYSID, compid=CTL_COMPID)
+    items = [waypoint_from_local(i, 2.0 * i, 0, 1, DEFAULT_HOME) for i in range(3)]
+    assert MissionClient(gcs).upload(items) == mavlink.MAV_MISSION_ACCEPTED
+    assert [i.x for i in MissionClient(ctl).download()] == [i.x for i in items]  # controller reads it
+    command(gcs, mavlink.MAV_CMD_MISSION_START)
+    ctl.mav.mission_item_reached_send(0)
+    assert recv(gcs, "MISSION_ITEM_REACHED").seq == 0
+    assert recv(gcs, "MISSION_CURRENT", condition=lambda m: m.seq == 1).mission_state == mavlink.MISSION_STATE_ACTIVE
+    ctl.mav.mission_item_reached_send(2)
+    recv(gcs, "STATUSTEXT", condition=lambda m: "Mission complete" in m.text)
+    gcs.mav.mission_item_reached_send(1)  # a ground station cannot fake progress
+    assert sim.server.autopilot.mission.current == 2
+
+
+def _lockstep_run(make_sim, tmp, n_steps):
+    h = make_sim(lockstep=True, gcs=["udpin:127.0.0.1:0"], state_dir=tmp)
+    ctl = mavutil.mavlink_connection(f"udpout:127.0.0.1:{h.port(1)}", source_system=CTL_SYSID,
+                                     source_component=CTL_COMPID, dialect="common")
+    try:
+        xs = []
+        ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        h.server.autopilot.state.armed = True
+        step = 0
+        while step < n_steps:
+            m = recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec == time_usec_of_step(step, 0.01))
+            xs.append((m.x, m.y, m.z, m.vx))
+            c = 0.5 if step < n_steps // 2 else -0.2  # thrusters 3, 4 face backwards
+            ctl.mav.hil_actuator_controls_send(m.time_usec, [c, c, -c, -c] + [0.0] * 12, 0,
+                                               mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+            step += 1
+        recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec == time_usec_of_step(n_steps, 0.01))
+        assert h.server.step_index == n_steps  # exactly one step per command: it waits for us
+        return xs
+    finally:
+        ctl.close()
+
+
+def test_lockstep_steps_once_per_command_and_is_deterministic(make_sim, tmp_path):
+    a = _lockstep_run(make_sim, tmp_path / "a", 60)
+    b = _lockstep_run(make_sim, tmp_path / "b", 60)
+    assert a == b
+    assert a[-1][3] != 0.0  # it moved
+
+
+def test_lockstep_falls_back_to_real_time_when_controller_stops(make_sim, tmp_path):
+    h = make_sim(lockstep=True, gcs=["udpin:127.0.0.1:0"])
+    h.server.autopilot.params.set("FS_TIMEOUT", 0.2)
+    ctl = mavutil.mavlink_connection(f"udpout:127.0.0.1:{h.port(1)}", source_system=CTL_SYSID,
+                                     source_component=CTL_COMPID, dialect="common")
+    try:
+        ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        m = recv(ctl, "ODOMETRY")
+        controls_send(ctl, 0.0, m.time_usec, mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+        recv(ctl, "STATUSTEXT", timeout=10, condition=lambda m: "real time" in m.text)
+        k = h.server.step_index
+        recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec > time_usec_of_step(k + 5, 0.01))
+    finally:
+        ctl.close()
+
+
+def test_tlog_records_both_directions_readable_by_pymavlink(make_sim, connect, tmp_path):
+    path = tmp_path / "run.tlog"
+    h = make_sim(tlog=path)
+    c = connect(h.port(0))
+    command(c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    h.server.stop()
+    h.thread.join(10)
+    log = mavutil.mavlink_connection(str(path), dialect="common")
+    types = set()
+    while (m := log.recv_match()) is not None:
+        types.add(m.get_type())
+    log.close()
+    assert {"HEARTBEAT", "COMMAND_LONG", "COMMAND_ACK", "AUTOPILOT_VERSION", "PARAM_REQUEST_READ"} <= types
+
+
+def test_controls_map_to_pwm_and_nan_is_neutral():
+    pwm = pwm_from_controls([1.0, -1.0, 0.25, 2.0, math.nan, 0.0, -0.5, 0.1])
+    assert pwm.tolist() == [1900, 1100, 1600, 1900, 1500, 1500, 1300, 1540]
+
+
+def test_specific_force_of_a_vehicle_pitched_up_90_degrees_points_along_body_x():
+    s = PlantSnapshot()
+    half = math.radians(90) / 2
+    s.x[3:7] = [math.cos(half), 0.0, math.sin(half), 0.0]  # pitch +90 deg: nose up
+    f = specific_force_body(s)
+    assert f == pytest.approx([9.80665, 0.0, 0.0], abs=1e-9)
