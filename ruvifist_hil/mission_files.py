@@ -113,15 +113,15 @@ def loads_plan(text: str, source: str = "<plan>") -> tuple[list[MissionItem], Ho
                 raise MissionFileError(source, f"{what} must be an integer, got {value!r}", index)
         x, y, z = (_number(v, source, index, name, allow_nan=True)
                    for v, name in zip(params[4:], ("latitude/x", "longitude/y", "altitude/z")))
+        positioned = command in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME)
         for value, name in ((x, "latitude/x"), (y, "longitude/y")):
-            if math.isnan(value) and command in (mavlink.MAV_CMD_NAV_WAYPOINT,
-                                                 mavlink.MAV_CMD_NAV_LOITER_TIME):
+            if math.isnan(value) and positioned:
                 raise MissionFileError(source, f"{name} must be a finite number, got null/NaN",
                                        index)
-        items.append(_make_item(source, index, len(items), frame, command, params[:4],
-                                0.0 if math.isnan(x) else x, 0.0 if math.isnan(y) else y,
-                                0.0 if math.isnan(z) else z, 0,
-                                int(bool(raw.get("autoContinue", True)))))
+        if not positioned:  # QGC writes 0 or null where a DO_* item has no position
+            x, y, z = (0.0 if math.isnan(v) else v for v in (x, y, z))
+        items.append(_make_item(source, index, len(items), frame, command, params[:4], x, y, z,
+                                0, int(bool(raw.get("autoContinue", True)))))
     return items, home
 
 

@@ -117,6 +117,10 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
         x0 = sim.rest_state()
         x0[2] = path.ned[0, 2]
     plant = sim.Plant(vehicle, x0=x0, current_ned=current_ned, dt=dt)
+    # warm up the compiled kernels (cache load, type dispatch) so that wall_s is the loop only
+    controller.step(0.0, plant.x)
+    controller.reset()
+    sim.Plant(vehicle, x0=x0, dt=dt).step()
     t_max_s = default_t_max(path) if t_max_s is None else float(t_max_s)
     n_max = int(math.ceil(t_max_s / dt)) + 1
     rec = np.empty((n_max, _N_COLS))

@@ -1,0 +1,78 @@
+"""``ruvifist-hil run``: a mission offline (plant + controller in one process), with outputs."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..control import PARAM_NAMES
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected N,E,D in m/s (three numbers), got {text!r}")
+    return values  # type: ignore[return-value]
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or name not in PARAM_NAMES:
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=VALUE with NAME one of {', '.join(PARAM_NAMES)}, got {text!r}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="run a mission offline: plant + control in lockstep, CSV/plots/metrics",
+        description="Run a mission file (.plan or QGC WPL 110) against the simulated vehicle in "
+                    "one process and write run.csv, PNG plots and metrics.json into --out.")
+    p.add_argument("--mission", required=True, help="QGC .plan or QGC WPL 110 file")
+    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--vehicle", help="vehicle YAML (default: the shipped RUVIFIST)")
+    p.add_argument("--current", type=_triple, default=(0.0, 0.0, 0.0), metavar="N,E,D",
+                   help="constant ocean current in NED, m/s (default 0,0,0)")
+    p.add_argument("--allocation", choices=("bounded", "pinv"), default="bounded",
+                   help="thrust allocation (default: bounded)")
+    p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                   help="controller parameter override (SI units), repeatable")
+    p.add_argument("--t-max", type=float, default=None, metavar="S",
+                   help="give up after this simulated time (default: from the path length)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    import sim
+
+    from ..geo import DEFAULT_HOME
+    from ..mission_files import MissionFileError, load_mission_with_home
+    from ..mission_items import MissionItemError
+    from ..offline import run_offline, write_outputs
+
+    try:
+        items, home = load_mission_with_home(args.mission)
+        vehicle = sim.load_vehicle(args.vehicle)
+        result = run_offline(items, home or DEFAULT_HOME, vehicle=vehicle,
+                             current_ned=args.current, params=dict(args.param),
+                             allocation=args.allocation, t_max_s=args.t_max)
+    except (MissionFileError, MissionItemError, sim.VehicleConfigError, ValueError,
+            KeyError) as exc:
+        print(f"ruvifist-hil run: {exc}", file=sys.stderr)
+        return 2
+    out = write_outputs(result, args.out, title=str(args.mission), plots=not args.no_plots)
+    m = result.metrics
+    state = "completed" if m["completed"] else "NOT completed"
+    print(f"{args.mission}: {state} in {m['duration_s']:.1f} s simulated "
+          f"({m['wall_s']:.3f} s wall, {m['real_time_factor']:.0f}x real time)")
+    print(f"  cross-track max {m['max_cross_track_m']:.3f} m, rms {m['rms_cross_track_m']:.3f} m;"
+          f" depth error max {m['max_depth_error_m']:.4f} m; energy {m['energy_wh']:.2f} Wh")
+    print(f"  outputs in {out}/ (run.csv, xy.png, xy_time.png, forces.png, motors.png, "
+          f"metrics.json)")
+    return 0 if m["completed"] else 1
