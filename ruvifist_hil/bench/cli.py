@@ -51,6 +51,9 @@ def register(subparsers) -> None:
     lg.add_argument("--silence-timeout", type=float, default=2.0,
                     help="stop with an explanation when no frame arrives for this long (s)")
     lg.add_argument("--quiet", action="store_true", help="no live status line")
+    lg.add_argument("--marks", action="store_true",
+                    help="read operator marks from stdin: Enter marks a held load step, 'p' + Enter a "
+                         "preload reading (no load); the report then uses them (report --steps marks)")
     lg.set_defaults(func=cmd_log)
 
     rp = sub.add_parser("report", help="tables 7.1-7.4/9.1, modulus chain and fig. 7.4 from a session")
@@ -60,6 +63,8 @@ def register(subparsers) -> None:
     rp.add_argument("--rig", type=Path, default=None)
     rp.add_argument("--rest-force-kg", type=float, default=1.0, help="below this Fd counts as no load")
     rp.add_argument("--min-plateau-s", type=float, default=0.6, help="shortest load step")
+    rp.add_argument("--steps", choices=("plateaus", "marks"), default="plateaus",
+                    help="load steps found as force plateaus, or taken from the operator's marks")
     rp.add_argument("--no-plot", action="store_true")
     rp.add_argument("--json", action="store_true", help="print report.json to stdout")
     rp.set_defaults(func=cmd_report)
@@ -136,6 +141,12 @@ def cmd_log(args) -> int:
     except (LoggerError, RigConfigError) as exc:
         bus.shutdown()
         return _error(str(exc))
+    if args.marks:
+        def read_marks():
+            for line in sys.stdin:
+                text = line.strip()
+                logger.mark("preload" if text.lower() in ("p", "preload", "rest") else (text or "step"))
+        threading.Thread(target=read_marks, name="operator-marks", daemon=True).start()
     try:
         result = logger.run(duration_s=args.duration)
     finally:
@@ -161,8 +172,14 @@ def cmd_report(args) -> int:
         elif args.source.is_dir():
             rig_path = args.rig or (args.source / "rig.yaml" if (args.source / "rig.yaml").exists() else None)
             rig = load_rig(rig_path)
-            tests = sessions.tests_from_session(args.source, rest_force_n=args.rest_force_kg * rig.g_m_s2,
-                                                min_plateau_s=args.min_plateau_s)
+            if args.steps == "marks":
+                marks = sessions.read_marks(args.source / "events.jsonl")
+                if not marks:
+                    return _error(f"{args.source} has no operator marks (log with --marks)")
+                tests = sessions.tests_from_marks(sessions.read_samples(args.source / sessions.SAMPLES_FILE), marks)
+            else:
+                tests = sessions.tests_from_session(args.source, rest_force_n=args.rest_force_kg * rig.g_m_s2,
+                                                    min_plateau_s=args.min_plateau_s)
             source, out = str(args.source), args.out or args.source
         elif args.source.exists():
             rig = load_rig(args.rig)

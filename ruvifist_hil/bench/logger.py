@@ -264,6 +264,12 @@ class BenchLogger:
         # python-can's socketcand driver warns on every TCP segment boundary
         logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
 
+    def mark(self, label: str = "") -> None:
+        """Record an operator mark at the time of the latest frame (a load step or a preload)."""
+        with self.recorder.lock:
+            self.recorder.event(self.recorder.last_frame_t_s, "mark", label=label)
+            self.recorder.flush()
+
     def start(self) -> None:
         with self.recorder.lock:
             self.recorder.event(time.time(), "session_start", channel=str(getattr(self.bus, "channel_info", "")))

@@ -216,3 +216,78 @@ def series_from_raw_log(path: str | Path) -> dict[tuple[int, str], Series]:
                 ts.append(msg.timestamp)
                 vs.append(value)
     return {k: Series(np.asarray(ts), np.asarray(vs)) for k, (ts, vs) in columns.items()}
+
+
+@dataclass(frozen=True)
+class Mark:
+    """An operator's mark: ``t_s`` on the frames' clock; "preload..." or "rest..." labels mark
+    a no-load reading (preload before/after), anything else a load step being held."""
+
+    t_s: float
+    label: str = ""
+
+    @property
+    def is_rest(self) -> bool:
+        return self.label.strip().lower().startswith(("rest", "preload"))
+
+
+def read_marks(path: str | Path) -> list[Mark]:
+    """The ``mark`` events of an events.jsonl (a torn last line is skipped)."""
+    import json
+
+    marks = []
+    try:
+        lines = Path(path).read_text().splitlines()
+    except OSError:
+        return []
+    for line in lines:
+        try:
+            e = json.loads(line)
+        except ValueError:
+            continue
+        if e.get("type") == "mark" and e.get("t") is not None:
+            marks.append(Mark(float(e["t"]), str(e.get("label", ""))))
+    return marks
+
+
+def tests_from_marks(series: dict[tuple[int, str], Series], marks: list[Mark],
+                     window_s: float = 0.5) -> list[BenchTest]:
+    """Tests from operator marks: each step is the mean over ``window_s`` before its mark.
+
+    A test runs from a rest mark (preload before) through load marks to the next rest mark
+    (preload after); consecutive rest marks keep the last one as the next test's "before".
+    """
+    try:
+        force = series[(DISTURBANCE_NODE, "force")]
+        angle = series[(FREE_JOINT_NODE, "joint_angle")]
+    except KeyError as exc:
+        raise SessionError(f"the session has no samples of node {exc.args[0][0]} {exc.args[0][1]}") from None
+    tension = series.get((TENSION_NODE, "force"))
+
+    def step(mark: Mark, direction: str) -> LoadStep:
+        t0, t1 = mark.t_s - window_s, mark.t_s
+        fd, opening = force.mean_between(t0, t1), angle.mean_between(t0, t1)
+        if fd is None or opening is None:
+            raise SessionError(f"no samples in the {window_s:g} s before the mark at {mark.t_s:.2f} s")
+        return LoadStep(fd, opening, direction, t0, t1, tension.mean_between(t0, t1) if tension else None)
+
+    tests: list[BenchTest] = []
+    rest: Mark | None = None
+    loads: list[Mark] = []
+    for mark in sorted(marks, key=lambda m: m.t_s):
+        if not mark.is_rest:
+            loads.append(mark)
+            continue
+        if rest is not None and loads:
+            steps = [step(rest, "rest")]
+            previous = 0.0
+            for m in loads:
+                s = step(m, "loading")
+                if s.disturbance_force_n < previous - 2.0:
+                    s = LoadStep(s.disturbance_force_n, s.opening_rad, "unloading", s.start_s, s.end_s, s.rope_tension_n)
+                steps.append(s)
+                previous = s.disturbance_force_n
+            tests.append(BenchTest(f"test {len(tests) + 1}", tuple(steps), steps[0].rope_tension_n,
+                                   step(mark, "rest").rope_tension_n))
+        rest, loads = mark, []
+    return tests

@@ -234,3 +234,24 @@ def test_only_error_frames_stop_the_logger_pointing_at_the_bitrate(tmp_path):
     assert not result.ok and "wrong bitrate" in result.reason and result.error_frames > 0
     kinds = [json.loads(line)["type"] for line in (tmp_path / EVENTS_FILE).read_text().splitlines()]
     assert "error_frames" in kinds
+
+
+def test_operator_marks_give_the_same_tables_as_plateau_detection(thesis_session):
+    out, _, _ = thesis_session
+    script = load_script("thesis_ch7")
+    points = script.profile()
+    # mark the end of every hold (a load step) and of every rest (a preload reading)
+    t0 = min(sessions.read_samples(out / SAMPLES_FILE)[(3, "force")].t_s)
+    marks = []
+    for (ta, fa, _), (tb, fb, _) in zip(points, points[1:]):
+        if fa == fb == 0 and tb - ta >= script.rest_s / 2 - 1e-9:
+            marks.append(sessions.Mark(t0 + tb - 0.05, "preload"))
+        elif fa == fb and tb - ta >= script.hold_s - 1e-9:
+            marks.append(sessions.Mark(t0 + tb - 0.05, "step"))
+    by_marks = sessions.tests_from_marks(sessions.read_samples(out / SAMPLES_FILE), marks)
+    by_plateaus = sessions.tests_from_session(out)
+    assert len(by_marks) == len(by_plateaus) == 3
+    for a, b in zip(by_marks, by_plateaus):
+        assert [s.disturbance_force_n for s in a.steps] == pytest.approx([s.disturbance_force_n for s in b.steps], abs=0.5)
+        assert [s.opening_rad for s in a.steps] == pytest.approx([s.opening_rad for s in b.steps], abs=math.radians(0.05))
+        assert a.preload_after_n == pytest.approx(b.preload_after_n, abs=0.5)
