@@ -48,8 +48,8 @@ class BenchTest:
         return rest[0] if rest else self.steps[0].opening_rad
 
     def preload_loss_fraction(self) -> float | None:
-        """(before - after) / before, table 7.4."""
-        if self.preload_before_n is None or self.preload_after_n is None or self.preload_before_n <= 0:
+        """(before - after) / before, table 7.4; None without a measurable preload (< 1 N)."""
+        if self.preload_before_n is None or self.preload_after_n is None or self.preload_before_n < 1.0:
             return None
         return (self.preload_before_n - self.preload_after_n) / self.preload_before_n
 

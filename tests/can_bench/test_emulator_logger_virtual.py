@@ -255,3 +255,19 @@ def test_operator_marks_give_the_same_tables_as_plateau_detection(thesis_session
         assert [s.disturbance_force_n for s in a.steps] == pytest.approx([s.disturbance_force_n for s in b.steps], abs=0.5)
         assert [s.opening_rad for s in a.steps] == pytest.approx([s.opening_rad for s in b.steps], abs=math.radians(0.05))
         assert a.preload_after_n == pytest.approx(b.preload_after_n, abs=0.5)
+
+
+def test_scripted_chapter_9_session_reproduces_table_9_1(virtual_pair, tmp_path, session_runner):
+    tx, rx = virtual_pair
+    _, result = session_runner(tx, rx, load_script("thesis_ch9"), tmp_path)
+    assert result.ok, result.reason
+    tests = sessions.tests_from_session(tmp_path)
+    report = bench_report.build_report(tests, RIG, "emulated ch. 9")
+    printed = TESTS[3].rows
+    loading = report["tests"][0]["rows"]
+    assert [r["fd_kg"] for r in loading] == pytest.approx([row[0] for row in printed[:7]], abs=0.02)
+    assert [r["opening_deg"] for r in loading] == pytest.approx([row[2] for row in printed[:7]], abs=1.5)
+    assert report["tests"][0]["preload"]["loss_percent"] is None      # no preload: no loss figure
+    direct = report["tests"][1]["rows"][-1]                           # re-tensioned, max load at once
+    assert direct["fd_kg"] == pytest.approx(28.1, abs=0.02)
+    assert direct["opening_deg"] == pytest.approx(13.104, abs=0.5)
