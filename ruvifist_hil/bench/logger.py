@@ -266,6 +266,8 @@ class BenchLogger:
 
     def mark(self, label: str = "") -> None:
         """Record an operator mark at the time of the latest frame (a load step or a preload)."""
+        if self._stopped:
+            raise LoggerError("the session is closed: marks can only be made while logging")
         with self.recorder.lock:
             self.recorder.event(self.recorder.last_frame_t_s, "mark", label=label)
             self.recorder.flush()

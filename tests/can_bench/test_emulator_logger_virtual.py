@@ -271,3 +271,28 @@ def test_scripted_chapter_9_session_reproduces_table_9_1(virtual_pair, tmp_path,
     direct = report["tests"][1]["rows"][-1]                           # re-tensioned, max load at once
     assert direct["fd_kg"] == pytest.approx(28.1, abs=0.02)
     assert direct["opening_deg"] == pytest.approx(13.104, abs=0.5)
+
+
+def test_operator_marks_are_recorded_at_the_latest_frame_time(virtual_pair, tmp_path):
+    tx, rx = virtual_pair
+    logger = BenchLogger(rx, tmp_path)
+    try:
+        logger.start()
+        tx.send(can.Message(arbitration_id=0x703, is_extended_id=False, timestamp=123.25,
+                            data=encode("Heartbeat_3", {"NodeState": 5, "FaultBits": 0, "FirmwareMajor": 1,
+                                                        "FirmwareMinor": 2, "Uptime": 1.0})))
+
+        def mark_once_a_frame_arrived():
+            if logger.recorder.frames < 1:
+                return False
+            logger.mark("preload")
+            logger.mark("step 1")
+            return True
+
+        logger.run(duration_s=30, until=mark_once_a_frame_arrived)
+        with pytest.raises(LoggerError, match="session is closed"):
+            logger.mark("too late")
+    finally:
+        logger.stop()
+    marks = sessions.read_marks(tmp_path / EVENTS_FILE)
+    assert [(m.t_s, m.label, m.is_rest) for m in marks] == [(123.25, "preload", True), (123.25, "step 1", False)]
