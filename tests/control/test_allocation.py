@@ -77,6 +77,19 @@ def test_saturation_keeps_yaw_before_surge(tcm, bounded):
     assert (tcm @ clipped)[5] < 0.9 * 0.5 * n_max
 
 
+def test_bounded_uses_the_whole_surge_capacity(tcm, bounded):
+    # pinv gives each thruster X/4, so the reverse-running 3 and 4 clip first (39.9 < 51.4 N):
+    # it delivers at most 4 x 39.9 N ahead; bounded shifts load to 1 and 2 and delivers 2 (hi - lo)
+    tau = np.array([1000.0, 0, 0, 0, 0, 0])
+    assert (tcm @ bounded.forces(tau))[0] == pytest.approx(2 * (HI - LO))
+    assert (tcm @ Allocator(tcm, LO, HI, "pinv").forces(tau))[0] == pytest.approx(
+        2 * HI - 2 * LO)  # pinv clips to the same corner here...
+    tau = np.array([170.0, 0, 0, 0, 0, 0])  # ...but not for a demand that is achievable
+    assert (tcm @ bounded.forces(tau))[0] == pytest.approx(170.0)
+    assert (tcm @ Allocator(tcm, LO, HI, "pinv").forces(tau))[0] == pytest.approx(
+        2 * 42.5 - 2 * LO)  # 3 and 4 clipped at -39.9 N: 165 N of the 170 N asked
+
+
 def test_saturation_keeps_roll_pitch_before_heave(tcm, bounded):
     tau = np.array([0, 0, 500.0, 10.0, -30.0, 0])
     delivered = tcm @ bounded.forces(tau)

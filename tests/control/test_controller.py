@@ -1,0 +1,142 @@
+"""The controller object: turn-then-surge, depth/attitude hold, progress, parameters."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ruvifist_hil.allocation import PwmMap
+from ruvifist_hil.control import D, DEFAULT_PARAMS, Controller
+from ruvifist_hil.guidance import path_from_points
+
+
+def state(n=0.0, e=0.0, z=2.0, yaw=0.0, roll=0.0, u=0.0):
+    """Plant state at a pose (zyx Euler -> quaternion), at rest unless u is given."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    q = [cr * cy, sr * cy, sr * sy, cr * sy]  # q_z(yaw) q_x(roll), scalar first
+    x = np.zeros(13)
+    x[:3] = n, e, z
+    x[3:7] = q
+    x[7] = u
+    return x
+
+
+@pytest.fixture
+def north(tcm, pwm_map_16v):
+    path = path_from_points([[0, 0, 2], [10, 0, 2], [10, 10, 2]], radius_m=0.2)
+    return Controller(path, tcm, pwm_map_16v)
+
+
+def tau(diag):
+    return diag[D["tau_x_n"]:D["tau_n_nm"] + 1]
+
+
+def test_level_at_depth_hovers_on_the_buoyancy_trim(north):
+    pwm, diag = north.step(0.0, state())
+    # B - W = 12.2 N shared by the four vertical thrusters: 3.05 N each
+    assert diag[D["f5_n"]:D["f8_n"] + 1] == pytest.approx([3.05] * 4)
+    assert np.all(pwm[4:] > 1528.0)  # just above the zero band: forward thrust, down
+
+
+def test_turns_first_then_surges(north):
+    north.step(0.0, state(yaw=math.pi / 2))  # at the first waypoint: it is passed at once
+    pwm, diag = north.step(0.01, state(yaw=math.pi / 2))  # facing east, the leg goes north
+    t = tau(diag)
+    assert diag[D["current_seq"]] == 1
+    assert diag[D["heading_error_rad"]] == pytest.approx(-math.pi / 2)
+    assert diag[D["surge_gate"]] == 0.0 and t[0] == 0.0  # no surge yet
+    assert t[5] == pytest.approx(-north.params["yaw_max_nm"])  # full yaw to port
+    # the moment comes from the left/right pairs: 2 and 4 push, 1 and 3 pull
+    f = diag[D["f1_n"]:D["f4_n"] + 1]
+    assert f[0] < 0 < f[1] and f[2] < 0 < f[3]
+    # aligned: full surge, all four horizontal thrusters push the vehicle forward
+    pwm, diag = north.step(0.02, state(yaw=0.0))
+    assert diag[D["surge_gate"]] == 1.0
+    assert tau(diag)[0] == pytest.approx(north.params["surge_max_n"])
+    assert pwm[0] > 1500 and pwm[1] > 1500 and pwm[2] < 1500 and pwm[3] < 1500
+
+
+def test_surge_gate_is_linear_between_its_limits(north):
+    north.step(0.0, state())
+    mid = 0.5 * (DEFAULT_PARAMS["gate_full_rad"] + DEFAULT_PARAMS["gate_zero_rad"])
+    _, diag = north.step(0.01, state(yaw=-mid))
+    assert diag[D["surge_gate"]] == pytest.approx(0.5)
+
+
+def test_depth_and_roll_corrections(north):
+    _, diag = north.step(0.0, state(z=1.9, roll=math.radians(5)))
+    t = tau(diag)
+    kp_z, kp_k = DEFAULT_PARAMS["depth_kp"], DEFAULT_PARAMS["roll_kp"]
+    cos_tilt = math.cos(math.radians(5))
+    assert t[2] == pytest.approx((12.2 + kp_z * 0.1) / cos_tilt)  # 0.1 m too shallow: push down
+    assert t[3] == pytest.approx(-kp_k * math.radians(5))  # roll back to level
+    assert diag[D["depth_error_m"]] == pytest.approx(0.1)
+
+
+def test_progress_pass_through_stop_and_completion(tcm, pwm_map_16v):
+    path = path_from_points([[0, 0, 2], [5, 0, 2], [10, 0, 2]], radius_m=0.2)
+    c = Controller(path, tcm, pwm_map_16v)
+    _, d = c.step(0.0, state())
+    assert d[D["reached_seq"]] == 0 and d[D["current_seq"]] == 1
+    # passing the perpendicular at waypoint 1 (straight on: pass-through) reaches it
+    _, d = c.step(0.01, state(n=5.3, e=0.4, u=1.0))
+    assert d[D["reached_seq"]] == 1 and d[D["current_seq"]] == 2
+    # the last waypoint is a stop point: inside the radius but moving is not enough
+    _, d = c.step(0.02, state(n=9.9, u=0.5))
+    assert d[D["reached_seq"]] == -1 and not c.complete
+    _, d = c.step(0.03, state(n=9.9, u=0.01))
+    assert d[D["reached_seq"]] == 2 and c.complete and d[D["complete"]] == 1.0
+
+
+def test_resume_from_the_vehicles_current_item(north):
+    _, d = north.step(0.0, state(n=10.0, e=3.0, yaw=math.pi / 2), current_seq=2)
+    assert d[D["current_seq"]] == 2
+    assert d[D["gamma_p_rad"]] == pytest.approx(math.pi / 2)  # leg 1 -> 2, eastwards
+    assert d[D["along_track_m"]] == pytest.approx(3.0)
+    assert d[D["to_go_m"]] == pytest.approx(7.0)
+
+
+def test_gains_change_at_run_time(north):
+    north.step(0.0, state())
+    north.set_param("yaw_kp", 10.0)
+    _, d = north.step(0.01, state(yaw=-0.1))
+    assert tau(d)[5] == pytest.approx(10.0 * 0.1 + 0.15 * 0.1 * 0.01)
+    with pytest.raises(KeyError, match="unknown controller parameter 'yaw_kq'"):
+        north.set_param("yaw_kq", 1.0)
+    with pytest.raises(ValueError, match="los_lookahead_m must be > 0"):
+        north.set_param("los_lookahead_m", 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        north.set_param("surge_kp", math.inf)
+    north.set_param("surge_max_n", math.nan)  # NaN: back to the allocator's capacity
+    assert north.params["surge_max_n"] == pytest.approx(2 * (5.245 + 4.069) * 9.80665, rel=1e-3)
+
+
+def test_same_inputs_same_outputs(tcm, pwm_map_16v):
+    path = path_from_points([[0, 0, 2], [10, 10, 2]])
+    a, b = Controller(path, tcm, pwm_map_16v), Controller(path, tcm, pwm_map_16v)
+    for i in range(50):
+        x = state(n=0.01 * i, e=0.02 * i, z=2.0 + 0.001 * i, yaw=0.01 * i, u=0.1)
+        pa, da = a.step(0.01 * i, x)
+        pb, db = b.step(0.01 * i, x)
+        assert np.array_equal(pa, pb) and np.array_equal(da, db)
+
+
+def test_pinv_and_general_allocators_plug_in(tcm, pwm_map_16v):
+    path = path_from_points([[0, 0, 2], [10, 0, 2]])
+    ref = Controller(path, tcm, pwm_map_16v)
+    pinv = Controller(path, tcm, pwm_map_16v, allocation="pinv")
+    other = tcm.copy()
+    other[1, 0] = 0.05  # not the RUVIFIST layout: lsq_linear allocation
+    general = Controller(path, other, pwm_map_16v)
+    x = state(n=9.5, z=1.95, yaw=0.05)  # near the end: nothing saturates
+    _, d_ref = ref.step(0.0, x, current_seq=1)
+    _, d_pinv = pinv.step(0.0, x, current_seq=1)
+    pwm_g, d_gen = general.step(0.0, x, current_seq=1)
+    f = d_ref[D["f1_n"]:D["f8_n"] + 1].copy()
+    assert np.allclose(f, d_pinv[D["f1_n"]:D["f8_n"] + 1], atol=1e-9)  # same inside limits
+    assert np.allclose(tcm @ f, tau(d_ref), atol=1e-9)
+    assert np.allclose(other @ d_gen[D["f1_n"]:D["f8_n"] + 1], tau(d_gen), atol=1e-3)
+    assert pwm_g.shape == (8,)
+    assert isinstance(ref.pwm_map, PwmMap)
