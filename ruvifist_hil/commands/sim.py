@@ -10,7 +10,7 @@ from pathlib import Path
 DESCRIPTION = """\
 Run the RUVIFIST plant as a MAVLink vehicle (system 1, component 1, MAV_TYPE_SUBMARINE).
 Ground stations (QGC, MAVProxy, pymavlink scripts) upload missions, read and set parameters,
-arm, switch modes (custom modes 1 MANUAL, 2 HOLD, 3 AUTO) and watch telemetry; the controller
+arm, switch modes (custom modes 3 AUTO, 16 HOLD, 19 MANUAL, numbered as ArduSub's) and watch telemetry; the controller
 process talks HIL over --controller.
 Links are pymavlink connection strings: udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT,
 tcp:HOST:PORT, or a serial device /dev/ttyUSB0,57600."""

@@ -14,7 +14,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .heartbeat import CustomMode, HeartbeatService, mode_from_request
+from .heartbeat import MODE_HELP, CustomMode, HeartbeatService, mode_from_request
 from .message import Out, Peer, statustext
 from .mission import MissionService
 
@@ -133,7 +133,7 @@ class CommandService:
         if mode is None:
             return mavlink.MAV_RESULT_DENIED, statustext(
                 f"Mode {cmd.params[1]:g} unknown (base_mode {cmd.params[0]:g}): use custom mode "
-                "1 MANUAL, 2 HOLD, 3 AUTO with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED",
+                f"{MODE_HELP} with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED",
                 mavlink.MAV_SEVERITY_WARNING, peer)
         return mavlink.MAV_RESULT_ACCEPTED, self.heartbeat.set_mode(mode, now)
 

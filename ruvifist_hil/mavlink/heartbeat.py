@@ -20,14 +20,21 @@ HEARTBEAT_PERIOD_S = 1.0
 
 
 class CustomMode(enum.IntEnum):
-    """``HEARTBEAT.custom_mode`` / ``DO_SET_MODE`` param2 values of the RUVIFIST vehicle."""
+    """``HEARTBEAT.custom_mode`` / ``DO_SET_MODE`` param2 values of the RUVIFIST vehicle.
 
-    #: thrusters follow MANUAL_CONTROL (a QGC joystick), neutral when it stops
-    MANUAL = 1
-    #: hold: the controller keeps the current position and depth
-    HOLD = 2
+    Numbered as ArduSub numbers the modes of the same meaning, so that tools which name modes by
+    vehicle type (MAVProxy shows MANUAL / POSHOLD / AUTO for a submarine) show the right names.
+    """
+
     #: follow the mission (entered by MAV_CMD_MISSION_START or DO_SET_MODE)
     AUTO = 3
+    #: hold: the controller keeps the current position and depth (ArduSub POSHOLD)
+    HOLD = 16
+    #: thrusters follow MANUAL_CONTROL (a QGC joystick), neutral when it stops
+    MANUAL = 19
+
+
+MODE_HELP = ", ".join(f"{m.value} {m.name}" for m in sorted(CustomMode, key=int))
 
 
 @dataclass
@@ -97,7 +104,7 @@ class HeartbeatService:
         outs: list[Out] = []
         if mode is None:
             ack_result = mavlink.MAV_RESULT_DENIED
-            outs += statustext(f"Mode {msg.custom_mode} unknown: use 1 MANUAL, 2 HOLD, 3 AUTO",
+            outs += statustext(f"Mode {msg.custom_mode} unknown: use {MODE_HELP}",
                                mavlink.MAV_SEVERITY_WARNING, peer)
         else:
             outs += self.set_mode(mode, now)
