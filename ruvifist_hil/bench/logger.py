@@ -391,7 +391,3 @@ def open_bus(interface: str, channel: str, bitrate: int | None = None, **options
         raise LoggerError(f"CAN interface '{interface}' is not available here: {exc}") from None
     except (can.CanInitializationError, can.CanOperationError, OSError, ValueError, TimeoutError) as exc:
         raise LoggerError(f"cannot open CAN interface '{interface}' channel '{channel}': {exc}") from None
-
-
-def main_stream():
-    return sys.stderr

@@ -296,3 +296,20 @@ def test_operator_marks_are_recorded_at_the_latest_frame_time(virtual_pair, tmp_
         logger.stop()
     marks = sessions.read_marks(tmp_path / EVENTS_FILE)
     assert [(m.t_s, m.label, m.is_rest) for m in marks] == [(123.25, "preload", True), (123.25, "step 1", False)]
+
+
+def test_loading_unloading_cycles_show_hysteresis_in_the_report(virtual_pair, tmp_path, session_runner):
+    tx, rx = virtual_pair
+    script = parse_script({"hold_s": 0.8, "ramp_s": 0.2, "rest_s": 1.0,
+                           "tests": [{"preload_kg": 6, "loads_kg": [10, 20, 28], "cycles": 2}]})
+    _, result = session_runner(tx, rx, script, tmp_path)
+    assert result.ok
+    tests = sessions.tests_from_session(tmp_path)
+    assert len(tests) == 2                                   # one per cycle, rest in between
+    for test in tests:
+        directions = [s.direction for s in test.steps]
+        assert directions == ["rest", "loading", "loading", "loading", "unloading", "unloading"]
+        by_force = {round(s.disturbance_force_n / 9.81): s.opening_rad for s in test.steps if s.direction == "loading"}
+        unloading_20 = next(s for s in test.steps if s.direction == "unloading" and round(s.disturbance_force_n / 9.81) == 20)
+        assert unloading_20.opening_rad > by_force[20]     # the joint stays more open on the way down
+    assert tests[1].preload_before_n < tests[0].preload_before_n   # no re-tension between cycles
