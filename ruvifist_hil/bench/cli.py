@@ -51,6 +51,12 @@ def register(subparsers) -> None:
     lg.add_argument("--silence-timeout", type=float, default=2.0,
                     help="stop with an explanation when no frame arrives for this long (s)")
     lg.add_argument("--quiet", action="store_true", help="no live status line")
+    lg.add_argument("--tare", type=int, action="append", default=[], metavar="NODE",
+                    help="tare this load cell (3 or 4) at the start; repeatable")
+    lg.add_argument("--zero", type=int, action="append", default=[], metavar="NODE",
+                    help="zero this encoder (1 or 2) at the start; repeatable")
+    lg.add_argument("--rate", action="append", default=[], metavar="NODE=HZ",
+                    help="set a node's publish rate at the start, e.g. 3=200; repeatable")
     lg.add_argument("--marks", action="store_true",
                     help="read operator marks from stdin: Enter marks a held load step, 'p' + Enter a "
                          "preload reading (no load); the report then uses them (report --steps marks)")
@@ -141,6 +147,12 @@ def cmd_log(args) -> int:
     except (LoggerError, RigConfigError) as exc:
         bus.shutdown()
         return _error(str(exc))
+    try:
+        _startup_commands(logger, args)
+    except ValueError as exc:
+        logger.stop("start-up command failed")
+        bus.shutdown()
+        return _error(str(exc))
     if args.marks:
         def read_marks():
             for line in sys.stdin:
@@ -155,6 +167,37 @@ def cmd_log(args) -> int:
     print(f"{'stopped' if result.ok else 'STOPPED'}: {result.reason}; {result.frames} frames in {args.out}",
           file=sys.stderr)
     return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _startup_commands(logger, args) -> None:
+    """Run --tare/--zero/--rate once each node has been heard from."""
+    import time
+
+    from ruvifist_hil.bench.commands import Command, CommandError, Result
+
+    todo = [(n, Command.TARE, 0.0) for n in args.tare] + [(n, Command.ZERO_ENCODER, 0.0) for n in args.zero]
+    for item in args.rate:
+        node, sep, hz = item.partition("=")
+        try:
+            todo.append((int(node), Command.SET_PUBLISH_RATE, float(hz)))
+        except ValueError:
+            raise ValueError(f"--rate expects NODE=HZ (e.g. 3=200), got {item!r}") from None
+    if not todo:
+        return
+    logger.start()
+    for node, command, hz in todo:
+        deadline = time.monotonic() + 5.0
+        while logger.monitor.nodes.get(node) is not None and logger.monitor.nodes[node].frames == 0:
+            if time.monotonic() > deadline:
+                raise ValueError(f"node {node} sent nothing for 5 s, so it cannot be commanded")
+            time.sleep(0.05)
+        try:
+            result = logger.command(node, command, hz)
+        except (CommandError, ValueError) as exc:
+            raise ValueError(str(exc)) from None
+        print(f"node {node}: {command.name} -> {Result(result).name}", file=sys.stderr)
+        if result != Result.ACCEPTED:
+            raise ValueError(f"node {node} refused {command.name}: {Result(result).name}")
 
 
 def cmd_report(args) -> int:

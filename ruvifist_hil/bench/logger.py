@@ -73,6 +73,7 @@ class SessionRecorder(can.Listener):
         self.error_frames = 0
         self.unknown_ids: dict[str, int] = {}
         self.latest: dict[tuple[int, str], float] = {}
+        self.ack_callback = None
         self.fatal: str | None = None
         self.stop_requested = threading.Event()
         self.last_frame_wall_s = time.monotonic()
@@ -162,6 +163,8 @@ class SessionRecorder(can.Listener):
         elif base == ACK_BASE_ID:
             self._health_events(self.monitor.observe_other(node_id, t))
             self.event(t, "command_ack", node=node_id, **{k: v for k, v in frame.signals.items()})
+            if self.ack_callback is not None:
+                self.ack_callback(node_id, frame.signals)
 
     def _unknown(self, fid: int, t: float) -> None:
         key = f"0x{fid:X}"
@@ -259,6 +262,9 @@ class BenchLogger:
         self.monitor = HealthMonitor(NODES, timeout_s=heartbeat_timeout_s)
         self.recorder = SessionRecorder(self.out_dir, self.monitor, flush_interval_s)
         self.notifier: can.Notifier | None = None
+        from ruvifist_hil.bench.commands import HostCommands
+        self.commands = HostCommands(bus)
+        self.recorder.ack_callback = self.commands.on_ack
         self.live_step = LiveStep()
         self._stopped = False
         # python-can's socketcand driver warns on every TCP segment boundary
@@ -271,6 +277,29 @@ class BenchLogger:
         with self.recorder.lock:
             self.recorder.event(self.recorder.last_frame_t_s, "mark", label=label)
             self.recorder.flush()
+
+    def command(self, node_id: int, command, publish_rate_hz: float = 0, timeout_s: float = 1.0):
+        """Send a host command (tare, zero encoder, set publish rate) and wait for its ack.
+
+        The command and its result are recorded in events.jsonl. Returns the
+        :class:`~ruvifist_hil.bench.commands.Result`.
+        """
+        from ruvifist_hil.bench.commands import Command, CommandError
+
+        command = Command(command)
+        with self.recorder.lock:
+            self.recorder.event(self.recorder.last_frame_t_s, "command_sent", node=node_id,
+                                command=command.name, publish_rate_hz=publish_rate_hz)
+        try:
+            result = self.commands.send(node_id, command, publish_rate_hz, timeout_s)
+        except CommandError as exc:
+            with self.recorder.lock:
+                self.recorder.event(self.recorder.last_frame_t_s, "command_failed", node=node_id,
+                                    command=command.name, reason=str(exc))
+            raise
+        if command is Command.SET_PUBLISH_RATE and result == 0:
+            self.monitor.nodes[node_id].expected_rate_hz = max(float(publish_rate_hz), 1.0)
+        return result
 
     def start(self) -> None:
         with self.recorder.lock:

@@ -313,3 +313,41 @@ def test_loading_unloading_cycles_show_hysteresis_in_the_report(virtual_pair, tm
         unloading_20 = next(s for s in test.steps if s.direction == "unloading" and round(s.disturbance_force_n / 9.81) == 20)
         assert unloading_20.opening_rad > by_force[20]     # the joint stays more open on the way down
     assert tests[1].preload_before_n < tests[0].preload_before_n   # no re-tension between cycles
+
+
+def test_host_commands_from_the_logger_wait_for_the_nodes_acknowledgement(virtual_pair, tmp_path):
+    import threading
+
+    from ruvifist_hil.bench.commands import Command, CommandError, Result
+    from ruvifist_hil.bench.emulator import BenchEmulator
+    from firmware_protocol import SignalRangeError
+
+    tx, rx = virtual_pair
+    script = parse_script({"hold_s": 30, "ramp_s": 0.1, "rest_s": 30, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
+    stop = threading.Event()
+    emulator = threading.Thread(target=BenchEmulator(tx, script, speed=1.0).run, args=(stop,), daemon=True)
+    logger = BenchLogger(rx, tmp_path)
+    try:
+        logger.start()
+        emulator.start()
+        ready = threading.Event()
+        # a load cell tares only once it has a steady history: wait for 10 frames of node 3
+        deadline = 200
+        while logger.monitor.nodes[3].data_frames < 10 and deadline:
+            ready.wait(0.05)
+            deadline -= 1
+        assert logger.command(3, Command.TARE, timeout_s=10) == Result.ACCEPTED       # at rest: steady
+        assert logger.command(1, Command.TARE, timeout_s=10) == Result.NOT_SUPPORTED  # an encoder
+        assert logger.command(2, Command.ZERO_ENCODER, timeout_s=10) == Result.ACCEPTED
+        assert logger.command(4, Command.SET_PUBLISH_RATE, 200, timeout_s=10) == Result.ACCEPTED
+        with pytest.raises(SignalRangeError, match="PublishRate"):
+            logger.command(4, Command.SET_PUBLISH_RATE, 5000)
+        with pytest.raises(CommandError, match="no bench node 9"):
+            logger.command(9, Command.TARE)
+    finally:
+        stop.set()
+        emulator.join(timeout=30)
+        logger.stop()
+    events = [json.loads(line) for line in (tmp_path / EVENTS_FILE).read_text().splitlines()]
+    assert sum(e["type"] == "command_sent" for e in events) == 6
+    assert sum(e["type"] == "command_ack" for e in events) == 4
