@@ -192,14 +192,27 @@ def read_t200_csv(path: str | Path | None = None) -> tuple[np.ndarray, np.ndarra
 
 
 @njit(cache=True)
+def _interp_knots(f, xp, fp):
+    """Piecewise-linear interpolation at one point, clamped at the ends (np.interp, but a
+    binary search without numba's per-call checks of xp: 8x faster here)."""
+    n = xp.shape[0]
+    if f <= xp[0]:
+        return fp[0]
+    if f >= xp[n - 1]:
+        return fp[n - 1]
+    j = np.searchsorted(xp, f, side="right")  # xp[j-1] <= f < xp[j]
+    return fp[j - 1] + (f - xp[j - 1]) * (fp[j] - fp[j - 1]) / (xp[j] - xp[j - 1])
+
+
+@njit(cache=True)
 def pwm_from_forces(force_n, thrust_fwd, pwm_fwd, thrust_rev, pwm_rev, out):
     """PWM (µs) of each force by piecewise-linear inversion of the table; 0 N -> 1500 µs."""
     for i in range(force_n.shape[0]):
         f = force_n[i]
         if f > 0.0:
-            out[i] = np.interp(f, thrust_fwd, pwm_fwd)
+            out[i] = _interp_knots(f, thrust_fwd, pwm_fwd)
         elif f < 0.0:
-            out[i] = np.interp(f, thrust_rev, pwm_rev)
+            out[i] = _interp_knots(f, thrust_rev, pwm_rev)
         else:
             out[i] = 1500.0
     return out

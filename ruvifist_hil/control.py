@@ -92,6 +92,21 @@ _D_F = D["f1_n"]
 N_STATE = 14
 ALLOC_STRUCTURED, ALLOC_PINV, ALLOC_EXTERNAL = 0, 1, 2
 
+# One float buffer holds everything the compiled step needs, so that the call from Python passes
+# few arguments (numba's per-argument unboxing is most of the cost of a call):
+# [params | state | diagnostics | pwm (8) | arms (3) | limits (2) | mode, n_fwd, n_rev | T+ (48)]
+W_PRM = 0
+W_ST = W_PRM + len(PARAM_NAMES)
+W_DIAG = W_ST + N_STATE
+W_PWM = W_DIAG + len(DIAG_NAMES)
+W_ARMS = W_PWM + 8
+W_LIM = W_ARMS + 3
+W_MODE = W_LIM + 2
+W_NFWD = W_MODE + 1
+W_NREV = W_NFWD + 1
+W_PINV = W_NREV + 1
+W_SIZE = W_PINV + 48
+
 
 @njit(cache=True)
 def _surge_gate(err_abs, full, zero):
@@ -248,6 +263,17 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
     return k
 
 
+@njit(cache=True)
+def packed_step(t, x, k, wp, work, pmap):
+    """:func:`control_step` with its arrays packed in ``work`` (layout ``W_*``) and the inverse
+    T200 curve in ``pmap`` (rows thrust_fwd, pwm_fwd, thrust_rev, pwm_rev)."""
+    nf, nr = int(work[W_NFWD]), int(work[W_NREV])
+    return control_step(t, x, k, wp, work[W_PRM:W_ST], work[W_ST:W_DIAG], work[W_DIAG:W_PWM],
+                        int(work[W_MODE]), work[W_ARMS:W_LIM], work[W_LIM:W_MODE],
+                        work[W_PINV:W_SIZE].reshape((8, 6)), pmap[0, :nf], pmap[1, :nf],
+                        pmap[2, :nr], pmap[3, :nr], work[W_PWM:W_ARMS])
+
+
 class Controller:
     """Mission-following controller for RUVIFIST (see the module docstring).
 
@@ -271,7 +297,9 @@ class Controller:
         self.pwm_map = pwm_map
         self.allocator = Allocator(tcm, pwm_map.f_min_n, pwm_map.f_max_n, allocation)
         self._wp = path.table()
-        self._prm = np.array([DEFAULT_PARAMS[name] for name in PARAM_NAMES], dtype=float)
+        self._work = np.zeros(W_SIZE)
+        self._prm = self._work[W_PRM:W_ST]
+        self._prm[:] = [DEFAULT_PARAMS[name] for name in PARAM_NAMES]
         span = pwm_map.f_max_n - pwm_map.f_min_n
         if self.allocator.arms is not None:
             l_n, l_k, l_m = self.allocator.arms
@@ -291,11 +319,20 @@ class Controller:
             self._mode = ALLOC_STRUCTURED
         else:
             self._mode = ALLOC_EXTERNAL
-        self._arms = np.array(self.allocator.arms or (1.0, 1.0, 1.0))
-        self._lim = np.array([pwm_map.f_min_n, pwm_map.f_max_n])
-        self._pwm = np.full(8, 1500.0)
-        self._diag = np.zeros(len(DIAG_NAMES))
-        self._state = np.zeros(N_STATE)
+        w = self._work
+        w[W_ARMS:W_LIM] = self.allocator.arms or (1.0, 1.0, 1.0)
+        w[W_LIM:W_MODE] = pwm_map.f_min_n, pwm_map.f_max_n
+        w[W_MODE] = self._mode
+        w[W_PINV:W_SIZE] = self.allocator.tcm_pinv.ravel()
+        self._pwm = w[W_PWM:W_ARMS]
+        self._pwm[:] = 1500.0
+        self._diag = w[W_DIAG:W_PWM]
+        self._state = w[W_ST:W_DIAG]
+        curves = (pwm_map.thrust_fwd, pwm_map.pwm_fwd, pwm_map.thrust_rev, pwm_map.pwm_rev)
+        w[W_NFWD], w[W_NREV] = len(pwm_map.thrust_fwd), len(pwm_map.thrust_rev)
+        self._pmap = np.zeros((4, max(len(c) for c in curves)))
+        for row, curve in zip(self._pmap, curves):
+            row[:len(curve)] = curve
         self.reset()
 
     @classmethod
@@ -380,15 +417,11 @@ class Controller:
             self._state[S_ORIGIN_K] = -1
         if self._state[S_ORIGIN_N] != self._state[S_ORIGIN_N]:
             self._state[S_ORIGIN_N], self._state[S_ORIGIN_E] = x[0], x[1]
-        m = self.pwm_map
-        self._k = control_step(float(t), x, self._k, self._wp, self._prm, self._state,
-                               self._diag, self._mode, self._arms, self._lim,
-                               self.allocator.tcm_pinv, m.thrust_fwd, m.pwm_fwd, m.thrust_rev,
-                               m.pwm_rev, self._pwm)
+        self._k = packed_step(float(t), x, self._k, self._wp, self._work, self._pmap)
         if self._mode == ALLOC_EXTERNAL:
             forces = self.allocator.forces(self._diag[_D_TAU:_D_TAU + 6])
             self._diag[_D_F:_D_F + 8] = forces
-            self._pwm[:] = m.pwm(forces)
+            self._pwm[:] = self.pwm_map.pwm(forces)
         return self._pwm, self._diag
 
     def diagnostics(self) -> dict[str, float]:
