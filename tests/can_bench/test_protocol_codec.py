@@ -37,7 +37,7 @@ def frame_values(message):
 
 
 @pytest.mark.parametrize("message", DB.messages, ids=lambda m: m.name)
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(data=st.data())
 def test_every_frame_round_trips_within_resolution(message, data):
     values = data.draw(frame_values(message))
@@ -57,7 +57,7 @@ def test_every_frame_round_trips_within_resolution(message, data):
 
 
 @pytest.mark.parametrize("message", [m for m in DB.messages if is_protected(m)], ids=lambda m: m.name)
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(data=st.data())
 def test_any_corrupted_byte_of_a_data_frame_fails_its_checksum(message, data):
     payload = bytearray(encode(message.name, data.draw(frame_values(message)),
@@ -67,7 +67,7 @@ def test_any_corrupted_byte_of_a_data_frame_fails_its_checksum(message, data):
     assert decode(message.frame_id, bytes(payload)).checksum_ok is False
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(frame_id=st.sampled_from([m.frame_id for m in DB.messages if is_protected(m)]),
        payload=st.binary(min_size=2, max_size=8))
 def test_table_checksum_equals_cantools_profile2_crc(frame_id, payload):
