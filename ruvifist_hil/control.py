@@ -67,7 +67,26 @@ DEFAULT_PARAMS: dict[str, float] = {
     "speed_kp": 300.0,  # N per m/s above a DO_CHANGE_SPEED cap
 }
 PARAM_NAMES = tuple(DEFAULT_PARAMS)
+#: MAVLink parameter ids (PARAM_SET/PARAM_VALUE carry at most 16 characters) of each parameter.
+PARAM_IDS: dict[str, str] = {
+    "los_lookahead_m": "LOS_LOOKAHEAD", "los_lookahead_time_s": "LOS_LA_TIME",
+    "crab_compensation": "LOS_CRAB", "beta_min_speed_mps": "LOS_BETA_UMIN",
+    "beta_filter_s": "LOS_BETA_TAU",
+    "surge_kp": "SURGE_KP", "surge_ki": "SURGE_KI", "surge_kd": "SURGE_KD",
+    "yaw_kp": "YAW_KP", "yaw_ki": "YAW_KI", "yaw_kd": "YAW_KD",
+    "depth_kp": "DEPTH_KP", "depth_ki": "DEPTH_KI", "depth_kd": "DEPTH_KD",
+    "roll_kp": "ROLL_KP", "roll_ki": "ROLL_KI", "roll_kd": "ROLL_KD",
+    "pitch_kp": "PITCH_KP", "pitch_ki": "PITCH_KI", "pitch_kd": "PITCH_KD",
+    "heave_trim_n": "HEAVE_TRIM",
+    "surge_max_n": "SURGE_MAX", "yaw_max_nm": "YAW_MAX", "heave_max_n": "HEAVE_MAX",
+    "roll_max_nm": "ROLL_MAX", "pitch_max_nm": "PITCH_MAX",
+    "gate_full_rad": "GATE_FULL", "gate_zero_rad": "GATE_ZERO",
+    "stop_turn_rad": "WP_STOP_TURN", "settle_speed_mps": "WP_SETTLE_V",
+    "capture_m": "WP_CAPTURE", "settle_time_s": "WP_SETTLE_T",
+    "brake_kd": "SURGE_BRAKE", "speed_kp": "SPEED_KP",
+}
 _P = {name: i for i, name in enumerate(PARAM_NAMES)}
+_BY_ID = {pid: name for name, pid in PARAM_IDS.items()}
 (P_LOOKAHEAD, P_LATIME, P_CRAB, P_BETA_MIN, P_BETA_TAU, P_SKP, P_SKI, P_SKD, P_YKP, P_YKI, P_YKD, P_DKP, P_DKI, P_DKD,
  P_RKP, P_RKI, P_RKD, P_PKP, P_PKI, P_PKD, P_TRIM, P_SMAX, P_YMAX, P_HMAX, P_RMAX, P_PMAX,
  P_GFULL, P_GZERO, P_STOPTURN, P_SETTLE, P_CAPTURE, P_SETTLE_T, P_BRAKE,
@@ -351,8 +370,19 @@ class Controller:
         """Current parameter values (a copy)."""
         return {name: float(self._prm[i]) for i, name in enumerate(PARAM_NAMES)}
 
+    def set_path(self, path: Path) -> None:
+        """Follow a new mission (for example after a new upload): gains are kept, progress,
+        integrators and the start position are reset."""
+        self.path = path
+        self._wp = path.table()
+        self.reset()
+
     def set_param(self, name: str, value: float) -> None:
-        """Change one parameter; takes effect at the next :meth:`step`."""
+        """Change one parameter; takes effect at the next :meth:`step`.
+
+        ``name`` is a key of :data:`DEFAULT_PARAMS` or its MAVLink id in :data:`PARAM_IDS`.
+        """
+        name = _BY_ID.get(name, name)
         if name not in _P:
             raise KeyError(f"unknown controller parameter {name!r} (known: {', '.join(PARAM_NAMES)})")
         value = float(value)

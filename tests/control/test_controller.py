@@ -140,3 +140,23 @@ def test_pinv_and_general_allocators_plug_in(tcm, pwm_map_16v):
     assert np.allclose(other @ d_gen[D["f1_n"]:D["f8_n"] + 1], tau(d_gen), atol=1e-3)
     assert pwm_g.shape == (8,)
     assert isinstance(ref.pwm_map, PwmMap)
+
+
+def test_every_parameter_has_a_mavlink_id(north):
+    from ruvifist_hil.control import PARAM_IDS, PARAM_NAMES
+
+    assert set(PARAM_IDS) == set(PARAM_NAMES)
+    ids = list(PARAM_IDS.values())
+    assert len(set(ids)) == len(ids) and all(len(i) <= 16 and i.isupper() for i in ids)
+    north.set_param("YAW_KP", 12.5)  # as a ground station's PARAM_SET names it
+    assert north.params["yaw_kp"] == 12.5
+
+
+def test_a_new_mission_restarts_progress_but_keeps_gains(north):
+    north.set_param("surge_kp", 20.0)
+    north.step(0.0, state())
+    north.step(0.01, state(n=9.95, u=0.0))
+    north.set_path(path_from_points([[0, 0, 3], [0, 10, 3]]))
+    assert north.current_seq == 0 and not north.complete
+    _, d = north.step(0.02, state(z=3.0))
+    assert d[D["depth_ref_m"]] == 3.0 and north.params["surge_kp"] == 20.0
