@@ -4,8 +4,8 @@ Files are written to a temporary file in the same directory, fsynced, then renam
 old one with :func:`os.replace`, and the directory is fsynced: after a crash or ``kill -9`` the
 file is either the old or the new version, never a mix.
 
-Mission items are stored bit-exact: float fields (MISSION_ITEM_INT's float32 params and z) as the
-hex of their IEEE-754 single-precision bits, so NaN yaw and every rounding survive a restart.
+Mission items are stored bit-exact: each item is its fields packed with MISSION_ITEM_INT's own
+types (float32 params and z, int32 x/y), as hex, so NaN yaw and every rounding survive a restart.
 """
 from __future__ import annotations
 
@@ -19,18 +19,28 @@ from typing import Any
 
 from ..mission_items import MissionItem
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "z")
+#: Field order and struct layout of an item in the mission file (MISSION_ITEM_INT's types).
+ITEM_COLUMNS = tuple(f.name for f in fields(MissionItem))
+ITEM_LAYOUT = "<HBH4fiifBBB"
+_ITEM = struct.Struct(ITEM_LAYOUT)
+assert len(ITEM_COLUMNS) == 13
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` atomically (temp file, fsync, os.replace, dir fsync)."""
+    """Write ``obj`` as JSON to ``path`` atomically (see :func:`atomic_write_text`)."""
+    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True, allow_nan=False))
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temp file, fsync, os.replace, dir fsync)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(obj, f, indent=1, sort_keys=True, allow_nan=False)
+            f.write(text)
             f.write("\n")
             f.flush()
             os.fsync(f.fileno())
@@ -86,19 +96,25 @@ def item_from_json(d: dict) -> MissionItem:
 
 
 def save_mission(path: str | os.PathLike, items: tuple[MissionItem, ...], current: int) -> None:
-    atomic_write_json(path, {"format": FORMAT_VERSION, "current": int(current),
-                             "items": [item_to_json(i) for i in items]})
+    """Store the mission: one hex string per item, the little-endian packing :data:`ITEM_LAYOUT`
+    of the fields in :data:`ITEM_COLUMNS` order (bit-exact, and fast for thousands of items)."""
+    pack = _ITEM.pack
+    rows = [pack(*[getattr(i, n) for n in ITEM_COLUMNS]).hex() for i in items]
+    text = json.dumps({"format": FORMAT_VERSION, "current": int(current), "layout": ITEM_LAYOUT,
+                       "columns": list(ITEM_COLUMNS), "items": rows}, separators=(",", ":"))
+    atomic_write_text(path, text)
 
 
 def load_mission(path: str | os.PathLike) -> tuple[tuple[MissionItem, ...], int] | None:
     """(items, current) from ``path``; None if absent or unreadable (then start empty)."""
     d = read_json(path)
-    if not isinstance(d, dict) or d.get("format") != FORMAT_VERSION:
+    if (not isinstance(d, dict) or d.get("format") != FORMAT_VERSION or d.get("layout") != ITEM_LAYOUT
+            or d.get("columns") != list(ITEM_COLUMNS)):
         return None
     try:
-        items = tuple(item_from_json(x) for x in d["items"])
+        items = tuple(MissionItem(*_ITEM.unpack(bytes.fromhex(row))) for row in d["items"])
         current = int(d.get("current", 0))
-    except (KeyError, TypeError, ValueError):
+    except (KeyError, TypeError, ValueError, struct.error):
         return None
     if any(it.seq != i for i, it in enumerate(items)):
         return None

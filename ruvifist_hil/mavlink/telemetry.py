@@ -194,6 +194,7 @@ class TelemetryService:
         self.builder = Telemetry(home)
         self.override_us: dict[int, float] = {}
         self._next: dict[int, float] = {}
+        self._earliest = -math.inf
 
     def interval_s(self, msg_id: int) -> float | None:
         """Current period of a stream in s, or None when it is off."""
@@ -216,7 +217,13 @@ class TelemetryService:
         else:
             return mavlink.MAV_RESULT_DENIED
         self._next.pop(msg_id, None)
+        self._earliest = -math.inf
         return mavlink.MAV_RESULT_ACCEPTED
+
+    def rates_changed(self) -> None:
+        """An SR_* parameter changed: re-plan the streams at the next poll."""
+        self._next.clear()
+        self._earliest = -math.inf
 
     def get_interval(self, msg_id: int) -> int:
         if msg_id not in STREAM_RATE_PARAM:
@@ -225,6 +232,8 @@ class TelemetryService:
         return -1 if i is None else int(round(i * 1e6))
 
     def poll(self, now: float, snap: PlantSnapshot, ctx: dict) -> list[Out]:
+        if now < self._earliest:
+            return []  # the common case in a busy loop: nothing due
         outs = []
         for msg_id in STREAM_RATE_PARAM:
             period = self.interval_s(msg_id)
@@ -236,7 +245,8 @@ class TelemetryService:
             nxt = due + period
             self._next[msg_id] = nxt if nxt > now else now + period
             outs.append(Out(self.builder.build(msg_id, snap, ctx), None, Scope.GCS))
+        self._earliest = min(self._next.values(), default=now + 1.0)
         return outs
 
     def next_deadline(self) -> float:
-        return min(self._next.values(), default=0.0)
+        return self._earliest

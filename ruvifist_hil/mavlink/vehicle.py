@@ -91,6 +91,8 @@ class Autopilot:
     def _on_param(self, name: str, value: float) -> None:
         if name.startswith("HOME_"):
             self._home = None
+        if name.startswith("SR_"):
+            self.telemetry.rates_changed()
         if name == "SIM_VOLTAGE" and self.manual is not None:
             self.manual.set_voltage(value)
 

@@ -1,0 +1,179 @@
+"""Benchmark: 1000-item mission upload and download against the sim process over UDP loopback.
+
+The sim runs as its own process (``ruvifist-hil sim``, physics stepping at 100 Hz in real time
+meanwhile); the ground station is a pymavlink codec on a plain UDP socket, one request answered
+at a time, as the mission protocol prescribes. For scale, the same run measures a bare UDP
+round trip to an echo process (same interpreter, same loopback), and prints time per item next
+to it.
+
+    .venv/bin/python tools/bench/bench_mission.py [--items 1000] [--repeat 5]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import select
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from ruvifist_hil.geo import DEFAULT_HOME  # noqa: E402
+from ruvifist_hil.mission_items import waypoint_from_local  # noqa: E402
+
+ECHO = """
+import socket, sys
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0))
+print(s.getsockname()[1], flush=True)
+while True:
+    d, a = s.recvfrom(65535)
+    if d == b"quit": break
+    s.sendto(d, a)
+"""
+
+
+def start(cmd: list[str]) -> tuple[subprocess.Popen, str]:
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                         start_new_session=True)
+    line = p.stdout.readline()
+    if not line:
+        raise SystemExit(f"could not start {cmd}")
+    return p, line
+
+
+def stop(p: subprocess.Popen) -> None:
+    if p.poll() is None:
+        os.killpg(p.pid, signal.SIGTERM)
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def bare_rtt(port: int, n: int, size: int = 51) -> float:
+    """Median bare UDP round trip, s (payload the size of a MISSION_ITEM_INT frame)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    payload = bytes(size)
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        s.sendto(payload, ("127.0.0.1", port))
+        s.recv(65535)
+        times.append(time.perf_counter() - t0)
+    s.close()
+    return statistics.median(times)
+
+
+class Gcs:
+    def __init__(self, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.addr = ("127.0.0.1", port)
+        self.enc = mavlink.MAVLink(None, 255, 190)
+        self.dec = mavlink.MAVLink(None, 255, 190)
+        self.dec.robust_parsing = True
+        self.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+
+    def send(self, msg) -> None:
+        self.sock.sendto(msg.pack(self.enc), self.addr)
+        self.enc.seq = (self.enc.seq + 1) % 256
+
+    def recv(self, ids: set[int], timeout: float = 5.0):
+        deadline = time.monotonic() + timeout
+        while True:
+            r, _, _ = select.select([self.sock], [], [], max(0.0, deadline - time.monotonic()))
+            if not r:
+                raise TimeoutError("vehicle silent")
+            for m in self.dec.parse_buffer(self.sock.recv(65535)) or []:
+                if m.get_msgId() in ids:
+                    return m
+
+    def upload(self, items) -> int:
+        req = {mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT, mavlink.MAVLINK_MSG_ID_MISSION_ACK}
+        self.send(mavlink.MAVLink_mission_count_message(1, 1, len(items), 0))
+        while True:
+            m = self.recv(req)
+            if m.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ACK:
+                return m.type
+            it = items[m.seq]
+            self.send(mavlink.MAVLink_mission_item_int_message(
+                1, 1, it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1, it.param2,
+                it.param3, it.param4, it.x, it.y, it.z, 0))
+
+    def download(self) -> int:
+        self.send(mavlink.MAVLink_mission_request_list_message(1, 1, 0))
+        n = self.recv({mavlink.MAVLINK_MSG_ID_MISSION_COUNT}).count
+        want = {mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT}
+        for seq in range(n):
+            self.send(mavlink.MAVLink_mission_request_int_message(1, 1, seq, 0))
+            while self.recv(want).seq != seq:
+                pass
+        self.send(mavlink.MAVLink_mission_ack_message(1, 1, 0, 0))
+        return n
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--items", type=int, default=1000)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON too")
+    args = ap.parse_args(argv)
+    items = [waypoint_from_local(i, 0.5 * i, (i % 7) * 0.3, 1.0 + (i % 5) * 0.1, DEFAULT_HOME)
+             for i in range(args.items)]
+    with tempfile.TemporaryDirectory() as state:
+        echo, line = start([sys.executable, "-c", ECHO])
+        sim = None
+        try:
+            echo_port = int(line)
+            sim, line = start([sys.executable, "-m", "ruvifist_hil.cli", "sim", "--gcs", "udpin:127.0.0.1:0",
+                               "--state-dir", state])
+            port = json.loads(line)["links"][0]["address"][1]
+            gcs = Gcs(port)
+            gcs.download()  # warm-up (and the sim learns our address)
+            ups, downs, rtts = [], [], []
+            for _ in range(args.repeat):
+                rtts.append(bare_rtt(echo_port, args.items))
+                t0 = time.perf_counter()
+                result = gcs.upload(items)
+                ups.append(time.perf_counter() - t0)
+                assert result == mavlink.MAV_MISSION_ACCEPTED, result
+                t0 = time.perf_counter()
+                assert gcs.download() == args.items
+                downs.append(time.perf_counter() - t0)
+        finally:
+            if sim is not None:
+                stop(sim)
+            try:
+                socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b"quit", ("127.0.0.1", echo_port))
+            except Exception:
+                pass
+            stop(echo)
+    rtt = statistics.median(rtts)
+    up, down = min(ups), min(downs)
+    n = args.items
+    print(f"mission transfer, {n} items, UDP loopback, sim process stepping physics at 100 Hz "
+          f"(best of {args.repeat}; medians in brackets)")
+    print(f"{'':18}{'total s':>10}{'per item us':>14}{'bare UDP RTT us':>17}{'ratio':>8}")
+    for name, best, allv in (("upload", up, ups), ("download", down, downs)):
+        print(f"{name:18}{best:10.3f}{best / n * 1e6:14.1f}{rtt * 1e6:17.1f}{best / n / rtt:8.1f}"
+              f"   [{statistics.median(allv):.3f} s]")
+    print("goal: <= 0.040 s each way (MAVSDK C++ mission server: 0.042 s up / 0.038 s down)")
+    if args.json:
+        print(json.dumps({"items": n, "upload_s": up, "download_s": down, "bare_rtt_s": rtt,
+                          "upload_median_s": statistics.median(ups),
+                          "download_median_s": statistics.median(downs)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
