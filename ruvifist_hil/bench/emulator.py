@@ -14,7 +14,7 @@ import random
 import threading
 import time
 from collections import Counter, defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import can
 
@@ -104,6 +104,8 @@ class BenchEmulator:
                and self.profile.retensions[self._retension_index][0] <= t_s):
             self.rig.apply(0.0)
             self.rig.retension(self.profile.retensions[self._retension_index][1])
+            slip = self.script.tests[self._retension_index].slip_loss_per_n
+            self.rig.params = replace(self.script.params, slip_loss_per_n=slip) if slip is not None else self.script.params
             self._retension_index += 1
         self.fd_n = self.profile.force_n(t_s)
         self.rig.apply(self.fd_n)

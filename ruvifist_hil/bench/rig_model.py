@@ -10,8 +10,9 @@ the preload is lost at a rate lambda per newton slid, dP = -lambda P dy, which i
 table 7.4 shows after each test. The rope-tension load cell reads P + Fc/2 on the loaded
 branch (cross configuration: one branch gains what the other loses).
 
-The default parameters are fitted to tables 7.1-7.4 (beta pulley); :data:`FINAL_PULLEY`
-to table 9.1.
+The default parameters are a least-squares fit to tables 7.1-7.4 (beta pulley: c and h shared
+by the three tests, lambda = 0.0122, 0.0123, 0.0052 per kg for tests 1-3, 0.0099 on average);
+:data:`FINAL_PULLEY` is fitted to table 9.1.
 """
 from __future__ import annotations
 
@@ -39,9 +40,9 @@ class RigModelParams:
         Lever arms of (7.1).
     """
 
-    compliance_rad_per_n: float = math.radians(0.156) / G
-    friction_reserve_n: float = 6.19 * G
-    slip_loss_per_n: float = 0.0062 / G
+    compliance_rad_per_n: float = math.radians(0.1527) / G
+    friction_reserve_n: float = 6.26 * G
+    slip_loss_per_n: float = 0.0099 / G
     rest_opening_rad: float = math.radians(0.272)
     bd_m: float = 0.115
     bc_m: float = 0.045

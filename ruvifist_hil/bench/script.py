@@ -10,6 +10,7 @@ Example (the packaged ``scripts/thesis_ch7.yaml`` reproduces tables 7.1-7.4)::
       - preload_kg: 6.0
         loads_kg: [4.5, 9.5, 14, 18.5, 23, 28]
         cycles: 1           # >1 repeats loading and unloading without re-tensioning
+        slip_loss_per_kg: 0.0122   # optional: this test's preload loss rate (rig_model)
     faults:
       - {at_s: 3.0, node: 1, kind: dropout, duration_s: 1.0}
 
@@ -40,6 +41,7 @@ class TestSpec:
     preload_n: float
     loads_n: tuple[float, ...]
     cycles: int = 1
+    slip_loss_per_n: float | None = None   # overrides the pulley's lambda for this test
 
 
 @dataclass(frozen=True)
@@ -134,8 +136,10 @@ def parse_script(tree: dict, name: str = "script") -> Script:
             raise ScriptError(f"{where}: 'loads_kg' must hold numbers, got {loads!r}") from None
         if any(f <= 0 or f > 200 * G for f in loads_n):
             raise ScriptError(f"{where}: loads must be within 0..200 kg (the load cell range), got {loads!r}")
+        slip = t.get("slip_loss_per_kg")
         tests.append(TestSpec(_number(t, "preload_kg", where, 0.0) * G, loads_n,
-                              int(_number(t, "cycles", where, 1, minimum=1))))
+                              int(_number(t, "cycles", where, 1, minimum=1)),
+                              None if slip is None else _number(t, "slip_loss_per_kg", where) / G))
     faults = []
     for i, f in enumerate(tree.get("faults") or []):
         where = f"{name}: fault {i + 1}"

@@ -50,7 +50,8 @@ def test_scripted_chapter_7_session_reproduces_tables_7_1_to_7_4(thesis_session)
         # opens monotonically with load (to within the encoder noise)
         assert all(b > a - 0.01 for a, b in zip(openings, openings[1:]))
         assert got["preload"]["before_kg"] == pytest.approx(printed.preload_before_kg, abs=0.05)
-        assert 0 < got["preload"]["loss_percent"] < 60           # micro-sliding loses preload
+        # table 7.4: micro-sliding loses preload; after the test within 0.5 kg of the thesis
+        assert got["preload"]["after_kg"] == pytest.approx(printed.preload_after_kg, abs=0.5)
         assert 9 < got["modulus"]["modulus_ex_gpa"] < 15         # thesis: 13.38 GPa (test 3)
     assert (out / bench_report.FIGURE_PNG).stat().st_size > 0
 
