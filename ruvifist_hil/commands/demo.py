@@ -1,8 +1,9 @@
 """``ruvifist-hil demo``: the main job of the README's first command.
 
-Until the controller process exists this is the open-loop plant demo: a scripted sequence of
-ESC commands (dive, surge, turn, surface) through the full ESC chain (dead time, T200 table,
-lag), printed as a table and written as CSV and a PNG plot.
+By default the full HIL demo (:mod:`ruvifist_hil.hil_demo`): sim and controller processes on
+loopback, a ground station uploading and flying the S-path mission. ``--open-loop`` runs the
+plant alone under a scripted sequence of ESC commands (dive, surge, turn, stop) through the full
+ESC chain (dead time, T200 table, lag), printed as a table and written as CSV and a PNG plot.
 """
 from __future__ import annotations
 
@@ -23,15 +24,68 @@ SCRIPT = [
 DURATION_S = 70.0
 
 
+DEFAULT_MISSION = Path(__file__).resolve().parents[2] / "tools" / "missions" / "s_path.plan"
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("demo", help="run the demo (open-loop plant run; plots and CSV)",
+    p = subparsers.add_parser("demo", help="full HIL demo on loopback (sim + controller + ground station)",
                               description=__doc__.splitlines()[0])
+    p.add_argument("--mission", type=Path, default=DEFAULT_MISSION,
+                   help="QGC .plan or QGC WPL 110 file (default tools/missions/s_path.plan)")
+    p.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
-    p.add_argument("--vehicle", type=Path, default=None, help="vehicle YAML (default: shipped RUVIFIST)")
+    p.add_argument("--gcs", action="append", default=[], metavar="URL",
+                   help="also serve this ground-station link (e.g. udpout:127.0.0.1:14550 for QGC)")
+    p.add_argument("--open-loop", action="store_true", help="plant only, scripted ESC commands")
+    p.add_argument("--vehicle", type=Path, default=None, help="vehicle YAML for --open-loop")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.open_loop:
+        return run_open_loop(args)
+    import sys
+
+    from ruvifist_hil.hil_demo import DemoError, run_demo
+    from ruvifist_hil.mission_files import MissionFileError
+
+    live = sys.stdout.isatty()
+    last = [0.0]
+
+    def progress(text: str) -> None:
+        import time
+
+        if live:
+            print("\r" + text, end="", flush=True)
+        elif time.monotonic() - last[0] >= 2.0:
+            last[0] = time.monotonic()
+            print(text, flush=True)
+
+    mode = "real time" if args.realtime else "lockstep"
+    print(f"HIL demo ({mode}): sim and controller on loopback, mission {args.mission}")
+    try:
+        result = run_demo(args.mission, args.out, realtime=args.realtime, gcs_urls=tuple(args.gcs),
+                          progress=progress)
+    except (DemoError, MissionFileError, OSError) as exc:
+        print(f"\nruvifist-hil demo: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("\ninterrupted: sim and controller stopped", file=sys.stderr)
+        return 130
+    if live:
+        print()
+    m = result.metrics
+    print(f"mission {'completed' if result.completed else 'NOT completed'}: waypoints reached "
+          f"{len(result.reached)}")
+    for key in ("duration_s", "max_cross_track_m", "rms_cross_track_m", "max_depth_error_m", "energy_wh",
+                "steps", "steps_per_s", "hil_wall_s"):
+        if key in m:
+            print(f"  {key:<20} {m[key]:.4g}")
+    print(f"outputs in {result.out_dir}: run.csv, *.png, metrics.json, demo.tlog")
+    return 0 if result.completed else 1
+
+
+def run_open_loop(args: argparse.Namespace) -> int:
     import sim
     from sim.kinematics import euler_from_quat
 

@@ -1,0 +1,66 @@
+"""``ruvifist-hil control``: the controller process (the control code under test)."""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+DESCRIPTION = """\
+Run the RUVIFIST controller (LOS guidance + PID + thrust allocation + T200 PWM) against a
+vehicle over MAVLink: waits for the vehicle's heartbeat, downloads its mission, follows arming,
+mode and mission state, and answers every state (ODOMETRY) with HIL_ACTUATOR_CONTROLS.
+The vehicle is a pymavlink connection string: the sim's controller link on loopback
+(udpout:127.0.0.1:PORT) or the real vehicle (serial /dev/ttyUSB0,57600, tcp:HOST:PORT)."""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("control", help="run the controller process against a vehicle",
+                              description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--connect", required=True, metavar="URL", help="the vehicle's link")
+    p.add_argument("--realtime", action="store_true", help="do not ask the sim for lockstep")
+    p.add_argument("--vehicle", type=Path, default=None, help="vehicle YAML (TCM, T200 table, voltage)")
+    p.add_argument("--allocation", choices=("bounded", "pinv"), default="bounded")
+    p.add_argument("--record", type=Path, metavar="DIR",
+                   help="on exit write what the controller saw and did (CSV, plots, metrics.json) here")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    from ruvifist_hil.mavlink.url import LinkUrlError
+
+    import sim
+    from ruvifist_hil.controller.node import ControllerNode
+    from ruvifist_hil.controller.process import ControllerProcess
+
+    try:
+        vehicle = sim.load_vehicle(args.vehicle)
+    except sim.VehicleConfigError as exc:
+        print(f"ruvifist-hil control: {exc}", file=sys.stderr)
+        return 2
+    node = ControllerNode(vehicle, lockstep=not args.realtime, allocation=args.allocation,
+                          record=args.record is not None)
+    try:
+        proc = ControllerProcess(args.connect, node)
+    except (LinkUrlError, OSError) as exc:
+        print(f"ruvifist-hil control: cannot open {args.connect}: {exc}", file=sys.stderr)
+        return 2
+    stopping = []
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    printed = 0
+    try:
+        while not stopping:
+            proc.run_once()
+            for text in node.events[printed:]:
+                print(f"controller: {text}", file=sys.stderr, flush=True)
+            printed = len(node.events)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        proc.close()
+        if args.record is not None:
+            from ruvifist_hil.controller.record import write_record
+
+            if write_record(node, args.record) is None:
+                print("controller: no mission steps flown, nothing recorded", file=sys.stderr)
+    return 0

@@ -1,0 +1,346 @@
+"""The controller process's logic, sans-IO: MAVLink messages in, MAVLink messages out.
+
+It behaves like a companion computer of vehicle 1 (component ``MAV_COMP_ID_ONBOARD_COMPUTER``):
+
+* waits for the autopilot's HEARTBEAT, reads its parameters (home position and the controller
+  tunables of :mod:`ruvifist_hil.control_params`) and follows their PARAM_VALUE broadcasts, so a
+  ground station's PARAM_SET takes effect at the next step;
+* downloads the mission with the mission protocol at connect, and again when MISSION_CURRENT
+  shows another item count, a reset to item 0 (a new upload), or a mission start;
+* on every state (ODOMETRY of step k, ``time_usec`` = k dt) answers one HIL_ACTUATOR_CONTROLS
+  with the same ``time_usec``: neutral while disarmed or in MANUAL, the mission controller
+  (:class:`~ruvifist_hil.control.Controller`, unchanged from the offline run) in AUTO while the
+  mission is active, station keeping at the point where it stopped otherwise (HOLD, mission
+  paused or complete). ``mode`` carries what the command was computed for (SAFETY_ARMED,
+  AUTO_ENABLED): a lockstep sim steps only on a command that matches its own state, so a run does
+  not depend on how fast the ground station clicks;
+* reports each waypoint reached with MISSION_ITEM_REACHED (repeated until the vehicle's
+  MISSION_CURRENT moves past it); the vehicle broadcasts it and MISSION_CURRENT to ground
+  stations, and a restarted controller resumes from the vehicle's MISSION_CURRENT;
+* commands neutral when states stop arriving for ``state_timeout_s``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from ..allocation import PwmMap
+from ..control import D, Controller
+from ..control_params import BY_ID
+from ..geo import Home
+from ..guidance.path import Path, path_from_mission
+from ..mavlink.heartbeat import CustomMode
+from ..mission_items import MissionItemError
+from .mission_download import MissionDownload
+
+AUTOPILOT = (1, mavlink.MAV_COMP_ID_AUTOPILOT1)
+NEUTRAL_US = 1500.0
+FULL_SCALE_US = 400.0
+HOME_IDS = ("HOME_LAT", "HOME_LON", "HOME_ALT")
+AUTO_MODE = int(CustomMode.AUTO)
+MANUAL_MODE = int(CustomMode.MANUAL)
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+AUTO_FLAG = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+HOLD_RADIUS_M = 0.3
+
+
+def controls_from_pwm(pwm_us) -> list[float]:
+    """HIL_ACTUATOR_CONTROLS.controls: ESC i -> (pwm - 1500) / 400, 16 slots."""
+    c = [(float(p) - NEUTRAL_US) / FULL_SCALE_US for p in pwm_us]
+    return c + [0.0] * (16 - len(c))
+
+
+def state_from_odometry(msg) -> np.ndarray:
+    """Plant state (13,) from ODOMETRY (LOCAL_NED position, BODY_FRD velocity)."""
+    return np.array([msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz,
+                     msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+
+
+@dataclass
+class Record:
+    """What the controller saw and did at each active step (for CSV, plots and metrics)."""
+
+    t: list = field(default_factory=list)
+    x: list = field(default_factory=list)
+    diag: list = field(default_factory=list)
+    pwm: list = field(default_factory=list)
+    reached: list = field(default_factory=list)  # (seq, t)
+
+    def append(self, t: float, x, diag, pwm) -> None:
+        self.t.append(t)
+        self.x.append(np.array(x))
+        self.diag.append(np.array(diag))
+        self.pwm.append(np.array(pwm))
+
+
+class ControllerNode:
+    """Sans-IO controller process.
+
+    Parameters
+    ----------
+    vehicle : sim.Vehicle
+        The controller's knowledge of the vehicle: TCM, T200 table, supply voltage.
+    lockstep : bool
+        Ask the sim for lockstep (HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP).
+    params : dict, optional
+        Controller parameter overrides applied before the vehicle's values arrive.
+    state_timeout_s : float
+        Command neutral when no state arrived for this long.
+    """
+
+    def __init__(self, vehicle, lockstep: bool = True, params: dict | None = None,
+                 state_timeout_s: float = 0.5, allocation: str = "bounded",
+                 record: bool = False) -> None:
+        self.vehicle = vehicle
+        self.lockstep = lockstep
+        self.allocation = allocation
+        self.state_timeout_s = state_timeout_s
+        self.pwm_map = PwmMap.from_t200(vehicle.t200, vehicle.voltage_v)
+        self.overrides = dict(params or {})
+        self.tunables: dict[str, float] = {}  # controller param name -> value from the vehicle
+        self.home_values: dict[str, float] = {}
+        self.connected = False
+        self.armed = False
+        self.custom_mode: int | None = None
+        self.mission_seq: int | None = None
+        self.mission_total: int | None = None
+        self.mission_state: int | None = None
+        self.mission_items: list | None = None
+        self.mission_path: Path | None = None
+        self.mission_ctl: Controller | None = None
+        self.hold_ctl: Controller | None = None
+        self.download: MissionDownload | None = None
+        self.download_wanted = False
+        self.pending_reached: dict[int, float] = {}
+        self.last_state_rx: float | None = None
+        self.last_time_usec = 0
+        self.steps = 0
+        self.record = Record() if record else None
+        self.events: list[str] = []
+        self._adopted_seq: int | None = None
+        self._next_heartbeat = 0.0
+        self._next_param_request = 0.0
+        self._neutral_sent_at = -math.inf
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load) the controller's kernels now, not at the first armed step."""
+        ctl = self._new_controller(self._hold_path((0.0, 0.0, 1.0)))
+        x = np.zeros(13)
+        x[3] = 1.0
+        ctl.step(0.0, x)
+
+    # ------------------------------------------------------------------ inputs
+    def handle(self, msg, now: float) -> list:
+        """One received message; returns the messages to send."""
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != AUTOPILOT:
+            return []
+        out = self.download.handle(msg, now) if self.download is not None else []
+        mtype = msg.get_type()
+        if mtype == "ODOMETRY":
+            return out + self._on_state(msg, now)
+        if mtype == "HEARTBEAT":
+            if not self.connected:
+                self.connected = True
+                self._note("vehicle found")
+                out += self._request_params(now)
+            self.armed = bool(msg.base_mode & ARMED_FLAG)
+            self.custom_mode = msg.custom_mode
+        elif mtype == "MISSION_CURRENT":
+            out += self._on_mission_current(msg, now)
+        elif mtype == "PARAM_VALUE":
+            self._on_param(msg.param_id, msg.param_value)
+        if self.download is not None and (self.download.done or self.download.error):
+            self._finish_download()
+        if self.download_wanted and self.download is None and self.home is not None:
+            out += self._start_download(now)
+        return out
+
+    def poll(self, now: float) -> list:
+        out = []
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + 1.0
+            out.append(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE, 3))
+        if self.connected and now >= self._next_param_request and self._missing_params():
+            out += self._request_params(now)
+        if self.download is not None:
+            out += self.download.poll(now)
+            if self.download.error:
+                self._finish_download()
+        if self.download_wanted and self.download is None and self.home is not None:
+            out += self._start_download(now)
+        for seq, due in list(self.pending_reached.items()):
+            if now >= due:
+                self.pending_reached[seq] = now + 0.5
+                out.append(mavlink.MAVLink_mission_item_reached_message(seq))
+        stale = self.last_state_rx is not None and now - self.last_state_rx > self.state_timeout_s
+        if stale and now - self._neutral_sent_at >= 0.1:
+            self._neutral_sent_at = now
+            out.append(self._actuators(self.last_time_usec, np.full(8, NEUTRAL_US), 0))
+        return out
+
+    def next_deadline(self) -> float:
+        d = min(self._next_heartbeat, self.download.next_deadline() if self.download else math.inf,
+                min(self.pending_reached.values(), default=math.inf))
+        if self.last_state_rx is not None:
+            d = min(d, self.last_state_rx + self.state_timeout_s)
+        return d
+
+    # ------------------------------------------------------------------ params
+    @property
+    def home(self) -> Home | None:
+        if not all(k in self.home_values for k in HOME_IDS):
+            return None
+        return Home(*(self.home_values[k] for k in HOME_IDS))
+
+    def _missing_params(self) -> bool:
+        return self.home is None
+
+    def _request_params(self, now: float) -> list:
+        self._next_param_request = now + 1.0
+        return [mavlink.MAVLink_param_request_list_message(*AUTOPILOT)]
+
+    def _on_param(self, param_id, value: float) -> None:
+        name = param_id.decode() if isinstance(param_id, bytes) else str(param_id)
+        name = name.rstrip("\x00")
+        if name in HOME_IDS:
+            old = self.home
+            self.home_values[name] = float(value)
+            if old is not None and self.home != old:
+                self.download_wanted = True  # global items move with home
+            elif old is None and self.home is not None:
+                self.download_wanted = True
+            return
+        spec = BY_ID.get(name)
+        if spec is None:
+            return
+        v = spec.to_controller(float(value))
+        if self.tunables.get(spec.name) == v or (math.isnan(v) and math.isnan(self.tunables.get(spec.name, 0.0))):
+            return
+        self.tunables[spec.name] = v
+        for ctl in (self.mission_ctl, self.hold_ctl):
+            if ctl is not None:
+                self._set(ctl, spec.name, v)
+
+    def _set(self, ctl: Controller, name: str, value: float) -> None:
+        try:
+            ctl.set_param(name, value)
+        except (KeyError, ValueError) as exc:
+            self._note(f"parameter {name} not applied: {exc}")
+
+    def _new_controller(self, path: Path) -> Controller:
+        ctl = Controller(path, self.vehicle.tcm, self.pwm_map, params=self.overrides,
+                         allocation=self.allocation)
+        for name, value in self.tunables.items():
+            self._set(ctl, name, value)
+        return ctl
+
+    # ------------------------------------------------------------------ mission
+    def _on_mission_current(self, msg, now: float) -> list:
+        total, state = int(msg.total), int(msg.mission_state)
+        new_upload = (self.mission_seq is not None and msg.seq == 0 and self.mission_seq != 0)
+        started = (state == mavlink.MISSION_STATE_ACTIVE and self.mission_state is not None
+                   and self.mission_state != mavlink.MISSION_STATE_ACTIVE
+                   and self.mission_state != mavlink.MISSION_STATE_PAUSED)
+        if total != self.mission_total or new_upload or started or self.mission_items is None:
+            if self.download is None or not self.download.active:
+                self.download_wanted = True
+        self.mission_seq, self.mission_total, self.mission_state = int(msg.seq), total, state
+        for seq in [s for s in self.pending_reached if s < msg.seq or state == mavlink.MISSION_STATE_COMPLETE]:
+            del self.pending_reached[seq]
+        return []
+
+    def _start_download(self, now: float) -> list:
+        self.download_wanted = False
+        self.download = MissionDownload(AUTOPILOT)
+        return self.download.start(now)
+
+    def _finish_download(self) -> None:
+        dl, self.download = self.download, None
+        if dl.error:
+            self._note(f"mission download failed: {dl.error}; keeping the previous mission")
+            self.download_wanted = True
+            return
+        items = dl.items
+        self.mission_items = items
+        self.mission_ctl = None
+        self.mission_path = None
+        if not items:
+            self._note("vehicle has no mission")
+            return
+        try:
+            self.mission_path = path_from_mission(items, self.home)
+        except (MissionItemError, ValueError) as exc:
+            self._note(f"mission not usable: {exc}")
+            return
+        self.mission_ctl = self._new_controller(self.mission_path)
+        self._adopted_seq = None
+        self._note(f"mission of {len(items)} items downloaded")
+
+    # ------------------------------------------------------------------ control
+    @property
+    def executing_mission(self) -> bool:
+        return (self.armed and self.custom_mode == AUTO_MODE and self.mission_ctl is not None
+                and self.mission_state == mavlink.MISSION_STATE_ACTIVE and self.download is None
+                and not self.download_wanted)
+
+    def _on_state(self, msg, now: float) -> list:
+        self.last_state_rx = now
+        self.last_time_usec = int(msg.time_usec)
+        self.steps += 1
+        x = state_from_odometry(msg)
+        t = msg.time_usec * 1e-6
+        if not self.armed or self.custom_mode == MANUAL_MODE:
+            self.hold_ctl = None
+            return [self._actuators(msg.time_usec, np.full(8, NEUTRAL_US), 0)]
+        if self.executing_mission:
+            self.hold_ctl = None
+            ctl = self.mission_ctl
+            seq = self._vehicle_seq_change(ctl)
+            pwm, diag = ctl.step(t, x, seq)
+            out = [self._actuators(msg.time_usec, pwm, ARMED_FLAG | AUTO_FLAG)]
+            reached = int(diag[D["reached_seq"]])
+            if reached >= 0:
+                self.pending_reached[reached] = now + 0.5
+                out.append(mavlink.MAVLink_mission_item_reached_message(reached))
+                if self.record is not None:
+                    self.record.reached.append((reached, t))
+            if self.record is not None:
+                self.record.append(t, x, diag, pwm)
+            return out
+        if self.hold_ctl is None:  # HOLD, paused, complete, or waiting for the mission
+            point = (x[0], x[1], x[2])
+            if self.mission_ctl is not None and self.mission_ctl.complete:
+                point = tuple(self.mission_path.ned[-1])
+            self.hold_ctl = self._new_controller(self._hold_path(point))
+        pwm, _ = self.hold_ctl.step(t, x)
+        return [self._actuators(msg.time_usec, pwm, ARMED_FLAG)]
+
+    @staticmethod
+    def _hold_path(point) -> Path:
+        """A one-point path held forever: station keeping at ``point`` (north, east, down)."""
+        return Path(np.array([0]), np.array([point], dtype=float), np.array([HOLD_RADIUS_M]),
+                    np.array([math.inf]), np.array([math.inf]))
+
+    def _vehicle_seq_change(self, ctl: Controller) -> int | None:
+        """The vehicle's current item when it changed by itself (set current, resume), else None."""
+        seq = self.mission_seq
+        if seq == self._adopted_seq:
+            return None
+        self._adopted_seq = seq
+        if seq is None or seq == ctl.current_seq:
+            return None
+        return seq
+
+    def _actuators(self, time_usec: int, pwm, mode_flags: int):
+        flags = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if self.lockstep else 0
+        return mavlink.MAVLink_hil_actuator_controls_message(int(time_usec), controls_from_pwm(pwm),
+                                                             mode_flags, flags)
+
+    def _note(self, text: str) -> None:
+        self.events.append(text)
