@@ -1,0 +1,93 @@
+"""MAVLink 2 signing policy (writes need the key, reads stay open) and MANUAL_CONTROL."""
+import hashlib
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from ruvifist_hil.mavlink.heartbeat import CustomMode
+from ruvifist_hil.mavlink.manual import tau_from_axes
+from ruvifist_hil.mavlink.signing import SigningKeyError, load_key
+
+from .conftest import after, command, recv
+
+KEY = hashlib.sha256(b"ruvifist lab key").digest()
+
+
+@pytest.fixture
+def signed_sim(make_sim, tmp_path):
+    key_file = tmp_path / "key.hex"
+    key_file.write_text(KEY.hex() + "\n")
+    return make_sim(signing_key=load_key(key_file))
+
+
+def test_key_file_formats(tmp_path):
+    raw = tmp_path / "raw"
+    raw.write_bytes(KEY)
+    phrase = tmp_path / "phrase"
+    phrase.write_text("ruvifist lab key\n")
+    assert load_key(raw) == KEY and load_key(phrase) == KEY
+    (tmp_path / "empty").write_text("")
+    with pytest.raises(SigningKeyError):
+        load_key(tmp_path / "empty")
+    with pytest.raises(SigningKeyError):
+        load_key(tmp_path / "missing")
+
+
+def test_unsigned_ground_station_can_read_but_not_write(signed_sim, connect):
+    c = connect(signed_sim.port(0))  # the hello is a parameter read: reads stay open
+    ack = command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+    after(c, ack, "STATUSTEXT", lambda m: "unsigned" in m.text)
+    c.mav.param_set_send(1, 1, b"WP_SPEED", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert recv(c, "PARAM_VALUE", condition=lambda m: m.param_id == "WP_SPEED").param_value == pytest.approx(0.3)
+    c.mav.mission_count_send(1, 1, 3, 0)
+    assert recv(c, "MISSION_ACK").type == mavlink.MAV_MISSION_DENIED
+    c.mav.mission_request_list_send(1, 1, 0)
+    assert recv(c, "MISSION_COUNT").count == 0  # download is a read
+    srv = signed_sim.server.autopilot
+    assert not srv.state.armed and srv.params["WP_SPEED"] == pytest.approx(0.3)
+
+
+def test_wrong_key_is_treated_as_unsigned(signed_sim, connect):
+    c = connect(signed_sim.port(0))
+    # its own parser cannot verify the vehicle's signatures either: let them through to see the ACK
+    c.setup_signing(hashlib.sha256(b"not the key").digest(), sign_outgoing=True,
+                    allow_unsigned_callback=lambda mav, msg_id: True)
+    assert command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_DENIED
+
+
+def test_signed_ground_station_writes_and_vehicle_signs_its_messages(signed_sim, connect):
+    c = connect(signed_sim.port(0), hello=False)
+    c.setup_signing(KEY, sign_outgoing=True)
+    c.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    assert command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+    c.mav.param_set_send(1, 1, b"WP_SPEED", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    m = recv(c, "PARAM_VALUE", condition=lambda m: m.param_id == "WP_SPEED")
+    assert m.param_value == pytest.approx(1.0)
+    assert m._signed  # verified with the key by the client's parser
+    assert signed_sim.server.autopilot.state.armed
+
+
+def test_joystick_drives_surge_yaw_heave_in_manual_and_times_out_to_neutral(sim, connect):
+    c = connect(sim.port(0))
+    assert command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+    flag = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert command(c, mavlink.MAV_CMD_DO_SET_MODE, flag, CustomMode.MANUAL).result == mavlink.MAV_RESULT_ACCEPTED
+    for _ in range(200):
+        c.mav.manual_control_send(1, 800, 0, 1000, 0, 0)  # forward, full up
+        s = recv(c, "SERVO_OUTPUT_RAW")
+        pwm = [getattr(s, f"servo{i}_raw") for i in range(1, 9)]
+        if pwm[0] != 1500:
+            break
+    assert pwm[0] > 1500 and pwm[1] > 1500 and pwm[2] < 1500 and pwm[3] < 1500  # 3, 4 face aft
+    assert all(p < 1500 for p in pwm[4:])  # vertical thrusters push down when positive: up is reverse
+    # the joystick goes quiet: neutral after the timeout
+    recv(c, "SERVO_OUTPUT_RAW", timeout=10, condition=lambda m: m.servo1_raw == 1500 and m.servo5_raw == 1500)
+
+
+def test_axes_follow_ardusub_convention():
+    assert tau_from_axes(0, 500, 0) == pytest.approx(np.zeros(6))
+    t = tau_from_axes(1000, 0, -1000)
+    assert t[0] > 0 and t[2] > 0 and t[5] < 0  # surge forward, heave down (NED), yaw left
+    assert tau_from_axes(5000, 5000, 5000) == pytest.approx(tau_from_axes(1000, 1000, 1000))
