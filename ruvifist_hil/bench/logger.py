@@ -266,6 +266,7 @@ class BenchLogger:
         self.commands = HostCommands(bus)
         self.recorder.ack_callback = self.commands.on_ack
         self.live_step = LiveStep()
+        self._progress = "no load cell data yet"
         self._stopped = False
         # python-can's socketcand driver warns on every TCP segment boundary
         logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
@@ -340,6 +341,9 @@ class BenchLogger:
                         self.recorder._fail(f"no CAN frame for {silent:.1f} s: adapter unplugged, wrong bitrate, "
                                             "nodes unpowered, or the transport (e.g. socketcand server) died")
                     continue
+                fd = self.recorder.latest.get((3, "force"))
+                if fd is not None and self.recorder.last_frame_t_s is not None:
+                    self._progress = self.live_step.update(self.recorder.last_frame_t_s, fd)
                 if now >= next_status:
                     next_status = now + 1.0
                     self._status()
@@ -366,8 +370,7 @@ class BenchLogger:
                 reading = "-" if value is None else f"{value:.3f} {unit}"
                 faults = h.counter_gaps + h.checksum_failures + h.out_of_range + h.wrong_dlc
                 parts.append(f"n{nid} {NODES[nid].role} {state} {reading} faults {faults}")
-            fd = r.latest.get((3, "force"))
-            progress = self.live_step.update(r.last_frame_t_s or 0.0, fd) if fd is not None else "no load cell data"
+            progress = self._progress
         print(" | ".join(parts) + " | " + progress, file=self.status_stream, flush=True)
 
     def stop(self, reason: str = "stopped") -> LoggerResult:
