@@ -122,6 +122,12 @@ def soak(duration_s: float, rate_hz: float, out_dir: Path) -> None:
     stop = threading.Event()
 
     def produce():
+        # the producer stands in for the bus: on Linux the affinity call below moves only this
+        # thread, so the logger (main + Notifier threads) keeps its own core
+        cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        all_cores = sorted(range(os.cpu_count() or 1))
+        if len(all_cores) > 1 and hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(0, {c for c in all_cores if c not in cores[:1]} or set(all_cores))
         t0 = time.monotonic()
         second = 0
         while not stop.is_set() and second < duration_s:
@@ -155,11 +161,17 @@ def soak(duration_s: float, rate_hz: float, out_dir: Path) -> None:
     rx.shutdown()
     print(f"\nsoak: {duration_s:.0f} s at {rate_hz:.0f} frames/s paced: sent {sent[0]}, logged {result.frames}, "
           f"lost {sent[0] - result.frames}")
-    print(f"  {'t [s]':>6} {'RSS [MiB]':>10} {'logged':>9} {'sent':>9}")
+    print(f"  {'t [s]':>6} {'RSS [MiB]':>10} {'logged':>9} {'sent':>9} {'backlog':>8}")
     for t, rss, logged, s in samples:
-        print(f"  {t:6.0f} {rss:10.1f} {logged:9d} {s:9d}")
+        print(f"  {t:6.0f} {rss:10.1f} {logged:9d} {s:9d} {s - logged:8d}")
     if len(samples) >= 2:
         print(f"  RSS change from the first to the last sample: {samples[-1][1] - samples[0][1]:+.1f} MiB")
+        kept_up = [x for x in samples if x[3] - x[2] < rate_hz]   # less than 1 s behind
+        if len(kept_up) >= 2:
+            print(f"  RSS change over the samples where the logger was < 1 s behind: "
+                  f"{kept_up[-1][1] - kept_up[0][1]:+.1f} MiB ({len(kept_up)} of {len(samples)} samples)")
+        print("  (a backlog waits in python-can's unbounded virtual-bus queue, so it shows as RSS; "
+              "the logger itself keeps no per-frame state)")
 
 
 def main() -> int:
