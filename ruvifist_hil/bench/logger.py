@@ -221,7 +221,7 @@ class LiveStep:
             if not self.counted:
                 self.steps += 1
                 self.counted = True
-            return f"step {self.steps}: holding {force_n / 9.81:.2f} kg for {t_s - self.since_s:.1f} s"
+            return f"plateau {self.steps}: holding {force_n / 9.81:.2f} kg for {t_s - self.since_s:.1f} s"
         return "settling"
 
 
