@@ -193,7 +193,8 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
     # U-turn for an overshoot), surge on the distance along the heading; hold the heading
     # inside half the acceptance radius, where the bearing is meaningless
     dist = math.hypot(xb - x[0], yb - x[1])
-    if j == kk and dist < prm[P_CAPTURE]:
+    terminal = j == kk and (dist < prm[P_CAPTURE] or x_e > leg)  # near, or past it along-track
+    if terminal:
         bearing = math.atan2(yb - x[1], xb - x[0])
         rel = wrap_angle(bearing - psi)
         if st[S_TERM_DIR] == 0.0:
@@ -219,6 +220,10 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
     dt_s = dt if gate >= 1.0 else 0.0  # no surge integration while turning
     tau_x = gate * pid_update(st, I_SURGE, prm[P_SKP], prm[P_SKI], prm[P_SKD], to_go, u_along,
                               dt_s, -prm[P_SMAX], prm[P_SMAX]) - (1.0 - gate) * prm[P_BRAKE] * u
+    if tau_x < 0.0 and not terminal:
+        # backwards along the leg only when facing along it: off to the side, reversing would
+        # carry the vehicle away from the leg it is turned towards
+        tau_x *= max(math.cos(psi - gamma), 0.0)
     v_cap = wp[kk, COL_SPEED]
     if v_cap < 1e300:
         tau_x = min(tau_x, prm[P_SPEEDKP] * (v_cap - u_along))
