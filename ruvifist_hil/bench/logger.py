@@ -246,6 +246,12 @@ class BenchLogger:
         bad = [c for c in convert if c not in CONVERTIBLE]
         if bad:
             raise LoggerError(f"cannot convert to {', '.join(bad)}; choose from {', '.join(CONVERTIBLE)}")
+        if "mf4" in convert:
+            try:
+                import asammdf  # noqa: F401  (python-can's MF4 writer needs it)
+            except ImportError:
+                raise LoggerError("MF4 output needs the asammdf package (pip install asammdf); "
+                                  "the raw .log can be converted later") from None
         self.bus = bus
         self.out_dir = Path(out_dir)
         try:
@@ -395,7 +401,10 @@ class BenchLogger:
             except OSError:
                 pass
             for fmt in self.convert:
-                convert_raw_log(self.out_dir / RAW_LOG, self.out_dir / f"raw.{fmt}")
+                try:
+                    convert_raw_log(self.out_dir / RAW_LOG, self.out_dir / f"raw.{fmt}")
+                except (OSError, ValueError, ImportError) as exc:   # the primary log stays valid
+                    reason = f"{reason}; conversion to {fmt} failed: {exc}"
         ok = r.fatal is None
         return LoggerResult(r.fatal or reason, ok, r.frames, self.monitor.summary(), dict(r.unknown_ids), r.error_frames)
 

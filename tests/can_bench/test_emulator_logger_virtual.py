@@ -209,6 +209,11 @@ def test_bad_scripts_and_options_are_refused_in_plain_words(tmp_path):
         parse_script({"tests": [{"loads_kg": [-3]}]})
     with pytest.raises(LoggerError, match="cannot convert to xlsx"):
         BenchLogger(None, tmp_path, convert=("xlsx",))
+    try:
+        import asammdf  # noqa: F401
+    except ImportError:
+        with pytest.raises(LoggerError, match="asammdf"):
+            BenchLogger(None, tmp_path, convert=("mf4",))
 
 
 class _WrongBitrateBus(can.BusABC):
