@@ -160,3 +160,14 @@ def test_a_new_mission_restarts_progress_but_keeps_gains(north):
     assert north.current_seq == 0 and not north.complete
     _, d = north.step(0.02, state(z=3.0))
     assert d[D["depth_ref_m"]] == 3.0 and north.params["surge_kp"] == 20.0
+
+
+def test_swept_past_the_end_it_heads_back_to_the_point(tcm, pwm_map_16v):
+    path = path_from_points([[0, 0, 2], [10, 0, 2]], radius_m=0.2)
+    c = Controller(path, tcm, pwm_map_16v)
+    # 1 m past the last waypoint along-track and 5 m to its east, facing west
+    _, d = c.step(0.0, state(n=11.0, e=5.0, yaw=-math.pi / 2), current_seq=1)
+    bearing = math.atan2(0.0 - 5.0, 10.0 - 11.0)
+    assert d[D["psi_d_rad"]] == pytest.approx(bearing)
+    assert d[D["to_go_m"]] == pytest.approx(math.hypot(1, 5) * math.cos(bearing + math.pi / 2))
+    assert tau(d)[0] >= 0.0  # never backs away from the point it faces
