@@ -45,6 +45,7 @@ MANUAL_MODE = int(CustomMode.MANUAL)
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 AUTO_FLAG = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 HOLD_RADIUS_M = 0.3
+DOWNLOAD_BACKOFF_S = 5.0  # after a failed mission download, before the next try
 
 
 def controls_from_pwm(pwm_us) -> list[float]:
@@ -124,6 +125,7 @@ class ControllerNode:
         self._next_heartbeat = 0.0
         self._next_param_request = 0.0
         self._neutral_sent_at = -math.inf
+        self._download_not_before = -math.inf
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -172,7 +174,9 @@ class ControllerNode:
             out += self.download.poll(now)
             if self.download.error:
                 self._finish_download()
-        if self.download_wanted and self.download is None and self.home is not None:
+                self._download_not_before = now + DOWNLOAD_BACKOFF_S
+        if (self.download_wanted and self.download is None and self.home is not None
+                and now >= self._download_not_before):
             out += self._start_download(now)
         for seq, due in list(self.pending_reached.items()):
             if now >= due:
@@ -268,6 +272,8 @@ class ControllerNode:
             return
         items = dl.items
         self.mission_items = items
+        if self.mission_total is None:
+            self.mission_total = len(items)  # so the first MISSION_CURRENT does not re-download
         self.mission_ctl = None
         self.mission_path = None
         if not items:

@@ -1,0 +1,200 @@
+"""The controller node, sans-IO: vehicle messages in (injected time), MAVLink answers out."""
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+import sim
+from ruvifist_hil.control import Controller, D
+from ruvifist_hil.controller.node import ControllerNode, controls_from_pwm
+from ruvifist_hil.geo import Home
+from ruvifist_hil.guidance.path import path_from_mission
+from ruvifist_hil.mavlink.heartbeat import CustomMode
+from ruvifist_hil.mission_items import waypoint_from_local
+
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+# Home travels as float32 parameters (HOME_LAT/LON/ALT): pick one that float32 holds exactly.
+DEFAULT_HOME = Home(43.75, 11.25, 0.0)
+MISSION = [waypoint_from_local(0, 0.0, 0.0, 1.0, DEFAULT_HOME, 0.3),
+           waypoint_from_local(1, 6.0, 0.0, 1.0, DEFAULT_HOME, 0.3),
+           waypoint_from_local(2, 6.0, 6.0, 1.0, DEFAULT_HOME, 0.3)]
+
+
+def from_vehicle(msg, comp=1):
+    """``msg`` as received from vehicle 1 (packed and parsed, so it has a header)."""
+    mav = mavlink.MAVLink(None, 1, comp)
+    return mavlink.MAVLink(None, 255, 0).parse_buffer(msg.pack(mav))[0]
+
+
+def heartbeat(armed=False, mode=CustomMode.HOLD):
+    base = ARMED if armed else mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    return from_vehicle(mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_GENERIC, base, int(mode), 4, 3))
+
+
+def param(name, value):
+    return from_vehicle(mavlink.MAVLink_param_value_message(name.encode(), value,
+                                                            mavlink.MAV_PARAM_TYPE_REAL32, 50, 0))
+
+
+def mission_current(seq, total=len(MISSION), state=mavlink.MISSION_STATE_NOT_STARTED):
+    return from_vehicle(mavlink.MAVLink_mission_current_message(seq, total, state, 0))
+
+
+def odometry(step, x):
+    return from_vehicle(mavlink.MAVLink_odometry_message(
+        step * 10_000, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, *x[:3], list(x[3:7]),
+        *x[7:13], [math.nan] * 21, [math.nan] * 21, 0, 0, 100))
+
+
+def item_int(it):
+    return from_vehicle(mavlink.MAVLink_mission_item_int_message(
+        255, 0, it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1, it.param2,
+        it.param3, it.param4, it.x, it.y, it.z, it.mission_type))
+
+
+def feed(node, msgs, now=0.0):
+    out = []
+    for m in msgs:
+        out += node.handle(m, now)
+    return out
+
+
+def types(out):
+    return [m.get_type() for m in out]
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return sim.load_vehicle()
+
+
+def connected(vehicle, **kw):
+    """A node that has found the vehicle, read home and downloaded MISSION."""
+    node = ControllerNode(vehicle, **kw)
+    out = feed(node, [heartbeat()])
+    assert "PARAM_REQUEST_LIST" in types(out)
+    out = feed(node, [param("HOME_LAT", DEFAULT_HOME.lat_deg), param("HOME_LON", DEFAULT_HOME.lon_deg),
+                      param("HOME_ALT", DEFAULT_HOME.alt_m)])
+    assert types(out) == ["MISSION_REQUEST_LIST"]
+    out = feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, len(MISSION), 0))])
+    for it in MISSION:
+        assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == it.seq
+        out = feed(node, [item_int(it)])
+    assert types(out) == ["MISSION_ACK"]
+    assert [(i.seq, i.x, i.y, i.z) for i in node.mission_items] == [(i.seq, i.x, i.y, i.z) for i in MISSION]
+    assert node.mission_ctl is not None
+    feed(node, [mission_current(0)])
+    return node
+
+
+def rest():
+    x = sim.rest_state()
+    x[2] = 1.0
+    return x
+
+
+def test_disarmed_answers_every_state_with_neutral_and_the_same_time_usec(vehicle):
+    node = connected(vehicle)
+    out = feed(node, [odometry(7, rest())])
+    assert types(out) == ["HIL_ACTUATOR_CONTROLS"]
+    cmd = out[0]
+    assert cmd.time_usec == 70_000
+    assert list(cmd.controls[:8]) == [0.0] * 8  # 1500 µs
+    assert cmd.flags & mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+    assert cmd.mode == 0  # computed for a disarmed vehicle
+
+
+def test_armed_auto_mission_runs_the_offline_controller_unchanged(vehicle):
+    node = connected(vehicle)
+    feed(node, [heartbeat(True, CustomMode.AUTO), mission_current(0, state=mavlink.MISSION_STATE_ACTIVE)])
+    # a mission start re-downloads the mission first: answer it
+    out = node.poll(0.0)
+    dl = node.download
+    assert dl is not None
+    out = feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, len(MISSION), 0))])
+    for it in MISSION:
+        out = feed(node, [item_int(it)])
+    assert node.executing_mission
+    reference = Controller.for_vehicle(path_from_mission(MISSION, DEFAULT_HOME), vehicle)
+    x = rest()
+    for k in range(5):
+        cmd = feed(node, [odometry(k, x)])[0]
+        pwm, _ = reference.step(k * 0.01, x.astype(np.float32).astype(float))
+        assert np.allclose(cmd.controls[:8], controls_from_pwm(pwm)[:8], atol=1e-6)
+        assert cmd.mode == mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+    assert cmd.controls[0] > 0.05  # surging towards waypoint 1
+
+
+def test_a_gain_set_on_the_vehicle_reaches_the_running_controller(vehicle):
+    node = connected(vehicle)
+    assert node.mission_ctl.params["yaw_kp"] == 80.0  # thesis table 3.1
+    feed(node, [param("YAW_KP", 120.0)])
+    assert node.mission_ctl.params["yaw_kp"] == 120.0
+    feed(node, [param("SURGE_MAX", 0.0)])  # 0 on the vehicle = the thrusters' capacity
+    assert node.mission_ctl.params["surge_max_n"] > 50.0
+
+
+def test_reached_waypoints_are_reported_until_the_vehicle_moves_on(vehicle):
+    node = connected(vehicle)
+    node.download_wanted = False
+    feed(node, [heartbeat(True, CustomMode.AUTO)])
+    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    x = rest()  # sitting on waypoint 0, at rest
+    out = []
+    for k in range(400):
+        out += feed(node, [odometry(k, x)])
+        if "MISSION_ITEM_REACHED" in types(out):
+            break
+    assert [m.seq for m in out if m.get_type() == "MISSION_ITEM_REACHED"] == [0]
+    assert types(node.poll(0.6)).count("MISSION_ITEM_REACHED") == 1  # repeated: no confirmation yet
+    feed(node, [mission_current(1, state=mavlink.MISSION_STATE_ACTIVE)], now=0.7)
+    assert "MISSION_ITEM_REACHED" not in types(node.poll(1.5))
+
+
+def test_a_ground_station_set_current_makes_the_controller_jump(vehicle):
+    node = connected(vehicle)
+    node.download_wanted = False
+    feed(node, [heartbeat(True, CustomMode.AUTO)])
+    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    x = rest()
+    x[0] = 3.0  # half-way along the first leg
+    feed(node, [odometry(0, x)])
+    feed(node, [mission_current(2, state=mavlink.MISSION_STATE_ACTIVE)])
+    feed(node, [odometry(1, x)])
+    assert node.mission_ctl.current_seq == 2
+
+
+def test_states_stopping_means_neutral(vehicle):
+    node = connected(vehicle, state_timeout_s=0.5)
+    feed(node, [heartbeat(True, CustomMode.HOLD), odometry(3, rest())], now=10.0)
+    assert "HIL_ACTUATOR_CONTROLS" not in types(node.poll(10.2))
+    out = [m for m in node.poll(10.6) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    assert len(out) == 1 and list(out[0].controls[:8]) == [0.0] * 8
+
+
+def test_hold_keeps_station_where_it_stopped(vehicle):
+    node = connected(vehicle)
+    feed(node, [heartbeat(True, CustomMode.HOLD)])
+    x = rest()
+    x[9] = -0.1  # rising: the vertical thrusters must push down
+    cmd = feed(node, [odometry(0, x)])[0]
+    assert cmd.mode == mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # armed, not executing the mission
+    assert all(c > 0 for c in cmd.controls[4:8])
+
+
+def test_a_silent_vehicle_fails_the_download_and_keeps_the_previous_mission(vehicle):
+    node = connected(vehicle)
+    old = node.mission_ctl
+    out = feed(node, [mission_current(0, total=5)])  # another mission on the vehicle
+    assert types(out) == ["MISSION_REQUEST_LIST"]
+    t, resent = 0.0, 0
+    while not any("mission download failed" in e for e in node.events):
+        t += 2.0
+        resent += types(node.poll(t)).count("MISSION_REQUEST_LIST")
+        assert t < 60
+    assert resent == 5  # the spec's retries, then it gives up
+    assert "MISSION_REQUEST_LIST" not in types(node.poll(t + 1.0))  # backs off before trying again
+    assert "MISSION_REQUEST_LIST" in types(node.poll(t + 6.0))
+    assert node.mission_ctl is old
