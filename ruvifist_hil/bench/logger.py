@@ -114,8 +114,13 @@ class SessionRecorder(can.Listener):
                         or time.monotonic() - self._last_flush_wall_s >= self.flush_interval_s):
                     self.flush()
         except OSError as exc:
-            self._fail(f"cannot write the session files in {self.out_dir}: {exc.strerror or exc}"
-                       + (" (disk full)" if getattr(exc, "errno", None) == 28 else ""))
+            self.write_failed(exc)
+        except Exception as exc:  # a bug here must not be reported as a transport failure
+            self._fail(f"internal error while recording a frame ({msg!r}): {exc!r}")
+
+    def write_failed(self, exc: OSError) -> None:
+        self._fail(f"cannot write the session files in {self.out_dir}: {exc.strerror or exc}"
+                   + (" (disk full)" if getattr(exc, "errno", None) == 28 else ""))
 
     def on_error(self, exc: Exception) -> None:
         self._fail(f"the CAN interface reported an error and stopped delivering frames: {exc} "
@@ -328,7 +333,11 @@ class BenchLogger:
                     reason = self.recorder.fatal or "stopped"
                     break
                 now = time.monotonic()
-                self.recorder.flush_if_due()
+                try:
+                    self.recorder.flush_if_due()
+                except OSError as exc:
+                    self.recorder.write_failed(exc)
+                    continue
                 if stop.is_set() or (until is not None and until()):
                     reason = "stopped"
                     break
@@ -357,7 +366,10 @@ class BenchLogger:
                     next_health = now + 1.0
                     with self.recorder.lock:
                         health = self.monitor.summary()
-                    _write_json_atomically(self.out_dir / HEALTH_FILE, {"running": True, "nodes": health})
+                    try:
+                        _write_json_atomically(self.out_dir / HEALTH_FILE, {"running": True, "nodes": health})
+                    except OSError as exc:
+                        self.recorder.write_failed(exc)
         except KeyboardInterrupt:
             reason = "interrupted by the operator"
         return self.stop(reason)
