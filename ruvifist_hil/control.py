@@ -423,6 +423,11 @@ class Controller:
         return int(self._wp[min(self._k, len(self._wp) - 1), COL_SEQ])
 
     @property
+    def outputs(self) -> np.ndarray:
+        """View of the last step's diagnostics followed by its 8 PWM values (one buffer)."""
+        return self._work[W_DIAG:W_ARMS]
+
+    @property
     def complete(self) -> bool:
         return self._k >= len(self._wp)
 

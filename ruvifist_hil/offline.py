@@ -11,7 +11,7 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,11 +22,13 @@ from .guidance.path import Path as GuidancePath
 from .guidance.path import path_from_mission
 from .mission_items import MissionItem
 
-# columns of the record: plant state, controller diagnostics, actual thrust, PWM
+# columns of the record: t, plant state, actual thrust, controller diagnostics, PWM (the last two
+# are contiguous in the controller, Controller.outputs, and copied in one go)
 _NX, _ND = 13, len(DIAG_NAMES)
-_C_X, _C_D = 1, 1 + _NX
-_C_F = _C_D + _ND
-_C_PWM = _C_F + 8
+_C_X = 1
+_C_F = _C_X + _NX
+_C_D = _C_F + 8
+_C_PWM = _C_D + _ND
 _N_COLS = _C_PWM + 8
 
 
@@ -40,7 +42,7 @@ class RunResult:
         ``completed``, ``duration_s``, ``wall_s``, ``max_cross_track_m``, ``rms_cross_track_m``,
         ``max_depth_error_m``, ``energy_wh`` and more (see :func:`run_offline`).
     record : ndarray (steps, n)
-        One row per step: t, plant state (13), diagnostics (``DIAG_NAMES``), actual thrust (8),
+        One row per step: t, plant state (13), actual thrust (8), diagnostics (``DIAG_NAMES``),
         PWM (8).
     current_a : ndarray (steps, 8)
         Thruster currents, A.
@@ -52,7 +54,6 @@ class RunResult:
     record: np.ndarray
     current_a: np.ndarray
     path: GuidancePath
-    timing: dict = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         """A diagnostics column by name (``DIAG_NAMES``)."""
@@ -64,11 +65,11 @@ class RunResult:
 
     @property
     def x(self) -> np.ndarray:
-        return self.record[:, _C_X:_C_X + _NX]
+        return self.record[:, _C_X:_C_F]
 
     @property
     def thrust_n(self) -> np.ndarray:
-        return self.record[:, _C_F:_C_F + 8]
+        return self.record[:, _C_F:_C_D]
 
     @property
     def pwm_us(self) -> np.ndarray:
@@ -83,7 +84,7 @@ def default_t_max(path: GuidancePath) -> float:
 def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle=None,
                 current_ned=(0.0, 0.0, 0.0), params: dict | None = None,
                 allocation: str = "bounded", t_max_s: float | None = None, x0=None,
-                dt: float = 0.01, profile: bool = False) -> RunResult:
+                dt: float = 0.01) -> RunResult:
     """Run a mission offline and measure it.
 
     Parameters
@@ -105,8 +106,6 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
         Initial state; default at home, at the first waypoint's depth, level, facing north.
     dt : float
         Plant and control step, s.
-    profile : bool
-        Also time plant and controller separately (adds two clock reads per step each).
     """
     import sim
 
@@ -125,41 +124,30 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     n_max = int(math.ceil(t_max_s / dt)) + 1
     rec = np.empty((n_max, _N_COLS))
     reached: list[tuple[int, float]] = []
-    step_c, step_p = controller.step, plant.step
-    set_pwm = plant.set_pwm
-    i_reached = D["reached_seq"]
-    t_ctrl = t_plant = 0.0
+    step_c, step_p, set_pwm = controller.step, plant.step, plant.set_pwm
+    outputs = controller.outputs  # diagnostics and PWM of the last step, a view
+    i_reached, i_complete = D["reached_seq"], D["complete"]
     clock = time.perf_counter
     start = clock()
     k = 0
     while k < n_max:
-        t, x = plant.t, plant.x
+        t, x = k * dt, plant.x  # plant.t is steps * dt too
         row = rec[k]
         row[0] = t
-        row[_C_X:_C_D] = x  # state at t, before the step
-        row[_C_F:_C_PWM] = plant.thrust_n
-        if profile:
-            c0 = clock()
-            pwm, diag = step_c(t, x)
-            c1 = clock()
-            set_pwm(pwm)
-            step_p()
-            t_ctrl += c1 - c0
-            t_plant += clock() - c1
-        else:
-            pwm, diag = step_c(t, x)
-            set_pwm(pwm)
-            step_p()
-        row[_C_D:_C_F] = diag
-        row[_C_PWM:] = pwm
+        row[_C_X:_C_F] = x  # state at t, before the step
+        row[_C_F:_C_D] = plant.thrust_n
+        pwm, diag = step_c(t, x)
+        set_pwm(pwm)
+        step_p()
+        row[_C_D:] = outputs
+        k += 1
         if diag[i_reached] >= 0:
             reached.append((int(diag[i_reached]), t))
-        k += 1
-        if controller.complete:
-            break
+            if diag[i_complete]:
+                break
     wall_s = clock() - start
     rec = rec[:k]
-    current = np.asarray(vehicle.t200.current_for_thrust_a(rec[:, _C_F:_C_PWM],
+    current = np.asarray(vehicle.t200.current_for_thrust_a(rec[:, _C_F:_C_D],
                                                            plant.voltage_v))
     cross = rec[:, _C_D + D["cross_track_m"]]
     depth_err = rec[:, _C_D + D["depth_error_m"]]
@@ -186,18 +174,17 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
         "voltage_v": float(plant.voltage_v),
         "params": controller.params,
     }
-    timing = {"controller_s": t_ctrl, "plant_s": t_plant} if profile else {}
-    return RunResult(metrics, rec, current, path, timing)
+    return RunResult(metrics, rec, current, path)
 
 
 # ---------------------------------------------------------------------------------- outputs
 def _csv_header() -> list[str]:
     cols = ["t_s", "x_m", "y_m", "z_m", "q_eta", "q_eps1", "q_eps2", "q_eps3", "u_mps", "v_mps",
             "w_mps", "p_radps", "q_radps", "r_radps"]
-    cols += list(DIAG_NAMES)
-    cols = [c.replace("f", "fcmd", 1) if c in {f"f{i}_n" for i in range(1, 9)} else c
-            for c in cols]
-    cols += [f"thrust{i}_n" for i in range(1, 9)] + [f"pwm{i}_us" for i in range(1, 9)]
+    cols += [f"thrust{i}_n" for i in range(1, 9)]
+    cols += [f"fcmd{name[1:]}" if name in {f"f{i}_n" for i in range(1, 9)} else name
+             for name in DIAG_NAMES]
+    cols += [f"pwm{i}_us" for i in range(1, 9)]
     cols += [f"current{i}_a" for i in range(1, 9)]
     return cols
 
