@@ -4,8 +4,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..control import PARAM_NAMES
-
 
 def _triple(text: str) -> tuple[float, float, float]:
     try:
@@ -19,9 +17,8 @@ def _triple(text: str) -> tuple[float, float, float]:
 
 def _param(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
-    if not sep or name not in PARAM_NAMES:
-        raise argparse.ArgumentTypeError(
-            f"expected NAME=VALUE with NAME one of {', '.join(PARAM_NAMES)}, got {text!r}")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
     try:
         return name, float(value)
     except ValueError:
@@ -41,7 +38,8 @@ def register(subparsers) -> None:
     p.add_argument("--allocation", choices=("bounded", "pinv"), default="bounded",
                    help="thrust allocation (default: bounded)")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
-                   help="controller parameter override (SI units), repeatable")
+                   help="controller parameter override (SI units; name or MAVLink id, e.g. "
+                        "los_lookahead_m=0.05 or YAW_KP=60), repeatable")
     p.add_argument("--t-max", type=float, default=None, metavar="S",
                    help="give up after this simulated time (default: from the path length)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -49,13 +47,20 @@ def register(subparsers) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    # imported here, not at registration: the numba kernels load only when a run starts
     import sim
 
+    from ..control import PARAM_IDS, PARAM_NAMES
     from ..geo import DEFAULT_HOME
     from ..mission_files import MissionFileError, load_mission_with_home
     from ..mission_items import MissionItemError
     from ..offline import run_offline, write_outputs
 
+    for name, _ in args.param:
+        if name not in PARAM_NAMES and name not in PARAM_IDS.values():
+            print(f"ruvifist-hil run: unknown controller parameter {name!r} (known: "
+                  f"{', '.join(PARAM_NAMES)})", file=sys.stderr)
+            return 2
     try:
         items, home = load_mission_with_home(args.mission)
         vehicle = sim.load_vehicle(args.vehicle)
@@ -73,6 +78,6 @@ def main(args: argparse.Namespace) -> int:
           f"({m['wall_s']:.3f} s wall, {m['real_time_factor']:.0f}x real time)")
     print(f"  cross-track max {m['max_cross_track_m']:.3f} m, rms {m['rms_cross_track_m']:.3f} m;"
           f" depth error max {m['max_depth_error_m']:.4f} m; energy {m['energy_wh']:.2f} Wh")
-    print(f"  outputs in {out}/ (run.csv, xy.png, xy_time.png, forces.png, motors.png, "
-          f"metrics.json)")
+    plots = "" if args.no_plots else "xy.png, xy_time.png, forces.png, motors.png, "
+    print(f"  outputs in {out}/ (run.csv, {plots}metrics.json)")
     return 0 if m["completed"] else 1
