@@ -130,13 +130,21 @@ class SimServer:
                 if o.scope.includes(link.role):
                     link.send(o.msg)
 
-    def receive(self) -> int:
+    def receive(self, budget_s: float = 0.002) -> int:
+        """Handle everything readable; keep reading while answers bring new requests at once
+        (a transfer's next request usually arrives before we could get back to ``select``), for
+        at most ``budget_s`` so the physics stays on time."""
         n = 0
-        for link in self.links:
-            for peer, msg in link.receive():
-                n += 1
-                self.send(self.autopilot.handle(msg, peer, self.clock()))
-        return n
+        end = self.clock() + budget_s
+        while True:
+            got = 0
+            for link in self.links:
+                for peer, msg in link.receive():
+                    got += 1
+                    self.send(self.autopilot.handle(msg, peer, self.clock()))
+            n += got
+            if not got or self.clock() >= end:
+                return n
 
     # ------------------------------------------------------------------ physics
     def _publish_state(self) -> None:

@@ -42,6 +42,25 @@ def _new_parser(configure: Callable[[mavlink.MAVLink], None] | None) -> mavlink.
     return mav
 
 
+_V2, _V1 = mavlink.PROTOCOL_MARKER_V2, mavlink.PROTOCOL_MARKER_V1
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_SIG_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+
+
+def single_frame(data: bytes) -> bool | None:
+    """For a datagram: True if it is exactly one frame with known flags, None if it is one frame
+    with unknown incompat flags (to be dropped), False if it needs the byte-wise parser."""
+    n = len(data)
+    if n >= 12 and data[0] == _V2:
+        flags = data[2]
+        if flags & ~_SIGNED:
+            return None if n == data[1] + 12 + (_SIG_LEN if flags & _SIGNED else 0) else False
+        return n == data[1] + 12 + (_SIG_LEN if flags & _SIGNED else 0)
+    if n >= 8 and data[0] == _V1:
+        return n == data[1] + 8
+    return False
+
+
 def _reset(mav: mavlink.MAVLink) -> None:
     mav.buf = bytearray()
     mav.buf_index = 0
@@ -95,10 +114,23 @@ class Link:
             mav = self._parsers.get(chunk.peer)
             if mav is None:
                 mav = self._parsers[chunk.peer] = _new_parser(self.configure_codec)
-            if chunk.datagram:
-                _reset(mav)
             try:
-                msgs = mav.parse_buffer(chunk.data) or []
+                if chunk.datagram:
+                    one = single_frame(chunk.data)
+                    if one is None:  # unknown incompat flags: drop, as the spec requires
+                        self.stats.dropped_bad += 1
+                        continue
+                    if one:  # the usual UDP case: decode directly (same checks, less overhead)
+                        try:
+                            msgs = [mav.decode(bytearray(chunk.data))]
+                        except mavlink.MAVError:
+                            self.stats.dropped_bad += 1
+                            continue
+                    else:
+                        _reset(mav)
+                        msgs = mav.parse_buffer(chunk.data) or []
+                else:
+                    msgs = mav.parse_buffer(chunk.data) or []
             except Exception as exc:  # robust mode should not raise; never let garbage kill us
                 log.debug("parser error on %s: %s", self.name, exc)
                 _reset(mav)

@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from ruvifist_hil.geo import DEFAULT_HOME  # noqa: E402
+from ruvifist_hil.mavlink.link import single_frame  # noqa: E402
 from ruvifist_hil.mission_items import waypoint_from_local  # noqa: E402
 
 ECHO = """
@@ -94,7 +95,11 @@ class Gcs:
             r, _, _ = select.select([self.sock], [], [], max(0.0, deadline - time.monotonic()))
             if not r:
                 raise TimeoutError("vehicle silent")
-            for m in self.dec.parse_buffer(self.sock.recv(65535)) or []:
+            data = self.sock.recv(65535)
+            # one frame per datagram (as the sim sends): pymavlink's decode() directly
+            msgs = [self.dec.decode(bytearray(data))] if single_frame(data) else (
+                self.dec.parse_buffer(data) or [])
+            for m in msgs:
                 if m.get_msgId() in ids:
                     return m
 
