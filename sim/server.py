@@ -101,6 +101,7 @@ class SimServer:
         self._next_step_s = None
         self._lockstep_waiting_since = None
         self._lockstep_active = lockstep
+        self._known_controller_peers = 0
         self.autopilot.snapshot = PlantSnapshot.of(self.plant, 0)
 
     # ------------------------------------------------------------------ params -> plant
@@ -147,6 +148,9 @@ class SimServer:
                 return n
 
     # ------------------------------------------------------------------ physics
+    def _controller_peers(self) -> int:
+        return sum(len(link.transport.peers()) for link in self.links if link.role is Role.CONTROLLER)
+
     def _publish_state(self) -> None:
         snap = PlantSnapshot.of(self.plant, self.step_index)
         self.autopilot.snapshot = snap
@@ -165,8 +169,11 @@ class SimServer:
         timeout = self.autopilot.params["FS_TIMEOUT"]
         if self.lockstep and self.has_controller:
             if hil.last_rx_s is None:  # no controller yet: hold step 0, repeat its state
-                if self._lockstep_waiting_since is None or now - self._lockstep_waiting_since >= timeout:
+                peers = self._controller_peers()
+                if (self._lockstep_waiting_since is None or now - self._lockstep_waiting_since >= timeout
+                        or peers > self._known_controller_peers):  # at once to a newcomer
                     self._lockstep_waiting_since = now
+                    self._known_controller_peers = peers
                     self._publish_state()
                 self._next_step_s = now + self.dt
                 return
