@@ -156,3 +156,58 @@ def test_pwm_map_between_sheets_interpolates_voltage():
     assert m15.f_max_n == pytest.approx(0.5 * (4.524 + 5.245) * 9.80665, abs=0.01)
     with pytest.raises(ValueError, match="outside"):
         PwmMap.from_csv(24.0)
+
+
+def test_shipped_vehicle_uses_the_closed_form(tcm):
+    import sim
+
+    vehicle = sim.load_vehicle()
+    assert np.array_equal(vehicle.tcm, tcm)
+    alloc = Allocator(vehicle.tcm, vehicle.t200.max_reverse_n(vehicle.voltage_v),
+                      vehicle.t200.max_forward_n(vehicle.voltage_v))
+    assert alloc.arms == (0.4, 0.3, 0.8)
+    m = PwmMap.from_t200(vehicle.t200, vehicle.voltage_v)
+    assert (m.f_min_n, m.f_max_n) == pytest.approx((alloc.f_min_n, alloc.f_max_n))
+
+
+# property checks over the whole achievable set and beyond it
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_force = st.floats(LO, HI, allow_nan=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_force, min_size=8, max_size=8))
+def test_property_achievable_tau_is_delivered_exactly(tcm, forces):
+    tau = tcm @ np.array(forces)
+    f = Allocator(tcm, LO, HI).forces(tau)
+    assert np.all(f >= LO - 1e-9) and np.all(f <= HI + 1e-9)
+    assert np.allclose(tcm @ f, tau, atol=1e-8)
+    # least norm among the exact solutions: never more than the forces that made tau
+    assert f @ f <= np.dot(forces, forces) + 1e-6
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3, allow_nan=False), min_size=6, max_size=6))
+def test_property_any_tau_respects_limits_and_priorities(tcm, tau):
+    tau = np.array(tau)
+    f = Allocator(tcm, LO, HI).forces(tau)
+    assert np.all(f >= LO - 1e-9) and np.all(f <= HI + 1e-9)
+    delivered = tcm @ f
+    span = HI - LO
+    # the priority moments are delivered as far as each one's own range allows
+    assert delivered[5] == pytest.approx(np.clip(tau[5], -0.8 * span, 0.8 * span), abs=1e-8)
+    assert delivered[3] == pytest.approx(np.clip(tau[3], -0.3 * span, 0.3 * span), abs=1e-8)
+    assert delivered[4] == pytest.approx(np.clip(tau[4], -0.8 * span, 0.8 * span), abs=1e-8)
+
+
+_VOLTS, _PWM, _THRUST = read_t200_csv()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-39.9, 51.4, allow_nan=False))
+def test_property_pwm_inverse_round_trip(pwm_map_16v, force):
+    curve = _THRUST[list(_VOLTS).index(16.0)]
+    back = np.interp(pwm_map_16v.pwm([force])[0], _PWM, curve)
+    assert back == pytest.approx(force, abs=1e-9)
