@@ -171,3 +171,35 @@ def test_swept_past_the_end_it_heads_back_to_the_point(tcm, pwm_map_16v):
     assert d[D["psi_d_rad"]] == pytest.approx(bearing)
     assert d[D["to_go_m"]] == pytest.approx(math.hypot(1, 5) * math.cos(bearing + math.pi / 2))
     assert tau(d)[0] >= 0.0  # never backs away from the point it faces
+
+
+def _mission_path(items):
+    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.guidance import path_from_mission
+
+    return path_from_mission(items, DEFAULT_HOME)
+
+
+def test_speed_cap_and_hold_time(tcm, pwm_map_16v):
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mission_items import MissionItem, waypoint_from_local
+
+    items = [
+        waypoint_from_local(0, 0.0, 0.0, 2.0, DEFAULT_HOME, 0.2),
+        MissionItem(1, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 0.3, -1),
+        waypoint_from_local(2, 10.0, 0.0, 2.0, DEFAULT_HOME, 0.2),
+        MissionItem(3, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_LOITER_TIME, 2.0, 0, 0.2,
+                    math.nan, 200000, 0, 2.0),  # hold 2 s at 20 m north
+    ]
+    c = Controller(_mission_path(items), tcm, pwm_map_16v)
+    c.step(0.0, state())
+    _, d = c.step(0.01, state(n=2.0, u=0.5))  # 0.2 m/s over the 0.3 m/s cap: brake
+    assert tau(d)[0] == pytest.approx(DEFAULT_PARAMS["speed_kp"] * (0.3 - 0.5), rel=1e-6)
+    # at the loiter point at rest: reached only after its 2 s hold
+    for i, t in enumerate((1.0, 2.0, 2.99)):
+        _, d = c.step(t, state(n=20.0), current_seq=3 if i == 0 else None)
+        assert d[D["reached_seq"]] == -1
+    _, d = c.step(3.0, state(n=20.0))
+    assert d[D["reached_seq"]] == 3 and c.complete
