@@ -14,6 +14,7 @@ from typing import Callable, Hashable
 from pymavlink.dialects.v20 import common as mavlink
 
 from .message import COMPONENT_ID, SYSTEM_ID, Peer, Role
+from .signing import signing_timestamp
 from .transport import Transport, open_transport
 from .url import LinkUrl
 
@@ -149,6 +150,9 @@ class Link:
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         """Encode (and sign, if configured) with this link's sequence numbers."""
+        signing = self._sender.signing
+        if signing.sign_outgoing:  # keep signing timestamps on the wall clock (pymavlink adds 1 per frame)
+            signing.timestamp = max(signing.timestamp, signing_timestamp())
         buf = msg.pack(self._sender)
         self._sender.seq = (self._sender.seq + 1) % 256
         return buf

@@ -276,6 +276,8 @@ class MissionService:
         return self._commit(tuple(up.items), peer, None)
 
     def _on_ack(self, msg, peer: Peer) -> list[Out]:
+        if getattr(msg, "mission_type", _MISSION) != _MISSION:
+            return []  # e.g. the end of a (refused) fence download: not about our mission
         up = self.upload
         if up is not None and up.peer.same_endpoint(peer):
             self.upload = None

@@ -280,3 +280,9 @@ def test_custom_timeouts_are_honoured():
     assert svc.poll(0.9) == []
     assert requests(svc.poll(1.0)) == [0]
     assert acks(svc.poll(2.0)) == [mavlink.MAV_MISSION_OPERATION_CANCELLED]
+
+
+def test_ack_for_another_mission_type_does_not_cancel_an_upload(svc):
+    svc.handle(count(2), A, 0.0)
+    svc.handle(wire(mavlink.MAVLink_mission_ack_message(1, 1, 0, mavlink.MAV_MISSION_TYPE_FENCE)), A, 0.0)
+    assert svc.upload is not None

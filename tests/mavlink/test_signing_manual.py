@@ -91,3 +91,17 @@ def test_axes_follow_ardusub_convention():
     t = tau_from_axes(1000, 0, -1000)
     assert t[0] > 0 and t[2] > 0 and t[5] < 0  # surge forward, heave down (NED), yaw left
     assert tau_from_axes(5000, 5000, 5000) == pytest.approx(tau_from_axes(1000, 1000, 1000))
+
+
+def test_signing_timestamps_follow_the_wall_clock_not_the_frame_count():
+    from ruvifist_hil.mavlink.link import Link
+    from ruvifist_hil.mavlink.signing import configure, signing_timestamp
+
+    class Sink:
+        def write(self, data, peer=None):
+            pass
+
+    link = Link(Sink(), 0, configure_codec=configure(KEY))
+    link._sender.signing.timestamp = 0  # as if the process had been running for long
+    link.pack(mavlink.MAVLink_heartbeat_message(12, 0, 0, 0, 0, 3))
+    assert abs(link._sender.signing.timestamp - signing_timestamp()) < 100_000  # within 1 s
