@@ -65,3 +65,28 @@ def test_tcp_client_link_connects_to_a_listening_ground_station(make_sim, closin
     closing(gcs)
     make_sim(gcs=[f"tcp:127.0.0.1:{port}"], controller=[])
     _exercise(gcs)
+
+
+def test_garbage_on_a_tcp_stream_does_not_desynchronise_the_next_frames(make_sim):
+    import random
+
+    sim = make_sim(gcs=["tcpin:127.0.0.1:0"], controller=[])
+    s = socket.create_connection(("127.0.0.1", sim.port(0)), timeout=10)
+    try:
+        rng = random.Random(3)
+        enc = mavlink.MAVLink(None, 255, 190)
+        good = mavlink.MAVLink_param_request_read_message(1, 1, b"WP_SPEED", -1).pack(enc)
+        bad = bytearray(mavlink.MAVLink_param_set_message(1, 1, b"WP_SPEED", 2.0, 9).pack(enc))
+        bad[-2] ^= 0x55  # bad CRC
+        s.sendall(bytes(rng.randrange(256) for _ in range(2000)) + bytes(bad) + good[:5])
+        s.sendall(good[5:] + good)
+        dec = mavlink.MAVLink(None, 255, 190)
+        dec.robust_parsing = True
+        answers = 0
+        while answers < 1:
+            for m in dec.parse_buffer(s.recv(4096)) or []:
+                if m.get_type() == "PARAM_VALUE" and m.param_id == "WP_SPEED":
+                    assert m.param_value == pytest.approx(0.3)
+                    answers += 1
+    finally:
+        s.close()
