@@ -76,6 +76,24 @@ def bare_rtt(port: int, n: int, size: int = 51) -> float:
     return statistics.median(times)
 
 
+def codec_floor(n: int = 2000) -> float:
+    """pymavlink work one item costs at least, s: pack + decode of a MISSION_REQUEST_INT and of
+    a MISSION_ITEM_INT (each side does half of it), measured in this process."""
+    enc, dec = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None, 255, 190)
+    it = waypoint_from_local(7, 3.0, 1.0, 2.0, DEFAULT_HOME)
+    req = mavlink.MAVLink_mission_request_int_message(255, 190, 7, 0)
+    item = mavlink.MAVLink_mission_item_int_message(1, 1, 7, it.frame, it.command, 0, 1, it.param1,
+                                                    it.param2, it.param3, it.param4, it.x, it.y, it.z, 0)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            dec.decode(bytearray(req.pack(enc)))
+            dec.decode(bytearray(item.pack(enc)))
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
 class Gcs:
     def __init__(self, port: int) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -164,6 +182,7 @@ def main(argv=None) -> int:
                 pass
             stop(echo)
     rtt = statistics.median(rtts)
+    codec = codec_floor()
     up, down = min(ups), min(downs)
     n = args.items
     print(f"mission transfer, {n} items, UDP loopback, sim process stepping physics at 100 Hz "
@@ -172,9 +191,13 @@ def main(argv=None) -> int:
     for name, best, allv in (("upload", up, ups), ("download", down, downs)):
         print(f"{name:18}{best:10.3f}{best / n * 1e6:14.1f}{rtt * 1e6:17.1f}{best / n / rtt:8.1f}"
               f"   [{statistics.median(allv):.3f} s]")
+    print(f"floor per item: bare UDP round trip {rtt * 1e6:.1f} us + pymavlink pack/decode of one request "
+          f"and one item {codec * 1e6:.1f} us = {(rtt + codec) * 1e6:.1f} us -> {(rtt + codec) * n:.3f} s "
+          f"per {n} items; measured / floor: up {up / n / (rtt + codec):.1f}x, down {down / n / (rtt + codec):.1f}x")
     print("goal: <= 0.040 s each way (MAVSDK C++ mission server: 0.042 s up / 0.038 s down)")
     if args.json:
         print(json.dumps({"items": n, "upload_s": up, "download_s": down, "bare_rtt_s": rtt,
+                          "codec_floor_s": codec,
                           "upload_median_s": statistics.median(ups),
                           "download_median_s": statistics.median(downs)}))
     return 0
