@@ -1,0 +1,85 @@
+"""Command, heartbeat, parameter-store and persistence behaviour, sans-IO with injected time."""
+import json
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from ruvifist_hil.mavlink import persist
+from ruvifist_hil.mavlink.message import Role
+from ruvifist_hil.mavlink.heartbeat import CustomMode, HeartbeatService, VehicleState
+from ruvifist_hil.mavlink.mission import MissionService
+from ruvifist_hil.mavlink.param import ParamStore
+from ruvifist_hil.mavlink.vehicle import Autopilot
+from ruvifist_hil.mission_items import MissionItem
+
+from .conftest import gcs_peer, of_type, texts, wire
+
+P = gcs_peer()
+
+
+def cmd(command, *params, confirmation=0):
+    p = list(params) + [0.0] * (7 - len(params))
+    return wire(mavlink.MAVLink_command_long_message(1, 1, command, confirmation, *p))
+
+
+def test_resent_command_is_acked_again_and_idempotent():
+    a = Autopilot()
+    first = a.handle(cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), P, 0.0)
+    again = a.handle(cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, confirmation=1), P, 0.1)
+    assert [m.result for m in of_type(first + again, "COMMAND_ACK")] == [mavlink.MAV_RESULT_ACCEPTED] * 2
+    assert a.state.armed and len(of_type(again, "HEARTBEAT")) == 0  # no second change
+
+
+def test_command_int_carries_the_same_commands():
+    a = Autopilot()
+    m = wire(mavlink.MAVLink_command_int_message(1, 1, 0, mavlink.MAV_CMD_DO_SET_MODE, 0, 0,
+                                                 mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                                 CustomMode.MANUAL, 0, 0, 0, 0, 0))
+    outs = a.handle(m, P, 0.0)
+    assert of_type(outs, "COMMAND_ACK")[0].result == mavlink.MAV_RESULT_ACCEPTED
+    assert a.state.mode is CustomMode.MANUAL
+
+
+def test_mode_change_sends_a_heartbeat_at_once_and_the_next_a_second_later():
+    hb = HeartbeatService(VehicleState())
+    assert len(hb.poll(0.0)) == 1 and hb.poll(0.5) == []
+    outs = hb.set_mode(CustomMode.AUTO, 0.7)
+    assert of_type(outs, "HEARTBEAT")[0].custom_mode == CustomMode.AUTO
+    assert hb.poll(1.0) == [] and len(hb.poll(1.71)) == 1
+
+
+def test_disarmed_outputs_are_neutral_whatever_the_controller_says():
+    a = Autopilot()
+    ctl = gcs_peer(3, role=Role.CONTROLLER, sysid=1, compid=191)
+    a.handle(wire(mavlink.MAVLink_hil_actuator_controls_message(0, [1.0] * 16, 0, 0), 1, 191), ctl, 0.0)
+    assert a.output_pwm(0.01).tolist() == [1500.0] * 8
+    a.state.armed = True
+    assert a.output_pwm(0.02).tolist() == [1900.0] * 8
+    assert a.output_pwm(5.0).tolist() == [1500.0] * 8  # stale: failsafe
+    assert any("Failsafe" in t for t in texts(a.poll(5.0)))
+
+
+def test_hil_actuator_controls_from_a_ground_station_link_are_ignored():
+    a = Autopilot()
+    a.state.armed = True
+    a.handle(wire(mavlink.MAVLink_hil_actuator_controls_message(0, [1.0] * 16, 0, 0)), P, 0.0)
+    assert a.output_pwm(0.01).tolist() == [1500.0] * 8
+
+
+def test_corrupt_or_foreign_state_files_start_clean(tmp_path):
+    (tmp_path / "mission.json").write_text('{"format": 2, "items": [')  # torn write of another tool
+    (tmp_path / "params.json").write_text(json.dumps({"format": 1, "params": {
+        "WP_SPEED": 99.0, "NOPE": 1, "LOS_LOOKAHEAD": 2.0, "MIS_CAPACITY": "x"}}))
+    m = MissionService(VehicleState(), path=tmp_path / "mission.json")
+    assert m.items == ()
+    store = ParamStore(tmp_path / "params.json")
+    assert store["WP_SPEED"] == pytest.approx(0.3) and store["LOS_LOOKAHEAD"] == 2.0
+    assert store["MIS_CAPACITY"] == 5000
+
+
+def test_mission_file_round_trip_is_bit_exact(tmp_path):
+    items = (MissionItem(0, 6, 16, 0.1, 0.35, -0.0, float("nan"), -899999999, 1799999999, -12.3456789),
+             MissionItem(1, 2, 178, 1.0, 0.4, -1.0, 0.0, 0, 0, 0.0, 0, 0))
+    persist.save_mission(tmp_path / "m.json", items, 1)
+    back, current = persist.load_mission(tmp_path / "m.json")
+    assert [persist.item_to_json(i) for i in back] == [persist.item_to_json(i) for i in items] and current == 1
