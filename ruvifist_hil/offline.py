@@ -22,13 +22,14 @@ from .guidance.path import Path as GuidancePath
 from .guidance.path import path_from_mission
 from .mission_items import MissionItem
 
-# columns of the record: t, plant state, actual thrust, controller diagnostics, PWM (the last two
-# are contiguous in the controller, Controller.outputs, and copied in one go)
+# Columns of the record (``RunResult.record``): t | plant state (13) | controller diagnostics
+# (DIAG_NAMES) | thrust of each thruster (8) | PWM (8). The controller process (HIL) fills the same
+# layout, so keep it stable.
 _NX, _ND = 13, len(DIAG_NAMES)
 _C_X = 1
-_C_F = _C_X + _NX
-_C_D = _C_F + 8
-_C_PWM = _C_D + _ND
+_C_D = _C_X + _NX
+_C_F = _C_D + _ND
+_C_PWM = _C_F + 8
 _N_COLS = _C_PWM + 8
 
 
@@ -42,8 +43,8 @@ class RunResult:
         ``completed``, ``duration_s``, ``wall_s``, ``max_cross_track_m``, ``rms_cross_track_m``,
         ``max_depth_error_m``, ``energy_wh`` and more (see :func:`run_offline`).
     record : ndarray (steps, n)
-        One row per step: t, plant state (13), actual thrust (8), diagnostics (``DIAG_NAMES``),
-        PWM (8).
+        One row per step: t, plant state (13), diagnostics (``DIAG_NAMES``), thrust (8),
+        PWM (8) (offline: the thrust after dead time and lag).
     current_a : ndarray (steps, 8)
         Thruster currents, A.
     path : Path
@@ -65,11 +66,11 @@ class RunResult:
 
     @property
     def x(self) -> np.ndarray:
-        return self.record[:, _C_X:_C_F]
+        return self.record[:, _C_X:_C_D]
 
     @property
     def thrust_n(self) -> np.ndarray:
-        return self.record[:, _C_F:_C_D]
+        return self.record[:, _C_F:_C_PWM]
 
     @property
     def pwm_us(self) -> np.ndarray:
@@ -125,7 +126,6 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     rec = np.empty((n_max, _N_COLS))
     reached: list[tuple[int, float]] = []
     step_c, step_p, set_pwm = controller.step, plant.step, plant.set_pwm
-    outputs = controller.outputs  # diagnostics and PWM of the last step, a view
     i_reached, i_complete = D["reached_seq"], D["complete"]
     clock = time.perf_counter
     start = clock()
@@ -134,12 +134,13 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
         t, x = k * dt, plant.x  # plant.t is steps * dt too
         row = rec[k]
         row[0] = t
-        row[_C_X:_C_F] = x  # state at t, before the step
-        row[_C_F:_C_D] = plant.thrust_n
+        row[_C_X:_C_D] = x  # state at t, before the step
+        row[_C_F:_C_PWM] = plant.thrust_n
         pwm, diag = step_c(t, x)
         set_pwm(pwm)
         step_p()
-        row[_C_D:] = outputs
+        row[_C_D:_C_F] = diag
+        row[_C_PWM:] = pwm
         k += 1
         if diag[i_reached] >= 0:
             reached.append((int(diag[i_reached]), t))
@@ -147,44 +148,59 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
                 break
     wall_s = clock() - start
     rec = rec[:k]
-    current = np.asarray(vehicle.t200.current_for_thrust_a(rec[:, _C_F:_C_D],
+    current = np.asarray(vehicle.t200.current_for_thrust_a(rec[:, _C_F:_C_PWM],
                                                            plant.voltage_v))
-    cross = rec[:, _C_D + D["cross_track_m"]]
-    depth_err = rec[:, _C_D + D["depth_error_m"]]
-    end = plant.x
+    metrics = metrics_of(rec, current, path, dt=dt, completed=controller.complete,
+                         voltage_v=plant.voltage_v, reached=reached, params=controller.params,
+                         wall_s=wall_s, allocation=allocation, current_ned=current_ned)
+    return RunResult(metrics, rec, current, path)
+
+
+def metrics_of(record: np.ndarray, current_a: np.ndarray, path: GuidancePath, dt: float,
+               completed: bool, voltage_v: float, reached: Sequence[tuple[int, float]] = (),
+               params: dict | None = None, wall_s: float | None = None,
+               allocation: str = "bounded", current_ned=(0.0, 0.0, 0.0)) -> dict:
+    """The ``metrics.json`` dictionary of a record (layout of :attr:`RunResult.record`).
+
+    Shared by the offline run and the controller process. ``wall_s`` is the compute time of the
+    loop (``None`` if not measured); energy is sum(I) V dt from the T200 current table.
+    """
+    steps = len(record)
+    duration = steps * dt
+    cross = record[:, _C_D + D["cross_track_m"]]
+    depth_err = record[:, _C_D + D["depth_error_m"]]
+    end = record[-1, _C_X:_C_D]
     final = path.ned[-1]
-    metrics = {
-        "completed": bool(controller.complete),
-        "duration_s": round(float(plant.t), 6),
+    return {
+        "completed": bool(completed),
+        "duration_s": round(duration, 6),
         "wall_s": wall_s,
-        "steps": k,
-        "real_time_factor": float(plant.t) / wall_s if wall_s > 0 else math.inf,
+        "steps": steps,
+        "real_time_factor": (duration / wall_s if wall_s else None),
         "max_cross_track_m": float(np.max(np.abs(cross))),
         "rms_cross_track_m": float(np.sqrt(np.mean(cross ** 2))),
         "max_depth_error_m": float(np.max(np.abs(depth_err))),
-        "energy_wh": float(np.sum(current) * plant.voltage_v * dt / 3600.0),
+        "energy_wh": float(np.sum(current_a) * voltage_v * dt / 3600.0),
         "final_position_error_m": float(np.hypot(end[0] - final[0], end[1] - final[1])),
-        "max_roll_deg": float(np.degrees(np.max(np.abs(rec[:, _C_D + D["roll_rad"]])))),
-        "max_pitch_deg": float(np.degrees(np.max(np.abs(rec[:, _C_D + D["pitch_rad"]])))),
+        "max_roll_deg": float(np.degrees(np.max(np.abs(record[:, _C_D + D["roll_rad"]])))),
+        "max_pitch_deg": float(np.degrees(np.max(np.abs(record[:, _C_D + D["pitch_rad"]])))),
         "path_length_m": float(path.cumulative_m[-1]),
         "waypoints": len(path),
-        "waypoints_reached": [{"seq": s, "t_s": round(tr, 6)} for s, tr in reached],
+        "waypoints_reached": [{"seq": int(s), "t_s": round(float(tr), 6)} for s, tr in reached],
         "allocation": allocation,
         "current_ned_mps": [float(c) for c in current_ned],
-        "voltage_v": float(plant.voltage_v),
-        "params": controller.params,
+        "voltage_v": float(voltage_v),
+        "params": dict(params or {}),
     }
-    return RunResult(metrics, rec, current, path)
 
 
 # ---------------------------------------------------------------------------------- outputs
 def _csv_header() -> list[str]:
     cols = ["t_s", "x_m", "y_m", "z_m", "q_eta", "q_eps1", "q_eps2", "q_eps3", "u_mps", "v_mps",
             "w_mps", "p_radps", "q_radps", "r_radps"]
-    cols += [f"thrust{i}_n" for i in range(1, 9)]
     cols += [f"fcmd{name[1:]}" if name in {f"f{i}_n" for i in range(1, 9)} else name
              for name in DIAG_NAMES]
-    cols += [f"pwm{i}_us" for i in range(1, 9)]
+    cols += [f"thrust{i}_n" for i in range(1, 9)] + [f"pwm{i}_us" for i in range(1, 9)]
     cols += [f"current{i}_a" for i in range(1, 9)]
     return cols
 

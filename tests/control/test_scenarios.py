@@ -8,6 +8,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ruvifist_hil.cli import main
@@ -95,3 +96,20 @@ def test_outputs_of_a_run(runs):
     assert max(abs(float(r["cross_track_m"])) for r in rows) == pytest.approx(
         m["max_cross_track_m"], abs=1e-5)
     assert all(1100.0 <= float(r[f"pwm{i}_us"]) <= 1900.0 for r in rows[::50] for i in range(1, 9))
+
+
+def test_metrics_of_a_record_match_the_run():
+    # the controller process builds its metrics from its own record with metrics_of
+    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mission_files import load_mission
+    from ruvifist_hil.offline import metrics_of, run_offline
+
+    result = run_offline(load_mission(MISSIONS / "straight.plan"), DEFAULT_HOME)
+    m = result.metrics
+    again = metrics_of(result.record, result.current_a, result.path, dt=0.01,
+                       completed=m["completed"], voltage_v=m["voltage_v"],
+                       reached=[(w["seq"], w["t_s"]) for w in m["waypoints_reached"]],
+                       params=m["params"], wall_s=m["wall_s"])
+    assert again == m
+    assert result.x.shape == (m["steps"], 13) and result.thrust_n.shape == (m["steps"], 8)
+    assert np.array_equal(result.column("cross_track_m"), result.record[:, 1 + 13 + 5])
