@@ -2,27 +2,32 @@
 allocation and PWM, as one pure object.
 
 ``Controller.step(t, x, current_seq) -> (pwm_us (8,), diag)`` does no I/O and keeps only
-integrator states and the leg origin; the waypoint being tracked is an input and an output (so a
-controller process can resume a mission from the vehicle's MISSION_CURRENT). Gains and guidance
-parameters can be changed between steps with :meth:`Controller.set_param`.
+integrator states, the beta filter, hold/settle timers and the leg origin; the item being tracked
+is an input and an output (so a controller process can resume a mission from the vehicle's
+MISSION_CURRENT). Gains and guidance parameters can be changed between steps with
+:meth:`Controller.set_param` (names of :data:`DEFAULT_PARAMS` or MAVLink ids of
+:data:`PARAM_IDS`).
 
 Per step (thesis ch. 3, with the errata of shared/design/EQUATIONS.md):
 
 * leg from the previous waypoint (or the position at the first step) to the target waypoint;
-  LOS errors and desired heading (3.17)-(3.25), beta = atan2(v, u);
+  LOS errors and desired heading (3.17)-(3.25), beta = atan2(v, u) low-passed;
 * yaw PID (3.27) on the wrapped heading error (3.26) -> N;
 * surge PID (3.27) on the distance still to go along the path to the next *stop point* -> X,
-  multiplied by the **surge gate**: 1 while |heading error| <= ``gate_full_rad``, 0 from
-  ``gate_zero_rad`` on, linear in between (turn first, then surge, thesis §4.1-4.2).
-  Stop points are the last waypoint, waypoints with a hold time, and waypoints where the path
-  turns by more than ``stop_turn_rad`` (the L-shape's corner); densely sampled curves are passed
-  through without stopping. A DO_CHANGE_SPEED caps X at ``speed_kp (v_max - U)``;
+  multiplied by the **surge gate** g: 1 while |heading error| <= ``gate_full_rad``, 0 from
+  ``gate_zero_rad`` on, linear in between, plus a brake -(1 - g) ``brake_kd`` u (turn first,
+  then surge, thesis §4.1-4.2). Stop points are the last waypoint, waypoints with a hold time,
+  and waypoints where the path turns by more than ``stop_turn_rad`` (the L-shape's corner);
+  densely sampled curves are passed through. Near a stop point (``capture_m``) or past it the
+  vehicle steers at the point itself, backing onto it after an overshoot. Elsewhere it reverses
+  along a leg only while facing along it. A DO_CHANGE_SPEED caps X at ``speed_kp (v_max - U)``;
 * depth PID on NED down (+ the ``heave_trim_n`` feed-forward for B - W), roll and pitch PIDs
   to level -> Z, K, M for thrusters 5-8;
 * allocation (``bounded`` or ``pinv``) and the inverse T200 table -> 8 ESC commands;
 * progress: a pass-through waypoint is reached inside its acceptance radius or once the vehicle
-  has passed the perpendicular at the waypoint; a stop point needs the radius and a horizontal
-  speed below ``settle_speed_mps``, then its hold time.
+  has passed the perpendicular at the waypoint; a stop point inside its radius at a horizontal
+  speed below ``settle_speed_mps`` (or after ``settle_time_s`` inside it), then its hold time.
+  At rest abreast of a stop point but outside its radius, a new leg starts from the vehicle.
 """
 from __future__ import annotations
 
