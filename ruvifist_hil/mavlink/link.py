@@ -14,11 +14,15 @@ from typing import Callable, Hashable
 from pymavlink.dialects.v20 import common as mavlink
 
 from .message import COMPONENT_ID, SYSTEM_ID, Peer, Role
+from .fastpath import HOT_MESSAGES, FastCodec
 from .signing import signing_timestamp
 from .transport import Transport, open_transport
 from .url import LinkUrl
 
 log = logging.getLogger(__name__)
+
+#: mission-transfer messages bypass pymavlink's generic codec (same bytes, same objects)
+_FAST = FastCodec(HOT_MESSAGES)
 
 
 @dataclass
@@ -123,7 +127,8 @@ class Link:
                         continue
                     if one:  # the usual UDP case: decode directly (same checks, less overhead)
                         try:
-                            msgs = [mav.decode(bytearray(chunk.data))]
+                            m = _FAST.decode(chunk.data) if mav.signing.secret_key is None else None
+                            msgs = [m if m is not None else mav.decode(bytearray(chunk.data))]
                         except mavlink.MAVError:
                             self.stats.dropped_bad += 1
                             continue
@@ -153,7 +158,7 @@ class Link:
         signing = self._sender.signing
         if signing.sign_outgoing:  # keep signing timestamps on the wall clock (pymavlink adds 1 per frame)
             signing.timestamp = max(signing.timestamp, signing_timestamp())
-        buf = msg.pack(self._sender)
+        buf = _FAST.pack(msg, self._sender) or msg.pack(self._sender)
         self._sender.seq = (self._sender.seq + 1) % 256
         return buf
 

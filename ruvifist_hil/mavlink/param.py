@@ -21,6 +21,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from ..control_params import CONTROL_PARAMS
 from . import persist
 from .message import Out, Peer, Scope, statustext
 
@@ -80,20 +81,8 @@ PARAMS: tuple[ParamDef, ...] = (
     _i("MIS_CAPACITY", 5000, 1, 65535, "items", "largest mission accepted (else MAV_MISSION_NO_SPACE)"),
     _r("WP_ACCEPT_RAD", 0.5, 0.01, 100, "m", "acceptance radius for items whose param2 is 0"),
     _r("WP_SPEED", 0.3, 0.01, 3, "m/s", "cruise surge speed until a DO_CHANGE_SPEED"),
-    _r("LOS_LOOKAHEAD", 0.05, 0.01, 100, "m", "LOS lookahead distance (thesis default 0.05 m)"),
-    _r("CTL_SPD_P", 40.0, 0, 10000, "N/(m/s)", "surge speed PID: proportional gain"),
-    _r("CTL_SPD_I", 4.0, 0, 10000, "N/m", "surge speed PID: integral gain"),
-    _r("CTL_SPD_D", 0.0, 0, 10000, "N/(m/s2)", "surge speed PID: derivative gain"),
-    _r("CTL_YAW_P", 8.0, 0, 10000, "Nm/rad", "heading PID: proportional gain"),
-    _r("CTL_YAW_I", 0.5, 0, 10000, "Nm/(rad s)", "heading PID: integral gain"),
-    _r("CTL_YAW_D", 4.0, 0, 10000, "Nm/(rad/s)", "heading PID: derivative gain"),
-    _r("CTL_DEP_P", 80.0, 0, 10000, "N/m", "depth PID: proportional gain"),
-    _r("CTL_DEP_I", 8.0, 0, 10000, "N/(m s)", "depth PID: integral gain"),
-    _r("CTL_DEP_D", 40.0, 0, 10000, "N/(m/s)", "depth PID: derivative gain"),
-    _r("CTL_ROL_P", 4.0, 0, 10000, "Nm/rad", "roll PID: proportional gain"),
-    _r("CTL_ROL_D", 1.0, 0, 10000, "Nm/(rad/s)", "roll PID: derivative gain"),
-    _r("CTL_PIT_P", 4.0, 0, 10000, "Nm/rad", "pitch PID: proportional gain"),
-    _r("CTL_PIT_D", 1.0, 0, 10000, "Nm/(rad/s)", "pitch PID: derivative gain"),
+    # the controller's tunables (thesis table 3.1 gains...), one table with the controller process
+    *(_r(p.param_id, p.default, p.lo, p.hi, p.unit, p.doc) for p in CONTROL_PARAMS),
     _r("FS_TIMEOUT", 0.5, 0.02, 60, "s", "thrusters neutral when actuator commands stop this long"),
     _r("SIM_VOLTAGE", 16.0, 10, 20, "V", "thruster supply voltage (T200 table range)"),
     _r("SIM_CUR_N", 0.0, -3, 3, "m/s", "water current, north component"),

@@ -104,7 +104,12 @@ class Autopilot:
             return []  # not ours, not for us, or our own frame looped back by a bridge
         if not signing.is_authorised(msg, self.signing_key is not None):
             return self._refuse(msg, peer, now)
-        return svc.handle(msg, peer, now)
+        before = (self.state.armed, self.state.mode, self.mission.mission_state)
+        outs = svc.handle(msg, peer, now)
+        if (self.state.armed, self.state.mode, self.mission.mission_state) != before:
+            # mission_state follows mode and arming: every link (the controller too) hears it now
+            outs.append(self.mission.current_out())
+        return outs
 
     def _refuse(self, msg, peer: Peer, now: float) -> list[Out]:
         mid = msg.get_msgId()

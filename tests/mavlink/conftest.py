@@ -99,14 +99,25 @@ def sim(make_sim):
     return make_sim()
 
 
+def udp_client(port: int, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, **kw):
+    """pymavlink ``udpout`` connection that only hears the vehicle at ``port``.
+
+    The socket is connected, so datagrams from other processes on this shared machine (another
+    sim that still remembers a recycled ephemeral port as its peer) never reach the test.
+    """
+    c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid,
+                                   source_component=compid, dialect="common", **kw)
+    c.port.connect(("127.0.0.1", port))
+    return c
+
+
 @pytest.fixture
 def connect():
     """Factory: ``connect(port, sysid=255)`` -> pymavlink connection that has said hello."""
     conns = []
 
     def factory(port: int, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, hello: bool = True, **kw):
-        c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid,
-                                       source_component=compid, dialect="common", **kw)
+        c = udp_client(port, sysid, compid, **kw)
         conns.append(c)
         c.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         if hello:  # a round trip, so the vehicle knows this peer before the test starts

@@ -132,6 +132,7 @@ class LossyProxy:
         self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.back.bind(("127.0.0.1", 0))
         self.server = ("127.0.0.1", server_port)
+        self.back.connect(self.server)  # hear only the sim (the machine is shared)
         self.client = None
         self.dropped = 0
         self.stop = threading.Event()
@@ -160,7 +161,7 @@ class LossyProxy:
                 if s is self.front:
                     self.client = addr
                     if not self._drop(data):
-                        self.back.sendto(data, self.server)
+                        self.back.send(data)
                 elif self.client and not self._drop(data):
                     self.front.sendto(data, self.client)
 

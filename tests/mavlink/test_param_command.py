@@ -37,7 +37,9 @@ def test_param_read_by_index_and_by_id(sim, connect):
     assert recv(c, "PARAM_VALUE").param_id == PARAMS[4].name
     c.mav.param_request_read_send(1, 1, b"LOS_LOOKAHEAD", -1)
     m = recv(c, "PARAM_VALUE", condition=lambda m: m.param_id == "LOS_LOOKAHEAD")
-    assert m.param_value == pytest.approx(0.05)
+    from ruvifist_hil.control import DEFAULT_PARAMS  # the vehicle lists the controller's tunables
+
+    assert m.param_value == pytest.approx(DEFAULT_PARAMS["los_lookahead_m"])
 
 
 def test_param_set_is_broadcast_and_out_of_range_is_refused_with_reason(sim, connect):

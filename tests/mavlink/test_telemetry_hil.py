@@ -13,7 +13,7 @@ from ruvifist_hil.mavlink.hil import pwm_from_controls, specific_force_body, tim
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot
 from ruvifist_hil.mission_items import waypoint_from_local
 
-from .conftest import command, recv
+from .conftest import command, recv, udp_client
 
 STREAMS = ["SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
            "SCALED_PRESSURE", "VFR_HUD", "SERVO_OUTPUT_RAW", "RC_CHANNELS", "MISSION_CURRENT", "HEARTBEAT"]
@@ -103,8 +103,7 @@ def test_mission_item_reached_from_controller_is_broadcast_to_ground_stations(si
 
 def _lockstep_run(make_sim, tmp, n_steps):
     h = make_sim(lockstep=True, gcs=["udpin:127.0.0.1:0"], state_dir=tmp)
-    ctl = mavutil.mavlink_connection(f"udpout:127.0.0.1:{h.port(1)}", source_system=CTL_SYSID,
-                                     source_component=CTL_COMPID, dialect="common")
+    ctl = udp_client(h.port(1), CTL_SYSID, CTL_COMPID)
     try:
         xs = []
         ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -134,8 +133,7 @@ def test_lockstep_steps_once_per_command_and_is_deterministic(make_sim, tmp_path
 def test_lockstep_falls_back_to_real_time_when_controller_stops(make_sim, tmp_path):
     h = make_sim(lockstep=True, gcs=["udpin:127.0.0.1:0"])
     h.server.autopilot.params.set("FS_TIMEOUT", 0.2)
-    ctl = mavutil.mavlink_connection(f"udpout:127.0.0.1:{h.port(1)}", source_system=CTL_SYSID,
-                                     source_component=CTL_COMPID, dialect="common")
+    ctl = udp_client(h.port(1), CTL_SYSID, CTL_COMPID)
     try:
         ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         m = recv(ctl, "ODOMETRY")
