@@ -5,7 +5,8 @@ Every COMMAND_LONG and COMMAND_INT addressed to the vehicle gets exactly one COM
 Handlers return a MAV_RESULT value; unknown commands get ``MAV_RESULT_UNSUPPORTED``.
 
 Supported: COMPONENT_ARM_DISARM, MISSION_START, DO_SET_MODE, DO_SET_MISSION_CURRENT,
-REQUEST_MESSAGE, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES.
+REQUEST_MESSAGE, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES,
+GET_HOME_POSITION.
 """
 from __future__ import annotations
 
@@ -88,6 +89,7 @@ class CommandService:
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_interval,
             mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._capabilities,
+            mavlink.MAV_CMD_GET_HOME_POSITION: self._home_position,
         }
 
     def execute(self, cmd: Command, peer: Peer, now: float) -> tuple[int, list[Out]]:
@@ -164,6 +166,9 @@ class CommandService:
         msg_id = int(cmd.params[0])
         return mavlink.MAV_RESULT_ACCEPTED, [
             Out(mavlink.MAVLink_message_interval_message(msg_id, int(self.get_interval(msg_id))), peer)]
+
+    def _home_position(self, cmd: Command, peer: Peer, now: float):  # deprecated; QGC still sends it
+        return mavlink.MAV_RESULT_ACCEPTED, [Out(self.produce(mavlink.MAVLINK_MSG_ID_HOME_POSITION), peer)]
 
     def _capabilities(self, cmd: Command, peer: Peer, now: float):
         return mavlink.MAV_RESULT_ACCEPTED, [Out(autopilot_version_message(), peer)]

@@ -141,7 +141,16 @@ class Autopilot:
             return heartbeat_message(self.state)
         if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
             return self.mission.current_message()
+        if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            return self.home_position_message()
         return self.telemetry.builder.build(msg_id, self.snapshot, self._ctx())
+
+    def home_position_message(self):
+        """HOME_POSITION: the origin of the local frame (the HOME_* parameters)."""
+        h = self.home()
+        return mavlink.MAVLink_home_position_message(
+            int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)), int(round(h.alt_m * 1000)),
+            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0)
 
     def _ctx(self) -> dict:
         return {"armed": self.state.armed, "failsafe": self.state.failsafe,

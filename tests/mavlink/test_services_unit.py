@@ -83,3 +83,13 @@ def test_mission_file_round_trip_is_bit_exact(tmp_path):
     persist.save_mission(tmp_path / "m.json", items, 1)
     back, current = persist.load_mission(tmp_path / "m.json")
     assert [persist.item_to_json(i) for i in back] == [persist.item_to_json(i) for i in items] and current == 1
+
+
+def test_home_position_on_request_follows_the_home_parameters():
+    a = Autopilot()
+    a.params.set("HOME_LAT", 45.5)
+    for m in (cmd(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION),
+              cmd(mavlink.MAV_CMD_GET_HOME_POSITION)):
+        outs = a.handle(m, P, 0.0)
+        assert of_type(outs, "COMMAND_ACK")[0].result == mavlink.MAV_RESULT_ACCEPTED
+        assert of_type(outs, "HOME_POSITION")[0].latitude == 455000000
