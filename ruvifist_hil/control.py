@@ -198,7 +198,8 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
     # U-turn for an overshoot), surge on the distance along the heading; hold the heading
     # inside half the acceptance radius, where the bearing is meaningless
     dist = math.hypot(xb - x[0], yb - x[1])
-    terminal = j == kk and (dist < prm[P_CAPTURE] or x_e > leg)  # near, or past it along-track
+    # near it, past it along-track, or a leg of zero length (holding a point)
+    terminal = j == kk and (dist < prm[P_CAPTURE] or x_e > leg or leg <= 1e-6)
     if terminal:
         bearing = math.atan2(yb - x[1], xb - x[0])
         rel = wrap_angle(bearing - psi)

@@ -203,3 +203,14 @@ def test_speed_cap_and_hold_time(tcm, pwm_map_16v):
         assert d[D["reached_seq"]] == -1
     _, d = c.step(3.0, state(n=20.0))
     assert d[D["reached_seq"]] == 3 and c.complete
+
+
+def test_holding_a_single_point_pulls_back_from_afar(tcm, pwm_map_16v):
+    # a one-waypoint path (station keeping): started on the point, then pushed 3 m east
+    c = Controller(path_from_points([[0, 0, 2]], radius_m=0.2), tcm, pwm_map_16v)
+    c.step(0.0, state())
+    assert c.complete
+    _, d = c.step(0.01, state(e=3.0, yaw=-math.pi / 2))  # facing west, towards the point
+    assert d[D["psi_d_rad"]] == pytest.approx(-math.pi / 2)
+    assert d[D["to_go_m"]] == pytest.approx(3.0)
+    assert tau(d)[0] > 0.0
