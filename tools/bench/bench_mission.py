@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from ruvifist_hil.geo import DEFAULT_HOME  # noqa: E402
+from ruvifist_hil.mavlink.fastpath import HOT_MESSAGES, FastCodec  # noqa: E402
 from ruvifist_hil.mavlink.link import single_frame  # noqa: E402
 from ruvifist_hil.mission_items import waypoint_from_local  # noqa: E402
 
@@ -95,7 +96,11 @@ def codec_floor(n: int = 2000) -> float:
 
 
 class Gcs:
-    def __init__(self, port: int) -> None:
+    """Ground station: pymavlink codec on a UDP socket (``fast=True``: the sim's own fast codec for
+    the mission messages, to show what the vehicle side costs without pymavlink's client cost)."""
+
+    def __init__(self, port: int, fast: bool = False) -> None:
+        self.fast = FastCodec(HOT_MESSAGES) if fast else None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.addr = ("127.0.0.1", port)
         self.enc = mavlink.MAVLink(None, 255, 190)
@@ -104,7 +109,8 @@ class Gcs:
         self.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
 
     def send(self, msg) -> None:
-        self.sock.sendto(msg.pack(self.enc), self.addr)
+        buf = self.fast.pack(msg, self.enc) if self.fast else None
+        self.sock.sendto(buf or msg.pack(self.enc), self.addr)
         self.enc.seq = (self.enc.seq + 1) % 256
 
     def recv(self, ids: set[int], timeout: float = 5.0):
@@ -115,7 +121,8 @@ class Gcs:
                 raise TimeoutError("vehicle silent")
             data = self.sock.recv(65535)
             # one frame per datagram (as the sim sends): pymavlink's decode() directly
-            msgs = [self.dec.decode(bytearray(data))] if single_frame(data) else (
+            m = self.fast.decode(data) if self.fast else None
+            msgs = [m] if m is not None else [self.dec.decode(bytearray(data))] if single_frame(data) else (
                 self.dec.parse_buffer(data) or [])
             for m in msgs:
                 if m.get_msgId() in ids:
@@ -161,18 +168,20 @@ def main(argv=None) -> int:
             sim, line = start([sys.executable, "-m", "ruvifist_hil.cli", "sim", "--gcs", "udpin:127.0.0.1:0",
                                "--state-dir", state])
             port = json.loads(line)["links"][0]["address"][1]
-            gcs = Gcs(port)
-            gcs.download()  # warm-up (and the sim learns our address)
-            ups, downs, rtts = [], [], []
+            gcs, fast = Gcs(port), Gcs(port, fast=True)
+            gcs.download()  # warm-up (and the sim learns our addresses)
+            fast.download()
+            ups, downs, rtts, fups, fdowns = [], [], [], [], []
             for _ in range(args.repeat):
                 rtts.append(bare_rtt(echo_port, args.items))
-                t0 = time.perf_counter()
-                result = gcs.upload(items)
-                ups.append(time.perf_counter() - t0)
-                assert result == mavlink.MAV_MISSION_ACCEPTED, result
-                t0 = time.perf_counter()
-                assert gcs.download() == args.items
-                downs.append(time.perf_counter() - t0)
+                for g, u, d in ((gcs, ups, downs), (fast, fups, fdowns)):
+                    t0 = time.perf_counter()
+                    result = g.upload(items)
+                    u.append(time.perf_counter() - t0)
+                    assert result == mavlink.MAV_MISSION_ACCEPTED, result
+                    t0 = time.perf_counter()
+                    assert g.download() == args.items
+                    d.append(time.perf_counter() - t0)
         finally:
             if sim is not None:
                 stop(sim)
@@ -187,9 +196,11 @@ def main(argv=None) -> int:
     n = args.items
     print(f"mission transfer, {n} items, UDP loopback, sim process stepping physics at 100 Hz "
           f"(best of {args.repeat}; medians in brackets)")
-    print(f"{'':18}{'total s':>10}{'per item us':>14}{'bare UDP RTT us':>17}{'ratio':>8}")
-    for name, best, allv in (("upload", up, ups), ("download", down, downs)):
-        print(f"{name:18}{best:10.3f}{best / n * 1e6:14.1f}{rtt * 1e6:17.1f}{best / n / rtt:8.1f}"
+    print(f"{'':20}{'total s':>10}{'per item us':>14}{'bare UDP RTT us':>17}{'ratio':>8}")
+    rows = (("upload", up, ups), ("download", down, downs),
+            ("upload, fast GCS", min(fups), fups), ("download, fast GCS", min(fdowns), fdowns))
+    for name, best, allv in rows:
+        print(f"{name:20}{best:10.3f}{best / n * 1e6:14.1f}{rtt * 1e6:17.1f}{best / n / rtt:8.1f}"
               f"   [{statistics.median(allv):.3f} s]")
     print(f"floor per item: bare UDP round trip {rtt * 1e6:.1f} us + pymavlink pack/decode of one request "
           f"and one item {codec * 1e6:.1f} us = {(rtt + codec) * 1e6:.1f} us -> {(rtt + codec) * n:.3f} s "
@@ -197,7 +208,8 @@ def main(argv=None) -> int:
     print("goal: <= 0.040 s each way (MAVSDK C++ mission server: 0.042 s up / 0.038 s down)")
     if args.json:
         print(json.dumps({"items": n, "upload_s": up, "download_s": down, "bare_rtt_s": rtt,
-                          "codec_floor_s": codec,
+                          "codec_floor_s": codec, "upload_fast_gcs_s": min(fups),
+                          "download_fast_gcs_s": min(fdowns),
                           "upload_median_s": statistics.median(ups),
                           "download_median_s": statistics.median(downs)}))
     return 0
