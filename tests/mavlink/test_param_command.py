@@ -68,11 +68,14 @@ def test_param_service_refuses_nan_and_fractional_integers_keeps_value():
 
 
 def test_sixteen_character_ids_work_without_nul():
-    store = ParamStore()
+    from ruvifist_hil.mavlink.param import REAL32, ParamDef
+
+    name = "ABCDEFGHIJKLMNOP"  # exactly 16: no terminating NUL on the wire
+    store = ParamStore(defs=PARAMS + (ParamDef(name, REAL32, 1.0, 0, 10, "", "test"),))
     svc = ParamService(store)
-    name = "SIM_ACC_BIAS_X"
-    sixteen = [p.name for p in PARAMS if len(p.name) == 16]
-    for n in sixteen + [name]:
+    outs = svc.handle(wire(mavlink.MAVLink_param_set_message(1, 1, name.encode(), 2.5, REAL32)), gcs_peer(), 0.0)
+    assert of_type(outs, "PARAM_VALUE")[0].param_id == name and store[name] == 2.5
+    for n in (name, "SIM_ACC_BIAS_X"):
         outs = svc.handle(wire(mavlink.MAVLink_param_request_read_message(1, 1, n.encode(), -1)), gcs_peer(), 0.0)
         assert of_type(outs, "PARAM_VALUE")[0].param_id == n
 

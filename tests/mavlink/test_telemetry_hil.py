@@ -1,6 +1,9 @@
 """Telemetry streams to ground stations; the HIL controller link; failsafe; lockstep; .tlog."""
 import math
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -158,6 +161,11 @@ def test_tlog_records_both_directions_readable_by_pymavlink(make_sim, connect, t
         types.add(m.get_type())
     log.close()
     assert {"HEARTBEAT", "COMMAND_LONG", "COMMAND_ACK", "AUTOPILOT_VERSION", "PARAM_REQUEST_READ"} <= types
+    dump = Path(sys.executable).with_name("mavlogdump.py")
+    if dump.exists():  # the tool lab engineers use
+        out = subprocess.run([sys.executable, str(dump), "--types", "AUTOPILOT_VERSION", str(path)],
+                             capture_output=True, text=True, timeout=60)
+        assert "AUTOPILOT_VERSION" in out.stdout, out.stderr
 
 
 def test_controls_map_to_pwm_and_nan_is_neutral():
