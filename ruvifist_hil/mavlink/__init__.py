@@ -1,0 +1,26 @@
+"""The vehicle's MAVLink face, one module per microservice (as the MAVLink guide and MAVSDK).
+
+==============  ==================================================================
+``url``         connection strings parsed into typed link addresses
+``transport``   UDP in/out, TCP server/client, serial byte transports with peers
+``link``        transport + pymavlink codec (one parser per peer, never raises)
+``fastpath``    faster codec for the mission-transfer messages (same bytes)
+``message``     ``Peer``, ``Out``, ``Scope``, STATUSTEXT helper, target filter
+``heartbeat``   HEARTBEAT, arming and custom modes
+``mission``     mission upload / download / clear / current / progress
+``param``       parameter table, store (persisted) and protocol
+``command``     COMMAND_LONG / COMMAND_INT, AUTOPILOT_VERSION
+``telemetry``   streams to ground stations, built from a plant snapshot
+``hil``         controller link: HIL_STATE_QUATERNION, HIL_SENSOR, ODOMETRY out;
+                HIL_ACTUATOR_CONTROLS in
+``manual``      MANUAL_CONTROL (joystick) in MANUAL mode
+``signing``     MAVLink 2 signing key and policy
+``persist``     atomic JSON files (mission, parameters)
+``tlog``        .tlog recorder
+``vehicle``     ``Autopilot``: all services behind one sans-IO router
+``client``      ground-station side mission client (tests, benchmark, tools)
+==============  ==================================================================
+
+Services are sans-IO: ``handle(msg, peer, now) -> list[Out]`` and ``poll(now) -> list[Out]``;
+``sim/server.py`` owns sockets and the clock. See ``docs/mavlink.md``.
+"""
