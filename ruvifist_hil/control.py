@@ -166,6 +166,8 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
         + (1.0 - 2.0 * (q1 * q1 + q2 * q2)) * w
     dt = t - st[S_TPREV] if st[S_TPREV] == st[S_TPREV] else 0.0
     dt = max(dt, 0.0)
+    if st[S_ORIGIN_N] != st[S_ORIGIN_N]:  # first step: the first leg starts here
+        st[S_ORIGIN_N], st[S_ORIGIN_E] = x[0], x[1]
     st[S_TPREV] = t
 
     # ---- the leg: previous waypoint (or the start position) -> target waypoint
@@ -349,6 +351,7 @@ class Controller:
             self._mode = ALLOC_STRUCTURED
         else:
             self._mode = ALLOC_EXTERNAL
+        self._external = self._mode == ALLOC_EXTERNAL
         w = self._work
         w[W_ARMS:W_LIM] = self.allocator.arms or (1.0, 1.0, 1.0)
         w[W_LIM:W_MODE] = pwm_map.f_min_n, pwm_map.f_max_n
@@ -461,10 +464,8 @@ class Controller:
             self._k = self.path.index_of_seq(current_seq)
             self._state[S_HOLD_T] = math.nan
             self._state[S_ORIGIN_K] = -1
-        if self._state[S_ORIGIN_N] != self._state[S_ORIGIN_N]:
-            self._state[S_ORIGIN_N], self._state[S_ORIGIN_E] = x[0], x[1]
         self._k = packed_step(float(t), x, self._k, self._wp, self._work, self._pmap)
-        if self._mode == ALLOC_EXTERNAL:
+        if self._external:
             forces = self.allocator.forces(self._diag[_D_TAU:_D_TAU + 6])
             self._diag[_D_F:_D_F + 8] = forces
             self._pwm[:] = self.pwm_map.pwm(forces)

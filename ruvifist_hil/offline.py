@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from .control import D, DIAG_NAMES, Controller
 from .geo import DEFAULT_HOME, Home
@@ -77,6 +78,21 @@ class RunResult:
         return self.record[:, _C_PWM:_C_PWM + 8]
 
 
+@njit(cache=True)
+def _record(rec, k, t, x, thrust, outputs):
+    """Row k of the record: t | x | diagnostics | thrust | PWM (one compiled call instead of
+    five NumPy slice assignments)."""
+    row = rec[k]
+    row[0] = t
+    for i in range(_NX):
+        row[_C_X + i] = x[i]
+    for i in range(_ND):
+        row[_C_D + i] = outputs[i]
+    for i in range(8):
+        row[_C_F + i] = thrust[i]
+        row[_C_PWM + i] = outputs[_ND + i]
+
+
 def default_t_max(path: GuidancePath) -> float:
     """Time budget of a mission: 60 s plus 6 s per metre of path plus the hold times."""
     return 60.0 + 6.0 * float(path.cumulative_m[-1]) + float(np.sum(path.hold_s))
@@ -130,17 +146,13 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     clock = time.perf_counter
     start = clock()
     k = 0
+    outputs = controller.outputs  # diagnostics then PWM of the last step (a view)
     while k < n_max:
         t, x = k * dt, plant.x  # plant.t is steps * dt too
-        row = rec[k]
-        row[0] = t
-        row[_C_X:_C_D] = x  # state at t, before the step
-        row[_C_F:_C_PWM] = plant.thrust_n
         pwm, diag = step_c(t, x)
+        _record(rec, k, t, x, plant.thrust_n, outputs)  # state and thrust at t, before the step
         set_pwm(pwm)
         step_p()
-        row[_C_D:_C_F] = diag
-        row[_C_PWM:] = pwm
         k += 1
         if diag[i_reached] >= 0:
             reached.append((int(diag[i_reached]), t))
