@@ -32,6 +32,8 @@ _C_D = _C_X + _NX
 _C_F = _C_D + _ND
 _C_PWM = _C_F + 8
 _N_COLS = _C_PWM + 8
+#: Public names of the record layout: first column of each block, and the row width.
+COL_T, COL_X, COL_DIAG, COL_THRUST, COL_PWM, N_COLUMNS = 0, _C_X, _C_D, _C_F, _C_PWM, _N_COLS
 
 
 @dataclass
