@@ -21,6 +21,7 @@ from firmware_protocol.e2e import counter_gap
 DEFAULT_TIMEOUT_S = 0.35     # 3.5 heartbeat periods of 100 ms
 BABBLE_WINDOW_S = 0.1
 BABBLE_FACTOR = 4.0
+TIMEOUT_CHECK_PERIOD_S = 0.01
 
 
 @dataclass
@@ -71,6 +72,7 @@ class HealthMonitor:
                  data_rate_hz: float = 100.0):
         self.timeout_s = timeout_s
         self.nodes = {n: NodeHealth(n, expected_rate_hz=data_rate_hz) for n in node_ids}
+        self._last_check_s = float("-inf")
 
     def _seen(self, node: NodeHealth, t_s: float, events: list) -> bool:
         """Mark the node as heard from; True if this frame is its return after a loss."""
@@ -85,7 +87,14 @@ class HealthMonitor:
         return returned
 
     def check_timeouts(self, now_s: float) -> list[HealthEvent]:
-        """Declare nodes lost that have been silent for longer than the timeout."""
+        """Declare nodes lost that have been silent for longer than the timeout.
+
+        Checked at most every ``TIMEOUT_CHECK_PERIOD_S`` of frame time (the logger's hot path);
+        a loss is declared that much later at worst, and counted the same.
+        """
+        if now_s - self._last_check_s < TIMEOUT_CHECK_PERIOD_S:
+            return []
+        self._last_check_s = now_s
         events = []
         for node in self.nodes.values():
             if not node.lost and node.last_seen_s is not None and now_s - node.last_seen_s > self.timeout_s:

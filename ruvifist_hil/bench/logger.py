@@ -180,14 +180,20 @@ class SessionRecorder(can.Listener):
                 self.event(t, "unknown_frame", frame_id=key)
 
     def _samples_of(self, node_id: int, t: float, s: dict) -> None:
+        # values written at the protocol's resolution (0.0001 deg, 0.01 deg/s, 0.001 N): exact
+        latest = self.latest
         if NODES[node_id].kind is NodeKind.ENCODER:
-            rows = (("joint_angle", s["Angle"], "deg"), ("angular_rate", s["AngularRate"], "deg/s"))
+            angle, rate = s["Angle"], s["AngularRate"]
+            self._samples.write(f"{t:.6f},{node_id},joint_angle,{angle:.4f},deg\n"
+                                f"{t:.6f},{node_id},angular_rate,{rate:.2f},deg/s\n")
+            latest[(node_id, "joint_angle")] = angle
+            latest[(node_id, "angular_rate")] = rate
         else:
-            rows = (("force", s["Force"], "N"), ("raw_adc", s["RawAdc"], "count"), ("tare_state", s["TareState"], ""))
-        w = self._samples.write
-        for quantity, value, unit in rows:
-            w(f"{t:.6f},{node_id},{quantity},{value:.6g},{unit}\n")
-            self.latest[(node_id, quantity)] = value
+            force = s["Force"]
+            self._samples.write(f"{t:.6f},{node_id},force,{force:.3f},N\n"
+                                f"{t:.6f},{node_id},raw_adc,{s['RawAdc']:.0f},count\n"
+                                f"{t:.6f},{node_id},tare_state,{s['TareState']:.0f},\n")
+            latest[(node_id, "force")] = force
 
     def close(self) -> None:
         with self.lock:
