@@ -357,3 +357,25 @@ def test_host_commands_from_the_logger_wait_for_the_nodes_acknowledgement(virtua
     events = [json.loads(line) for line in (tmp_path / EVENTS_FILE).read_text().splitlines()]
     assert sum(e["type"] == "command_sent" for e in events) == 6
     assert sum(e["type"] == "command_ack" for e in events) == 4
+
+
+def test_samples_keep_the_full_protocol_resolution(virtual_pair, tmp_path):
+    tx, rx = virtual_pair
+    frames = [
+        (0x183, encode("LoadCellData_3", {"Force": 1234.567, "RawAdc": -8388608, "TareState": 1, "Overload": 0}, counter=0)),
+        (0x182, encode("EncoderData_2", {"Angle": -123.4567, "AngularRate": 299.99, "ZeroSet": 1}, counter=0)),
+    ]
+    logger = BenchLogger(rx, tmp_path)
+    try:
+        logger.start()
+        for i, (fid, data) in enumerate(frames):
+            tx.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=100.0 + i))
+        logger.run(duration_s=30, until=lambda: logger.recorder.frames >= len(frames))
+    finally:
+        logger.stop()
+    with open(tmp_path / SAMPLES_FILE, newline="") as f:
+        values = {(r["node"], r["quantity"]): r["value"] for r in csv.DictReader(f)}
+    assert values[("3", "force")] == "1234.567"
+    assert values[("3", "raw_adc")] == "-8388608"
+    assert values[("2", "joint_angle")] == "-123.4567"
+    assert values[("2", "angular_rate")] == "299.99"
