@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import cantools
 
@@ -45,9 +46,11 @@ class SignalRangeError(ProtocolError):
     """A value lies outside the range the DBC declares for its signal."""
 
 
-@dataclass(frozen=True)
-class DecodedFrame:
+class DecodedFrame(NamedTuple):
     """One received frame in engineering units (the protocol's units: deg, N, s, Hz).
+
+    A named tuple rather than a frozen dataclass: it is built for every received frame, and
+    a frozen dataclass's constructor is several times slower.
 
     Attributes
     ----------
@@ -69,7 +72,7 @@ class DecodedFrame:
     signals: dict[str, float]
     counter: int | None = None
     checksum_ok: bool | None = None
-    out_of_range: tuple[str, ...] = field(default=())
+    out_of_range: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
