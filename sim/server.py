@@ -28,6 +28,9 @@ import time
 from pathlib import Path
 from typing import Callable, Iterable
 
+from pymavlink.dialects.v20 import common as mavlink
+
+from ruvifist_hil.mavlink.heartbeat import CustomMode
 from ruvifist_hil.mavlink.link import Link
 from ruvifist_hil.mavlink.message import Out, Role, statustext
 from ruvifist_hil.mavlink.mission import MissionTimeouts
@@ -91,7 +94,7 @@ class SimServer:
             for i, (url, role) in enumerate(urls):
                 self.links.append(Link.open(
                     url, i, role, configure_codec=signing_codec(signing_key, i) if signing_key else None,
-                    recorder=self.tlog))
+                    recorder=self.tlog, system_id=self.autopilot.system_id))
         except OSError:
             self.close()
             raise
@@ -101,6 +104,8 @@ class SimServer:
         self._next_step_s = None
         self._lockstep_waiting_since = None
         self._lockstep_active = lockstep
+        self._asked_for = -1  # hil.received when a held step was last re-published
+        self._held_since: float | None = None
         self._known_controller_peers = 0
         self.autopilot.snapshot = PlantSnapshot.of(self.plant, 0)
 
@@ -182,6 +187,10 @@ class SimServer:
                     self._lockstep_active = True
                     self.send(statustext("Lockstep resumed"))
                 while hil.has_command_for(self.step_index):
+                    hold = self._lockstep_hold()
+                    if hold is not None:
+                        self._ask_again(now, hold, timeout)
+                        break
                     self.step_physics(now)
                 self._next_step_s = now + self.dt
                 return
@@ -196,6 +205,38 @@ class SimServer:
         while now >= self._next_step_s:
             self.step_physics(now)
             self._next_step_s += self.dt
+
+    def _lockstep_hold(self) -> str | None:
+        """Why the command for this step must not be applied yet (None: apply it).
+
+        Lockstep runs must not depend on how fast a ground station clicks: physics is held while
+        the vehicle is disarmed, and a command is applied only if it was computed for the state
+        the vehicle is in (HIL_ACTUATOR_CONTROLS.mode: SAFETY_ARMED, and AUTO_ENABLED exactly
+        while a mission is being executed). A command sent before the controller heard of an
+        arm, mode or mission change is answered with the same state again.
+        """
+        st = self.autopilot.state
+        if not st.armed:
+            return "disarmed"
+        if st.mode is CustomMode.MANUAL:
+            return None  # the joystick drives; the controller's answer only paces the steps
+        mode = self.autopilot.hil.last_mode
+        executing = (st.mode is CustomMode.AUTO
+                     and self.autopilot.mission.mission_state == mavlink.MISSION_STATE_ACTIVE)
+        if not mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED or bool(mode & mavlink.MAV_MODE_FLAG_AUTO_ENABLED) != executing:
+            return "stale"
+        return None
+
+    def _ask_again(self, now: float, hold: str, timeout: float) -> None:
+        """Re-publish the held step: at once for a stale command, every timeout/2 while disarmed."""
+        hil = self.autopilot.hil
+        if hold == "stale":
+            if hil.received != self._asked_for:
+                self._asked_for = hil.received
+                self._publish_state()
+        elif self._held_since is None or now - self._held_since >= timeout / 2:
+            self._held_since = now
+            self._publish_state()
 
     # ------------------------------------------------------------------ loop
     def run_once(self, max_wait_s: float = 0.05) -> None:

@@ -107,6 +107,7 @@ class HilService:
         self.last_time_usec: int | None = None
         self.last_rx_s: float | None = None
         self.lockstep_requested = False
+        self.last_mode = 0
         self.received = 0
         self._peer: Peer | None = None
 
@@ -124,6 +125,7 @@ class HilService:
         self.last_time_usec = int(msg.time_usec)
         self.last_rx_s = now
         self.lockstep_requested = bool(msg.flags & mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+        self.last_mode = int(msg.mode)  # MAV_MODE_FLAG_* the command was computed for
         self.received += 1
         return outs
 

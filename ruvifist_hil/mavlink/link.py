@@ -39,8 +39,9 @@ class _Writer:
         pass
 
 
-def _new_parser(configure: Callable[[mavlink.MAVLink], None] | None) -> mavlink.MAVLink:
-    mav = mavlink.MAVLink(_Writer(), SYSTEM_ID, COMPONENT_ID)
+def _new_parser(configure: Callable[[mavlink.MAVLink], None] | None, system_id: int = SYSTEM_ID,
+                component_id: int = COMPONENT_ID) -> mavlink.MAVLink:
+    mav = mavlink.MAVLink(_Writer(), system_id, component_id)
     mav.robust_parsing = True
     if configure:
         configure(mav)
@@ -91,6 +92,8 @@ class Link:
         signing uses it to install the key.
     recorder : callable, optional
         ``recorder(raw_frame_bytes)`` for every frame sent or received (the .tlog).
+    system_id, component_id : int
+        Source ids of the frames sent (``configure_codec`` may still change them).
     """
 
     transport: Transport
@@ -100,9 +103,11 @@ class Link:
     configure_codec: Callable[[mavlink.MAVLink], None] | None = None
     recorder: Callable[[bytes], None] | None = None
     stats: LinkStats = field(default_factory=LinkStats)
+    system_id: int = SYSTEM_ID
+    component_id: int = COMPONENT_ID
 
     def __post_init__(self) -> None:
-        self._sender = _new_parser(self.configure_codec)
+        self._sender = _new_parser(self.configure_codec, self.system_id, self.component_id)
         self._parsers: dict[Hashable, mavlink.MAVLink] = {}
 
     @classmethod
@@ -118,7 +123,8 @@ class Link:
         for chunk in self.transport.read():
             mav = self._parsers.get(chunk.peer)
             if mav is None:
-                mav = self._parsers[chunk.peer] = _new_parser(self.configure_codec)
+                mav = self._parsers[chunk.peer] = _new_parser(self.configure_codec, self.system_id,
+                                                              self.component_id)
             try:
                 if chunk.datagram:
                     one = single_frame(chunk.data)

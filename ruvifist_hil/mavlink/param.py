@@ -149,7 +149,9 @@ class ParamStore:
         return int(value) if p.type == INT32 else f32(value)
 
     def set(self, name: str, value: float) -> str | None:
-        """Set and persist; None on success, else why it was refused (value unchanged)."""
+        """Set and persist; None on success, else why it was refused (value unchanged).
+
+        Parameters marked "takes effect at the next start" are stored now and used then."""
         if name not in self.index:
             return f"unknown parameter {name}"
         p = self.defs[self.index[name]]

@@ -25,7 +25,7 @@ from .command import CommandService, autopilot_version_message
 from .heartbeat import CustomMode, HeartbeatService, VehicleState, heartbeat_message
 from .hil import HilService
 from .manual import ManualControlService
-from .message import COMPONENT_ID, SYSTEM_ID, Out, Peer, addressed_to_us, statustext
+from .message import COMPONENT_ID, Out, Peer, addressed_to_us, statustext
 from .mission import MissionService, MissionTimeouts
 from .param import ParamService, ParamStore
 from .telemetry import PlantSnapshot, TelemetryService
@@ -57,6 +57,8 @@ class Autopilot:
         self.signing_key = signing_key
         self.state = VehicleState()
         self.params = ParamStore(state_dir / "params.json" if state_dir else None)
+        #: MAV_SYS_ID as it was at start (a change applies at the next start, like an autopilot)
+        self.system_id = int(self.params["MAV_SYS_ID"])
         self._home: Home | None = None
         self.params.subscribe(self._on_param)
         self.heartbeat = HeartbeatService(self.state)
@@ -100,7 +102,8 @@ class Autopilot:
     def handle(self, msg, peer: Peer, now: float) -> list[Out]:
         """Route one received message; returns what to send."""
         svc = self.routes.get(msg.get_msgId())
-        if svc is None or not addressed_to_us(msg) or (peer.sysid, peer.compid) == (SYSTEM_ID, COMPONENT_ID):
+        if (svc is None or not addressed_to_us(msg, self.system_id)
+                or (peer.sysid, peer.compid) == (self.system_id, COMPONENT_ID)):
             return []  # not ours, not for us, or our own frame looped back by a bridge
         if not signing.is_authorised(msg, self.signing_key is not None):
             return self._refuse(msg, peer, now)

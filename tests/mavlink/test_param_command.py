@@ -234,3 +234,21 @@ def test_mission_and_params_survive_kill_9_and_restart(sim_process, connect):
     assert [(g.x, g.y, g.z) for g in got] == [(i.x, i.y, i.z) for i in items]
     c2.mav.param_request_read_send(1, 1, b"LOS_LOOKAHEAD", -1)
     assert recv(c2, "PARAM_VALUE", condition=lambda m: m.param_id == "LOS_LOOKAHEAD").param_value == 1.25
+
+
+def test_system_id_parameter_applies_at_the_next_start(make_sim, tmp_path, connect):
+    from ruvifist_hil.mavlink.param import ParamStore
+
+    state = tmp_path / "sysid"
+    assert ParamStore(state / "params.json").set("MAV_SYS_ID", 7) is None
+    sim = make_sim(state_dir=state)
+    c = connect(sim.port(0), hello=False)
+    c.mav.command_long_send(7, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    deadline = time.monotonic() + 10
+    ack = None
+    while ack is None and time.monotonic() < deadline:
+        m = c.recv_match(type="COMMAND_ACK", blocking=True, timeout=1)
+        if m is not None and m.get_srcSystem() == 7:
+            ack = m
+    assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+    assert sim.server.autopilot.state.armed

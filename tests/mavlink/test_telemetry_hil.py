@@ -116,7 +116,9 @@ def _lockstep_run(make_sim, tmp, n_steps):
             m = recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec == time_usec_of_step(step, 0.01))
             xs.append((m.x, m.y, m.z, m.vx))
             c = 0.5 if step < n_steps // 2 else -0.2  # thrusters 3, 4 face backwards
-            ctl.mav.hil_actuator_controls_send(m.time_usec, [c, c, -c, -c] + [0.0] * 12, 0,
+            # mode: the state the command was computed for (armed, not executing a mission)
+            ctl.mav.hil_actuator_controls_send(m.time_usec, [c, c, -c, -c] + [0.0] * 12,
+                                               mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
                                                mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
             step += 1
         recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec == time_usec_of_step(n_steps, 0.01))
@@ -135,12 +137,14 @@ def test_lockstep_steps_once_per_command_and_is_deterministic(make_sim, tmp_path
 
 def test_lockstep_falls_back_to_real_time_when_controller_stops(make_sim, tmp_path):
     h = make_sim(lockstep=True, gcs=["udpin:127.0.0.1:0"])
+    h.server.autopilot.state.armed = True
     h.server.autopilot.params.set("FS_TIMEOUT", 0.2)
     ctl = udp_client(h.port(1), CTL_SYSID, CTL_COMPID)
     try:
         ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         m = recv(ctl, "ODOMETRY")
-        controls_send(ctl, 0.0, m.time_usec, mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+        ctl.mav.hil_actuator_controls_send(m.time_usec, [0.0] * 16, mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                                           mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
         recv(ctl, "STATUSTEXT", timeout=10, condition=lambda m: "real time" in m.text)
         k = h.server.step_index
         recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec > time_usec_of_step(k + 5, 0.01))
