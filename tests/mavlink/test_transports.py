@@ -90,3 +90,37 @@ def test_garbage_on_a_tcp_stream_does_not_desynchronise_the_next_frames(make_sim
                     answers += 1
     finally:
         s.close()
+
+
+def test_serial_link_over_a_pseudo_terminal(make_sim):
+    import os
+    import select
+    import time
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    try:
+        sim = make_sim(gcs=[f"{os.ttyname(slave)},57600"], controller=[])
+        enc = mavlink.MAVLink(None, 255, 190)
+        request = mavlink.MAVLink_param_request_read_message(1, 1, b"SIM_VOLTAGE", -1)
+        # line noise with a false start marker may eat the next frame (as in any MAVLink
+        # parser); a ground station repeats its request, and the parser is back in step
+        os.write(master, b"\x00garbage\xfd\x01")
+        dec = mavlink.MAVLink(None, 255, 190)
+        dec.robust_parsing = True
+        deadline = time.monotonic() + 10
+        value = None
+        while value is None and time.monotonic() < deadline:
+            os.write(master, request.pack(enc))
+            r, _, _ = select.select([master], [], [], 0.5)
+            if r:
+                for m in dec.parse_buffer(os.read(master, 4096)) or []:
+                    if m.get_type() == "PARAM_VALUE" and m.param_id == "SIM_VOLTAGE":
+                        value = m.param_value
+        assert value == 16.0
+        sim.server.stop()
+        sim.thread.join(10)
+    finally:
+        os.close(master)
+        os.close(slave)
