@@ -30,6 +30,8 @@ def register(subparsers) -> None:
                        help="serve the nodes over the socketcand protocol (port 0: any free port)")
     em.add_argument("--channel", default="can0", help="CAN channel (default can0)")
     em.add_argument("--bitrate", type=int, default=None)
+    em.add_argument("--host", help="with --interface socketcand: the socketcand server host")
+    em.add_argument("--port", type=int, help="with --interface socketcand: the socketcand server port")
     em.add_argument("--script", default="thesis_ch7",
                     help="test script YAML, or a packaged one: thesis_ch7, thesis_ch9, faults_demo")
     em.add_argument("--speed", type=float, default=1.0, help="simulated s per wall s; 0 = as fast as possible")
@@ -107,8 +109,13 @@ def cmd_emulate(args) -> int:
             bus.shutdown()
             return _error(f"no client connected to {bus.host}:{bus.port} within 120 s")
     else:
+        options = {}
+        if args.interface == "socketcand":
+            if args.host is None or args.port is None:
+                return _error("the socketcand interface needs --host and --port of the socketcand server")
+            options = {"host": args.host, "port": args.port}
         try:
-            bus = open_bus(args.interface, args.channel, args.bitrate)
+            bus = open_bus(args.interface, args.channel, args.bitrate, **options)
         except LoggerError as exc:
             return _error(str(exc))
     stop = threading.Event()
