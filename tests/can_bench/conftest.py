@@ -51,15 +51,15 @@ def session_runner():
     return run_session
 
 
-def run_session(tx, rx, script, out_dir, **logger_kwargs):
-    """Play ``script`` as fast as possible and log it until every frame has been recorded."""
+def run_session(tx, rx, script, out_dir, speed=0, **logger_kwargs):
+    """Play ``script`` (as fast as possible by default) and log it until every frame is recorded."""
     from ruvifist_hil.bench.emulator import BenchEmulator
     from ruvifist_hil.bench.logger import BenchLogger
 
     logger = BenchLogger(rx, out_dir, **logger_kwargs)
     try:
         logger.start()
-        summary = BenchEmulator(tx, script, speed=0).run()
+        summary = BenchEmulator(tx, script, speed=speed).run()
         result = logger.run(duration_s=60, until=lambda: logger.recorder.frames >= summary.frames_sent)
     finally:
         logger.stop()

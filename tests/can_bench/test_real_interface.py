@@ -28,7 +28,7 @@ def test_a_faulty_session_on_real_hardware_is_counted_exactly(tmp_path, session_
     try:
         rx = open_bus(INTERFACE, CHANNEL_2)
         try:
-            _, result = session_runner(tx, rx, script, tmp_path)
+            _, result = session_runner(tx, rx, script, tmp_path, speed=1.0)  # real bus: real time
         finally:
             rx.shutdown()
     finally:
