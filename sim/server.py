@@ -147,10 +147,18 @@ class SimServer:
             for link in self.links:
                 for peer, msg in link.receive():
                     got += 1
-                    self.send(self.autopilot.handle(msg, peer, self.clock()))
+                    self.send(self._handle(msg, peer))
             n += got
             if not got or self.clock() >= end:
                 return n
+
+    def _handle(self, msg, peer) -> list[Out]:
+        """The autopilot's answer; a bug in a service must not take the vehicle down."""
+        try:
+            return self.autopilot.handle(msg, peer, self.clock())
+        except Exception:  # the edge: log, tell the operator, keep serving
+            log.exception("error handling %s from %s", msg.get_type(), peer.where)
+            return statustext(f"Internal error handling {msg.get_type()}; ignored", 3, peer)
 
     # ------------------------------------------------------------------ physics
     def _controller_peers(self) -> int:

@@ -75,7 +75,7 @@ def _i(name, default, lo, hi, unit, doc):
 #: Every parameter of the vehicle, in PARAM_VALUE index order.
 PARAMS: tuple[ParamDef, ...] = (
     _i("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id (takes effect at the next start)"),
-    _r("HOME_LAT", 43.7680, -90, 90, "deg", "home latitude: origin of the local NED frame"),
+    _r("HOME_LAT", 43.7680, -89.9, 89.9, "deg", "home latitude: origin of the local NED frame"),
     _r("HOME_LON", 11.2531, -180, 180, "deg", "home longitude"),
     _r("HOME_ALT", 0.0, -500, 9000, "m", "home altitude AMSL (water surface)"),
     _i("MIS_CAPACITY", 5000, 1, 65535, "items", "largest mission accepted (else MAV_MISSION_NO_SPACE)"),
