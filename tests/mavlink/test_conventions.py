@@ -75,3 +75,13 @@ def test_heartbeat_is_sent_at_1_hz_by_the_running_sim(sim, connect):
     c = connect(sim.port(0))
     beats = [recv(c, "HEARTBEAT") for _ in range(2)]
     assert all(b.get_srcSystem() == 1 and b.get_srcComponent() == 1 for b in beats)
+
+
+def test_docs_list_every_parameter_and_custom_mode():
+    from pathlib import Path
+
+    from ruvifist_hil.mavlink.param import PARAMS
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "mavlink.md").read_text()
+    assert [p.name for p in PARAMS if f"`{p.name}`" not in doc] == []
+    assert all(f"| {m.value} | {m.name} |" in doc for m in CustomMode)
