@@ -226,7 +226,8 @@ def cmd_report(args) -> int:
                 marks = sessions.read_marks(args.source / "events.jsonl")
                 if not marks:
                     return _error(f"{args.source} has no operator marks (log with --marks)")
-                tests = sessions.tests_from_marks(sessions.read_samples(args.source / sessions.SAMPLES_FILE), marks)
+                tests = sessions.tests_from_marks(
+                    sessions.read_samples(args.source / sessions.SAMPLES_FILE, sessions.REPORT_SERIES), marks)
             else:
                 tests = sessions.tests_from_session(args.source, rest_force_n=args.rest_force_kg * rig.g_m_s2,
                                                     min_plateau_s=args.min_plateau_s)

@@ -44,14 +44,21 @@ class Series:
         return float(np.mean(self.value[i:j])) if j > i else None
 
 
-def read_samples(path: str | Path) -> dict[tuple[int, str], Series]:
+#: the series a report needs
+REPORT_SERIES = frozenset({(DISTURBANCE_NODE, "force"), (FREE_JOINT_NODE, "joint_angle"), (TENSION_NODE, "force")})
+
+
+def read_samples(path: str | Path, wanted=None) -> dict[tuple[int, str], Series]:
     """Read a decoded-samples CSV into one time series per (node, quantity), in SI units.
 
     Degrees become radians here (the CSV keeps the protocol's units, stated per row).
-    A last line cut short by a crash is skipped.
+    A last line cut short by a crash is skipped. ``wanted`` limits the (node, quantity) pairs
+    kept, so that hours of log fit in memory (8 bytes per value).
     """
+    from array import array
+
     path = Path(path)
-    columns: dict[tuple[int, str], tuple[list[float], list[float]]] = {}
+    columns: dict[tuple[int, str], tuple[array, array]] = {}
     try:
         handle = path.open(newline="")
     except OSError as exc:
@@ -68,12 +75,15 @@ def read_samples(path: str | Path) -> dict[tuple[int, str], Series]:
                 t, node, value = float(row[0]), int(row[1]), float(row[3])
             except ValueError:
                 continue
+            key = (node, row[2])
+            if wanted is not None and key not in wanted:
+                continue
             if row[4] in ("deg", "deg/s"):
                 value = math.radians(value)
-            ts, vs = columns.setdefault((node, row[2]), ([], []))
+            ts, vs = columns.setdefault(key, (array("d"), array("d")))
             ts.append(t)
             vs.append(value)
-    return {k: Series(np.asarray(ts), np.asarray(vs)) for k, (ts, vs) in columns.items()}
+    return {k: Series(np.frombuffer(ts), np.frombuffer(vs)) for k, (ts, vs) in columns.items()}
 
 
 @dataclass(frozen=True)
@@ -177,7 +187,7 @@ def tests_from_session(directory: str | Path, **kwargs) -> list[BenchTest]:
     path = Path(directory) / SAMPLES_FILE
     if not path.exists():
         raise SessionError(f"{directory} has no {SAMPLES_FILE}: is it a 'bench log' output directory?")
-    return tests_from_series(read_samples(path), **kwargs)
+    return tests_from_series(read_samples(path, REPORT_SERIES), **kwargs)
 
 
 def series_from_raw_log(path: str | Path) -> dict[tuple[int, str], Series]:
