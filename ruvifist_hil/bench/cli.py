@@ -28,6 +28,8 @@ def register(subparsers) -> None:
     where.add_argument("--interface", help="python-can interface (socketcan, pcan, slcan, virtual, ...)")
     where.add_argument("--serve-socketcand", type=_host_port, metavar="HOST:PORT",
                        help="serve the nodes over the socketcand protocol (port 0: any free port)")
+    where.add_argument("--serve-slcan", type=_host_port, metavar="HOST:PORT",
+                       help="serve the nodes as an SLCAN adapter on TCP (python-can slcan, socket://HOST:PORT)")
     em.add_argument("--channel", default="can0", help="CAN channel (default can0)")
     em.add_argument("--bitrate", type=int, default=None)
     em.add_argument("--host", help="with --interface socketcand: the socketcand server host")
@@ -97,14 +99,16 @@ def cmd_emulate(args) -> int:
         script = load_script(args.script)
     except ScriptError as exc:
         return _error(str(exc))
-    if args.serve_socketcand:
+    if args.serve_socketcand or args.serve_slcan:
+        from ruvifist_hil.bench.slcan_server import SlcanServer
         from ruvifist_hil.bench.socketcand_server import SocketcandServer
-        host, port = args.serve_socketcand
+        kind, server_class = ("socketcand", SocketcandServer) if args.serve_socketcand else ("slcan", SlcanServer)
+        host, port = args.serve_socketcand or args.serve_slcan
         try:
-            bus = SocketcandServer(host, port, args.channel)
+            bus = server_class(host, port, args.channel)
         except OSError as exc:
             return _error(f"cannot listen on {host}:{port}: {exc.strerror}")
-        print(f"socketcand server listening on {bus.host}:{bus.port} channel {args.channel}", flush=True)
+        print(f"{kind} server listening on {bus.host}:{bus.port} channel {args.channel}", flush=True)
         if not bus.wait_for_clients(args.wait_clients, timeout_s=120):
             bus.shutdown()
             return _error(f"no client connected to {bus.host}:{bus.port} within 120 s")

@@ -444,6 +444,8 @@ def open_bus(interface: str, channel: str, bitrate: int | None = None, **options
         kwargs["bitrate"] = bitrate
     if interface == "virtual":
         kwargs.setdefault("preserve_timestamps", True)
+    if interface == "slcan" and str(channel).startswith(("socket://", "rfc2217://")):
+        kwargs.setdefault("sleep_after_open", 0)   # a TCP "adapter" needs no reset delay
     try:
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanInterfaceNotImplementedError, ImportError) as exc:

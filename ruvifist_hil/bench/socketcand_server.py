@@ -72,8 +72,23 @@ class SocketcandServer:
         self._accept_thread.start()
 
     # -- bus-like API used by the emulator -------------------------------------------------
+    def _frame_bytes(self, msg: can.Message) -> bytes:
+        return format_frame(msg)
+
+    def _mark_ready(self, client: _Client) -> None:
+        if not self._closed.wait(HANDSHAKE_SETTLE_S):
+            client.ready.set()
+            with self._client_ready:
+                self._client_ready.notify_all()
+
+    def _receive(self, msg: can.Message) -> None:
+        try:
+            self._inbound.put_nowait(msg)
+        except queue.Full:
+            pass
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        line = format_frame(msg)
+        line = self._frame_bytes(msg)
         with self._lock:
             clients = [c for c in self._clients if c.ready.is_set() and c.alive]
         for c in clients:
@@ -158,14 +173,8 @@ class SocketcandServer:
                                 else b"< error unknown channel >")
         elif words[0] == "rawmode":
             client.sock.sendall(b"< ok >")
-            if not self._closed.wait(HANDSHAKE_SETTLE_S):
-                client.ready.set()
-                with self._client_ready:
-                    self._client_ready.notify_all()
+            self._mark_ready(client)
         elif words[0] == "send":
             msg = parse_send(command)
             if msg is not None:
-                try:
-                    self._inbound.put_nowait(msg)
-                except queue.Full:
-                    pass
+                self._receive(msg)

@@ -132,3 +132,49 @@ def test_kill_9_of_the_logger_leaves_readable_files_and_loses_little(processes, 
         json.loads(line)
     if (out / HEALTH_FILE).exists():   # rewritten atomically once a second
         assert json.loads((out / HEALTH_FILE).read_text())["running"] is True
+
+
+SLCAN_SCRIPT = """
+hold_s: 0.5
+ramp_s: 0.1
+rest_s: 0.6
+tests:
+  - {preload_kg: 5, loads_kg: [10]}
+faults:
+  - {at_s: 0.5, node: 2, kind: counter_gap, frames: 5}
+  - {at_s: 0.7, node: 3, kind: bad_checksum, frames: 2}
+  - {at_s: 0.9, node: 4, kind: wrong_dlc, frames: 1}
+  - {at_s: 1.1, node: 1, kind: out_of_range, frames: 1}
+"""
+
+
+def test_cross_process_over_slcan_the_usb_adapter_protocol(processes, tmp_path):
+    script = tmp_path / "slcan.yaml"
+    script.write_text(SLCAN_SCRIPT)
+    truth_path = tmp_path / "truth.json"
+    emulator = _start(_cli("emulate", "--serve-slcan", "127.0.0.1:0", "--script", str(script),
+                           "--speed", "1", "--truth", str(truth_path)),
+                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    processes.append(emulator)
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: lines.put(emulator.stdout.readline()), daemon=True).start()
+    line = lines.get(timeout=60)
+    assert line.startswith("slcan server listening on"), line
+    port = int(line.split()[4].rsplit(":", 1)[1])
+    out = tmp_path / "session"
+    logger = _start(_cli("log", "--interface", "slcan", "--channel", f"socket://127.0.0.1:{port}",
+                         "--bitrate", "500000", "--out", str(out), "--quiet", "--silence-timeout", "1.0"),
+                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    processes.append(logger)
+    assert emulator.wait(timeout=120) == 0
+    _, stderr = logger.communicate(timeout=120)
+    # the adapter "went away": python-can's slcan driver raises, or the link falls silent
+    assert logger.returncode == 1 and ("interface reported an error" in stderr or "no CAN frame" in stderr)
+    truth = json.loads(truth_path.read_text())
+    health = json.loads((out / HEALTH_FILE).read_text())
+    assert health["frames"] == truth["frames_sent"]
+    for node, counts in health["nodes"].items():
+        injected = truth["injected"].get(node, {})
+        for t, h in TRUTH_TO_HEALTH.items():
+            if t not in ("dropouts", "babbling"):   # slcan stamps frames on arrival: timing-free faults only
+                assert counts[h] == injected.get(t, 0), f"node {node} {h}"
