@@ -109,6 +109,7 @@ class Link:
     def __post_init__(self) -> None:
         self._sender = _new_parser(self.configure_codec, self.system_id, self.component_id)
         self._parsers: dict[Hashable, mavlink.MAVLink] = {}
+        self._peers: dict[tuple, Peer] = {}
 
     @classmethod
     def open(cls, url: LinkUrl, index: int, role: Role = Role.GCS, **kw) -> "Link":
@@ -149,14 +150,20 @@ class Link:
                 self.stats.dropped_bad += 1
                 continue
             for m in msgs:
-                if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN"):
+                mtype = m.get_type()
+                if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
                     self.stats.dropped_bad += 1
                     continue
                 self.stats.received += 1
                 if self.recorder is not None:
                     self.recorder(bytes(m.get_msgbuf()))
-                out.append((Peer(self.index, chunk.peer, self.role, m.get_srcSystem(),
-                                 m.get_srcComponent()), m))
+                key = (chunk.peer, m.get_srcSystem(), m.get_srcComponent())
+                peer = self._peers.get(key)
+                if peer is None:
+                    if len(self._peers) > 1024:  # many short-lived UDP ports: forget old ones
+                        self._peers.clear()
+                    peer = self._peers[key] = Peer(self.index, chunk.peer, self.role, key[1], key[2])
+                out.append((peer, m))
         return out
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
