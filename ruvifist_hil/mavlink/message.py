@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Hashable
+from typing import Hashable, NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -55,9 +55,10 @@ class Peer:
             other.link, other.key, other.sysid, other.compid)
 
 
-@dataclass(frozen=True)
-class Out:
-    """A message to send: to ``peer`` if given, else broadcast to the links in ``scope``."""
+class Out(NamedTuple):
+    """A message to send: to ``peer`` if given, else broadcast to the links in ``scope``.
+
+    A NamedTuple rather than a dataclass: one is built per message sent, on the hot path."""
 
     msg: mavlink.MAVLink_message
     peer: Peer | None = None
