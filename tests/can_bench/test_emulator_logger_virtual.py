@@ -379,3 +379,32 @@ def test_samples_keep_the_full_protocol_resolution(virtual_pair, tmp_path):
     assert values[("3", "raw_adc")] == "-8388608"
     assert values[("2", "joint_angle")] == "-123.4567"
     assert values[("2", "angular_rate")] == "299.99"
+
+
+def test_a_report_can_be_made_from_a_session_that_is_still_recording(virtual_pair, tmp_path):
+    from ruvifist_hil.bench.emulator import BenchEmulator
+
+    tx, rx = virtual_pair
+    script = parse_script({"hold_s": 0.8, "ramp_s": 0.2, "rest_s": 1.0,
+                           "tests": [{"preload_kg": 6, "loads_kg": [10, 20]}, {"preload_kg": 8, "loads_kg": [15]}]})
+    logger = BenchLogger(rx, tmp_path)
+    try:
+        logger.start()
+        summary = BenchEmulator(tx, script, speed=0).run()
+        live = {}
+
+        def report_while_recording():
+            if logger.recorder.frames < summary.frames_sent:
+                return False
+            with logger.recorder.lock:
+                logger.recorder.flush()          # what the 50 ms flush does anyway
+            live["tests"] = sessions.tests_from_session(tmp_path)
+            live["running"] = not logger._stopped
+            return True
+
+        logger.run(duration_s=60, until=report_while_recording)
+    finally:
+        logger.stop()
+    assert live["running"]
+    assert [len(t.steps) for t in live["tests"]] == [3, 2]
+    assert live["tests"][1].preload_before_n == pytest.approx(8 * 9.81, abs=0.5)
