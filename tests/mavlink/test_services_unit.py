@@ -93,3 +93,17 @@ def test_home_position_on_request_follows_the_home_parameters():
         outs = a.handle(m, P, 0.0)
         assert of_type(outs, "COMMAND_ACK")[0].result == mavlink.MAV_RESULT_ACCEPTED
         assert of_type(outs, "HOME_POSITION")[0].latitude == 455000000
+
+
+def test_leaving_auto_broadcasts_the_paused_mission_state():
+    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mission_items import waypoint_from_local
+
+    a = Autopilot()
+    a.mission.items = (waypoint_from_local(0, 1.0, 0.0, 1.0, DEFAULT_HOME),)
+    a.handle(cmd(mavlink.MAV_CMD_MISSION_START), P, 0.0)
+    assert a.mission.mission_state == mavlink.MISSION_STATE_ACTIVE
+    outs = a.handle(cmd(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                        CustomMode.HOLD), P, 0.1)
+    cur = of_type(outs, "MISSION_CURRENT")[-1]
+    assert cur.mission_state == mavlink.MISSION_STATE_PAUSED and cur.mission_mode == 2
