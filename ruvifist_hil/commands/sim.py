@@ -10,8 +10,8 @@ from pathlib import Path
 DESCRIPTION = """\
 Run the RUVIFIST plant as a MAVLink vehicle (system 1, component 1, MAV_TYPE_SUBMARINE).
 Ground stations (QGC, MAVProxy, pymavlink scripts) upload missions, read and set parameters,
-arm, switch modes (custom modes 3 AUTO, 16 HOLD, 19 MANUAL, numbered as ArduSub's) and watch telemetry; the controller
-process talks HIL over --controller.
+arm, switch modes (custom modes 3 AUTO, 16 HOLD, 19 MANUAL, numbered as ArduSub's) and
+watch telemetry; the controller process talks HIL over --controller.
 Links are pymavlink connection strings: udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT,
 tcp:HOST:PORT, or a serial device /dev/ttyUSB0,57600."""
 
@@ -22,8 +22,8 @@ def register(subparsers) -> None:
     p.add_argument("--gcs", action="append", metavar="URL",
                    help="ground-station link (repeatable; default udpout:127.0.0.1:14550)")
     p.add_argument("--controller", action="append", default=[], metavar="URL",
-                   help="link to the controller process (HIL_STATE_QUATERNION/HIL_SENSOR out, "
-                        "HIL_ACTUATOR_CONTROLS in); repeatable")
+                   help="link to the controller process (HIL_STATE_QUATERNION, HIL_SENSOR, ODOMETRY "
+                        "out at the physics rate; HIL_ACTUATOR_CONTROLS in); repeatable")
     p.add_argument("--state-dir", type=Path, default=Path("sim_state"), metavar="DIR",
                    help="where mission.json and params.json persist (default ./sim_state)")
     p.add_argument("--tlog", type=Path, metavar="FILE", help="record all MAVLink traffic to a .tlog")
