@@ -175,6 +175,9 @@ def encode(frame: str, values: Mapping[str, float], *, counter: int | None = Non
                 f"[{_format_number(signal.minimum)}, {_format_number(signal.maximum)}]{unit} "
                 f"(resolution {_format_number(signal.scale)}{unit}); the value was not sent"
             )
+        if signal.choices and number not in signal.choices:
+            names = ", ".join(f"{k} {v}" for k, v in sorted((int(k), str(v)) for k, v in signal.choices.items()))
+            raise SignalRangeError(f"{frame}.{signal.name} = {value!r} is not one of the defined codes ({names})")
     try:
         data = message.encode(values, scaling=True, strict=True)
     except (cantools.database.EncodeError, ValueError, OverflowError) as exc:

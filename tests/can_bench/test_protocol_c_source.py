@@ -59,10 +59,18 @@ def test_generated_c_and_e2e_header_compile_with_warnings_as_errors(tmp_path):
 def _vectors(message, rng: random.Random, n: int):
     """Values on and off the resolution grid, the range ends included."""
     signals = [s for s in message.signals if s.name not in PROTECTION]
-    rows = [{s.name: s.minimum for s in signals}, {s.name: s.maximum for s in signals}]
+
+    def codes(s):
+        return sorted(int(k) for k in s.choices)
+
+    rows = [{s.name: codes(s)[0] if s.choices else s.minimum for s in signals},
+            {s.name: codes(s)[-1] if s.choices else s.maximum for s in signals}]
     for _ in range(n):
         row = {}
         for s in signals:
+            if s.choices:
+                row[s.name] = float(rng.choice(codes(s)))
+                continue
             value = rng.uniform(s.minimum, s.maximum)
             if s.is_float is False and s.scale == 1 and s.offset == 0:
                 value = float(round(value))

@@ -30,6 +30,9 @@ def frame_values(message):
     """Strategy of valid physical values on the signal's resolution grid."""
     fields = {}
     for s in user_signals(message):
+        if s.choices:
+            fields[s.name] = st.sampled_from(sorted(int(k) for k in s.choices))
+            continue
         lo = math.ceil(round((s.minimum - s.offset) / s.scale, 6))
         hi = math.floor(round((s.maximum - s.offset) / s.scale, 6))
         fields[s.name] = st.integers(lo, hi).map(lambda raw, s=s: raw * s.scale + s.offset)
@@ -87,7 +90,8 @@ def every_signal_bound():
 
 
 def valid_values(message):
-    return {s.name: max(s.minimum, min(s.maximum, 0)) for s in user_signals(message)}
+    return {s.name: min(int(k) for k in s.choices) if s.choices else max(s.minimum, min(s.maximum, 0))
+            for s in user_signals(message)}
 
 
 @pytest.mark.parametrize("message,signal", list(every_signal_bound()))
@@ -110,7 +114,8 @@ def test_out_of_range_values_are_rejected_naming_signal_range_and_unit(message, 
 def test_values_exactly_at_the_range_limits_are_accepted():
     for m in DB.messages:
         counter = 0 if is_protected(m) else None
-        for pick in (lambda s: s.minimum, lambda s: s.maximum):
+        for pick in (lambda s: min(map(int, s.choices)) if s.choices else s.minimum,
+                     lambda s: max(map(int, s.choices)) if s.choices else s.maximum):
             values = {s.name: pick(s) for s in user_signals(m)}
             frame = decode(m.frame_id, encode(m.name, values, counter=counter))
             for s in user_signals(m):
@@ -179,3 +184,11 @@ def test_bus_load_at_default_rates_stays_under_a_fifth_of_500_kbit_s():
 def test_documented_examples_hold(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_enumerated_signals_accept_only_their_defined_codes():
+    with pytest.raises(SignalRangeError, match=r"CommandCode = 1.5 is not one of the defined codes \(1 TARE, 2 ZERO_ENCODER, 3 SET_PUBLISH_RATE\)"):
+        encode("Command_3", {"CommandCode": 1.5, "Sequence": 0, "PublishRate": 0})
+    with pytest.raises(SignalRangeError, match="TareState = 4"):
+        encode("LoadCellData_3", {"Force": 0, "RawAdc": 0, "TareState": 4, "Overload": 0}, counter=0)
+    assert decode(0x603, encode("Command_3", {"CommandCode": 2, "Sequence": 0, "PublishRate": 0})).signals["CommandCode"] == 2
