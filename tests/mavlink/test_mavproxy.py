@@ -1,5 +1,5 @@
 """MAVProxy (a real ground station, as a subprocess) against the sim: wp load / wp save of a
-QGC WPL 110 file and param set. One MAVProxy session: its start-up is slow."""
+QGC WPL 110 file, param set, mode and arm. One MAVProxy session: its start-up is slow."""
 import os
 import queue
 import re
@@ -27,7 +27,7 @@ class MavProxy:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
             [sys.executable, str(MAVPROXY), f"--master=udpout:127.0.0.1:{port}", "--nowait",
-             f"--state-basedir={workdir}", "--default-modules=wp,param"],
+             f"--state-basedir={workdir}", "--default-modules=wp,param,mode,arm"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=workdir,
             env=env, start_new_session=True, text=True)
         self.lines: queue.Queue[str] = queue.Queue()
@@ -99,7 +99,7 @@ def mavproxy(tmp_path):
 
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy is a test extra: pip install -e '.[test]'")
-def test_mavproxy_wp_load_wp_save_and_param_set(sim, mavproxy, tmp_path):
+def test_mavproxy_wp_load_wp_save_param_set_mode_and_arm(sim, mavproxy, tmp_path):
     src = tmp_path / "mission.txt"
     src.write_text(WPL)
     mp = mavproxy(sim.port(0))
@@ -122,3 +122,12 @@ def test_mavproxy_wp_load_wp_save_and_param_set(sim, mavproxy, tmp_path):
         mp.send("param fetch WP_SPEED")
         mp.expect(r"WP_SPEED", timeout=10)
     assert sim.server.autopilot.params["WP_SPEED"] == pytest.approx(0.8)
+    # MAVProxy names a submarine's modes the ArduSub way; ours are numbered to match
+    mp.send("mode MANUAL")
+    mp.expect(r"DO_SET_MODE: ACCEPTED")
+    mp.send("arm throttle")
+    mp.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
+    mp.send("mode AUTO")
+    mp.expect(r"Mode AUTO")
+    state = sim.server.autopilot.state
+    assert state.armed and state.mode.name == "AUTO"
