@@ -9,6 +9,8 @@ parser at each datagram so that a truncated frame cannot swallow the next one.
 """
 from __future__ import annotations
 
+import errno
+import select
 import socket
 import time
 from abc import ABC, abstractmethod
@@ -218,7 +220,9 @@ class TcpInTransport(Transport):
 
 
 class TcpOutTransport(Transport):
-    """Connect to a TCP server; reconnect once a second while it is away."""
+    """Connect to a TCP server; reconnect once a second while it is away.
+
+    The connect is non-blocking: an unreachable server never stalls the sim's loop."""
 
     PEER = "tcp"
     RETRY_S = 1.0
@@ -226,19 +230,39 @@ class TcpOutTransport(Transport):
     def __init__(self, url: TcpOut) -> None:
         self.url = url
         self.stream: _Stream | None = None
+        self._pending: socket.socket | None = None
         self._last_try = -1e9
         self._connect()
 
     def _connect(self) -> None:
+        if self.stream is not None:
+            return
+        if self._pending is not None:  # connection in progress: done yet?
+            _, writable, _ = select.select([], [self._pending], [], 0)
+            if not writable:
+                return
+            err = self._pending.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+            sock, self._pending = self._pending, None
+            if err == 0:
+                self.stream = _Stream(sock)
+            else:
+                sock.close()
+            return
         now = time.monotonic()
-        if self.stream is not None or now - self._last_try < self.RETRY_S:
+        if now - self._last_try < self.RETRY_S:
             return
         self._last_try = now
         try:
-            sock = socket.create_connection((self.url.host, self.url.port), timeout=1.0)
+            host = socket.gethostbyname(self.url.host)
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sock.setblocking(False)
+            err = sock.connect_ex((host, self.url.port))
         except OSError:
             return
-        self.stream = _Stream(sock)
+        if err in (0, errno.EINPROGRESS, errno.EWOULDBLOCK, errno.EALREADY):
+            self._pending = sock  # becomes the stream once writable (next call)
+        else:
+            sock.close()
 
     def filenos(self) -> list[int]:
         self._connect()
@@ -266,6 +290,8 @@ class TcpOutTransport(Transport):
     def close(self) -> None:
         if self.stream:
             self.stream.sock.close()
+        if self._pending is not None:
+            self._pending.close()
 
 
 class SerialTransport(Transport):

@@ -124,3 +124,11 @@ def test_serial_link_over_a_pseudo_terminal(make_sim):
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_tcp_client_link_to_an_absent_server_does_not_stall_the_vehicle(make_sim, connect):
+    port = _free_tcp_port()  # nobody listens there
+    sim = make_sim(gcs=["udpin:127.0.0.1:0", f"tcp:127.0.0.1:{port}", "tcp:192.0.2.1:5760"], controller=[])
+    c = connect(sim.port(0))  # answered at once although both TCP links are down
+    beats = [recv(c, "HEARTBEAT") for _ in range(2)]
+    assert len(beats) == 2
