@@ -45,6 +45,9 @@ log = logging.getLogger(__name__)
 DEFAULT_GCS = "udpout:127.0.0.1:14550"
 #: Real time: if the loop falls further behind than this, drop the backlog instead of racing.
 MAX_LAG_S = 0.25
+#: Lockstep: a stale command (computed before an arm/mode/mission change reached the
+#: controller) is answered with the held state again, at most this often.
+STALE_REPEAT_S = 0.005
 
 
 class SimServer:
@@ -238,9 +241,9 @@ class SimServer:
     def _ask_again(self, now: float, hold: str, timeout: float) -> None:
         """Re-publish the held step: at once for a stale command, every timeout/2 while disarmed."""
         hil = self.autopilot.hil
-        if hold == "stale":
-            if hil.received != self._asked_for:
-                self._asked_for = hil.received
+        if hold == "stale":  # once per command, and no faster than every STALE_REPEAT_S
+            if hil.received != self._asked_for and now - (self._held_since or -1.0) >= STALE_REPEAT_S:
+                self._asked_for, self._held_since = hil.received, now
                 self._publish_state()
         elif self._held_since is None or now - self._held_since >= timeout / 2:
             self._held_since = now

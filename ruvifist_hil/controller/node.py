@@ -22,13 +22,14 @@ It behaves like a companion computer of vehicle 1 (component ``MAV_COMP_ID_ONBOA
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..allocation import PwmMap
-from ..control import D, Controller
+from ..control import D, DEFAULT_PARAMS, Controller
 from ..control_params import BY_ID
 from ..geo import Home
 from ..guidance.path import Path, path_from_mission
@@ -46,6 +47,13 @@ ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 AUTO_FLAG = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 HOLD_RADIUS_M = 0.3
 DOWNLOAD_BACKOFF_S = 5.0  # after a failed mission download, before the next try
+
+
+def _same_f32(a: float, b: float) -> bool:
+    """Equal once rounded to float32 (what PARAM_VALUE carries); NaN equals NaN."""
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return struct.pack("<f", a) == struct.pack("<f", b)
 
 
 def controls_from_pwm(pwm_us) -> list[float]:
@@ -126,6 +134,7 @@ class ControllerNode:
         self._next_param_request = 0.0
         self._neutral_sent_at = -math.inf
         self._download_not_before = -math.inf
+        self._next_current_request = 0.0
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -148,7 +157,7 @@ class ControllerNode:
             if not self.connected:
                 self.connected = True
                 self._note("vehicle found")
-                out += self._request_params(now)
+                out += self._request_params(now) + self.poll(now)
             self.armed = bool(msg.base_mode & ARMED_FLAG)
             self.custom_mode = msg.custom_mode
         elif mtype == "MISSION_CURRENT":
@@ -170,6 +179,12 @@ class ControllerNode:
                 mavlink.MAV_STATE_ACTIVE, 3))
         if self.connected and now >= self._next_param_request and self._missing_params():
             out += self._request_params(now)
+        if self.connected and self.mission_state is None and now >= self._next_current_request:
+            # the vehicle broadcasts MISSION_CURRENT on changes we may have missed: ask for it
+            self._next_current_request = now + 1.0
+            out.append(mavlink.MAVLink_command_long_message(
+                *AUTOPILOT, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 0, 0, 0, 0, 0, 0))
         if self.download is not None:
             out += self.download.poll(now)
             if self.download.error:
@@ -224,8 +239,9 @@ class ControllerNode:
         if spec is None:
             return
         v = spec.to_controller(float(value))
-        if self.tunables.get(spec.name) == v or (math.isnan(v) and math.isnan(self.tunables.get(spec.name, 0.0))):
-            return
+        mine = self.tunables.get(spec.name, self.overrides.get(spec.name, DEFAULT_PARAMS[spec.name]))
+        if _same_f32(mine, v):
+            return  # the vehicle echoes our value rounded to float32: keep the exact one
         self.tunables[spec.name] = v
         for ctl in (self.mission_ctl, self.hold_ctl):
             if ctl is not None:
