@@ -355,3 +355,15 @@ def advance(buf, n):
         return -1
     buf[H_HEAD] = head
     return 0
+
+
+@_jit
+def set_pwm(buf, pwm):
+    """Check and saturate eight ESC commands into the buffer; returns -1, or the index of the
+    first non-finite command (the buffer then keeps the previous commands)."""
+    for j in range(N_THR):
+        if not math.isfinite(pwm[j]):
+            return j
+    for j in range(N_THR):
+        buf[O_PWM + j] = min(max(pwm[j], 1100.0), 1900.0)
+    return -1

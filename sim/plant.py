@@ -13,7 +13,7 @@ import numpy as np
 
 from . import fast
 from .integrator import SimulationDiverged
-from .t200 import PWM_MAX_US, PWM_MIN_US, PWM_NEUTRAL_US
+from .t200 import PWM_NEUTRAL_US
 from .vehicle import Vehicle, load_vehicle
 
 N_THRUSTERS = fast.N_THR
@@ -130,14 +130,19 @@ class Plant:
         self._grid[:] = t200.at_voltage(self.voltage_v)[0]
 
     def set_pwm(self, pwm_us: Sequence[float]) -> None:
-        """Command the eight ESCs, µs; saturated at 1100/1900 µs like the Basic ESC."""
-        pwm = np.asarray(pwm_us, dtype=float)
-        if pwm.shape != (N_THRUSTERS,):
-            raise ValueError(f"expected {N_THRUSTERS} ESC commands, got shape {pwm.shape}")
-        if not np.all(np.isfinite(pwm)):
-            bad = [int(i) + 1 for i in np.flatnonzero(~np.isfinite(pwm))]
-            raise ValueError(f"ESC command of thruster(s) {bad} is not a number: {pwm.tolist()}")
-        np.clip(pwm, PWM_MIN_US, PWM_MAX_US, out=self._pwm)
+        """Command the eight ESCs, µs; saturated at 1100/1900 µs like the Basic ESC.
+
+        A non-finite command raises ValueError and leaves the previous commands in force.
+        """
+        pwm = pwm_us
+        if not (type(pwm) is np.ndarray and pwm.dtype == np.float64 and pwm.shape == (N_THRUSTERS,)):
+            pwm = np.asarray(pwm_us, dtype=float)
+            if pwm.shape != (N_THRUSTERS,):
+                raise ValueError(f"expected {N_THRUSTERS} ESC commands, got shape {pwm.shape}")
+        bad = fast.set_pwm(self._buf, pwm)  # compiled: the numpy checks cost ~12 µs per call
+        if bad >= 0:
+            bad_list = [int(i) + 1 for i in np.flatnonzero(~np.isfinite(pwm))]
+            raise ValueError(f"ESC command of thruster(s) {bad_list} is not a number: {pwm.tolist()}")
 
     # ------------------------------------------------------------------ time
     def step(self, n: int = 1) -> None:

@@ -69,11 +69,9 @@ def test_lockstep_hil_flies_the_offline_trajectory(two_lockstep_runs):
     items, home = load_mission_with_home(MISSIONS / "straight.plan")
     home32 = Home(f32(home.lat_deg), f32(home.lon_deg), f32(home.alt_m))  # HOME_* are float32 params
     offline = run_offline(items, home32, x0=sim.rest_state())
-    n = min(len(rows), len(offline.record))
-    assert abs(len(rows) - len(offline.record)) <= 2
-    hil_xyz, off_xyz = rows[:n, 1:4], offline.x[:n, :3]
-    # equal to rounding: the state crosses the link as float32
-    assert np.max(np.abs(hil_xyz - off_xyz)) < 0.01
+    assert len(rows) == len(offline.record)  # same number of control steps to completion
+    # equal to rounding: the state crosses the link as float32 (measured: 6e-6 m)
+    assert np.max(np.abs(rows[:, 1:14] - offline.x)) < 1e-4
     assert result.metrics["max_cross_track_m"] == pytest.approx(offline.metrics["max_cross_track_m"], abs=0.005)
     assert result.metrics["duration_s"] == pytest.approx(offline.metrics["duration_s"], abs=0.03)
 
