@@ -186,6 +186,11 @@ class MissionService:
         mtype = getattr(msg, "mission_type", _MISSION)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_ACK:
             return self._on_ack(msg, peer)
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL and mtype == mavlink.MAV_MISSION_TYPE_ALL:
+            outs = self._commit((), peer, "Mission cleared")  # no fence or rally to clear
+            return [Out(mavlink.MAVLink_mission_ack_message(
+                peer.sysid, peer.compid, o.msg.type, mtype), peer) if o.msg.get_msgId() ==
+                    mavlink.MAVLINK_MSG_ID_MISSION_ACK else o for o in outs]
         if mtype != _MISSION:
             if mid in (mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM):
                 return []

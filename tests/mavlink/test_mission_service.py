@@ -286,3 +286,11 @@ def test_ack_for_another_mission_type_does_not_cancel_an_upload(svc):
     svc.handle(count(2), A, 0.0)
     svc.handle(wire(mavlink.MAVLink_mission_ack_message(1, 1, 0, mavlink.MAV_MISSION_TYPE_FENCE)), A, 0.0)
     assert svc.upload is not None
+
+
+def test_clear_all_of_every_mission_type_clears_the_mission(svc):
+    upload(svc, [wp(0)])
+    outs = svc.handle(wire(mavlink.MAVLink_mission_clear_all_message(1, 1, mavlink.MAV_MISSION_TYPE_ALL)), A, 1.0)
+    [ack] = of_type(outs, "MISSION_ACK")
+    assert (ack.type, ack.mission_type) == (mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_ALL)
+    assert svc.items == ()
