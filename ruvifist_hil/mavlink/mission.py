@@ -188,9 +188,10 @@ class MissionService:
             return self._on_ack(msg, peer)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL and mtype == mavlink.MAV_MISSION_TYPE_ALL:
             outs = self._commit((), peer, "Mission cleared")  # no fence or rally to clear
-            return [Out(mavlink.MAVLink_mission_ack_message(
-                peer.sysid, peer.compid, o.msg.type, mtype), peer) if o.msg.get_msgId() ==
-                    mavlink.MAVLINK_MSG_ID_MISSION_ACK else o for o in outs]
+            for i, o in enumerate(outs):  # the ACK names the type that was asked for
+                if o.msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ACK:
+                    outs[i] = self._ack(peer, o.msg.type, mtype)
+            return outs
         if mtype != _MISSION:
             if mid in (mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM):
                 return []
