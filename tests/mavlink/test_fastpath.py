@@ -1,11 +1,14 @@
 """The fast codec of the mission hot path produces exactly what pymavlink produces."""
 import struct
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mavlink.fastpath import HOT_MESSAGES, FastCodec
+
+pytest.importorskip("fastcrc")  # a pymavlink dependency; without it the fast path is off
 
 FAST = FastCodec(HOT_MESSAGES)
 f32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
