@@ -49,6 +49,10 @@ class T200Table:
         shape = (len(volts), len(grid))
         return cls(volts, grid, thrust[order].reshape(shape), current[order].reshape(shape))
 
+    def __post_init__(self) -> None:
+        # per-voltage interpolations, computed once (the sim asks at every step)
+        object.__setattr__(self, "_cache", {})
+
     @property
     def v_min(self) -> float:
         return float(self.voltages_v[0])
@@ -59,12 +63,18 @@ class T200Table:
 
     def at_voltage(self, voltage_v: float) -> tuple[np.ndarray, np.ndarray]:
         """(thrust_n, current_a) over ``pwm_grid``, interpolated linearly in voltage (clamped)."""
-        v = float(np.clip(voltage_v, self.v_min, self.v_max))
-        i = int(np.clip(np.searchsorted(self.voltages_v, v) - 1, 0, len(self.voltages_v) - 2))
-        w = (v - self.voltages_v[i]) / (self.voltages_v[i + 1] - self.voltages_v[i])
-        thrust = (1 - w) * self.thrust_grid_n[i] + w * self.thrust_grid_n[i + 1]
-        current = (1 - w) * self.current_grid_a[i] + w * self.current_grid_a[i + 1]
-        return thrust, current
+        key = ("grid", float(voltage_v))
+        hit = self._cache.get(key)
+        if hit is None:
+            v = float(np.clip(voltage_v, self.v_min, self.v_max))
+            i = int(np.clip(np.searchsorted(self.voltages_v, v) - 1, 0, len(self.voltages_v) - 2))
+            w = (v - self.voltages_v[i]) / (self.voltages_v[i + 1] - self.voltages_v[i])
+            thrust = (1 - w) * self.thrust_grid_n[i] + w * self.thrust_grid_n[i + 1]
+            current = (1 - w) * self.current_grid_a[i] + w * self.current_grid_a[i + 1]
+            thrust.setflags(write=False)
+            current.setflags(write=False)
+            hit = self._cache[key] = (thrust, current)
+        return hit
 
     def thrust_n(self, pwm_us, voltage_v: float):
         """Steady bollard thrust (N) for pulse widths in µs, saturated at 1100/1900 µs."""
@@ -90,11 +100,16 @@ class T200Table:
         Used for the lagged, actual thruster force: the rotor, not the command, draws current.
         Forward and reverse branches are interpolated separately (thrust is monotone on each).
         """
-        thrust, current = self.at_voltage(voltage_v)
-        fwd = self.pwm_grid > PWM_NEUTRAL_US
-        rev = self.pwm_grid < PWM_NEUTRAL_US
+        key = ("branches", float(voltage_v))
+        hit = self._cache.get(key)
+        if hit is None:
+            thrust, current = self.at_voltage(voltage_v)
+            fwd = self.pwm_grid > PWM_NEUTRAL_US
+            rev = self.pwm_grid < PWM_NEUTRAL_US
+            # reverse branch from neutral outwards, as |thrust|
+            hit = self._cache[key] = (thrust[fwd], current[fwd], -thrust[rev][::-1], current[rev][::-1])
+        fwd_thrust, fwd_current, rev_thrust, rev_current = hit
         f = np.asarray(thrust_n, dtype=float)
-        i_fwd = np.interp(f, thrust[fwd], current[fwd], left=0.0)
-        rev_thrust, rev_current = thrust[rev][::-1], current[rev][::-1]  # from neutral outwards
-        i_rev = np.interp(-f, -rev_thrust, rev_current, left=0.0)
+        i_fwd = np.interp(f, fwd_thrust, fwd_current, left=0.0)
+        i_rev = np.interp(-f, rev_thrust, rev_current, left=0.0)
         return np.where(f > 0, i_fwd, np.where(f < 0, i_rev, 0.0))
