@@ -9,13 +9,53 @@ import select
 import time
 from typing import Callable
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from ..mavlink.link import Link
 from ..mavlink.message import Role
+from ..mavlink.transport import Transport, open_transport
 from ..mavlink.url import parse_url
 from .node import ControllerNode
 
 SYSTEM_ID = 1
 COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: a companion computer of vehicle 1
+#: Sent by the sim every step, not used by this controller (it reads ODOMETRY): decoding them
+#: would cost ~50 µs per step in pymavlink, a third of the lockstep budget.
+UNUSED_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR})
+
+
+class SkipUnused(Transport):
+    """A transport that drops datagrams holding exactly one unsigned MAVLink 2 frame of an
+    unused message id before they reach the parser; everything else passes untouched."""
+
+    def __init__(self, inner: Transport, skip_ids=UNUSED_IDS) -> None:
+        self.inner = inner
+        self.skip_ids = skip_ids
+
+    def read(self):
+        out = []
+        for chunk in self.inner.read():
+            d = chunk.data
+            if (chunk.datagram and len(d) >= 12 and d[0] == 0xFD and not d[2] & 0x01
+                    and len(d) == 12 + d[1] and (d[7] | d[8] << 8 | d[9] << 16) in self.skip_ids):
+                continue
+            out.append(chunk)
+        return out
+
+    def filenos(self):
+        return self.inner.filenos()
+
+    def write(self, data, peer=None):
+        self.inner.write(data, peer)
+
+    def peers(self):
+        return self.inner.peers()
+
+    def close(self):
+        self.inner.close()
+
+    def local_address(self):
+        return self.inner.local_address()
 
 
 def _identity(mav) -> None:
@@ -39,7 +79,8 @@ class ControllerProcess:
     def __init__(self, url: str, node: ControllerNode, clock: Callable[[], float] = time.monotonic) -> None:
         self.node = node
         self.clock = clock
-        self.link = Link.open(parse_url(url), 0, Role.CONTROLLER, configure_codec=_identity)
+        transport = SkipUnused(open_transport(parse_url(url)))
+        self.link = Link(transport, 0, Role.CONTROLLER, url, configure_codec=_identity)
         self.running = False
 
     def send(self, msgs) -> None:

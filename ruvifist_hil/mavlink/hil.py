@@ -68,11 +68,21 @@ class SensorModel:
             self._seed, self.rng = seed, np.random.default_rng(seed)
         return self.rng
 
-    def noisy(self, value: np.ndarray, noise: str, bias: tuple[str, ...] = ()) -> np.ndarray:
+    def noisy3(self, value, noise: str, bias: tuple[str, ...] = ()) -> list[float]:
+        """Three readings plus the bias parameters plus white noise of std ``noise`` (floats)."""
         p = self.params
-        out = value + (np.array([p[b] for b in bias]) if bias else 0.0)
+        out = [value[0], value[1], value[2]]
+        if bias:
+            out = [out[0] + p[bias[0]], out[1] + p[bias[1]], out[2] + p[bias[2]]]
         sd = p[noise]
-        return out + self._rng().normal(0.0, sd, np.shape(value)) if sd > 0 else out
+        if sd > 0:
+            n = self._rng().normal(0.0, sd, 3)
+            out = [out[0] + float(n[0]), out[1] + float(n[1]), out[2] + float(n[2])]
+        return out
+
+    def noisy1(self, value: float, noise: str) -> float:
+        sd = self.params[noise]
+        return value + float(self._rng().normal(0.0, sd)) if sd > 0 else value
 
 
 def specific_force_body(s: PlantSnapshot) -> np.ndarray:
@@ -139,34 +149,43 @@ class HilService:
 
     # ------------------------------------------------------------------ out
     def state_messages(self, s: PlantSnapshot) -> list:
-        """HIL_STATE_QUATERNION, HIL_SENSOR and ODOMETRY of step ``s.step``."""
+        """ODOMETRY, HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step``.
+
+        ODOMETRY goes first: a controller that flies on it can compute while the other two are
+        still being sent (this runs every physics step, so it is written in scalars).
+        """
         tu = time_usec_of_step(s.step, self.dt_s)
-        home: Home = self.home()
-        x = s.x
-        q = [float(v) for v in x[3:7]]
-        R = rotation(x[3:7])
-        v_ned = R @ x[7:10]
-        f_b = specific_force_body(s)
-        lat, lon, alt = home.to_geodetic(float(x[0]), float(x[1]), float(x[2]))
-        spd_cms = min(65535, int(round(float(np.linalg.norm(x[7:10])) * 100)))
-        mg = [int(max(-32768, min(32767, round(a / GRAVITY_M_S2 * 1000)))) for a in f_b]
-        cms = [int(max(-32768, min(32767, round(v * 100)))) for v in v_ned]
-        hsq = mavlink.MAVLink_hil_state_quaternion_message(
-            tu, q, float(x[10]), float(x[11]), float(x[12]), int(round(lat * 1e7)), int(round(lon * 1e7)),
-            int(round(alt * 1000)), *cms, spd_cms, spd_cms, *mg)
-        sm = self.sensors
-        acc = sm.noisy(f_b, "SIM_ACC_NOISE", ("SIM_ACC_BIAS_X", "SIM_ACC_BIAS_Y", "SIM_ACC_BIAS_Z"))
-        gyr = sm.noisy(x[10:13], "SIM_GYR_NOISE", ("SIM_GYR_BIAS_X", "SIM_GYR_BIAS_Y", "SIM_GYR_BIAS_Z"))
-        mag = sm.noisy(R.T @ EARTH_FIELD_NED_G, "SIM_MAG_NOISE")
-        p_hpa = float(sm.noisy(np.array([pressure_pa(float(x[2])) / 100.0]), "SIM_BARO_NOISE")[0])
-        sensor = mavlink.MAVLink_hil_sensor_message(
-            tu, *map(float, acc), *map(float, gyr), *map(float, mag), p_hpa, 0.0, float(-x[2]),
-            WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0)
+        px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r = s.x.tolist()
+        # R(q) body -> NED (Fossen (2.72)); its third row is R^T e3, gravity in the body frame
+        r00, r01, r02 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)
+        r10, r11, r12 = 2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)
+        r20, r21, r22 = 2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)
+        vn, ve, vd = r00 * u + r01 * v + r02 * w, r10 * u + r11 * v + r12 * w, r20 * u + r21 * v + r22 * w
+        # specific force a - g in body FRD: a = ν̇_1 + ω × v (see specific_force_body)
+        du, dv, dw = s.nu_dot[0:3].tolist()
+        g = GRAVITY_M_S2
+        f_b = (du + q * w - r * v - g * r20, dv + r * u - p * w - g * r21, dw + p * v - q * u - g * r22)
+        lat, lon, alt = self.home().to_geodetic(px, py, pz)
+        spd_cms = min(65535, int(round(math.sqrt(u * u + v * v + w * w) * 100)))
+        mg = [int(max(-32768, min(32767, round(a / g * 1000)))) for a in f_b]
+        cms = [int(max(-32768, min(32767, round(c * 100)))) for c in (vn, ve, vd)]
+        quat = [qw, qx, qy, qz]
         odo = mavlink.MAVLink_odometry_message(
-            tu, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, float(x[0]), float(x[1]),
-            float(x[2]), q, float(x[7]), float(x[8]), float(x[9]), float(x[10]), float(x[11]),
-            float(x[12]), _NAN_COV, _NAN_COV, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
-        return [hsq, sensor, odo]
+            tu, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, px, py, pz, quat, u, v, w,
+            p, q, r, _NAN_COV, _NAN_COV, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        hsq = mavlink.MAVLink_hil_state_quaternion_message(
+            tu, quat, p, q, r, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+            *cms, spd_cms, spd_cms, *mg)
+        sm = self.sensors
+        acc = sm.noisy3(f_b, "SIM_ACC_NOISE", ("SIM_ACC_BIAS_X", "SIM_ACC_BIAS_Y", "SIM_ACC_BIAS_Z"))
+        gyr = sm.noisy3((p, q, r), "SIM_GYR_NOISE", ("SIM_GYR_BIAS_X", "SIM_GYR_BIAS_Y", "SIM_GYR_BIAS_Z"))
+        fn, fe, fd = EARTH_FIELD_NED_G.tolist()
+        mag = sm.noisy3((r00 * fn + r10 * fe + r20 * fd, r01 * fn + r11 * fe + r21 * fd,
+                         r02 * fn + r12 * fe + r22 * fd), "SIM_MAG_NOISE")
+        p_hpa = sm.noisy1(pressure_pa(pz) / 100.0, "SIM_BARO_NOISE")
+        sensor = mavlink.MAVLink_hil_sensor_message(
+            tu, *acc, *gyr, *mag, p_hpa, 0.0, -pz, WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0)
+        return [odo, hsq, sensor]
 
     def state_outs(self, s: PlantSnapshot) -> list[Out]:
         return [Out(m, None, Scope.CONTROLLER) for m in self.state_messages(s)]

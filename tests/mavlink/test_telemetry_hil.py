@@ -183,3 +183,28 @@ def test_specific_force_of_a_vehicle_pitched_up_90_degrees_points_along_body_x()
     s.x[3:7] = [math.cos(half), 0.0, math.sin(half), 0.0]  # pitch +90 deg: nose up
     f = specific_force_body(s)
     assert f == pytest.approx([9.80665, 0.0, 0.0], abs=1e-9)
+
+
+def test_hil_sensor_and_state_of_a_moving_vehicle_follow_the_reference_formulas():
+    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mavlink.hil import EARTH_FIELD_NED_G, HilService
+    from ruvifist_hil.mavlink.param import ParamStore
+    from ruvifist_hil.mavlink.telemetry import rotation
+
+    rng = np.random.default_rng(3)
+    svc = HilService(ParamStore(), lambda: DEFAULT_HOME, 0.01)
+    for _ in range(20):
+        s = PlantSnapshot()
+        q = rng.normal(size=4)
+        s.x[:] = [*rng.uniform(-20, 20, 3), *(q / np.linalg.norm(q)), *rng.uniform(-1, 1, 6)]
+        s.nu_dot[:] = rng.uniform(-2, 2, 6)
+        s.step = 42
+        odo, hsq, sensor = svc.state_messages(s)
+        assert odo.get_type() == "ODOMETRY" and odo.time_usec == hsq.time_usec == sensor.time_usec == 420_000
+        R = rotation(s.x[3:7])
+        assert [sensor.xacc, sensor.yacc, sensor.zacc] == pytest.approx(specific_force_body(s), abs=1e-9)
+        assert [sensor.xgyro, sensor.ygyro, sensor.zgyro] == pytest.approx(s.x[10:13], abs=1e-12)
+        assert [sensor.xmag, sensor.ymag, sensor.zmag] == pytest.approx(R.T @ EARTH_FIELD_NED_G, abs=1e-12)
+        v_ned = R @ s.x[7:10]
+        assert [hsq.vx, hsq.vy, hsq.vz] == [int(round(c * 100)) for c in v_ned]
+        assert [odo.x, odo.y, odo.z, *odo.q] == pytest.approx(s.x[:7], abs=1e-12)
