@@ -39,28 +39,21 @@ def main(args) -> int:
         print(f"ruvifist-hil control: {exc}", file=sys.stderr)
         return 2
     node = ControllerNode(vehicle, lockstep=not args.realtime, allocation=args.allocation,
-                          record=args.record is not None)
+                          record=args.record is not None,
+                          on_event=lambda text: print(f"controller: {text}", file=sys.stderr, flush=True))
     try:
         proc = ControllerProcess(args.connect, node)
     except (LinkUrlError, OSError) as exc:
         print(f"ruvifist-hil control: cannot open {args.connect}: {exc}", file=sys.stderr)
         return 2
-    stopping = []
-    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
-    printed = 0
+    signal.signal(signal.SIGTERM, lambda *_: proc.stop())
     try:
-        while not stopping:
-            proc.run_once()
-            for text in node.events[printed:]:
-                print(f"controller: {text}", file=sys.stderr, flush=True)
-            printed = len(node.events)
+        proc.run()  # closes the link when it returns
     except KeyboardInterrupt:
         pass
-    finally:
-        proc.close()
-        if args.record is not None:
-            from ruvifist_hil.controller.record import write_record
+    if args.record is not None:
+        from ruvifist_hil.controller.record import write_record
 
-            if write_record(node, args.record) is None:
-                print("controller: no mission steps flown, nothing recorded", file=sys.stderr)
+        if write_record(node, args.record) is None:
+            print("controller: no mission steps flown, nothing recorded", file=sys.stderr)
     return 0

@@ -98,11 +98,16 @@ class ControllerNode:
         Controller parameter overrides applied before the vehicle's values arrive.
     state_timeout_s : float
         Command neutral when no state arrived for this long.
+    allocation : {"bounded", "pinv"}
+    record : bool
+        Keep what was flown (:class:`Record`) for the CSV, plots and metrics.
+    on_event : callable, optional
+        ``on_event(text)`` for each event worth telling the operator (also kept in ``events``).
     """
 
     def __init__(self, vehicle, lockstep: bool = True, params: dict | None = None,
                  state_timeout_s: float = 0.5, allocation: str = "bounded",
-                 record: bool = False) -> None:
+                 record: bool = False, on_event=None) -> None:
         self.vehicle = vehicle
         self.lockstep = lockstep
         self.allocation = allocation
@@ -129,6 +134,7 @@ class ControllerNode:
         self.steps = 0
         self.record = Record() if record else None
         self.events: list[str] = []
+        self.on_event = on_event
         self._adopted_seq: int | None = None
         self._next_heartbeat = 0.0
         self._next_param_request = 0.0
@@ -366,3 +372,5 @@ class ControllerNode:
 
     def _note(self, text: str) -> None:
         self.events.append(text)
+        if self.on_event is not None:
+            self.on_event(text)

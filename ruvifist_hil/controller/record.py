@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import offline
-from ..control import D, DIAG_NAMES
+from ..control import D
 from .node import ControllerNode
 
 
@@ -21,14 +21,14 @@ def result_from_node(node: ControllerNode, dt: float = 0.01) -> offline.RunResul
     if rec is None or not rec.t or node.mission_path is None:
         return None
     n = len(rec.t)
-    rows = np.empty((n, offline._N_COLS))
-    rows[:, 0] = rec.t
-    rows[:, offline._C_X:offline._C_D] = np.array(rec.x)
+    rows = np.empty((n, offline.N_COLUMNS))
+    rows[:, offline.COL_T] = rec.t
+    rows[:, offline.COL_X:offline.COL_DIAG] = np.array(rec.x)
     diag = np.array(rec.diag)
-    rows[:, offline._C_D:offline._C_F] = diag
+    rows[:, offline.COL_DIAG:offline.COL_THRUST] = diag
     forces = diag[:, D["f1_n"]:D["f1_n"] + 8]
-    rows[:, offline._C_F:offline._C_PWM] = forces
-    rows[:, offline._C_PWM:] = np.array(rec.pwm)
+    rows[:, offline.COL_THRUST:offline.COL_PWM] = forces
+    rows[:, offline.COL_PWM:] = np.array(rec.pwm)
     current = np.asarray(node.vehicle.t200.current_for_thrust_a(forces, node.vehicle.voltage_v))
     ctl = node.mission_ctl
     metrics = offline.metrics_of(rows, current, node.mission_path, dt=dt,
@@ -45,5 +45,3 @@ def write_record(node: ControllerNode, out_dir: Path, dt: float = 0.01) -> Path 
         return None
     return offline.write_outputs(result, out_dir, title="HIL")
 
-
-assert len(DIAG_NAMES) == offline._ND
