@@ -170,8 +170,11 @@ class SimServer:
     def _publish_state(self) -> None:
         snap = PlantSnapshot.of(self.plant, self.step_index)
         self.autopilot.snapshot = snap
-        if self.has_controller:
-            self.send(self.autopilot.hil.state_outs(snap))
+        if self.has_controller:  # one datagram per step and controller link
+            msgs = self.autopilot.hil.state_messages(snap)
+            for link in self.links:
+                if link.role is Role.CONTROLLER:
+                    link.send_batch(msgs)
 
     def step_physics(self, now: float) -> None:
         """Apply the current output and integrate one step, then publish the new state."""

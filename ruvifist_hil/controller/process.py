@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ..mavlink.link import Link
 from ..mavlink.message import Role
-from ..mavlink.transport import Transport, open_transport
+from ..mavlink.transport import Chunk, Transport, open_transport
 from ..mavlink.url import parse_url
 from .node import ControllerNode
 
@@ -25,8 +25,9 @@ UNUSED_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAV
 
 
 class SkipUnused(Transport):
-    """A transport that drops datagrams holding exactly one unsigned MAVLink 2 frame of an
-    unused message id before they reach the parser; everything else passes untouched."""
+    """A transport that drops unsigned MAVLink 2 frames of unused message ids from datagrams
+    before they reach the parser (the sim sends a step's state messages in one datagram);
+    anything it does not recognise as whole frames passes untouched."""
 
     def __init__(self, inner: Transport, skip_ids=UNUSED_IDS) -> None:
         self.inner = inner
@@ -35,12 +36,29 @@ class SkipUnused(Transport):
     def read(self):
         out = []
         for chunk in self.inner.read():
-            d = chunk.data
-            if (chunk.datagram and len(d) >= 12 and d[0] == 0xFD and not d[2] & 0x01
-                    and len(d) == 12 + d[1] and (d[7] | d[8] << 8 | d[9] << 16) in self.skip_ids):
-                continue
+            if chunk.datagram:
+                data = self._strip(chunk.data)
+                if not data:
+                    continue
+                if data is not chunk.data:
+                    chunk = Chunk(chunk.peer, data, True)
             out.append(chunk)
         return out
+
+    def _strip(self, d: bytes) -> bytes:
+        kept, i, n, dropped = [], 0, len(d), False
+        while i < n:
+            if d[i] != 0xFD or i + 12 > n or d[i + 2] & 0x01:  # not a plain MAVLink 2 frame
+                return d if not dropped else b"".join(kept) + d[i:]
+            end = i + 12 + d[i + 1]
+            if end > n:
+                return d if not dropped else b"".join(kept) + d[i:]
+            if (d[i + 7] | d[i + 8] << 8 | d[i + 9] << 16) in self.skip_ids:
+                dropped = True
+            else:
+                kept.append(d[i:end])
+            i = end
+        return b"".join(kept) if dropped else d
 
     def filenos(self):
         return self.inner.filenos()

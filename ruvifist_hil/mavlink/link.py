@@ -180,6 +180,18 @@ class Link:
         buf = self.pack(msg)
         self.send_bytes(buf, peer)
 
+    def send_batch(self, msgs, peer: Hashable | None = None) -> None:
+        """Several messages in one write (one UDP datagram): the HIL state of a physics step.
+
+        Each frame is recorded on its own, so the .tlog stays one frame per entry.
+        """
+        bufs = [self.pack(m) for m in msgs]
+        self.transport.write(b"".join(bufs), peer)
+        self.stats.sent += len(bufs)
+        if self.recorder is not None:
+            for buf in bufs:
+                self.recorder(buf)
+
     def send_bytes(self, buf: bytes, peer: Hashable | None = None) -> None:
         self.transport.write(buf, peer)
         self.stats.sent += 1
