@@ -4,8 +4,8 @@
 
 The floor is what one lockstep step cannot avoid, measured in the same run on the same
 loopback: the sim side packs the three state messages of a step (HIL_STATE_QUATERNION,
-HIL_SENSOR, ODOMETRY) and sends them as three datagrams; an echo process parses them and answers
-one packed HIL_ACTUATOR_CONTROLS, which the sim side parses. The HIL figure is the demo's own
+HIL_SENSOR, ODOMETRY) and sends them in one datagram, as the sim does; an echo process parses
+them and answers one packed HIL_ACTUATOR_CONTROLS, which the sim side parses. The HIL figure is the demo's own
 lockstep run of the mission (physics and control at 100 Hz): steps per second of wall time
 from MISSION_START to the last waypoint.
 """
@@ -60,8 +60,7 @@ def floor_steps_per_s(steps: int) -> float:
                 mavlink.MAVLink_odometry_message(tu, 1, 12, 1.0, 2.0, 3.0, [1.0, 0, 0, 0], 0.5, 0.0, 0.0,
                                                  0.0, 0.0, 0.1, nan, nan, 0, 0, 100),
             ]
-            for m in msgs:
-                s.send(m.pack(mav))
+            s.send(b"".join(m.pack(mav) for m in msgs))  # one datagram, as the sim sends them
             reply = rx.parse_buffer(s.recv(65535))
             assert reply and reply[0].time_usec == tu
         return steps / (time.perf_counter() - t0)
