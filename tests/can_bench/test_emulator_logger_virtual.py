@@ -127,11 +127,12 @@ def test_host_commands_are_acknowledged_and_change_the_publish_rate(virtual_pair
     assert summary.frames_by_node[3] < summary.frames_by_node[4]      # node 3 now publishes at 50 Hz
 
 
-def test_the_raw_log_converts_to_blf_with_every_frame(virtual_pair, tmp_path, session_runner):
+@pytest.mark.parametrize("fmt", ["blf", "mf4"])
+def test_the_raw_log_converts_with_every_frame(virtual_pair, tmp_path, session_runner, fmt):
     tx, rx = virtual_pair
     script = parse_script({"hold_s": 0.3, "ramp_s": 0.1, "rest_s": 0.4, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
-    summary, _ = session_runner(tx, rx, script, tmp_path, convert=("blf",))
-    with can.LogReader(tmp_path / "raw.blf") as reader:
+    summary, _ = session_runner(tx, rx, script, tmp_path, convert=(fmt,))
+    with can.LogReader(tmp_path / f"raw.{fmt}") as reader:
         assert sum(1 for _ in reader) == summary.frames_sent
 
 
