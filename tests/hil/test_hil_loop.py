@@ -107,3 +107,56 @@ def test_a_gain_changed_mid_mission_takes_effect(rig):
     assert r.set_param("SURGE_MAX", 5.0) == 5.0  # N: steady speed root of 130.76 u² + 13.1 u = 5
     slow = r.wait("VFR_HUD", 120.0, lambda m: m.groundspeed < 0.18)
     assert slow is not None
+
+
+SHORT_WPL = """QGC WPL 110
+0\t0\t3\t16\t0\t0.3\t0\t0\t43.75\t11.25\t-1\t1
+1\t0\t3\t16\t0\t0.3\t0\t0\t43.75002\t11.25\t-1\t1
+"""
+
+
+def test_real_time_mode_flies_a_short_mission_on_the_wall_clock(rig, tmp_path):
+    mission = tmp_path / "short.waypoints"
+    mission.write_text(SHORT_WPL)  # 2.2 m north at 1 m depth
+    r = rig(lockstep=False)
+    r.set_param("HOME_LAT", 43.75)  # a WPL file has no home: put the vehicle's where the items are
+    r.set_param("HOME_LON", 11.25)
+    items = r.fly(mission)
+    t0 = r.wait("LOCAL_POSITION_NED", 10.0).time_boot_ms
+    assert reached_until_last(r, items, timeout_s=120.0) == position_seqs(items)
+    t1 = r.wait("LOCAL_POSITION_NED", 10.0).time_boot_ms
+    assert t1 - t0 > 3000  # a few seconds of simulated time went by (on the wall clock)
+
+
+def test_ctrl_c_on_the_demo_leaves_no_process_behind(tmp_path):
+    import os
+    import select
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "demo"
+    demo = subprocess.Popen([sys.executable, "-m", "ruvifist_hil.cli", "demo", "--realtime", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        seen = ""
+        while "waypoint" not in seen:  # the mission is under way: sim and controller are running
+            assert time.monotonic() < deadline and demo.poll() is None, seen
+            if select.select([demo.stdout], [], [], 0.5)[0]:
+                seen += demo.stdout.readline()
+        demo.send_signal(signal.SIGINT)
+        assert demo.wait(30) == 130
+    finally:
+        if demo.poll() is None:
+            os.killpg(demo.pid, signal.SIGKILL)
+            demo.wait()
+    left = []
+    for pid in os.listdir("/proc"):
+        try:
+            cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if str(out) in cmd:
+            left.append(cmd)
+    assert left == []
