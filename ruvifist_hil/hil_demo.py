@@ -114,8 +114,14 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
     sim_proc = ctl_proc = gcs = None
     try:
         sim_proc = subprocess.Popen(sim_cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
-        ready = json.loads(_read_line(sim_proc, START_TIMEOUT_S))
-        ports = {link["role"]: link["address"][1] for link in ready["links"][:2]}
+        line = _read_line(sim_proc, START_TIMEOUT_S)
+        try:
+            links = json.loads(line)["links"]
+            # the first link of each role is the demo's own (extra --gcs links follow it)
+            ports = {role: next(l["address"][1] for l in links if l["role"] == role)
+                     for role in ("gcs", "controller")}
+        except (ValueError, KeyError, StopIteration, TypeError):
+            raise DemoError(f"unexpected ready line from the sim: {line!r}") from None
         ctl_cmd = _cli("control", "--connect", f"udpout:127.0.0.1:{ports['controller']}",
                        "--record", str(out_dir))
         if realtime:
@@ -133,7 +139,10 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
         result = MissionClient(gcs).upload(items)
         if result != mavutil.mavlink.MAV_MISSION_ACCEPTED:
             raise DemoError(f"mission upload refused: MAV_MISSION_RESULT {result}")
-        path = path_from_mission(items, home) if home is not None else path_from_mission(items)
+        try:
+            path = path_from_mission(items, home) if home is not None else path_from_mission(items)
+        except ValueError as exc:  # MissionItemError included
+            raise DemoError(f"{mission}: {exc}") from None
         # Start, then arm: a lockstep sim holds physics until the controller answers a state
         # with a command computed for the armed, active mission, so every run starts alike.
         if _command(gcs, mavutil.mavlink.MAV_CMD_MISSION_START, 0, 0) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
@@ -141,13 +150,14 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
         if _command(gcs, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
             raise DemoError("arming refused")
         wall0 = time.monotonic()
-        last_seq = items[-1].seq
+        last_seq = path.seq[-1]  # the last item to fly to (trailing DO_* items are not 'reached')
         reached: list[int] = []
+        complete = False
         seq, pos, t_boot = 0, (0.0, 0.0, 0.0), 0.0
         budget = timeout_s if timeout_s is not None else (600.0 if realtime else 300.0)
         while time.monotonic() - wall0 < budget:
-            m = gcs.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT", "LOCAL_POSITION_NED",
-                                     "STATUSTEXT"], blocking=True, timeout=0.5)
+            m = gcs.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT", "LOCAL_POSITION_NED"],
+                               blocking=True, timeout=0.5)
             if ctl_proc.poll() is not None or sim_proc.poll() is not None:
                 raise DemoError("the sim or the controller exited during the mission")
             if m is None:
@@ -160,6 +170,9 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
                     break
             elif kind == "MISSION_CURRENT":
                 seq = m.seq
+                if m.mission_state == mavutil.mavlink.MISSION_STATE_COMPLETE and reached:
+                    complete = True  # (also if the last MISSION_ITEM_REACHED datagram was lost)
+                    break
             elif kind == "LOCAL_POSITION_NED":
                 pos, t_boot = (m.x, m.y, m.z), m.time_boot_ms / 1000.0
                 if progress is not None:
@@ -168,12 +181,14 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
                              f"cross-track {xte:5.2f} m  depth {pos[2]:5.2f} m")
         wall = time.monotonic() - wall0
         _command(gcs, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-        completed = bool(reached) and reached[-1] == last_seq
+        completed = complete or last_seq in reached
     finally:
-        _stop(ctl_proc)  # SIGTERM: the controller writes its record
-        _stop(sim_proc)
-        if gcs is not None:
-            gcs.close()
+        try:
+            _stop(ctl_proc)  # SIGTERM: the controller writes its record
+        finally:  # a second Ctrl-C while the controller stops must not orphan the sim
+            _stop(sim_proc)
+            if gcs is not None:
+                gcs.close()
     metrics_path = out_dir / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
     metrics.update({"completed": completed and metrics.get("completed", False),

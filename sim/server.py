@@ -30,6 +30,8 @@ from typing import Callable, Iterable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from .integrator import SimulationDiverged
+
 from ruvifist_hil.mavlink.heartbeat import CustomMode
 from ruvifist_hil.mavlink.link import Link
 from ruvifist_hil.mavlink.message import Out, Role, statustext
@@ -48,6 +50,8 @@ MAX_LAG_S = 0.25
 #: Lockstep: a stale command (computed before an arm/mode/mission change reached the
 #: controller) is answered with the held state again, at most this often.
 STALE_REPEAT_S = 0.005
+#: Lockstep: no command for the published step after this long: publish it again (lost datagram).
+LOCKSTEP_RESEND_S = 0.05
 
 
 class SimServer:
@@ -103,12 +107,16 @@ class SimServer:
             raise
         self.has_controller = any(link.role is Role.CONTROLLER for link in self.links)
         self.step_index = 0
+        self.physics_error: str | None = None
         self.running = False
         self._next_step_s = None
         self._lockstep_waiting_since = None
         self._lockstep_active = lockstep
         self._asked_for = -1  # hil.received when a held step was last re-published
         self._held_since: float | None = None
+        self._consumed = 0  # hil.received of the command that released the last step
+        self._stale_since: float | None = None  # first stale command for the held step
+        self._published_s = -1e9  # clock of the last state publication
         self._known_controller_peers = 0
         self.autopilot.snapshot = PlantSnapshot.of(self.plant, 0)
 
@@ -168,6 +176,7 @@ class SimServer:
         return sum(len(link.transport.peers()) for link in self.links if link.role is Role.CONTROLLER)
 
     def _publish_state(self) -> None:
+        self._published_s = self.clock()
         snap = PlantSnapshot.of(self.plant, self.step_index)
         self.autopilot.snapshot = snap
         if self.has_controller:  # one datagram per step and controller link
@@ -178,8 +187,16 @@ class SimServer:
 
     def step_physics(self, now: float) -> None:
         """Apply the current output and integrate one step, then publish the new state."""
+        if self.physics_error is not None:
+            return
         self.plant.set_pwm(self.autopilot.output_pwm(now))
-        self.plant.step()
+        try:
+            self.plant.step()
+        except SimulationDiverged as exc:  # keep serving every service; the state stays put
+            self.physics_error = str(exc)
+            self.send(statustext(f"Physics stopped: {exc}. Restart the sim to reset the plant.",
+                                 mavlink.MAV_SEVERITY_CRITICAL))
+            return
         self.step_index += 1
         self._publish_state()
 
@@ -196,22 +213,32 @@ class SimServer:
                     self._publish_state()
                 self._next_step_s = now + self.dt
                 return
-            if hil.fresh(now, timeout) and hil.lockstep_requested:
+            stale_too_long = self._stale_since is not None and now - self._stale_since > timeout
+            if hil.fresh(now, timeout) and hil.lockstep_requested and not stale_too_long:
                 if not self._lockstep_active:
                     self._lockstep_active = True
                     self.send(statustext("Lockstep resumed"))
-                while hil.has_command_for(self.step_index):
+                if hil.received != self._consumed and hil.has_command_for(self.step_index):
                     hold = self._lockstep_hold()
-                    if hold is not None:
+                    if hold is None:  # exactly one step per command
+                        self._consumed = hil.received
+                        self._stale_since = None
+                        self.step_physics(now)
+                    else:
+                        if hold == "stale" and self._stale_since is None:
+                            self._stale_since = now
                         self._ask_again(now, hold, timeout)
-                        break
-                    self.step_physics(now)
+                elif now - self._published_s >= LOCKSTEP_RESEND_S:
+                    self._publish_state()  # the state or its answer was lost (UDP): say it again
                 self._next_step_s = now + self.dt
                 return
             if self._lockstep_active:
                 self._lockstep_active = False
-                self.send(statustext("Lockstep: controller silent, running in real time",
-                                     severity=4))
+                why = ("the controller's commands do not match the vehicle's state (is it flying the "
+                       "mission?)" if stale_too_long else "controller silent")
+                self.send(statustext(f"Lockstep: {why}, running in real time", severity=4))
+            if stale_too_long and self._lockstep_hold() is None:
+                self._stale_since = None  # consistent again: lockstep resumes at the next call
         if self._next_step_s is None:
             self._next_step_s = now
         if now - self._next_step_s > MAX_LAG_S:

@@ -15,9 +15,10 @@ import numpy as np
 
 G0 = 9.80665  # standard gravity: 1 kgf = 9.80665 N
 PWM_MIN_US, PWM_NEUTRAL_US, PWM_MAX_US = 1100.0, 1500.0, 1900.0
+_CACHE_MAX = 64  # per-voltage interpolations kept
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # numpy fields: compare by identity
 class T200Table:
     """Thrust and current of one T200 as functions of ESC pulse width and supply voltage."""
 
@@ -66,6 +67,8 @@ class T200Table:
         key = ("grid", float(voltage_v))
         hit = self._cache.get(key)
         if hit is None:
+            if len(self._cache) > _CACHE_MAX:  # a slowly varying voltage (battery sag) must not grow it
+                self._cache.clear()
             v = float(np.clip(voltage_v, self.v_min, self.v_max))
             i = int(np.clip(np.searchsorted(self.voltages_v, v) - 1, 0, len(self.voltages_v) - 2))
             w = (v - self.voltages_v[i]) / (self.voltages_v[i + 1] - self.voltages_v[i])

@@ -171,14 +171,21 @@ def vehicle_from_dict(tree: dict, *, base_dir: Path = DATA_DIR, source: str = "<
     if not table_path.is_absolute():
         candidates = [base_dir / table_path, DATA_DIR / table_path]
         table_path = next((p for p in candidates if p.exists()), candidates[0])
-    t200 = T200Table.from_csv(table_path)
+    try:
+        t200 = T200Table.from_csv(table_path)
+    except ValueError as exc:
+        raise VehicleConfigError(f"{source}: 'thrusters.performance_table': {exc}") from None
     if not t200.v_min <= voltage <= t200.v_max:
         raise VehicleConfigError(
             f"{source}: 'thrusters.supply_voltage_v' is {voltage}; the T200 table covers "
             f"{t200.v_min:g}-{t200.v_max:g} V")
-    vehicle = Vehicle(name=str(tree.get("name", "vehicle")), m=m, W=W, B=B, I_o=I_o, r_g=r_g, r_b=r_b,
-                      M_A=M_A, D_lin=D_lin, D_quad=D_quad, tcm=tcm, t200=t200, voltage_v=voltage,
-                      dead_time_s=dead, time_constant_s=tau, source=source)
+    try:
+        vehicle = Vehicle(name=str(tree.get("name", "vehicle")), m=m, W=W, B=B, I_o=I_o, r_g=r_g, r_b=r_b,
+                          M_A=M_A, D_lin=D_lin, D_quad=D_quad, tcm=tcm, t200=t200, voltage_v=voltage,
+                          dead_time_s=dead, time_constant_s=tau, source=source)
+    except np.linalg.LinAlgError:
+        raise VehicleConfigError(f"{source}: M_RB + M_A (2.19) is singular; check the inertia, the "
+                                 "centre of gravity and the added mass") from None
     try:
         _positive_definite("M_RB (2.19)", vehicle.M_RB)
     except VehicleConfigError as exc:

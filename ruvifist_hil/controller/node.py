@@ -47,6 +47,7 @@ ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 AUTO_FLAG = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 HOLD_RADIUS_M = 0.3
 DOWNLOAD_BACKOFF_S = 5.0  # after a failed mission download, before the next try
+CURRENT_POLL_S = 2.0  # MISSION_CURRENT is asked for this often (a lost broadcast heals)
 
 
 def _same_f32(a: float, b: float) -> bool:
@@ -141,6 +142,10 @@ class ControllerNode:
         self._neutral_sent_at = -math.inf
         self._download_not_before = -math.inf
         self._next_current_request = 0.0
+        self._reported: set[int] = set()  # items reported reached in this mission
+        self._bad_state_noted = False
+        self._last_key: tuple | None = None  # the state last answered, and the answer
+        self._last_answer: list = []
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -185,9 +190,10 @@ class ControllerNode:
                 mavlink.MAV_STATE_ACTIVE, 3))
         if self.connected and now >= self._next_param_request and self._missing_params():
             out += self._request_params(now)
-        if self.connected and self.mission_state is None and now >= self._next_current_request:
-            # the vehicle broadcasts MISSION_CURRENT on changes we may have missed: ask for it
-            self._next_current_request = now + 1.0
+        if self.connected and now >= self._next_current_request:
+            # The vehicle broadcasts MISSION_CURRENT on changes (which UDP may lose) and streams
+            # it to ground stations only: ask for it, often until we know it, then every 2 s.
+            self._next_current_request = now + (1.0 if self.mission_state is None else CURRENT_POLL_S)
             out.append(mavlink.MAVLink_command_long_message(
                 *AUTOPILOT, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                 mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 0, 0, 0, 0, 0, 0))
@@ -236,6 +242,12 @@ class ControllerNode:
         if name in HOME_IDS:
             old = self.home
             self.home_values[name] = float(value)
+            try:
+                self.home
+            except ValueError as exc:
+                del self.home_values[name]
+                self._note(f"vehicle home ignored: {exc}")
+                return
             if old is not None and self.home != old:
                 self.download_wanted = True  # global items move with home
             elif old is None and self.home is not None:
@@ -270,12 +282,11 @@ class ControllerNode:
     def _on_mission_current(self, msg, now: float) -> list:
         total, state = int(msg.total), int(msg.mission_state)
         new_upload = (self.mission_seq is not None and msg.seq == 0 and self.mission_seq != 0)
+        # a start (not a resume from PAUSED): fly what is on the vehicle now
         started = (state == mavlink.MISSION_STATE_ACTIVE and self.mission_state is not None
-                   and self.mission_state != mavlink.MISSION_STATE_ACTIVE
-                   and self.mission_state != mavlink.MISSION_STATE_PAUSED)
+                   and self.mission_state not in (mavlink.MISSION_STATE_ACTIVE, mavlink.MISSION_STATE_PAUSED))
         if total != self.mission_total or new_upload or started or self.mission_items is None:
-            if self.download is None or not self.download.active:
-                self.download_wanted = True
+            self.download_wanted = True  # also during a download: it may be of the old snapshot
         self.mission_seq, self.mission_total, self.mission_state = int(msg.seq), total, state
         for seq in [s for s in self.pending_reached if s < msg.seq or state == mavlink.MISSION_STATE_COMPLETE]:
             del self.pending_reached[seq]
@@ -296,6 +307,8 @@ class ControllerNode:
         self.mission_items = items
         if self.mission_total is None:
             self.mission_total = len(items)  # so the first MISSION_CURRENT does not re-download
+        elif len(items) != self.mission_total:
+            self.download_wanted = True  # the vehicle's mission changed while we downloaded
         self.mission_ctl = None
         self.mission_path = None
         if not items:
@@ -308,6 +321,9 @@ class ControllerNode:
             return
         self.mission_ctl = self._new_controller(self.mission_path)
         self._adopted_seq = None
+        self._reported.clear()
+        if self.record is not None:
+            self.record = Record()  # what is recorded is the flight of this mission
         self._note(f"mission of {len(items)} items downloaded")
 
     # ------------------------------------------------------------------ control
@@ -319,10 +335,25 @@ class ControllerNode:
 
     def _on_state(self, msg, now: float) -> list:
         self.last_state_rx = now
+        key = (int(msg.time_usec), self.armed, self.custom_mode, self.mission_state, self.executing_mission)
+        if key == self._last_key:
+            # the same state again (the sim re-sends a step whose answer it did not get): answer
+            # it again, without stepping the PIDs a second time
+            return [m for m in self._last_answer if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+        out = self._answer(msg, now)
+        self._last_key, self._last_answer = key, out
+        return out
+
+    def _answer(self, msg, now: float) -> list:
         self.last_time_usec = int(msg.time_usec)
         self.steps += 1
         x = state_from_odometry(msg)
         t = msg.time_usec * 1e-6
+        if not np.all(np.isfinite(x)):  # never feed NaN to the PIDs: it would stay in them
+            if not self._bad_state_noted:
+                self._bad_state_noted = True
+                self._note(f"state with non-finite values at time_usec {msg.time_usec}: commanding neutral")
+            return [self._actuators(msg.time_usec, np.full(8, NEUTRAL_US), 0)]
         if not self.armed or self.custom_mode == MANUAL_MODE:
             self.hold_ctl = None
             return [self._actuators(msg.time_usec, np.full(8, NEUTRAL_US), 0)]
@@ -331,13 +362,15 @@ class ControllerNode:
             ctl = self.mission_ctl
             seq = self._vehicle_seq_change(ctl)
             pwm, diag = ctl.step(t, x, seq)
-            out = [self._actuators(msg.time_usec, pwm, ARMED_FLAG | AUTO_FLAG)]
+            out = []
             reached = int(diag[D["reached_seq"]])
-            if reached >= 0:
+            if reached >= 0:  # before the command: a lockstep sim must hear it before stepping
                 self.pending_reached[reached] = now + 0.5
+                self._reported.add(reached)
                 out.append(mavlink.MAVLink_mission_item_reached_message(reached))
                 if self.record is not None:
                     self.record.reached.append((reached, t))
+            out.append(self._actuators(msg.time_usec, pwm, ARMED_FLAG | AUTO_FLAG))
             if self.record is not None:
                 self.record.append(t, x, diag, pwm)
             return out
@@ -363,6 +396,8 @@ class ControllerNode:
         self._adopted_seq = seq
         if seq is None or seq == ctl.current_seq:
             return None
+        if seq - 1 in self._reported and seq < ctl.current_seq:
+            return None  # the vehicle moving on after our own report, late: not a jump
         return seq
 
     def _actuators(self, time_usec: int, pwm, mode_flags: int):

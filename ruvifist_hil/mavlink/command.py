@@ -124,7 +124,10 @@ class CommandService:
                 f"MISSION_START first item {first:g} is not an item number", mavlink.MAV_SEVERITY_WARNING, peer)
         result, outs = self.mission.start(int(first))
         if result == mavlink.MAV_RESULT_ACCEPTED:
-            outs = self.heartbeat.set_mode(CustomMode.AUTO, now) + outs
+            # the MISSION_CURRENT built by start() predates the mode change; the Autopilot
+            # broadcasts the current one (ACTIVE) after any change of mode, arming or state
+            outs = self.heartbeat.set_mode(CustomMode.AUTO, now) + [
+                o for o in outs if o.msg.get_type() != "MISSION_CURRENT"]
             if not self.heartbeat.state.armed:
                 outs += statustext("Mission started while disarmed: thrusters stay at 1500 us until armed",
                                    mavlink.MAV_SEVERITY_NOTICE)

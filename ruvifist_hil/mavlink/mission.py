@@ -338,6 +338,10 @@ class MissionService:
         if not self.items:
             return mavlink.MAV_RESULT_DENIED, statustext(
                 "Cannot start: no mission uploaded", mavlink.MAV_SEVERITY_WARNING)
+        if not any(it.has_position for it in self.items[first:]):
+            return mavlink.MAV_RESULT_DENIED, statustext(
+                f"Cannot start at item {first}: no waypoint or loiter item from there on, nothing to fly to",
+                mavlink.MAV_SEVERITY_WARNING)
         if first and not 0 <= first < len(self.items):
             return mavlink.MAV_RESULT_DENIED, statustext(
                 f"Cannot start at item {first}: the mission has {len(self.items)} items",
@@ -353,7 +357,7 @@ class MissionService:
         if not 0 <= seq < len(self.items):
             return []
         outs = [Out(mavlink.MAVLink_mission_item_reached_message(seq), None, Scope.ALL)]
-        if seq == len(self.items) - 1:
+        if not any(it.has_position for it in self.items[seq + 1:]):  # nothing left to fly to
             self.complete = True
             self.current = seq
             outs += [self.current_out()] + statustext(f"Mission complete ({len(self.items)} items)")

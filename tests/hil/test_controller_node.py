@@ -65,6 +65,11 @@ def types(out):
     return [m.get_type() for m in out]
 
 
+def command(out):
+    (cmd,) = [m for m in out if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    return cmd
+
+
 @pytest.fixture(scope="module")
 def vehicle():
     return sim.load_vehicle()
@@ -99,7 +104,7 @@ def test_disarmed_answers_every_state_with_neutral_and_the_same_time_usec(vehicl
     node = connected(vehicle)
     out = feed(node, [odometry(7, rest())])
     assert types(out) == ["HIL_ACTUATOR_CONTROLS"]
-    cmd = out[0]
+    cmd = command(out)
     assert cmd.time_usec == 70_000
     assert list(cmd.controls[:8]) == [0.0] * 8  # 1500 µs
     assert cmd.flags & mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
@@ -120,7 +125,7 @@ def test_armed_auto_mission_runs_the_offline_controller_unchanged(vehicle):
     reference = Controller.for_vehicle(path_from_mission(MISSION, DEFAULT_HOME), vehicle)
     x = rest()
     for k in range(5):
-        cmd = feed(node, [odometry(k, x)])[0]
+        cmd = command(feed(node, [odometry(k, x)]))
         pwm, _ = reference.step(k * 0.01, x.astype(np.float32).astype(float))
         assert np.allclose(cmd.controls[:8], controls_from_pwm(pwm)[:8], atol=1e-6)
         assert cmd.mode == mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
@@ -179,7 +184,7 @@ def test_hold_keeps_station_where_it_stopped(vehicle):
     feed(node, [heartbeat(True, CustomMode.HOLD)])
     x = rest()
     x[9] = -0.1  # rising: the vertical thrusters must push down
-    cmd = feed(node, [odometry(0, x)])[0]
+    cmd = command(feed(node, [odometry(0, x)]))
     assert cmd.mode == mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # armed, not executing the mission
     assert all(c > 0 for c in cmd.controls[4:8])
 
@@ -198,3 +203,79 @@ def test_a_silent_vehicle_fails_the_download_and_keeps_the_previous_mission(vehi
     assert "MISSION_REQUEST_LIST" not in types(node.poll(t + 1.0))  # backs off before trying again
     assert "MISSION_REQUEST_LIST" in types(node.poll(t + 6.0))
     assert node.mission_ctl is old
+
+
+def test_reached_is_sent_before_the_command_that_releases_the_next_step(vehicle):
+    node = connected(vehicle)
+    node.download_wanted = False
+    feed(node, [heartbeat(True, CustomMode.AUTO)])
+    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    for k in range(400):
+        out = feed(node, [odometry(k, rest())])
+        if "MISSION_ITEM_REACHED" in types(out):
+            assert types(out) == ["MISSION_ITEM_REACHED", "HIL_ACTUATOR_CONTROLS"]
+            return
+    raise AssertionError("waypoint 0 never reached")
+
+
+def test_a_late_mission_current_after_our_report_is_not_a_jump_back(vehicle):
+    node = connected(vehicle)
+    node.download_wanted = False
+    feed(node, [heartbeat(True, CustomMode.AUTO)])
+    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    x = rest()
+    k = 0
+    while node.mission_ctl.current_seq < 1:  # reach item 0 at the start point
+        feed(node, [odometry(k, x)])
+        k += 1
+    x[0] = 6.0  # then sit on item 1: reached too, the controller moves on to 2
+    while node.mission_ctl.current_seq < 2:
+        feed(node, [odometry(k, x)])
+        k += 1
+        assert k < 2000
+    feed(node, [mission_current(1, state=mavlink.MISSION_STATE_ACTIVE)])  # the vehicle, one report late
+    feed(node, [odometry(k, x)])
+    assert node.mission_ctl.current_seq == 2
+
+
+def test_a_non_finite_state_is_answered_with_neutral_and_does_not_poison_the_pids(vehicle):
+    node = connected(vehicle)
+    node.download_wanted = False
+    feed(node, [heartbeat(True, CustomMode.AUTO)])
+    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    bad = rest()
+    bad[7] = math.nan
+    cmd = command(feed(node, [odometry(0, bad)]))
+    assert list(cmd.controls[:8]) == [0.0] * 8 and cmd.mode == 0
+    assert any("non-finite" in e for e in node.events)
+    x = rest()
+    x[0] = 3.0
+    good = command(feed(node, [odometry(1, x)]))
+    assert all(math.isfinite(c) for c in good.controls) and any(c != 0.0 for c in good.controls[:8])
+
+
+def test_an_upload_that_finishes_during_our_download_is_downloaded_again(vehicle):
+    node = connected(vehicle)
+    out = feed(node, [mission_current(0, total=4)])  # new mission B (4 items) on the vehicle
+    assert types(out) == ["MISSION_REQUEST_LIST"]
+    feed(node, [mission_current(0, total=5)])  # ... and C (5 items) while we download B
+    out = feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, 4, 0))])
+    four = MISSION + [waypoint_from_local(3, 0.0, 6.0, 1.0, DEFAULT_HOME, 0.3)]
+    for it in four:
+        out = feed(node, [item_int(it)])
+    assert "MISSION_REQUEST_LIST" in types(out) or "MISSION_REQUEST_LIST" in types(node.poll(0.0))
+
+
+def test_a_repeated_state_gets_the_same_answer_without_stepping_again(vehicle):
+    node = connected(vehicle)
+    node.download_wanted = False
+    feed(node, [heartbeat(True, CustomMode.AUTO)])
+    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    x = rest()
+    x[0] = 3.0
+    first = command(feed(node, [odometry(5, x)]))
+    steps = node.steps
+    again = command(feed(node, [odometry(5, x)]))  # the sim lost our answer and asks again
+    assert node.steps == steps and list(again.controls) == list(first.controls)
+    feed(node, [odometry(6, x)])
+    assert node.steps == steps + 1

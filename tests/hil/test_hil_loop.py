@@ -47,12 +47,23 @@ def test_ground_station_flies_the_l_shape_and_sees_every_waypoint(rig):
 
 @pytest.fixture(scope="module")
 def two_lockstep_runs(tmp_path_factory):
+    import socket
+
+    watcher = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a ground station of --gcs
+    watcher.bind(("127.0.0.1", 0))
+    watcher.settimeout(0.0)
     out = []
-    for k in range(2):
-        d = tmp_path_factory.mktemp(f"demo{k}")
-        result = run_demo(MISSIONS / "straight.plan", d)
-        assert result.completed, result.metrics
-        out.append((result, np.loadtxt(d / "run.csv", delimiter=",", skiprows=1)))
+    try:
+        for k in range(2):
+            d = tmp_path_factory.mktemp(f"demo{k}")
+            extra = (f"udpout:127.0.0.1:{watcher.getsockname()[1]}",) if k == 1 else ()
+            result = run_demo(MISSIONS / "straight.plan", d, gcs_urls=extra)
+            assert result.completed, result.metrics
+            out.append((result, np.loadtxt(d / "run.csv", delimiter=",", skiprows=1)))
+        heard = watcher.recv(65535)
+    finally:
+        watcher.close()
+    assert heard[:1] in (b"\xfd", b"\xfe")  # the extra --gcs link got MAVLink traffic
     return out
 
 

@@ -294,3 +294,38 @@ def test_clear_all_of_every_mission_type_clears_the_mission(svc):
     [ack] = of_type(outs, "MISSION_ACK")
     assert (ack.type, ack.mission_type) == (mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_ALL)
     assert svc.items == ()
+
+
+def speed(seq, v=0.5):
+    return MissionItem(seq, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0.0, v)
+
+
+def test_reaching_the_last_waypoint_completes_a_mission_that_ends_in_a_do_item():
+    svc = MissionService(VehicleState(mode=CustomMode.AUTO))
+    upload(svc, [wp(0), wp(1), speed(2)])
+    svc.start(0)
+    ctl = gcs_peer(5, Role.CONTROLLER, sysid=1, compid=191)
+    outs = svc.handle(wire(mavlink.MAVLink_mission_item_reached_message(1)), ctl, 1.0)
+    assert svc.mission_state == mavlink.MISSION_STATE_COMPLETE
+    assert any("Mission complete" in t for t in texts(outs))
+
+
+def test_a_mission_with_nothing_to_fly_to_is_not_started():
+    svc = MissionService(VehicleState(mode=CustomMode.HOLD))
+    upload(svc, [speed(0)])
+    result, outs = svc.start(0)
+    assert result == mavlink.MAV_RESULT_DENIED and not svc.started
+    assert "nothing to fly to" in texts(outs)[0]
+
+
+def test_mission_start_tells_every_link_the_mission_is_active():
+    from ruvifist_hil.mavlink.vehicle import Autopilot
+
+    ap = Autopilot()
+    peer = gcs_peer(0)
+    upload(ap.mission, [wp(0), wp(1)])
+    start = wire(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0))
+    outs = ap.handle(start, peer, 1.0)
+    states = [m.mission_state for m in of_type(outs, "MISSION_CURRENT")]
+    assert states and states[-1] == mavlink.MISSION_STATE_ACTIVE  # not a stale PAUSED
+    assert mavlink.MISSION_STATE_PAUSED not in states

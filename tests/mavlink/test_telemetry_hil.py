@@ -208,3 +208,70 @@ def test_hil_sensor_and_state_of_a_moving_vehicle_follow_the_reference_formulas(
         v_ned = R @ s.x[7:10]
         assert [hsq.vx, hsq.vy, hsq.vz] == [int(round(c * 100)) for c in v_ned]
         assert [odo.x, odo.y, odo.z, *odo.q] == pytest.approx(s.x[:7], abs=1e-12)
+
+
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+LOCK = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+
+
+def _lockstep_controller(make_sim, fs_timeout=0.3):
+    h = make_sim(lockstep=True, gcs=["udpin:127.0.0.1:0"])
+    h.server.autopilot.state.armed = True
+    h.server.autopilot.params.set("FS_TIMEOUT", fs_timeout)
+    ctl = udp_client(h.port(1), CTL_SYSID, CTL_COMPID)
+    ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    return h, ctl
+
+
+def test_lockstep_says_a_lost_step_again_instead_of_waiting_for_the_failsafe(make_sim):
+    h, ctl = _lockstep_controller(make_sim, fs_timeout=5.0)
+    try:
+        first = recv(ctl, "ODOMETRY")
+        ctl.mav.hil_actuator_controls_send(first.time_usec, [0.0] * 16, ARMED_FLAG, LOCK)
+        m = recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec > first.time_usec)
+        # we "lose" the answer to this state: the sim publishes the same step again, long
+        # before the 5 s failsafe, and does not step on by itself
+        again = recv(ctl, "ODOMETRY", timeout=2.0, condition=lambda o: o.time_usec == m.time_usec)
+        assert again is not None and h.server.step_index == 1
+    finally:
+        ctl.close()
+
+
+def test_lockstep_steps_once_per_command_even_for_a_far_future_time(make_sim):
+    h, ctl = _lockstep_controller(make_sim, fs_timeout=5.0)
+    try:
+        recv(ctl, "ODOMETRY")
+        ctl.mav.hil_actuator_controls_send(2**63, [0.0] * 16, ARMED_FLAG, LOCK)
+        recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec == time_usec_of_step(1, 0.01))
+        ctl.mav.param_request_read_send(1, 1, b"FS_TIMEOUT", -1)  # a round trip: the sim is idle
+        recv(ctl, "PARAM_VALUE")
+        assert h.server.step_index == 1
+    finally:
+        ctl.close()
+
+
+def test_lockstep_falls_back_to_real_time_when_commands_never_match_the_vehicle(make_sim):
+    # the vehicle executes the mission, the controller keeps answering "not executing" (it cannot
+    # use the mission, say): no silent freeze, the sim says why and runs on in real time
+    from ruvifist_hil.mavlink.heartbeat import CustomMode
+    from ruvifist_hil.mission_items import waypoint_from_local
+
+    h, ctl = _lockstep_controller(make_sim, fs_timeout=0.3)
+    ap = h.server.autopilot
+    ap.mission.items = (waypoint_from_local(0, 5.0, 0.0, 1.0, DEFAULT_HOME),)
+    ap.mission.start(0)
+    ap.heartbeat.set_mode(CustomMode.AUTO, 0.0)
+    try:
+        text = None
+        deadline = time.monotonic() + 10
+        while text is None and time.monotonic() < deadline:
+            m = recv(ctl, ["ODOMETRY", "STATUSTEXT"])
+            if m.get_type() == "ODOMETRY":
+                ctl.mav.hil_actuator_controls_send(m.time_usec, [0.0] * 16, ARMED_FLAG, LOCK)  # no AUTO flag
+            elif "do not match" in m.text:
+                text = m.text
+        assert text is not None
+        k = h.server.step_index
+        recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec > time_usec_of_step(k + 5, 0.01))
+    finally:
+        ctl.close()

@@ -79,3 +79,9 @@ def test_edited_file_changes_the_model(tmp_path):
     vehicle = sim.load_vehicle(path)
     rows = sim.simulate(sim.rest_state(), np.zeros(8), t_end=5.0, vehicle=vehicle)
     assert np.allclose(rows[-1], sim.rest_state(), atol=1e-12)  # neutral: stays put
+
+
+def test_a_missing_thruster_table_names_the_key(tmp_path):
+    with pytest.raises(VehicleConfigError, match=r"'thrusters.performance_table': cannot read the T200 table"):
+        vehicle_from_dict(edited("thrusters.performance_table", "no_such_table.csv"), base_dir=tmp_path,
+                          source="test.yaml")
