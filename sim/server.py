@@ -52,6 +52,10 @@ MAX_LAG_S = 0.25
 STALE_REPEAT_S = 0.005
 #: Lockstep: no command for the published step after this long: publish it again (lost datagram).
 LOCKSTEP_RESEND_S = 0.05
+#: Lockstep: commands inconsistent with the vehicle's state for this long (at least FS_TIMEOUT)
+#: -> real time with a STATUSTEXT. A controller that joins late needs a moment to read the
+#: parameters and download the mission; one that cannot fly the mission must not freeze the sim.
+STALE_FALLBACK_S = 5.0
 
 
 class SimServer:
@@ -87,6 +91,7 @@ class SimServer:
         urls = [(parse_url(u) if isinstance(u, str) else u, Role.GCS) for u in gcs]
         urls += [(parse_url(u) if isinstance(u, str) else u, Role.CONTROLLER) for u in controller]
         self.plant = plant if plant is not None else sim.Plant(dt=dt)
+        _warm_up(self.plant)
         self.dt = float(self.plant.dt)
         self.clock = clock
         self.lockstep = lockstep
@@ -213,7 +218,8 @@ class SimServer:
                     self._publish_state()
                 self._next_step_s = now + self.dt
                 return
-            stale_too_long = self._stale_since is not None and now - self._stale_since > timeout
+            stale_too_long = (self._stale_since is not None
+                              and now - self._stale_since > max(timeout, STALE_FALLBACK_S))
             if hil.fresh(now, timeout) and hil.lockstep_requested and not stale_too_long:
                 if not self._lockstep_active:
                     self._lockstep_active = True
@@ -225,7 +231,9 @@ class SimServer:
                         self._stale_since = None
                         self.step_physics(now)
                     else:
-                        if hold == "stale" and self._stale_since is None:
+                        if hold != "stale":
+                            self._stale_since = None
+                        elif self._stale_since is None:
                             self._stale_since = now
                         self._ask_again(now, hold, timeout)
                 elif now - self._published_s >= LOCKSTEP_RESEND_S:
@@ -327,6 +335,17 @@ class SimServer:
                 pass
         if self.tlog:
             self.tlog.close()
+
+
+def _warm_up(plant) -> None:
+    """Compile (or load from numba's cache) the plant kernels now, on a scratch plant: a first
+    step that compiles for seconds would stall a lockstep controller mid-run."""
+    import sim
+
+    scratch = sim.Plant(plant.vehicle, dt=plant.dt)
+    scratch.set_pwm([1500.0] * 8)
+    scratch.step()
+    scratch.nu_dot, scratch.current_a  # noqa: B018 (the snapshot reads both every step)
 
 
 def print_ready(server: SimServer, stream=sys.stdout) -> None:
