@@ -133,10 +133,16 @@ def test_real_time_mode_flies_a_short_mission_on_the_wall_clock(rig, tmp_path):
     r.set_param("HOME_LAT", 43.75)  # a WPL file has no home: put the vehicle's where the items are
     r.set_param("HOME_LON", 11.25)
     items = r.fly(mission)
-    t0 = r.wait("LOCAL_POSITION_NED", 10.0).time_boot_ms
-    assert reached_until_last(r, items, timeout_s=120.0) == position_seqs(items)
-    t1 = r.wait("LOCAL_POSITION_NED", 10.0).time_boot_ms
-    assert t1 - t0 > 3000  # a few seconds of simulated time went by (on the wall clock)
+    seen, times = [], []
+    while position_seqs(items)[-1] not in seen:  # one loop: a filtered wait would drop the other type
+        m = r.wait(["MISSION_ITEM_REACHED", "LOCAL_POSITION_NED"], 120.0)
+        assert m is not None, f"no MISSION_ITEM_REACHED after {seen}"
+        if m.get_type() == "LOCAL_POSITION_NED":
+            times.append(m.time_boot_ms)
+        elif m.seq not in seen:
+            seen.append(m.seq)
+    assert seen == position_seqs(items)
+    assert times[-1] - times[0] > 3000  # a few seconds of simulated time went by (on the wall clock)
 
 
 def test_ctrl_c_on_the_demo_leaves_no_process_behind(tmp_path):
