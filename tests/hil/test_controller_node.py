@@ -94,6 +94,15 @@ def connected(vehicle, **kw):
     return node
 
 
+def flying(vehicle):
+    """A connected node, armed in AUTO with the mission active (as the vehicle reports it)."""
+    node = connected(vehicle)
+    node.download_wanted = False
+    feed(node, [heartbeat(True, CustomMode.AUTO)])
+    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    return node
+
+
 def rest():
     x = sim.rest_state()
     x[2] = 1.0
@@ -142,10 +151,7 @@ def test_a_gain_set_on_the_vehicle_reaches_the_running_controller(vehicle):
 
 
 def test_reached_waypoints_are_reported_until_the_vehicle_moves_on(vehicle):
-    node = connected(vehicle)
-    node.download_wanted = False
-    feed(node, [heartbeat(True, CustomMode.AUTO)])
-    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    node = flying(vehicle)
     x = rest()  # sitting on waypoint 0, at rest
     out = []
     for k in range(400):
@@ -159,10 +165,7 @@ def test_reached_waypoints_are_reported_until_the_vehicle_moves_on(vehicle):
 
 
 def test_a_ground_station_set_current_makes_the_controller_jump(vehicle):
-    node = connected(vehicle)
-    node.download_wanted = False
-    feed(node, [heartbeat(True, CustomMode.AUTO)])
-    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    node = flying(vehicle)
     x = rest()
     x[0] = 3.0  # half-way along the first leg
     feed(node, [odometry(0, x)])
@@ -206,10 +209,7 @@ def test_a_silent_vehicle_fails_the_download_and_keeps_the_previous_mission(vehi
 
 
 def test_reached_is_sent_before_the_command_that_releases_the_next_step(vehicle):
-    node = connected(vehicle)
-    node.download_wanted = False
-    feed(node, [heartbeat(True, CustomMode.AUTO)])
-    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    node = flying(vehicle)
     for k in range(400):
         out = feed(node, [odometry(k, rest())])
         if "MISSION_ITEM_REACHED" in types(out):
@@ -219,10 +219,7 @@ def test_reached_is_sent_before_the_command_that_releases_the_next_step(vehicle)
 
 
 def test_a_late_mission_current_after_our_report_is_not_a_jump_back(vehicle):
-    node = connected(vehicle)
-    node.download_wanted = False
-    feed(node, [heartbeat(True, CustomMode.AUTO)])
-    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    node = flying(vehicle)
     x = rest()
     k = 0
     while node.mission_ctl.current_seq < 1:  # reach item 0 at the start point
@@ -239,10 +236,7 @@ def test_a_late_mission_current_after_our_report_is_not_a_jump_back(vehicle):
 
 
 def test_a_non_finite_state_is_answered_with_neutral_and_does_not_poison_the_pids(vehicle):
-    node = connected(vehicle)
-    node.download_wanted = False
-    feed(node, [heartbeat(True, CustomMode.AUTO)])
-    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    node = flying(vehicle)
     bad = rest()
     bad[7] = math.nan
     cmd = command(feed(node, [odometry(0, bad)]))
@@ -267,10 +261,7 @@ def test_an_upload_that_finishes_during_our_download_is_downloaded_again(vehicle
 
 
 def test_a_repeated_state_gets_the_same_answer_without_stepping_again(vehicle):
-    node = connected(vehicle)
-    node.download_wanted = False
-    feed(node, [heartbeat(True, CustomMode.AUTO)])
-    node.mission_state = mavlink.MISSION_STATE_ACTIVE
+    node = flying(vehicle)
     x = rest()
     x[0] = 3.0
     first = command(feed(node, [odometry(5, x)]))
