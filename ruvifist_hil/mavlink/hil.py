@@ -23,8 +23,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..geo import Home
-from .message import Out, Peer, Role, Scope, statustext
+from .message import Out, Peer, Role, statustext
 from .telemetry import GRAVITY_M_S2, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa, rotation
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS})
@@ -186,6 +185,3 @@ class HilService:
         sensor = mavlink.MAVLink_hil_sensor_message(
             tu, *acc, *gyr, *mag, p_hpa, 0.0, -pz, WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0)
         return [odo, hsq, sensor]
-
-    def state_outs(self, s: PlantSnapshot) -> list[Out]:
-        return [Out(m, None, Scope.CONTROLLER) for m in self.state_messages(s)]

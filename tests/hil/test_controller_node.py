@@ -6,7 +6,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 import sim
-from ruvifist_hil.control import Controller, D
+from ruvifist_hil.control import Controller
 from ruvifist_hil.controller.node import ControllerNode, controls_from_pwm
 from ruvifist_hil.geo import Home
 from ruvifist_hil.guidance.path import path_from_mission
@@ -124,12 +124,11 @@ def test_armed_auto_mission_runs_the_offline_controller_unchanged(vehicle):
     node = connected(vehicle)
     feed(node, [heartbeat(True, CustomMode.AUTO), mission_current(0, state=mavlink.MISSION_STATE_ACTIVE)])
     # a mission start re-downloads the mission first: answer it
-    out = node.poll(0.0)
-    dl = node.download
-    assert dl is not None
-    out = feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, len(MISSION), 0))])
+    node.poll(0.0)
+    assert node.download is not None
+    feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, len(MISSION), 0))])
     for it in MISSION:
-        out = feed(node, [item_int(it)])
+        feed(node, [item_int(it)])
     assert node.executing_mission
     reference = Controller.for_vehicle(path_from_mission(MISSION, DEFAULT_HOME), vehicle)
     x = rest()

@@ -1,5 +1,4 @@
 """End to end on loopback: sim and controller processes, a pymavlink ground station."""
-import json
 import signal
 import struct
 
