@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import logging
-import select
 import sys
 import time
 from pathlib import Path
@@ -39,6 +38,7 @@ from ruvifist_hil.mavlink.mission import MissionTimeouts
 from ruvifist_hil.mavlink.signing import configure as signing_codec
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot
 from ruvifist_hil.mavlink.tlog import TlogWriter
+from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, wait_readable
 from ruvifist_hil.mavlink.url import LinkUrl, parse_url
 from ruvifist_hil.mavlink.vehicle import Autopilot
 
@@ -158,6 +158,7 @@ class SimServer:
         at most ``budget_s`` so the physics stays on time."""
         n = 0
         end = self.clock() + budget_s
+        hil = self.autopilot.hil
         while True:
             got = 0
             for link in self.links:
@@ -167,6 +168,8 @@ class SimServer:
             n += got
             if not got or self.clock() >= end:
                 return n
+            if self.lockstep and hil.received != self._consumed and hil.has_command_for(self.step_index):
+                return n  # the step's command is in: step first, read the rest next time
 
     def _handle(self, msg, peer) -> list[Out]:
         """The autopilot's answer; a bug in a service must not take the vehicle down."""
@@ -298,8 +301,10 @@ class SimServer:
         wait = max(0.0, min(max_wait_s, deadline - self.clock()))
         fds = [fd for link in self.links for fd in link.filenos()]
         if fds:
+            # lockstep: poll for the controller's answer to the state just published
+            spin = max(0.0, self._published_s + LOCKSTEP_SPIN_S - now) if self._lockstep_active else 0.0
             try:
-                ready, _, _ = select.select(fds, [], [], wait)
+                ready = wait_readable(fds, wait, spin)
             except (OSError, ValueError):
                 ready = fds
         else:

@@ -5,7 +5,6 @@ the vehicle over a serial port or TCP: only the connection string changes.
 """
 from __future__ import annotations
 
-import select
 import time
 from typing import Callable
 
@@ -13,7 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ..mavlink.link import Link
 from ..mavlink.message import Role
-from ..mavlink.transport import Chunk, Transport, open_transport
+from ..mavlink.transport import LOCKSTEP_SPIN_S, Chunk, Transport, open_transport, wait_readable
 from ..mavlink.url import parse_url
 from .node import ControllerNode
 
@@ -111,7 +110,11 @@ class ControllerProcess:
         wait = max(0.0, min(max_wait_s, self.node.next_deadline() - self.clock()))
         fds = self.link.filenos()
         if fds:
-            ready, _, _ = select.select(fds, [], [], wait)
+            # lockstep: poll for the next state right after answering one
+            answered = self.node.last_state_rx
+            spin = (max(0.0, answered + LOCKSTEP_SPIN_S - now)
+                    if self.node.lockstep and answered is not None else 0.0)
+            ready = wait_readable(fds, wait, spin)
         else:  # a TCP link that is reconnecting
             time.sleep(wait)
             ready = []

@@ -1,11 +1,12 @@
-"""A faster MAVLink 2 codec for the hot path of unsigned, scalar-only messages.
+"""A faster MAVLink 2 codec for the hot paths: unsigned messages of numeric fields.
 
 pymavlink's generic ``decode`` / ``pack`` spend most of their time in bookkeeping; a mission
-transfer is one small message each way per item. This module decodes and packs such messages
-with one precompiled ``struct`` and the same CRC-16/MCRF4XX (``fastcrc``, which pymavlink itself
-uses), producing exactly the bytes and message objects pymavlink produces (tested against it).
-Anything else - signed frames, messages with arrays or strings, MAVLink 1 - goes the ordinary
-pymavlink way; without ``fastcrc`` the fast path is off.
+transfer is one small message each way per item and a lockstep HIL step four messages. This
+module decodes and packs such messages with one precompiled ``struct`` and the same
+CRC-16/MCRF4XX (``fastcrc``, which pymavlink itself uses), producing exactly the bytes and
+message objects pymavlink produces (tested against it, arrays and extension fields included).
+Anything else - signed frames, messages with strings, MAVLink 1 - goes the ordinary pymavlink
+way; without ``fastcrc`` the fast path is off.
 """
 from __future__ import annotations
 
@@ -20,25 +21,48 @@ except Exception:  # pragma: no cover - pymavlink falls back to its slow CRC too
 
 _HDR = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
+_Header = mavlink.MAVLink_header
 
 
-def _scalar_only(cls) -> bool:
-    return sum(cls.lengths) == len(cls.lengths) and not any(t == "char" for t in cls.fieldtypes)
+def _supported(cls) -> bool:
+    return not any(t == "char" for t in cls.fieldtypes)
+
+
+def _decode_plan(cls):
+    """Per declared field, (start, length or 0 for a scalar) in the unpacked wire tuple."""
+    starts, pos = [], 0
+    for n in cls.lengths:  # wire order
+        starts.append(pos)
+        pos += n
+    return tuple((starts[w], cls.array_lengths[w]) for w in cls.orders)
+
+
+class _Type:
+    __slots__ = ("cls", "unpacker", "size", "plan", "scalar", "orders", "extra", "wire", "arrays")
+
+    def __init__(self, cls) -> None:
+        self.cls = cls
+        self.unpacker = cls.unpacker
+        self.size = cls.unpacker.size
+        self.plan = _decode_plan(cls)
+        self.scalar = not any(cls.array_lengths)
+        self.orders = tuple(cls.orders)
+        self.extra = bytes([cls.crc_extra])
+        self.wire = tuple(cls.ordered_fieldnames)
+        self.arrays = frozenset(n for n, a in zip(cls.ordered_fieldnames, cls.array_lengths) if a)
 
 
 class FastCodec:
     """Decode / pack of a fixed set of message ids; ``None`` means "use pymavlink"."""
 
     def __init__(self, msg_ids) -> None:
-        self.types = {}
+        self.types: dict[int, _Type] = {}
         if _crc is None:
             return
         for mid in msg_ids:
             cls = mavlink.mavlink_map.get(mid)
-            if cls is None or not _scalar_only(cls):
-                continue
-            self.types[mid] = (cls, cls.unpacker, cls.unpacker.size, tuple(cls.orders),
-                               bytes([cls.crc_extra]), tuple(cls.ordered_fieldnames))
+            if cls is not None and _supported(cls):
+                self.types[mid] = _Type(cls)
 
     def decode(self, data: bytes):
         """The message in one unsigned MAVLink 2 frame, None if not handled here.
@@ -55,40 +79,56 @@ class FastCodec:
         plen = data[1]
         if t is None or len(data) != plen + 12:
             return None
-        cls, unpacker, size, orders, extra, _ = t
         end = 10 + plen
         crc = data[end] | data[end + 1] << 8
-        if _crc(bytes(data[1:end]) + extra, 0xFFFF) != crc:
+        if _crc(bytes(data[1:end]) + t.extra, 0xFFFF) != crc:
             raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {mid}")
         payload = bytes(data[10:end])
-        if plen < size:
+        size = t.size
+        if plen < size:  # MAVLink 2 trims trailing zeros: put them back
             payload += bytes(size - plen)
         elif plen > size:
             payload = payload[:size]
-        vals = unpacker.unpack(payload)
-        m = cls(*[vals[i] for i in orders])
+        vals = t.unpacker.unpack(payload)
+        if t.scalar:
+            m = t.cls(*[vals[i] for i in t.orders])
+        else:
+            m = t.cls(*[vals[s] if n == 0 else list(vals[s:s + n]) for s, n in t.plan])
         m._signed = False
         m._msgbuf = bytearray(data)
         m._payload = data[10:end]
         m._crc = crc
-        m._header = mavlink.MAVLink_header(mid, 0, data[3], plen, data[4], data[5], data[6])
+        m._header = _Header(mid, 0, data[3], plen, data[4], data[5], data[6])
         return m
 
     def pack(self, msg, mav: mavlink.MAVLink) -> bytes | None:
         """``msg`` packed exactly as ``msg.pack(mav)`` would, or None if not handled here."""
-        mid = msg.id
+        mid = type(msg).id  # not msg.id: HIL_SENSOR has a field named id
         t = self.types.get(mid)
         if t is None or mav.signing.sign_outgoing:
             return None
-        cls, unpacker, _, _, extra, names = t
-        payload = unpacker.pack(*[getattr(msg, n) for n in names])
+        if t.scalar:
+            payload = t.unpacker.pack(*[getattr(msg, n) for n in t.wire])
+        else:
+            flat = []
+            arrays = t.arrays
+            for n in t.wire:
+                v = getattr(msg, n)
+                if n in arrays:
+                    flat.extend(v)
+                else:
+                    flat.append(v)
+            payload = t.unpacker.pack(*flat)
+        return self.frame(mid, payload, mav.seq, mav.srcSystem, mav.srcComponent, t.extra)
+
+    @staticmethod
+    def frame(mid: int, payload: bytes, seq: int, sysid: int, compid: int, extra: bytes) -> bytes:
+        """An unsigned MAVLink 2 frame around a full-length ``payload`` (trailing zeros trimmed)."""
         plen = len(payload)
         while plen > 1 and payload[plen - 1] == 0:
             plen -= 1
-        body = _HDR.pack(0xFD, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                         mid & 0xFFFF, mid >> 16) + payload[:plen]
-        crc = _crc(body[1:] + extra, 0xFFFF)
-        return body + _CRC.pack(crc)
+        body = _HDR.pack(0xFD, plen, 0, 0, seq, sysid, compid, mid & 0xFFFF, mid >> 16) + payload[:plen]
+        return body + _CRC.pack(_crc(body[1:] + extra, 0xFFFF))
 
 
 #: The messages of a mission transfer, and the parameter read a GCS repeats.
@@ -96,4 +136,9 @@ HOT_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
     mavlink.MAVLINK_MSG_ID_MISSION_REQUEST, mavlink.MAVLINK_MSG_ID_MISSION_ITEM,
     mavlink.MAVLINK_MSG_ID_MISSION_ACK, mavlink.MAVLINK_MSG_ID_MISSION_COUNT,
+)
+#: The messages of a lockstep HIL step (sim -> controller state, controller -> ESCs).
+HIL_MESSAGES = (
+    mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+    mavlink.MAVLINK_MSG_ID_HIL_SENSOR, mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS,
 )

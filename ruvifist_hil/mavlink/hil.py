@@ -39,9 +39,9 @@ _NAN_COV = [math.nan] + [0.0] * 20
 
 def pwm_from_controls(controls) -> np.ndarray:
     """ESC commands in µs from HIL_ACTUATOR_CONTROLS.controls[0..7] (NaN -> neutral)."""
-    c = np.asarray(controls[:N_ESC], dtype=float)
-    c = np.where(np.isfinite(c), np.clip(c, -1.0, 1.0), 0.0)
-    return NEUTRAL_US + FULL_SCALE_US * c
+    isfinite = math.isfinite  # scalars: this runs every lockstep step, numpy would cost 4x
+    return np.array([NEUTRAL_US + FULL_SCALE_US * min(1.0, max(-1.0, c)) if isfinite(c) else NEUTRAL_US
+                     for c in controls[:N_ESC]])
 
 
 def time_usec_of_step(step: int, dt_s: float) -> int:

@@ -14,15 +14,15 @@ from typing import Callable, Hashable
 from pymavlink.dialects.v20 import common as mavlink
 
 from .message import COMPONENT_ID, SYSTEM_ID, Peer, Role
-from .fastpath import HOT_MESSAGES, FastCodec
+from .fastpath import HIL_MESSAGES, HOT_MESSAGES, FastCodec
 from .signing import signing_timestamp
 from .transport import Transport, open_transport
 from .url import LinkUrl
 
 log = logging.getLogger(__name__)
 
-#: mission-transfer messages bypass pymavlink's generic codec (same bytes, same objects)
-_FAST = FastCodec(HOT_MESSAGES)
+#: mission-transfer and HIL-step messages bypass pymavlink's generic codec (same bytes, same objects)
+_FAST = FastCodec(HOT_MESSAGES + HIL_MESSAGES)
 
 
 @dataclass

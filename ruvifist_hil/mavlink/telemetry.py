@@ -7,7 +7,6 @@ here, once: SI inside, degE7 / mm / cm/s / cdeg / µs only in the messages.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -24,22 +23,39 @@ SURFACE_PRESSURE_PA = 101325.0
 WATER_TEMPERATURE_C = 15.0
 
 
-@dataclass
 class PlantSnapshot:
-    """What the services need of the plant at one instant (SI units, NED / body FRD)."""
+    """What the services need of the plant at one instant (SI units, NED / body FRD).
 
-    t: float = 0.0
-    step: int = 0
-    x: np.ndarray = field(default_factory=lambda: np.array([0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0], float))
-    nu_dot: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    pwm_us: np.ndarray = field(default_factory=lambda: np.full(8, 1500.0))
-    current_a: np.ndarray = field(default_factory=lambda: np.zeros(8))
-    voltage_v: float = 16.0
+    The thruster currents (a T200 table look-up) are computed on first read: the sim takes a
+    snapshot every physics step, the battery telemetry reads it a few times per second.
+    """
+
+    __slots__ = ("t", "step", "x", "nu_dot", "pwm_us", "voltage_v", "_current_a", "_current_of")
+
+    def __init__(self, t: float = 0.0, step: int = 0, x=None, nu_dot=None, pwm_us=None, current_a=None,
+                 voltage_v: float = 16.0, current_of: Callable[[], np.ndarray] | None = None) -> None:
+        self.t, self.step, self.voltage_v = t, step, voltage_v
+        self.x = np.array([0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0], float) if x is None else x
+        self.nu_dot = np.zeros(6) if nu_dot is None else nu_dot
+        self.pwm_us = np.full(8, 1500.0) if pwm_us is None else pwm_us
+        self._current_a, self._current_of = current_a, current_of
+
+    @property
+    def current_a(self) -> np.ndarray:
+        """Electrical current of each thruster, A (8,)."""
+        if self._current_a is None:
+            self._current_a = self._current_of() if self._current_of is not None else np.zeros(8)
+        return self._current_a
+
+    @current_a.setter
+    def current_a(self, value) -> None:
+        self._current_a = value
 
     @classmethod
     def of(cls, plant, step: int) -> "PlantSnapshot":
-        return cls(plant.t, step, plant.x.copy(), plant.nu_dot.copy(), plant.pwm_us.copy(),
-                   plant.current_a.copy(), float(plant.voltage_v))
+        t200, thrust, volts = plant.vehicle.t200, plant.thrust_n.copy(), float(plant.voltage_v)
+        return cls(plant.t, step, plant.x.copy(), plant.nu_dot, plant.pwm_us.copy(), None, volts,
+                   lambda: t200.current_for_thrust_a(thrust, volts))
 
 
 def rotation(q) -> np.ndarray:

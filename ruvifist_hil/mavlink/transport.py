@@ -21,6 +21,31 @@ from .url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
 
 #: A UDP peer that has not sent anything for this long no longer receives broadcasts, s.
 UDP_PEER_TIMEOUT_S = 30.0
+#: How long a lockstep loop polls for its peer's answer before it sleeps in ``select``, s.
+LOCKSTEP_SPIN_S = 0.002
+
+
+def wait_readable(fds: list[int], timeout_s: float, spin_s: float = 0.0) -> list[int]:
+    """The descriptors of ``fds`` readable within ``timeout_s``, polling without sleeping for the
+    first ``spin_s``.
+
+    A lockstep peer answers within a few hundred µs. Waking a process that slept in ``select``
+    costs about as much again on a shared 2-core VM (a context switch, then cold caches make the
+    next step's Python ~2x slower: measured in tools/bench/bench_hil.py), so a lockstep loop that
+    has just sent a step polls for the answer first. Raises what ``select`` raises.
+    """
+    if spin_s > 0.0:
+        start = time.perf_counter()
+        end = start + min(spin_s, timeout_s)
+        while True:
+            ready = select.select(fds, [], [], 0.0)[0]
+            now = time.perf_counter()
+            if ready or now >= end:
+                break
+        if ready:
+            return ready
+        timeout_s -= now - start
+    return select.select(fds, [], [], max(0.0, timeout_s))[0]
 
 
 @dataclass(frozen=True)

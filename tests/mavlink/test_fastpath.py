@@ -1,4 +1,4 @@
-"""The fast codec of the mission hot path produces exactly what pymavlink produces."""
+"""The fast codec of the mission and HIL hot paths produces exactly what pymavlink produces."""
 import struct
 
 import pytest
@@ -6,24 +6,30 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.mavlink.fastpath import HOT_MESSAGES, FastCodec
+from ruvifist_hil.mavlink.fastpath import HIL_MESSAGES, HOT_MESSAGES, FastCodec
 
 pytest.importorskip("fastcrc")  # a pymavlink dependency; without it the fast path is off
 
-FAST = FastCodec(HOT_MESSAGES)
+FAST = FastCodec(HOT_MESSAGES + HIL_MESSAGES)
 f32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
 u8, u16 = st.integers(0, 255), st.integers(0, 65535)
 i32 = st.integers(-(2**31), 2**31 - 1)
+i16 = st.integers(-32768, 32767)
+u64 = st.integers(0, 2**64 - 1)
+
+
+def _bits(v):
+    if isinstance(v, list):
+        return [_bits(e) for e in v]
+    return struct.pack("<f", v) if isinstance(v, float) else v
 
 
 def _same(a, b):
     assert a.get_type() == b.get_type()
     for name in a.fieldnames:
         x, y = getattr(a, name), getattr(b, name)
-        if isinstance(x, float):
-            assert struct.pack("<f", x) == struct.pack("<f", y), name
-        else:
-            assert x == y, name
+        assert type(x) is type(y), name
+        assert _bits(x) == _bits(y), name
     assert (a.get_srcSystem(), a.get_srcComponent(), a.get_seq()) == (b.get_srcSystem(), b.get_srcComponent(), b.get_seq())
     assert bytes(a.get_msgbuf()) == bytes(b.get_msgbuf())
 
@@ -61,3 +67,41 @@ def test_bad_crc_raises_and_other_messages_are_left_to_pymavlink():
     signed = mavlink.MAVLink(None, 1, 1)
     signed.signing.secret_key, signed.signing.sign_outgoing = bytes(32), True
     assert FAST.pack(mavlink.MAVLink_mission_count_message(1, 1, 3, 0), signed) is None
+
+
+def _roundtrip(msg, seq=0):
+    """Pack with both codecs (same bytes) and decode the bytes with both (same message)."""
+    ref_enc, enc = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None, 1, 1)
+    ref_enc.seq = enc.seq = seq
+    ref = msg.pack(ref_enc)
+    assert FAST.pack(msg, enc) == ref
+    _same(FAST.decode(ref), mavlink.MAVLink(None, 255, 190).decode(bytearray(ref)))
+
+
+@settings(max_examples=150, deadline=None)
+@given(u64, st.lists(f32, min_size=4, max_size=4), st.lists(f32, min_size=9, max_size=9),
+       st.lists(f32, min_size=21, max_size=21), st.lists(f32, min_size=21, max_size=21),
+       u8, u8, u8, st.integers(0, 4), st.integers(-1, 100), u8)
+def test_odometry_with_arrays_and_extensions_matches_pymavlink(tu, q, f, pc, vc, fid, cid, reset, est, qual, s):
+    _roundtrip(mavlink.MAVLink_odometry_message(tu, fid, cid, f[0], f[1], f[2], q, *f[3:9], pc, vc,
+                                                reset, est, qual), s)
+
+
+@settings(max_examples=150, deadline=None)
+@given(u64, st.lists(f32, min_size=4, max_size=4), st.lists(f32, min_size=3, max_size=3), i32, i32, i32,
+       st.lists(i16, min_size=3, max_size=3), u16, u16, st.lists(i16, min_size=3, max_size=3), u8)
+def test_hil_state_quaternion_matches_pymavlink(tu, q, rates, lat, lon, alt, v, ias, tas, acc, s):
+    _roundtrip(mavlink.MAVLink_hil_state_quaternion_message(tu, q, *rates, lat, lon, alt, *v, ias, tas, *acc), s)
+
+
+@settings(max_examples=150, deadline=None)
+@given(u64, st.lists(f32, min_size=13, max_size=13), st.integers(0, 2**32 - 1), u8, u8)
+def test_hil_sensor_matches_pymavlink(tu, f, fields, sid, s):
+    _roundtrip(mavlink.MAVLink_hil_sensor_message(tu, *f, fields, sid), s)
+
+
+@settings(max_examples=150, deadline=None)
+@given(u64, st.lists(f32, min_size=16, max_size=16), u8, u64, u8)
+def test_hil_actuator_controls_with_trailing_zeros_matches_pymavlink(tu, c, mode, flags, s):
+    c[8:] = [0.0] * 8  # the usual case: 8 ESCs, the upper slots zero (trimmed on the wire)
+    _roundtrip(mavlink.MAVLink_hil_actuator_controls_message(tu, c, mode, flags), s)

@@ -172,9 +172,23 @@ def test_tlog_records_both_directions_readable_by_pymavlink(make_sim, connect, t
         assert "AUTOPILOT_VERSION" in out.stdout, out.stderr
 
 
-def test_controls_map_to_pwm_and_nan_is_neutral():
-    pwm = pwm_from_controls([1.0, -1.0, 0.25, 2.0, math.nan, 0.0, -0.5, 0.1])
+def test_controls_map_to_pwm_and_nan_or_inf_is_neutral():
+    pwm = pwm_from_controls([1.0, -1.0, 0.25, 2.0, math.nan, math.inf, -0.5, 0.1])
     assert pwm.tolist() == [1900, 1100, 1600, 1900, 1500, 1500, 1300, 1540]
+
+
+def test_snapshot_currents_are_those_of_the_instant_it_was_taken():
+    import sim
+
+    plant = sim.Plant()
+    plant.set_pwm([1700.0] * 8)
+    plant.step(100)  # past the ESC dead time and lag: thrust (and current) well above zero
+    snap, expected = PlantSnapshot.of(plant, 100), plant.current_a.copy()
+    plant.set_pwm([1500.0] * 8)
+    plant.step(100)  # the plant moves on before the snapshot's current is first read
+    assert expected.min() > 1.0
+    assert snap.current_a == pytest.approx(expected, rel=1e-12)
+    assert plant.current_a.max() < expected.min()
 
 
 def test_specific_force_of_a_vehicle_pitched_up_90_degrees_points_along_body_x():

@@ -132,3 +132,21 @@ def test_tcp_client_link_to_an_absent_server_does_not_stall_the_vehicle(make_sim
     c = connect(sim.port(0))  # answered at once although both TCP links are down
     beats = [recv(c, "HEARTBEAT") for _ in range(2)]
     assert len(beats) == 2
+
+
+def test_wait_readable_finds_a_datagram_while_polling_and_after_sleeping():
+    from ruvifist_hil.mavlink.transport import wait_readable
+
+    rx, tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        rx.bind(("127.0.0.1", 0))
+        assert wait_readable([rx.fileno()], 0.0, spin_s=0.0) == []  # nothing yet, no wait
+        assert wait_readable([rx.fileno()], 0.01, spin_s=0.005) == []  # spin, then sleep: still nothing
+        tx.sendto(b"x", rx.getsockname())
+        assert wait_readable([rx.fileno()], 5.0, spin_s=5.0) == [rx.fileno()]  # found while polling
+        rx.recv(10)
+        tx.sendto(b"y", rx.getsockname())
+        assert wait_readable([rx.fileno()], 5.0, spin_s=0.0) == [rx.fileno()]  # plain select
+    finally:
+        rx.close()
+        tx.close()
