@@ -152,22 +152,27 @@ class SimServer:
                 if o.scope.includes(link.role):
                     link.send(o.msg)
 
-    def receive(self, budget_s: float = 0.002) -> int:
+    def receive(self, budget_s: float = 0.002, ready: Iterable[int] | None = None) -> int:
         """Handle everything readable; keep reading while answers bring new requests at once
         (a transfer's next request usually arrives before we could get back to ``select``), for
-        at most ``budget_s`` so the physics stays on time."""
+        at most ``budget_s`` so the physics stays on time. ``ready``: the descriptors ``select``
+        reported, read first (the other links only from the second round on)."""
         n = 0
         end = self.clock() + budget_s
         hil = self.autopilot.hil
+        first = set(ready) if ready is not None else None
         while True:
             got = 0
             for link in self.links:
+                if first is not None and first.isdisjoint(link.filenos()):
+                    continue
                 for peer, msg in link.receive():
                     got += 1
                     self.send(self._handle(msg, peer))
             n += got
-            if not got or self.clock() >= end:
+            if (not got and first is None) or self.clock() >= end:
                 return n
+            first = None
             if self.lockstep and hil.received != self._consumed and hil.has_command_for(self.step_index):
                 return n  # the step's command is in: step first, read the rest next time
 
@@ -187,11 +192,15 @@ class SimServer:
         self._published_s = self.clock()
         snap = PlantSnapshot.of(self.plant, self.step_index)
         self.autopilot.snapshot = snap
-        if self.has_controller:  # one datagram per step and controller link
-            msgs = self.autopilot.hil.state_messages(snap)
-            for link in self.links:
-                if link.role is Role.CONTROLLER:
-                    link.send_batch(msgs)
+        if self.has_controller:  # ODOMETRY first, on its own: the controller computes meanwhile
+            hil = self.autopilot.hil
+            links = [link for link in self.links if link.role is Role.CONTROLLER]
+            odometry = [hil.odometry(snap)]
+            for link in links:
+                link.send_batch(odometry)
+            rest = hil.truth_and_sensors(snap)
+            for link in links:
+                link.send_batch(rest)
 
     def step_physics(self, now: float) -> None:
         """Apply the current output and integrate one step, then publish the new state."""
@@ -311,7 +320,7 @@ class SimServer:
             time.sleep(wait)
             ready = []
         if ready:
-            self.receive()
+            self.receive(ready=ready)
             if self.lockstep:
                 self._physics(self.clock())
 

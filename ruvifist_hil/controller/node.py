@@ -59,14 +59,13 @@ def _same_f32(a: float, b: float) -> bool:
 
 def controls_from_pwm(pwm_us) -> list[float]:
     """HIL_ACTUATOR_CONTROLS.controls: ESC i -> (pwm - 1500) / 400, 16 slots."""
-    c = [(float(p) - NEUTRAL_US) / FULL_SCALE_US for p in pwm_us]
+    c = [(p - NEUTRAL_US) / FULL_SCALE_US for p in (pwm_us.tolist() if hasattr(pwm_us, "tolist") else pwm_us)]
     return c + [0.0] * (16 - len(c))
 
 
-def state_from_odometry(msg) -> np.ndarray:
-    """Plant state (13,) from ODOMETRY (LOCAL_NED position, BODY_FRD velocity)."""
-    return np.array([msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz,
-                     msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+def _state_values(msg) -> list[float]:
+    """Plant state ``[x y z, q, u v w, p q r]`` from ODOMETRY (LOCAL_NED position, BODY_FRD velocity)."""
+    return [msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
 
 
 @dataclass
@@ -347,9 +346,10 @@ class ControllerNode:
     def _answer(self, msg, now: float) -> list:
         self.last_time_usec = int(msg.time_usec)
         self.steps += 1
-        x = state_from_odometry(msg)
+        values = _state_values(msg)
+        x = np.array(values, dtype=float)
         t = msg.time_usec * 1e-6
-        if not np.all(np.isfinite(x)):  # never feed NaN to the PIDs: it would stay in them
+        if not math.isfinite(sum(values)):  # never feed NaN to the PIDs: it would stay in them
             if not self._bad_state_noted:
                 self._bad_state_noted = True
                 self._note(f"state with non-finite values at time_usec {msg.time_usec}: commanding neutral")

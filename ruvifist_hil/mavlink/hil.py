@@ -148,11 +148,20 @@ class HilService:
 
     # ------------------------------------------------------------------ out
     def state_messages(self, s: PlantSnapshot) -> list:
-        """ODOMETRY, HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step``.
+        """ODOMETRY, HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step``."""
+        return [self.odometry(s), *self.truth_and_sensors(s)]
 
-        ODOMETRY goes first: a controller that flies on it can compute while the other two are
-        still being sent (this runs every physics step, so it is written in scalars).
-        """
+    def odometry(self, s: PlantSnapshot):
+        """ODOMETRY of step ``s.step``: what the controller flies on, so the sim sends it first and
+        builds the other two while the controller computes."""
+        px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r = s.x.tolist()
+        return mavlink.MAVLink_odometry_message(
+            time_usec_of_step(s.step, self.dt_s), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+            px, py, pz, [qw, qx, qy, qz], u, v, w, p, q, r, _NAN_COV, _NAN_COV, 0,
+            mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+
+    def truth_and_sensors(self, s: PlantSnapshot) -> list:
+        """HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step`` (every physics step: scalars)."""
         tu = time_usec_of_step(s.step, self.dt_s)
         px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r = s.x.tolist()
         # R(q) body -> NED (Fossen (2.72)); its third row is R^T e3, gravity in the body frame
@@ -168,13 +177,9 @@ class HilService:
         spd_cms = min(65535, int(round(math.sqrt(u * u + v * v + w * w) * 100)))
         mg = [int(max(-32768, min(32767, round(a / g * 1000)))) for a in f_b]
         cms = [int(max(-32768, min(32767, round(c * 100)))) for c in (vn, ve, vd)]
-        quat = [qw, qx, qy, qz]
-        odo = mavlink.MAVLink_odometry_message(
-            tu, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, px, py, pz, quat, u, v, w,
-            p, q, r, _NAN_COV, _NAN_COV, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
         hsq = mavlink.MAVLink_hil_state_quaternion_message(
-            tu, quat, p, q, r, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-            *cms, spd_cms, spd_cms, *mg)
+            tu, [qw, qx, qy, qz], p, q, r, int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round(alt * 1000)), *cms, spd_cms, spd_cms, *mg)
         sm = self.sensors
         acc = sm.noisy3(f_b, "SIM_ACC_NOISE", ("SIM_ACC_BIAS_X", "SIM_ACC_BIAS_Y", "SIM_ACC_BIAS_Z"))
         gyr = sm.noisy3((p, q, r), "SIM_GYR_NOISE", ("SIM_GYR_BIAS_X", "SIM_GYR_BIAS_Y", "SIM_GYR_BIAS_Z"))
@@ -184,4 +189,4 @@ class HilService:
         p_hpa = sm.noisy1(pressure_pa(pz) / 100.0, "SIM_BARO_NOISE")
         sensor = mavlink.MAVLink_hil_sensor_message(
             tu, *acc, *gyr, *mag, p_hpa, 0.0, -pz, WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0)
-        return [odo, hsq, sensor]
+        return [hsq, sensor]

@@ -1,19 +1,24 @@
 """Lockstep HIL speed: the full loop (sim process + controller process) against its floor.
 
-    .venv/bin/python tools/bench/bench_hil.py [--mission tools/missions/s_path.plan] [--floor-steps 20000]
+    .venv/bin/python tools/bench/bench_hil.py [--mission tools/missions/s_path.plan] [--floor-steps 20000] [--repeat 3]
 
-The floor is what one lockstep step cannot avoid, measured in the same run on the same
-loopback: the sim side packs the three state messages of a step (HIL_STATE_QUATERNION,
-HIL_SENSOR, ODOMETRY) and sends them in one datagram, as the sim does; an echo process parses
-them and answers one packed HIL_ACTUATOR_CONTROLS, which the sim side parses. The HIL figure is the demo's own
-lockstep run of the mission (physics and control at 100 Hz): steps per second of wall time
-from MISSION_START to the last waypoint.
+The floor is what one lockstep step cannot avoid, measured in the same run on the same loopback
+with the same codec and the same waiting as the loop (``FastCodec``, ``wait_readable`` polling):
+the sim side packs ODOMETRY and sends it, then packs HIL_STATE_QUATERNION + HIL_SENSOR and sends
+them in a second datagram, as the sim does; an echo process parses the ODOMETRY, answers one
+packed HIL_ACTUATOR_CONTROLS, which the sim side parses, and parses the other two (the tighter
+floor skips them, as the controller does). No physics, no control, no services, no .tlog. For reference the same floor is also measured the plain way (pymavlink's
+codec, sleeping in ``select``). The HIL figure is the demo's own lockstep run of the mission
+(physics and control at 100 Hz, .tlog on, a ground station reading telemetry): steps per second
+of wall time from MISSION_START to the last waypoint.
 """
 from __future__ import annotations
 
 import argparse
 import math
+import select
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -23,46 +28,87 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 ECHO = r"""
-import socket, sys
+import select, socket, sys
+sys.path.insert(0, sys.argv[1])
+fast, parse_all = sys.argv[2] == "fast", sys.argv[3] == "all"
 from pymavlink.dialects.v20 import common as mavlink
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0))
+from ruvifist_hil.mavlink.fastpath import HIL_MESSAGES, FastCodec
+from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, wait_readable
+codec = FastCodec(HIL_MESSAGES)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0)); s.setblocking(False)
 print(s.getsockname()[1], flush=True)
 mav = mavlink.MAVLink(None, 1, 191); mav.robust_parsing = True
+controls = [0.1] * 8 + [0.0] * 8
 while True:
-    d, a = s.recvfrom(65535)
+    if fast:
+        wait_readable([s.fileno()], 10.0, LOCKSTEP_SPIN_S)
+    else:
+        select.select([s], [], [], 10.0)
+    try:
+        d, a = s.recvfrom(65535)
+    except BlockingIOError:
+        continue
     if d == b"quit": break
-    for m in mav.parse_buffer(d) or []:
-        if m.get_type() == "ODOMETRY":
-            cmd = mavlink.MAVLink_hil_actuator_controls_message(m.time_usec, [0.1] * 8 + [0.0] * 8, 0, 2)
-            s.sendto(cmd.pack(mav), a)
+    if (d[7] | d[8] << 8 | d[9] << 16) != mavlink.MAVLINK_MSG_ID_ODOMETRY:
+        if parse_all:  # the truth + sensor datagram: two frames
+            n = 12 + d[1]
+            for frame in (d[:n], d[n:]):
+                codec.decode(frame) if fast else mav.decode(bytearray(frame))
+        continue
+    m = codec.decode(d) if fast else mav.decode(bytearray(d))
+    cmd = mavlink.MAVLink_hil_actuator_controls_message(m.time_usec, controls, 0, 2)
+    s.sendto(codec.pack(cmd, mav) if fast else cmd.pack(mav), a)
+    mav.seq = (mav.seq + 1) % 256
 """
 
 
-def floor_steps_per_s(steps: int) -> float:
+def floor_steps_per_s(steps: int, fast: bool, parse_all: bool = True) -> float:
+    """Steps per second of the bare exchange (see the module docstring); ``parse_all=False``: the
+    echo parses only the ODOMETRY it answers, like the controller."""
     from pymavlink.dialects.v20 import common as mavlink
 
-    echo = subprocess.Popen([sys.executable, "-c", ECHO], stdout=subprocess.PIPE, text=True)
+    from ruvifist_hil.mavlink.fastpath import HIL_MESSAGES, FastCodec
+    from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, wait_readable
+
+    codec = FastCodec(HIL_MESSAGES)
+    echo = subprocess.Popen([sys.executable, "-c", ECHO, str(ROOT), "fast" if fast else "plain",
+                             "all" if parse_all else "odometry"],
+                            stdout=subprocess.PIPE, text=True)
     try:
         port = int(echo.stdout.readline())
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.connect(("127.0.0.1", port))
+        s.setblocking(False)
         mav = mavlink.MAVLink(None, 1, 1)
         rx = mavlink.MAVLink(None, 255, 0)
-        nan = [math.nan] * 21
+
+        def pack(m):
+            buf = codec.pack(m, mav) if fast else m.pack(mav)
+            mav.seq = (mav.seq + 1) % 256
+            return buf
+
+        nan = [math.nan] + [0.0] * 20
         t0 = time.perf_counter()
         for k in range(steps):
             tu = k * 10_000
-            msgs = [
-                mavlink.MAVLink_hil_state_quaternion_message(tu, [1.0, 0, 0, 0], 0.1, 0.2, 0.3, 437680000,
-                                                             112531000, -1000, 10, 20, 30, 40, 40, 1, 2, 3),
-                mavlink.MAVLink_hil_sensor_message(tu, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.01, 0.4,
-                                                   1113.0, 0.0, -1.0, 15.0, 0x1FFF, 0),
-                mavlink.MAVLink_odometry_message(tu, 1, 12, 1.0, 2.0, 3.0, [1.0, 0, 0, 0], 0.5, 0.0, 0.0,
-                                                 0.0, 0.0, 0.1, nan, nan, 0, 0, 100),
-            ]
-            s.send(b"".join(m.pack(mav) for m in msgs))  # one datagram, as the sim sends them
-            reply = rx.parse_buffer(s.recv(65535))
-            assert reply and reply[0].time_usec == tu
+            s.send(pack(mavlink.MAVLink_odometry_message(tu, 1, 12, 1.0, 2.0, 3.0, [1.0, 0, 0, 0], 0.5, 0.0,
+                                                         0.0, 0.0, 0.0, 0.1, nan, nan, 0, 0, 100)))
+            s.send(pack(mavlink.MAVLink_hil_state_quaternion_message(
+                tu, [1.0, 0, 0, 0], 0.1, 0.2, 0.3, 437680000, 112531000, -1000, 10, 20, 30, 40, 40, 1, 2, 3))
+                + pack(mavlink.MAVLink_hil_sensor_message(tu, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.01,
+                                                          0.4, 1113.0, 0.0, -1.0, 15.0, 0x1FFF, 0)))
+            while True:
+                if fast:
+                    wait_readable([s.fileno()], 10.0, LOCKSTEP_SPIN_S)
+                else:
+                    select.select([s], [], [], 10.0)
+                try:
+                    data = s.recv(65535)
+                    break
+                except BlockingIOError:
+                    continue
+            reply = codec.decode(data) if fast else rx.decode(bytearray(data))
+            assert reply.time_usec == tu
         return steps / (time.perf_counter() - t0)
     finally:
         socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b"quit", ("127.0.0.1", port))
@@ -73,20 +119,33 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mission", type=Path, default=ROOT / "tools" / "missions" / "s_path.plan")
     parser.add_argument("--floor-steps", type=int, default=20_000)
+    parser.add_argument("--repeat", type=int, default=3, help="HIL runs (best and median reported)")
     args = parser.parse_args()
     sys.path.insert(0, str(ROOT))
     from ruvifist_hil.hil_demo import run_demo
 
-    floor = floor_steps_per_s(args.floor_steps)
+    floor = floor_steps_per_s(args.floor_steps, fast=True)
+    tight = floor_steps_per_s(args.floor_steps, fast=True, parse_all=False)
+    plain = floor_steps_per_s(args.floor_steps, fast=False)
+    runs = []
     with tempfile.TemporaryDirectory() as tmp:
-        result = run_demo(args.mission, Path(tmp))
-    m = result.metrics
-    hil = m.get("steps_per_s", float("nan"))
-    print(f"{'what':<58} {'steps/s':>9} {'x real time':>11}")
-    print(f"{'floor: 1 UDP round trip + pack/parse of a step messages':<58} {floor:>9.0f} {floor / 100:>10.1f}x")
-    print(f"{'lockstep HIL, sim + controller processes (' + args.mission.stem + ')':<58} {hil:>9.0f} {hil / 100:>10.1f}x")
-    print(f"HIL / floor = {floor / hil:.2f}x slower than the floor (goal <= 3x; goal >= 5000 steps/s); "
-          f"mission {'completed' if result.completed else 'NOT completed'}, {m.get('steps', 0)} steps")
+        for i in range(args.repeat):
+            result = run_demo(args.mission, Path(tmp) / str(i))
+            if not result.completed:
+                print(f"run {i}: mission NOT completed", file=sys.stderr)
+                return 1
+            runs.append(result.metrics["steps_per_s"])
+    hil, med = max(runs), statistics.median(runs)
+    rows = (("floor: 1 round trip, the 4 messages packed and parsed (same codec/polling)", floor),
+            ("  tighter: only ODOMETRY and HIL_ACTUATOR_CONTROLS parsed", tight),
+            ("  plain: pymavlink codec, sleeping in select", plain),
+            (f"lockstep HIL, sim + controller processes ({args.mission.stem}), best of {args.repeat}", hil),
+            ("  median", med))
+    print(f"{'what':<76} {'steps/s':>8} {'x real time':>11}")
+    for name, v in rows:
+        print(f"{name:<76} {v:>8.0f} {v / 100:>10.1f}x")
+    print(f"HIL (best) is {floor / hil:.2f}x slower than the floor (goal <= 3x; {tight / hil:.2f}x the tighter "
+          f"one) at {hil:.0f} steps/s (goal >= 5000); {result.metrics.get('steps', 0)} steps per run")
     return 0
 
 
