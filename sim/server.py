@@ -21,6 +21,7 @@ resumes lockstep when they come back.
 from __future__ import annotations
 
 import json
+import math
 import logging
 import sys
 import time
@@ -310,8 +311,11 @@ class SimServer:
         wait = max(0.0, min(max_wait_s, deadline - self.clock()))
         fds = [fd for link in self.links for fd in link.filenos()]
         if fds:
-            # lockstep: poll for the controller's answer to the state just published
-            spin = max(0.0, self._published_s + LOCKSTEP_SPIN_S - now) if self._lockstep_active else 0.0
+            # poll for the answer to what was just sent: the controller's to a lockstep state, a
+            # ground station's next mission item or request during a transfer
+            since = max(self._published_s if self._lockstep_active else -math.inf,
+                        self.autopilot.mission.last_transfer_s)
+            spin = max(0.0, since + LOCKSTEP_SPIN_S - now)
             try:
                 ready = wait_readable(fds, wait, spin)
             except (OSError, ValueError):

@@ -171,6 +171,7 @@ class MissionService:
         self.upload: _Upload | None = None
         self._snapshots: dict[tuple, tuple[MissionItem, ...]] = {}
         self._last_result: tuple | None = None  # (endpoint, seq, result) of the last finished upload
+        self.last_transfer_s = -math.inf  # when an upload or download message was last handled
         if self.path is not None:
             loaded = persist.load_mission(self.path)
             if loaded is not None:
@@ -197,6 +198,8 @@ class MissionService:
                 return []
             return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mtype)] + statustext(
                 f"Mission type {mtype} (fence/rally) is not supported", mavlink.MAV_SEVERITY_WARNING, peer)
+        if mid != mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL:
+            self.last_transfer_s = now  # the next message of the transfer follows within ~0.1 ms
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_COUNT:
             return self._on_count(msg.count, peer, now)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import select
 import signal
 import socket
 import statistics
@@ -31,14 +30,19 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 from ruvifist_hil.geo import DEFAULT_HOME  # noqa: E402
 from ruvifist_hil.mavlink.fastpath import HOT_MESSAGES, FastCodec  # noqa: E402
 from ruvifist_hil.mavlink.link import single_frame  # noqa: E402
+from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, wait_readable  # noqa: E402
 from ruvifist_hil.mission_items import waypoint_from_local  # noqa: E402
 
 ECHO = """
 import socket, sys
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0))
+poll = sys.argv[1] == "poll"
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0)); s.setblocking(not poll)
 print(s.getsockname()[1], flush=True)
 while True:
-    d, a = s.recvfrom(65535)
+    try:
+        d, a = s.recvfrom(65535)
+    except BlockingIOError:
+        continue
     if d == b"quit": break
     s.sendto(d, a)
 """
@@ -63,15 +67,22 @@ def stop(p: subprocess.Popen) -> None:
             p.wait()
 
 
-def bare_rtt(port: int, n: int, size: int = 51) -> float:
-    """Median bare UDP round trip, s (payload the size of a MISSION_ITEM_INT frame)."""
+def bare_rtt(port: int, n: int, size: int = 51, poll: bool = False) -> float:
+    """Median bare UDP round trip, s (payload the size of a MISSION_ITEM_INT frame); ``poll``: both
+    ends poll instead of sleeping in recv (the echo must have been started with "poll")."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setblocking(not poll)
     payload = bytes(size)
     times = []
     for _ in range(n):
         t0 = time.perf_counter()
         s.sendto(payload, ("127.0.0.1", port))
-        s.recv(65535)
+        while True:
+            try:
+                s.recv(65535)
+                break
+            except BlockingIOError:
+                continue
         times.append(time.perf_counter() - t0)
     s.close()
     return statistics.median(times)
@@ -97,10 +108,13 @@ def codec_floor(n: int = 2000) -> float:
 
 class Gcs:
     """Ground station: pymavlink codec on a UDP socket (``fast=True``: the sim's own fast codec for
-    the mission messages, to show what the vehicle side costs without pymavlink's client cost)."""
+    the mission messages, to show what the vehicle side costs without pymavlink's client cost;
+    ``poll=True``: polls for the answer instead of sleeping in select, as the sim does during a
+    transfer - waking a sleeping process costs about a bare round trip on this VM)."""
 
-    def __init__(self, port: int, fast: bool = False) -> None:
+    def __init__(self, port: int, fast: bool = False, poll: bool = False) -> None:
         self.fast = FastCodec(HOT_MESSAGES) if fast else None
+        self.spin_s = LOCKSTEP_SPIN_S if poll else 0.0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.addr = ("127.0.0.1", port)
         self.enc = mavlink.MAVLink(None, 255, 190)
@@ -116,7 +130,7 @@ class Gcs:
     def recv(self, ids: set[int], timeout: float = 5.0):
         deadline = time.monotonic() + timeout
         while True:
-            r, _, _ = select.select([self.sock], [], [], max(0.0, deadline - time.monotonic()))
+            r = wait_readable([self.sock.fileno()], max(0.0, deadline - time.monotonic()), self.spin_s)
             if not r:
                 raise TimeoutError("vehicle silent")
             data = self.sock.recv(65535)
@@ -160,58 +174,64 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     items = [waypoint_from_local(i, 0.5 * i, (i % 7) * 0.3, 1.0 + (i % 5) * 0.1, DEFAULT_HOME)
              for i in range(args.items)]
+    variants = (("pymavlink GCS, select", False, False), ("pymavlink GCS, polling", False, True),
+                ("fast GCS, polling", True, True))
+    times = {name: ([], []) for name, _, _ in variants}
+    rtts, prtts = [], []
+    for _ in range(3):  # before the sim starts: a polling echo keeps a core busy
+        for mode, out in (("block", rtts), ("poll", prtts)):
+            echo, line = start([sys.executable, "-c", ECHO, mode])
+            try:
+                out.append(bare_rtt(int(line), args.items, poll=mode == "poll"))
+            finally:
+                socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b"quit", ("127.0.0.1", int(line)))
+                stop(echo)
     with tempfile.TemporaryDirectory() as state:
-        echo, line = start([sys.executable, "-c", ECHO])
         sim = None
         try:
-            echo_port = int(line)
             sim, line = start([sys.executable, "-m", "ruvifist_hil.cli", "sim", "--gcs", "udpin:127.0.0.1:0",
                                "--state-dir", state])
             port = json.loads(line)["links"][0]["address"][1]
-            gcs, fast = Gcs(port), Gcs(port, fast=True)
-            gcs.download()  # warm-up (and the sim learns our addresses)
-            fast.download()
-            ups, downs, rtts, fups, fdowns = [], [], [], [], []
+            gcss = {name: Gcs(port, fast, poll) for name, fast, poll in variants}
+            for g in gcss.values():
+                g.download()  # warm-up (and the sim learns our addresses)
             for _ in range(args.repeat):
-                rtts.append(bare_rtt(echo_port, args.items))
-                for g, u, d in ((gcs, ups, downs), (fast, fups, fdowns)):
+                for name, g in gcss.items():
+                    ups, downs = times[name]
                     t0 = time.perf_counter()
                     result = g.upload(items)
-                    u.append(time.perf_counter() - t0)
+                    ups.append(time.perf_counter() - t0)
                     assert result == mavlink.MAV_MISSION_ACCEPTED, result
                     t0 = time.perf_counter()
                     assert g.download() == args.items
-                    d.append(time.perf_counter() - t0)
+                    downs.append(time.perf_counter() - t0)
         finally:
             if sim is not None:
                 stop(sim)
-            try:
-                socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b"quit", ("127.0.0.1", echo_port))
-            except Exception:
-                pass
-            stop(echo)
-    rtt = statistics.median(rtts)
+    rtt, prtt = statistics.median(rtts), statistics.median(prtts)
     codec = codec_floor()
-    up, down = min(ups), min(downs)
     n = args.items
     print(f"mission transfer, {n} items, UDP loopback, sim process stepping physics at 100 Hz "
           f"(best of {args.repeat}; medians in brackets)")
-    print(f"{'':20}{'total s':>10}{'per item us':>14}{'bare UDP RTT us':>17}{'ratio':>8}")
-    rows = (("upload", up, ups), ("download", down, downs),
-            ("upload, fast GCS", min(fups), fups), ("download, fast GCS", min(fdowns), fdowns))
-    for name, best, allv in rows:
-        print(f"{name:20}{best:10.3f}{best / n * 1e6:14.1f}{rtt * 1e6:17.1f}{best / n / rtt:8.1f}"
-              f"   [{statistics.median(allv):.3f} s]")
-    print(f"floor per item: bare UDP round trip {rtt * 1e6:.1f} us + pymavlink pack/decode of one request "
-          f"and one item {codec * 1e6:.1f} us = {(rtt + codec) * 1e6:.1f} us -> {(rtt + codec) * n:.3f} s "
-          f"per {n} items; measured / floor: up {up / n / (rtt + codec):.1f}x, down {down / n / (rtt + codec):.1f}x")
+    print(f"{'':34}{'total s':>9}{'per item us':>13}{'x bare RTT':>12}")
+    for name, _, poll in variants:
+        ups, downs = times[name]
+        r = prtt if poll else rtt
+        for what, v in (("upload", ups), ("download", downs)):
+            best = min(v)
+            print(f"{what + ', ' + name:34}{best:9.3f}{best / n * 1e6:13.1f}{best / n / r:12.1f}"
+                  f"   [{statistics.median(v):.3f} s]")
+    print(f"bare UDP round trip: {rtt * 1e6:.1f} us sleeping in recv, {prtt * 1e6:.1f} us polling; pymavlink "
+          f"pack + decode of one request and one item: {codec * 1e6:.1f} us")
+    print(f"floor per item (pymavlink GCS, polling): {(prtt + codec / 2) * 1e6:.1f} us = the polling round "
+          f"trip + the GCS's half of the codec -> {(prtt + codec / 2) * n:.3f} s per {n} items")
     print("goal: <= 0.040 s each way (MAVSDK C++ mission server: 0.042 s up / 0.038 s down)")
     if args.json:
-        print(json.dumps({"items": n, "upload_s": up, "download_s": down, "bare_rtt_s": rtt,
-                          "codec_floor_s": codec, "upload_fast_gcs_s": min(fups),
-                          "download_fast_gcs_s": min(fdowns),
-                          "upload_median_s": statistics.median(ups),
-                          "download_median_s": statistics.median(downs)}))
+        out = {"items": n, "bare_rtt_s": rtt, "bare_rtt_polling_s": prtt, "codec_floor_s": codec}
+        for name, _, _ in variants:
+            key = name.replace(", ", "_").replace(" ", "_")
+            out[key + "_upload_s"], out[key + "_download_s"] = min(times[name][0]), min(times[name][1])
+        print(json.dumps(out))
     return 0
 
 
