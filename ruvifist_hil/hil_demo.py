@@ -24,6 +24,7 @@ from pymavlink import mavutil
 
 from .guidance.path import path_from_mission
 from .mavlink.client import MissionClient
+from .cpu import usable_cpus
 from .mission_files import load_mission_with_home
 
 START_TIMEOUT_S = 60.0  # first start compiles the numba kernels
@@ -111,6 +112,10 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
         sim_cmd += ["--gcs", url]
     if not realtime:
         sim_cmd.append("--lockstep")
+    cpus = usable_cpus()
+    pin = not realtime and len(cpus) >= 2  # lockstep: a core each (see ruvifist_hil.cpu)
+    if pin:
+        sim_cmd += ["--cpu", str(cpus[0])]
     sim_proc = ctl_proc = gcs = None
     try:
         sim_proc = subprocess.Popen(sim_cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
@@ -126,6 +131,8 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
                        "--record", str(out_dir))
         if realtime:
             ctl_cmd.append("--realtime")
+        if pin:
+            ctl_cmd += ["--cpu", str(cpus[1])]
         ctl_proc = subprocess.Popen(ctl_cmd, start_new_session=True)
         gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{ports['gcs']}", source_system=255,
                                          source_component=190, dialect="common")

@@ -6,6 +6,8 @@ import signal
 import sys
 from pathlib import Path
 
+from ruvifist_hil.cpu import add_cpu_option, apply_cpu_option
+
 DESCRIPTION = """\
 Run the RUVIFIST controller (LOS guidance + PID + thrust allocation + T200 PWM) against a
 vehicle over MAVLink: waits for the vehicle's heartbeat, downloads its mission, follows arming,
@@ -19,6 +21,7 @@ def register(subparsers) -> None:
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--connect", required=True, metavar="URL", help="the vehicle's link")
     p.add_argument("--realtime", action="store_true", help="do not ask the sim for lockstep")
+    add_cpu_option(p)
     p.add_argument("--vehicle", type=Path, default=None, help="vehicle YAML (TCM, T200 table, voltage)")
     p.add_argument("--allocation", choices=("bounded", "pinv"), default="bounded")
     p.add_argument("--record", type=Path, metavar="DIR",
@@ -33,6 +36,8 @@ def main(args) -> int:
     from ruvifist_hil.controller.node import ControllerNode
     from ruvifist_hil.controller.process import ControllerProcess
 
+    if not apply_cpu_option(args, "control"):
+        return 2
     try:
         vehicle = sim.load_vehicle(args.vehicle)
     except sim.VehicleConfigError as exc:

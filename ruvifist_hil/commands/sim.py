@@ -7,6 +7,8 @@ import signal
 import sys
 from pathlib import Path
 
+from ruvifist_hil.cpu import add_cpu_option, apply_cpu_option
+
 DESCRIPTION = """\
 Run the RUVIFIST plant as a MAVLink vehicle (system 1, component 1, MAV_TYPE_SUBMARINE).
 Ground stations (QGC, MAVProxy, pymavlink scripts) upload missions, read and set parameters,
@@ -33,6 +35,7 @@ def register(subparsers) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="integrate a step only when the controller's command for it has arrived")
     p.add_argument("--dt", type=float, default=0.01, metavar="S", help="physics step, s (default 0.01)")
+    add_cpu_option(p)
     p.add_argument("--quiet", action="store_true", help="no ready line on stdout")
     p.add_argument("-v", "--verbose", action="store_true")
     p.set_defaults(func=main)
@@ -53,6 +56,8 @@ def main(args) -> int:
         return 2
     if not 0.0 < args.dt <= 0.1:
         print(f"ruvifist-hil sim: --dt {args.dt} s must be in (0, 0.1]", file=sys.stderr)
+        return 2
+    if not apply_cpu_option(args, "sim"):
         return 2
 
     from sim.server import SimServer, print_ready

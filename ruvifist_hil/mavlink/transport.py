@@ -10,6 +10,7 @@ parser at each datagram so that a truncated frame cannot swallow the next one.
 from __future__ import annotations
 
 import errno
+import os
 import select
 import socket
 import time
@@ -42,6 +43,7 @@ def wait_readable(fds: list[int], timeout_s: float, spin_s: float = 0.0) -> list
             now = time.perf_counter()
             if ready or now >= end:
                 break
+            os.sched_yield()  # a peer that shares this core runs now, not at the end of the spin
         if ready:
             return ready
         timeout_s -= now - start
