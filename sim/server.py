@@ -153,29 +153,24 @@ class SimServer:
                 if o.scope.includes(link.role):
                     link.send(o.msg)
 
-    def receive(self, budget_s: float = 0.002, ready: Iterable[int] | None = None) -> int:
-        """Handle everything readable; keep reading while answers bring new requests at once
-        (a transfer's next request usually arrives before we could get back to ``select``), for
-        at most ``budget_s`` so the physics stays on time. ``ready``: the descriptors ``select``
-        reported, read first (the other links only from the second round on)."""
+    def receive(self, ready: Iterable[int] | None = None) -> int:
+        """Handle everything readable on the links ``select`` reported (all links if None).
+
+        In lockstep it returns as soon as the step's command is in, so the step goes first; the
+        rest is read at the next call. (There is no second round: the loop polls for the next
+        message anyway, see ``run_once``.)"""
         n = 0
-        end = self.clock() + budget_s
         hil = self.autopilot.hil
-        first = set(ready) if ready is not None else None
-        while True:
-            got = 0
-            for link in self.links:
-                if first is not None and first.isdisjoint(link.filenos()):
-                    continue
-                for peer, msg in link.receive():
-                    got += 1
-                    self.send(self._handle(msg, peer))
-            n += got
-            if (not got and first is None) or self.clock() >= end:
-                return n
-            first = None
+        want = set(ready) if ready is not None else None
+        for link in self.links:
+            if want is not None and want.isdisjoint(link.filenos()):
+                continue
+            for peer, msg in link.receive():
+                n += 1
+                self.send(self._handle(msg, peer))
             if self.lockstep and hil.received != self._consumed and hil.has_command_for(self.step_index):
-                return n  # the step's command is in: step first, read the rest next time
+                break
+        return n
 
     def _handle(self, msg, peer) -> list[Out]:
         """The autopilot's answer; a bug in a service must not take the vehicle down."""
