@@ -6,7 +6,8 @@ It behaves like a companion computer of vehicle 1 (component ``MAV_COMP_ID_ONBOA
   tunables of :mod:`ruvifist_hil.control_params`) and follows their PARAM_VALUE broadcasts, so a
   ground station's PARAM_SET takes effect at the next step;
 * downloads the mission with the mission protocol at connect, and again when MISSION_CURRENT
-  shows another item count, a reset to item 0 (a new upload), or a mission start;
+  shows another item count, a reset to item 0 (a new upload), or a mission start, and when the
+  vehicle's MIS_VERSION parameter changes (every accepted upload, also one of the same count);
 * on every state (ODOMETRY of step k, ``time_usec`` = k dt) answers one HIL_ACTUATOR_CONTROLS
   with the same ``time_usec``: neutral while disarmed or in MANUAL, the mission controller
   (:class:`~ruvifist_hil.control.Controller`, unchanged from the offline run) in AUTO while the
@@ -116,6 +117,7 @@ class ControllerNode:
         self.overrides = dict(params or {})
         self.tunables: dict[str, float] = {}  # controller param name -> value from the vehicle
         self.home_values: dict[str, float] = {}
+        self.mission_version: int | None = None  # the vehicle's MIS_VERSION parameter
         self.connected = False
         self.armed = False
         self.custom_mode: int | None = None
@@ -196,6 +198,7 @@ class ControllerNode:
             out.append(mavlink.MAVLink_command_long_message(
                 *AUTOPILOT, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                 mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 0, 0, 0, 0, 0, 0))
+            out.append(mavlink.MAVLink_param_request_read_message(*AUTOPILOT, b"MIS_VERSION", -1))
         if self.download is not None:
             out += self.download.poll(now)
             if self.download.error:
@@ -238,6 +241,12 @@ class ControllerNode:
     def _on_param(self, param_id, value: float) -> None:
         name = param_id.decode() if isinstance(param_id, bytes) else str(param_id)
         name = name.rstrip("\x00")
+        if name == "MIS_VERSION":  # +1 at every accepted upload or clear, also of the same count
+            version = int(value)
+            if self.mission_version is not None and version != self.mission_version:
+                self.download_wanted = True
+            self.mission_version = version
+            return
         if name in HOME_IDS:
             old = self.home
             self.home_values[name] = float(value)

@@ -52,6 +52,7 @@ class ParamDef:
     max: float
     unit: str
     doc: str
+    read_only: bool = False  # set by the vehicle itself; a PARAM_SET is refused
 
     def check(self, value: float) -> str | None:
         """None if ``value`` is acceptable, else the reason in words."""
@@ -68,8 +69,8 @@ def _r(name, default, lo, hi, unit, doc):
     return ParamDef(name, REAL32, f32(default), lo, hi, unit, doc)
 
 
-def _i(name, default, lo, hi, unit, doc):
-    return ParamDef(name, INT32, default, lo, hi, unit, doc)
+def _i(name, default, lo, hi, unit, doc, read_only=False):
+    return ParamDef(name, INT32, default, lo, hi, unit, doc, read_only)
 
 
 #: Every parameter of the vehicle, in PARAM_VALUE index order.
@@ -79,6 +80,8 @@ PARAMS: tuple[ParamDef, ...] = (
     _r("HOME_LON", 11.2531, -180, 180, "deg", "home longitude"),
     _r("HOME_ALT", 0.0, -500, 9000, "m", "home altitude AMSL (water surface)"),
     _i("MIS_CAPACITY", 5000, 1, 65535, "items", "largest mission accepted (else MAV_MISSION_NO_SPACE)"),
+    _i("MIS_VERSION", 0, 0, 2**24 - 1, "", "read-only: +1 at every accepted mission upload or clear "
+       "(a companion computer downloads again when it changes)", read_only=True),
     _r("WP_ACCEPT_RAD", 0.5, 0.01, 100, "m", "acceptance radius for items whose param2 is 0"),
     _r("WP_SPEED", 0.3, 0.01, 3, "m/s", "cruise surge speed until a DO_CHANGE_SPEED"),
     # the controller's tunables (thesis table 3.1 gains...), one table with the controller process
@@ -148,13 +151,16 @@ class ParamStore:
     def _coerce(p: ParamDef, value: float) -> float:
         return int(value) if p.type == INT32 else f32(value)
 
-    def set(self, name: str, value: float) -> str | None:
+    def set(self, name: str, value: float, *, by_vehicle: bool = False) -> str | None:
         """Set and persist; None on success, else why it was refused (value unchanged).
 
-        Parameters marked "takes effect at the next start" are stored now and used then."""
+        Parameters marked "takes effect at the next start" are stored now and used then; read-only
+        ones change only ``by_vehicle``."""
         if name not in self.index:
             return f"unknown parameter {name}"
         p = self.defs[self.index[name]]
+        if p.read_only and not by_vehicle:
+            return "it is read-only (the vehicle sets it)"
         reason = p.check(float(value))
         if reason:
             return reason

@@ -25,7 +25,7 @@ from .command import CommandService, autopilot_version_message
 from .heartbeat import CustomMode, HeartbeatService, VehicleState, heartbeat_message
 from .hil import HilService
 from .manual import ManualControlService
-from .message import COMPONENT_ID, Out, Peer, addressed_to_us, statustext
+from .message import COMPONENT_ID, Out, Peer, Scope, addressed_to_us, statustext
 from .mission import MissionService, MissionTimeouts
 from .param import ParamService, ParamStore
 from .telemetry import PlantSnapshot, TelemetryService
@@ -108,11 +108,25 @@ class Autopilot:
         if not signing.is_authorised(msg, self.signing_key is not None):
             return self._refuse(msg, peer, now)
         before = (self.state.armed, self.state.mode, self.mission.mission_state)
+        version = self.mission.version
         outs = svc.handle(msg, peer, now)
         if (self.state.armed, self.state.mode, self.mission.mission_state) != before:
             # mission_state follows mode and arming: every link (the controller too) hears it now
             outs.append(self.mission.current_out())
+        if self.mission.version != version:
+            outs += self._bump_mission_version()
         return outs
+
+    def _bump_mission_version(self) -> list[Out]:
+        """MIS_VERSION + 1 after an accepted upload or clear, broadcast as PARAM_VALUE.
+
+        A companion computer following the parameters downloads the mission again: this
+        MAVLink version's MISSION_CURRENT has no ``mission_id``, so a new mission with the same
+        item count uploaded while the current item is 0 would otherwise look unchanged."""
+        value = (int(self.params["MIS_VERSION"]) + 1) % 2**24
+        if self.params.set("MIS_VERSION", value, by_vehicle=True) is not None:
+            return []  # parameters not storable: the mission was stored, the old version stands
+        return [Out(self.param.value_message(self.params.index["MIS_VERSION"]), None, Scope.ALL)]
 
     def _refuse(self, msg, peer: Peer, now: float) -> list[Out]:
         mid = msg.get_msgId()

@@ -269,3 +269,18 @@ def test_a_repeated_state_gets_the_same_answer_without_stepping_again(vehicle):
     assert node.steps == steps and list(again.controls) == list(first.controls)
     feed(node, [odometry(6, x)])
     assert node.steps == steps + 1
+
+
+def _mis_version(value):
+    return from_vehicle(mavlink.MAVLink_param_value_message(b"MIS_VERSION", float(value),
+                                                            mavlink.MAV_PARAM_TYPE_INT32, 50, 0))
+
+
+def test_a_new_mission_of_the_same_count_is_downloaded_when_mis_version_changes(vehicle):
+    node = connected(vehicle)
+    assert types(feed(node, [_mis_version(4), mission_current(0)], 1.0)) == []  # first value: nothing new
+    assert types(feed(node, [_mis_version(4)], 1.1)) == []  # the same again (the periodic read)
+    out = feed(node, [_mis_version(5), mission_current(0)], 1.2)  # same count, still at item 0
+    assert types(out) == ["MISSION_REQUEST_LIST"] and node.download is not None
+    polls = [m for m in node.poll(10.0) if m.get_type() == "PARAM_REQUEST_READ"]
+    assert [m.param_id for m in polls] == ["MIS_VERSION"]  # asked with MISSION_CURRENT: a lost broadcast heals

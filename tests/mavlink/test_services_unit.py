@@ -107,3 +107,42 @@ def test_leaving_auto_broadcasts_the_paused_mission_state():
                         CustomMode.HOLD), P, 0.1)
     cur = of_type(outs, "MISSION_CURRENT")[-1]
     assert cur.mission_state == mavlink.MISSION_STATE_PAUSED and cur.mission_mode == 2
+
+
+def _upload(a, items, now=0.0):
+    outs = a.handle(wire(mavlink.MAVLink_mission_count_message(1, 1, len(items), 0)), P, now)
+    for it in items:
+        outs += a.handle(wire(mavlink.MAVLink_mission_item_int_message(
+            1, 1, it.seq, it.frame, it.command, 0, 1, it.param1, it.param2, it.param3, it.param4,
+            it.x, it.y, it.z, 0)), P, now)
+    return outs
+
+
+def _mis_version_broadcasts(outs):
+    return [(o.msg.param_value, o.scope) for o in outs
+            if o.msg.get_type() == "PARAM_VALUE" and o.msg.param_id == "MIS_VERSION"]
+
+
+def test_every_accepted_upload_or_clear_bumps_mis_version_and_broadcasts_it(tmp_path):
+    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mavlink.message import Scope
+    from ruvifist_hil.mission_items import waypoint_from_local
+
+    a = Autopilot(tmp_path)
+    items = [waypoint_from_local(i, float(i), 0.0, 1.0, DEFAULT_HOME) for i in range(3)]
+    assert _mis_version_broadcasts(_upload(a, items)) == [(1.0, Scope.ALL)]
+    same_count = [waypoint_from_local(i, 0.0, float(i), 1.0, DEFAULT_HOME) for i in range(3)]
+    assert _mis_version_broadcasts(_upload(a, same_count)) == [(2.0, Scope.ALL)]
+    bad = items[:1] + [MissionItem(1, items[1].frame, 12345)]  # unsupported command: rejected
+    assert _mis_version_broadcasts(_upload(a, bad)) == [] and a.params["MIS_VERSION"] == 2
+    cleared = a.handle(wire(mavlink.MAVLink_mission_clear_all_message(1, 1, 0)), P, 0.0)
+    assert _mis_version_broadcasts(cleared) == [(3.0, Scope.ALL)]
+    assert Autopilot(tmp_path).params["MIS_VERSION"] == 3  # persisted with the parameters
+
+
+def test_mis_version_is_read_only_for_ground_stations():
+    a = Autopilot()
+    outs = a.handle(wire(mavlink.MAVLink_param_set_message(1, 1, b"MIS_VERSION", 7.0,
+                                                           mavlink.MAV_PARAM_TYPE_INT32)), P, 0.0)
+    assert [m.param_value for m in of_type(outs, "PARAM_VALUE")] == [0.0]
+    assert any("read-only" in t for t in texts(outs)) and a.params["MIS_VERSION"] == 0
