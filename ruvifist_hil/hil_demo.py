@@ -73,6 +73,22 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float = 10.0) -> None:
         proc.wait()
 
 
+def _wait_for_controller(gcs, sim_proc, ctl_proc, progress) -> None:
+    """Until the sim's STATUSTEXT "Controller ... connected" (its first actuator command).
+
+    Not an error when it does not come within START_TIMEOUT_S (a lost datagram): a lockstep sim
+    holds physics until the controller answers, only the wall time then includes the wait."""
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        m = gcs.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+        if ctl_proc.poll() is not None or sim_proc.poll() is not None:
+            raise DemoError("the sim or the controller exited before the mission started")
+        if m is not None and m.text.startswith("Controller ") and " connected" in m.text:
+            return
+    if progress is not None:
+        progress("the sim did not report the controller; starting anyway")
+
+
 def _command(gcs, command: int, *params: float) -> int:
     p = list(params) + [0.0] * (7 - len(params))
     for attempt in range(3):
@@ -150,6 +166,9 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
             path = path_from_mission(items, home) if home is not None else path_from_mission(items)
         except ValueError as exc:  # MissionItemError included
             raise DemoError(f"{mission}: {exc}") from None
+        # The controller is a process of its own that may still be loading (numba kernels): wait
+        # for the sim to report it, so the wall time measured below is the mission's.
+        _wait_for_controller(gcs, sim_proc, ctl_proc, progress)
         # Start, then arm: a lockstep sim holds physics until the controller answers a state
         # with a command computed for the armed, active mission, so every run starts alike.
         if _command(gcs, mavutil.mavlink.MAV_CMD_MISSION_START, 0, 0) != mavutil.mavlink.MAV_RESULT_ACCEPTED:

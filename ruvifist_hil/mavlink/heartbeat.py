@@ -96,8 +96,14 @@ class HeartbeatService:
 
     def handle(self, msg, peer: Peer, now: float) -> list[Out]:
         if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            self.peers_seen[(peer.link, peer.key, peer.sysid, peer.compid)] = now
-            return []
+            key = (peer.link, peer.key, peer.sysid, peer.compid)
+            new = key not in self.peers_seen
+            if new and len(self.peers_seen) > 1024:  # many short-lived UDP ports: forget old ones
+                self.peers_seen.clear()
+            self.peers_seen[key] = now
+            # a newcomer hears us at once, not at the next 1 Hz beat: a controller (or a ground
+            # station) waiting for our HEARTBEAT before it starts would otherwise lose up to 1 s
+            return [Out(heartbeat_message(self.state), peer)] if new else []
         # SET_MODE (deprecated but still sent by MAVProxy's `mode` and older GCS)
         mode = mode_from_request(msg.base_mode, msg.custom_mode)
         ack_result = mavlink.MAV_RESULT_ACCEPTED

@@ -146,3 +146,14 @@ def test_mis_version_is_read_only_for_ground_stations():
                                                            mavlink.MAV_PARAM_TYPE_INT32)), P, 0.0)
     assert [m.param_value for m in of_type(outs, "PARAM_VALUE")] == [0.0]
     assert any("read-only" in t for t in texts(outs)) and a.params["MIS_VERSION"] == 0
+
+
+def test_a_new_peer_gets_a_heartbeat_at_once_a_known_one_at_the_1_hz_beat():
+    hb = HeartbeatService(VehicleState())
+    hb.poll(0.0)
+    gcs_hb = wire(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+    first = hb.handle(gcs_hb, P, 0.2)
+    assert [(o.msg.get_type(), o.peer) for o in first] == [("HEARTBEAT", P)]  # to that peer only
+    assert hb.handle(gcs_hb, P, 0.4) == []  # known now: no answer storm at its 1 Hz
+    other = gcs_peer(1)
+    assert [o.peer for o in hb.handle(gcs_hb, other, 0.5)] == [other]
