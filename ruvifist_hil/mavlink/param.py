@@ -2,10 +2,15 @@
 
 ``PARAM_REQUEST_LIST`` streams every ``PARAM_VALUE(index, count)``; ``PARAM_REQUEST_READ``
 by index, or by id with index -1; ``PARAM_SET`` is answered by broadcasting the new
-``PARAM_VALUE``. Out-of-range, non-finite or non-integral (for INT32) values are refused: the
-unchanged value is sent back and a STATUSTEXT says why. Integer parameters travel C-cast in the
-float field (``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST``, as ArduPilot and MAVProxy do);
-every INT32 parameter here is below 2**24, so the cast is exact.
+``PARAM_VALUE``. Out-of-range, non-finite or non-integral (for whole-number parameters) values
+are refused: the unchanged value is sent back and a STATUSTEXT says why.
+
+Every parameter travels as ``MAV_PARAM_TYPE_REAL32``, whole numbers included (all below 2**24,
+so exact in float32): ground stations disagree on how an INT32 sits in the float field -
+MAVSDK reads it byte-wise from any autopilot but ArduPilot (5000 came back as 1167867904 in
+tests/mavlink/test_mavsdk.py), MAVProxy and pymavlink scripts C-cast it - and a REAL32 reads the
+same in all of them. AUTOPILOT_VERSION declares ``PARAM_ENCODE_C_CAST`` (the spec wants one
+bit; with no integer types on the wire both encodings agree).
 
 Values persist to a JSON file with an atomic write (survive restart and ``kill -9``). REAL32
 values are stored rounded to float32, exactly what the wire carries.
@@ -32,7 +37,6 @@ HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                      mavlink.MAVLINK_MSG_ID_PARAM_SET})
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
-INT32 = mavlink.MAV_PARAM_TYPE_INT32
 ID_LEN = 16
 
 
@@ -53,12 +57,13 @@ class ParamDef:
     unit: str
     doc: str
     read_only: bool = False  # set by the vehicle itself; a PARAM_SET is refused
+    whole: bool = False  # a whole number (still REAL32 on the wire, see the module docstring)
 
     def check(self, value: float) -> str | None:
         """None if ``value`` is acceptable, else the reason in words."""
         if not math.isfinite(value):
             return f"{value!r} is not a number"
-        if self.type == INT32 and value != int(value):
+        if self.whole and value != int(value):
             return f"{value:g} is not a whole number"
         if not self.min <= value <= self.max:
             return f"{value:g} is outside {self.min:g}..{self.max:g} {self.unit}".rstrip()
@@ -70,7 +75,7 @@ def _r(name, default, lo, hi, unit, doc):
 
 
 def _i(name, default, lo, hi, unit, doc, read_only=False):
-    return ParamDef(name, INT32, default, lo, hi, unit, doc, read_only)
+    return ParamDef(name, REAL32, default, lo, hi, unit, doc, read_only, whole=True)
 
 
 #: Every parameter of the vehicle, in PARAM_VALUE index order.
@@ -149,7 +154,7 @@ class ParamStore:
 
     @staticmethod
     def _coerce(p: ParamDef, value: float) -> float:
-        return int(value) if p.type == INT32 else f32(value)
+        return int(value) if p.whole else f32(value)
 
     def set(self, name: str, value: float, *, by_vehicle: bool = False) -> str | None:
         """Set and persist; None on success, else why it was refused (value unchanged).

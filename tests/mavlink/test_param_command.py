@@ -28,7 +28,8 @@ def test_param_list_streams_every_parameter_with_index_and_count(sim, connect):
         assert m.param_count == len(PARAMS)
         seen[m.param_index] = (m.param_id, m.param_type)
     assert [seen[i][0] for i in range(len(PARAMS))] == [p.name for p in PARAMS]
-    assert {t for _, t in seen.values()} == {mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32}
+    # REAL32 for all, whole numbers too: ground stations disagree on the INT32 encoding
+    assert {t for _, t in seen.values()} == {mavlink.MAV_PARAM_TYPE_REAL32}
 
 
 def test_param_read_by_index_and_by_id(sim, connect):
