@@ -166,6 +166,34 @@ class Gcs:
         return n
 
 
+def mavsdk_times(port: int, items, repeat: int) -> tuple[list[float], list[float]]:
+    """Upload and download times of MAVSDK's own C++ client (``mavsdk`` 4.x, MissionRaw)."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
+
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        m.add_any_connection(f"udpout://127.0.0.1:{port}")
+        system = m.first_autopilot(timeout_s=30.0)
+        if system is None:
+            raise SystemExit("MAVSDK did not find the sim")
+        mission = MissionRaw(system)
+        mitems = [MissionItem(it.seq, it.frame, it.command, 1 if it.seq == 0 else 0, it.autocontinue,
+                              it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, 0) for it in items]
+        ups, downs = [], []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            mission.upload_mission(mitems)
+            ups.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            got = mission.download_mission()
+            downs.append(time.perf_counter() - t0)
+            assert len(got) == len(items)
+        return ups, downs
+    finally:
+        m.destroy()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--items", type=int, default=1000)
@@ -205,6 +233,7 @@ def main(argv=None) -> int:
                     t0 = time.perf_counter()
                     assert g.download() == args.items
                     downs.append(time.perf_counter() - t0)
+            times["MAVSDK (C++ client)"] = mavsdk_times(port, items, args.repeat)
         finally:
             if sim is not None:
                 stop(sim)
@@ -214,7 +243,7 @@ def main(argv=None) -> int:
     print(f"mission transfer, {n} items, UDP loopback, sim process stepping physics at 100 Hz "
           f"(best of {args.repeat}; medians in brackets)")
     print(f"{'':34}{'total s':>9}{'per item us':>13}{'x bare RTT':>12}")
-    for name, _, poll in variants:
+    for name, _, poll in variants + (("MAVSDK (C++ client)", True, True),):
         ups, downs = times[name]
         r = prtt if poll else rtt
         for what, v in (("upload", ups), ("download", downs)):
@@ -228,8 +257,8 @@ def main(argv=None) -> int:
     print("goal: <= 0.040 s each way (MAVSDK C++ mission server: 0.042 s up / 0.038 s down)")
     if args.json:
         out = {"items": n, "bare_rtt_s": rtt, "bare_rtt_polling_s": prtt, "codec_floor_s": codec}
-        for name, _, _ in variants:
-            key = name.replace(", ", "_").replace(" ", "_")
+        for name in times:
+            key = name.replace(", ", "_").replace(" ", "_").replace("(", "").replace(")", "").replace("+", "p")
             out[key + "_upload_s"], out[key + "_download_s"] = min(times[name][0]), min(times[name][1])
         print(json.dumps(out))
     return 0
