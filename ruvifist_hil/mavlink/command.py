@@ -6,7 +6,8 @@ Handlers return a MAV_RESULT value; unknown commands get ``MAV_RESULT_UNSUPPORTE
 
 Supported: COMPONENT_ARM_DISARM, MISSION_START, DO_SET_MODE, DO_SET_MISSION_CURRENT,
 REQUEST_MESSAGE, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES,
-GET_HOME_POSITION.
+GET_HOME_POSITION. DO_SET_MODE also takes PX4's AUTO.MISSION (= MISSION_START from the current
+item) and AUTO.LOITER (= HOLD), which MAVSDK sends to any autopilot but ArduPilot.
 """
 from __future__ import annotations
 
@@ -20,6 +21,10 @@ from .message import Out, Peer, statustext
 from .mission import MissionService
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT})
+
+#: PX4's main mode AUTO and its sub modes MISSION and LOITER (px4_custom_mode.h), as MAVSDK
+#: sends them in DO_SET_MODE params 2 and 3 (4 is none of this vehicle's own custom modes)
+PX4_MAIN_AUTO, PX4_SUB_LOITER, PX4_SUB_MISSION = 4, 3, 4
 
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -122,7 +127,10 @@ class CommandService:
         if first != int(first) or first < 0:
             return mavlink.MAV_RESULT_DENIED, statustext(
                 f"MISSION_START first item {first:g} is not an item number", mavlink.MAV_SEVERITY_WARNING, peer)
-        result, outs = self.mission.start(int(first))
+        return self._start(int(first), now)
+
+    def _start(self, first: int, now: float):
+        result, outs = self.mission.start(first)
         if result == mavlink.MAV_RESULT_ACCEPTED:
             # the MISSION_CURRENT built by start() predates the mode change; the Autopilot
             # broadcasts the current one (ACTIVE) after any change of mode, arming or state
@@ -134,7 +142,15 @@ class CommandService:
         return result, outs
 
     def _set_mode(self, cmd: Command, peer: Peer, now: float):
-        mode = mode_from_request(cmd.params[0], cmd.params[1])
+        base, custom, sub = cmd.params[0], cmd.params[1], cmd.params[2]
+        if int(base) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and custom == PX4_MAIN_AUTO:
+            # MAVSDK speaks PX4's modes to every autopilot but ArduPilot: its start_mission() is
+            # AUTO.MISSION (start or resume, as in PX4), its pause_mission() / hold() AUTO.LOITER
+            if sub == PX4_SUB_MISSION:
+                return self._start(0, now)
+            if sub == PX4_SUB_LOITER:
+                return mavlink.MAV_RESULT_ACCEPTED, self.heartbeat.set_mode(CustomMode.HOLD, now)
+        mode = mode_from_request(base, custom)
         if mode is None:
             return mavlink.MAV_RESULT_DENIED, statustext(
                 f"Mode {cmd.params[1]:g} unknown (base_mode {cmd.params[0]:g}): use custom mode "

@@ -157,3 +157,21 @@ def test_a_new_peer_gets_a_heartbeat_at_once_a_known_one_at_the_1_hz_beat():
     assert hb.handle(gcs_hb, P, 0.4) == []  # known now: no answer storm at its 1 Hz
     other = gcs_peer(1)
     assert [o.peer for o in hb.handle(gcs_hb, other, 0.5)] == [other]
+
+
+def test_px4_auto_mission_and_loiter_from_mavsdk_start_and_hold_the_mission():
+    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mission_items import waypoint_from_local
+
+    a = Autopilot()
+    _upload(a, [waypoint_from_local(i, float(i), 0.0, 1.0, DEFAULT_HOME) for i in range(3)])
+    custom = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    start = a.handle(cmd(mavlink.MAV_CMD_DO_SET_MODE, custom, 4, 4), P, 0.0)  # PX4 AUTO.MISSION
+    assert of_type(start, "COMMAND_ACK")[0].result == mavlink.MAV_RESULT_ACCEPTED
+    assert a.state.mode is CustomMode.AUTO and a.mission.mission_state == mavlink.MISSION_STATE_ACTIVE
+    hold = a.handle(cmd(mavlink.MAV_CMD_DO_SET_MODE, custom, 4, 3), P, 0.1)  # PX4 AUTO.LOITER
+    assert of_type(hold, "COMMAND_ACK")[0].result == mavlink.MAV_RESULT_ACCEPTED
+    assert a.state.mode is CustomMode.HOLD and a.mission.mission_state == mavlink.MISSION_STATE_PAUSED
+    other = a.handle(cmd(mavlink.MAV_CMD_DO_SET_MODE, custom, 4, 5), P, 0.2)  # PX4 AUTO.RTL: not here
+    assert of_type(other, "COMMAND_ACK")[0].result == mavlink.MAV_RESULT_DENIED
+    assert a.state.mode is CustomMode.HOLD
