@@ -33,8 +33,10 @@ def pin_to_cpu(cpu: int) -> None:
                          f"{', '.join(map(str, cpus))})")
     try:
         os.sched_setaffinity(0, {cpu})
-    except AttributeError:  # pragma: no cover - not Linux: run unpinned
-        pass
+    except AttributeError:  # pragma: no cover - not Linux: run unpinned, and say so
+        import warnings
+
+        warnings.warn(f"--cpu {cpu}: this OS cannot pin a process to a CPU; running unpinned")
 
 
 def add_cpu_option(parser) -> None:

@@ -73,19 +73,30 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float = 10.0) -> None:
         proc.wait()
 
 
-def _wait_for_controller(gcs, sim_proc, ctl_proc, progress) -> None:
-    """Until the sim's STATUSTEXT "Controller ... connected" (its first actuator command).
+def _watch_for_controller(gcs) -> list:
+    """A list that gets an entry when the sim's STATUSTEXT "Controller ... connected" (sent at
+    the controller's first actuator command) arrives, whichever recv_match reads it."""
+    seen: list = []
 
-    Not an error when it does not come within START_TIMEOUT_S (a lost datagram): a lockstep sim
-    holds physics until the controller answers, only the wall time then includes the wait."""
+    def hook(_, m) -> None:
+        if m.get_type() == "STATUSTEXT" and m.text.startswith("Controller ") and " connected" in m.text:
+            seen.append(m.text)
+
+    gcs.message_hooks.append(hook)
+    return seen
+
+
+def _wait_for_controller(gcs, seen: list, sim_proc, ctl_proc, progress) -> None:
+    """Until the controller is connected (see _watch_for_controller).
+
+    Not an error when that is not reported within START_TIMEOUT_S (a lost datagram): a lockstep
+    sim holds physics until the controller answers, only the wall time then includes the wait."""
     deadline = time.monotonic() + START_TIMEOUT_S
-    while time.monotonic() < deadline:
-        m = gcs.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+    while not seen and time.monotonic() < deadline:
+        gcs.recv_match(blocking=True, timeout=0.5)
         if ctl_proc.poll() is not None or sim_proc.poll() is not None:
             raise DemoError("the sim or the controller exited before the mission started")
-        if m is not None and m.text.startswith("Controller ") and " connected" in m.text:
-            return
-    if progress is not None:
+    if not seen and progress is not None:
         progress("the sim did not report the controller; starting anyway")
 
 
@@ -152,6 +163,7 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
         ctl_proc = subprocess.Popen(ctl_cmd, start_new_session=True)
         gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{ports['gcs']}", source_system=255,
                                          source_component=190, dialect="common")
+        controller_seen = _watch_for_controller(gcs)
         gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         if gcs.wait_heartbeat(timeout=START_TIMEOUT_S) is None:
             raise DemoError("no HEARTBEAT from the sim")
@@ -168,7 +180,7 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
             raise DemoError(f"{mission}: {exc}") from None
         # The controller is a process of its own that may still be loading (numba kernels): wait
         # for the sim to report it, so the wall time measured below is the mission's.
-        _wait_for_controller(gcs, sim_proc, ctl_proc, progress)
+        _wait_for_controller(gcs, controller_seen, sim_proc, ctl_proc, progress)
         # Start, then arm: a lockstep sim holds physics until the controller answers a state
         # with a command computed for the armed, active mission, so every run starts alike.
         if _command(gcs, mavutil.mavlink.MAV_CMD_MISSION_START, 0, 0) != mavutil.mavlink.MAV_RESULT_ACCEPTED:

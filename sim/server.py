@@ -156,20 +156,24 @@ class SimServer:
     def receive(self, ready: Iterable[int] | None = None) -> int:
         """Handle everything readable on the links ``select`` reported (all links if None).
 
-        In lockstep it returns as soon as the step's command is in, so the step goes first; the
-        rest is read at the next call. (There is no second round: the loop polls for the next
-        message anyway, see ``run_once``.)"""
+        In lockstep it returns as soon as a controller link brought the step's command, so the
+        step goes first; the other links are read at the next call, a few µs later. (There is no
+        second round: the loop polls for the next message anyway, see ``run_once``.) Links
+        without a descriptor to wait on (a serial port being reopened) are always read."""
         n = 0
         hil = self.autopilot.hil
         want = set(ready) if ready is not None else None
+        before = hil.received
         for link in self.links:
-            if want is not None and want.isdisjoint(link.filenos()):
+            fds = link.filenos()
+            if want is not None and fds and want.isdisjoint(fds):
                 continue
             for peer, msg in link.receive():
                 n += 1
                 self.send(self._handle(msg, peer))
-            if self.lockstep and hil.received != self._consumed and hil.has_command_for(self.step_index):
-                break
+            if (self.lockstep and link.role is Role.CONTROLLER and hil.received != before
+                    and hil.has_command_for(self.step_index)):
+                break  # a command arrived in this call: not one already held (that would starve)
         return n
 
     def _handle(self, msg, peer) -> list[Out]:
@@ -308,7 +312,7 @@ class SimServer:
         if fds:
             # poll for the answer to what was just sent: the controller's to a lockstep state, a
             # ground station's next mission item or request during a transfer
-            since = max(self._published_s if self._lockstep_active else -math.inf,
+            since = max(self._published_s if self._lockstep_active and self.has_controller else -math.inf,
                         self.autopilot.mission.last_transfer_s)
             spin = max(0.0, since + LOCKSTEP_SPIN_S - now)
             try:

@@ -198,7 +198,8 @@ class ControllerNode:
             out.append(mavlink.MAVLink_command_long_message(
                 *AUTOPILOT, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                 mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 0, 0, 0, 0, 0, 0))
-            out.append(mavlink.MAVLink_param_request_read_message(*AUTOPILOT, b"MIS_VERSION", -1))
+            if self.mission_version is not None:  # (a vehicle from before MIS_VERSION has none)
+                out.append(mavlink.MAVLink_param_request_read_message(*AUTOPILOT, b"MIS_VERSION", -1))
         if self.download is not None:
             out += self.download.poll(now)
             if self.download.error:

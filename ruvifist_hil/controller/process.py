@@ -99,6 +99,7 @@ class ControllerProcess:
         transport = SkipUnused(open_transport(parse_url(url)))
         self.link = Link(transport, 0, Role.CONTROLLER, url, configure_codec=_identity)
         self.running = False
+        self._state_gap = float("inf")  # between the last two states received, s
 
     def send(self, msgs) -> None:
         for m in msgs:
@@ -110,18 +111,23 @@ class ControllerProcess:
         wait = max(0.0, min(max_wait_s, self.node.next_deadline() - self.clock()))
         fds = self.link.filenos()
         if fds:
-            # lockstep: poll for the next state right after answering one
+            # lockstep: poll for the next state right after answering one, while the sim steps
+            # on our answers (states < 2 ms apart); not when it runs in real time (10 ms apart)
             answered = self.node.last_state_rx
             spin = (max(0.0, answered + LOCKSTEP_SPIN_S - now)
-                    if self.node.lockstep and answered is not None else 0.0)
+                    if self.node.lockstep and answered is not None and self._state_gap < LOCKSTEP_SPIN_S
+                    else 0.0)
             ready = wait_readable(fds, wait, spin)
         else:  # a TCP link that is reconnecting
             time.sleep(wait)
             ready = []
         if ready:
             node, send = self.node, self.send
+            last = node.last_state_rx
             for _, msg in self.link.receive():
                 send(node.handle(msg, self.clock()))
+            if node.last_state_rx != last and last is not None:
+                self._state_gap = node.last_state_rx - last
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
         self.running = True

@@ -124,9 +124,12 @@ class Autopilot:
         MAVLink version's MISSION_CURRENT has no ``mission_id``, so a new mission with the same
         item count uploaded while the current item is 0 would otherwise look unchanged."""
         value = (int(self.params["MIS_VERSION"]) + 1) % 2**24
-        if self.params.set("MIS_VERSION", value, by_vehicle=True) is not None:
-            return []  # parameters not storable: the mission was stored, the old version stands
-        return [Out(self.param.value_message(self.params.index["MIS_VERSION"]), None, Scope.ALL)]
+        why = self.params.set("MIS_VERSION", value, by_vehicle=True)
+        outs = []
+        if why is not None:  # params.json not writable: the mission changed all the same
+            self.params.values["MIS_VERSION"] = value
+            outs = statustext(f"MIS_VERSION {value} not stored: {why}", mavlink.MAV_SEVERITY_WARNING)
+        return outs + [Out(self.param.value_message(self.params.index["MIS_VERSION"]), None, Scope.ALL)]
 
     def _refuse(self, msg, peer: Peer, now: float) -> list[Out]:
         mid = msg.get_msgId()

@@ -284,3 +284,26 @@ def test_a_new_mission_of_the_same_count_is_downloaded_when_mis_version_changes(
     assert types(out) == ["MISSION_REQUEST_LIST"] and node.download is not None
     polls = [m for m in node.poll(10.0) if m.get_type() == "PARAM_REQUEST_READ"]
     assert [m.param_id for m in polls] == ["MIS_VERSION"]  # asked with MISSION_CURRENT: a lost broadcast heals
+
+
+def test_the_demo_notices_the_controller_even_while_waiting_for_other_messages():
+    import socket
+
+    from pymavlink import mavutil
+
+    from ruvifist_hil.hil_demo import _watch_for_controller
+
+    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="common")
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        seen = _watch_for_controller(gcs)
+        port = gcs.port.getsockname()[1]
+        mav = mavlink.MAVLink(None, 1, 1)
+        text = b"Controller 1/191 connected (lockstep, first time_u"  # the first 50-char chunk
+        tx.sendto(mavlink.MAVLink_statustext_message(6, text, 7, 0).pack(mav), ("127.0.0.1", port))
+        tx.sendto(mavlink.MAVLink_param_value_message(b"WP_SPEED", 0.3, 9, 65, 5).pack(mav), ("127.0.0.1", port))
+        assert gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=10) is not None  # skips the text
+        assert seen and seen[0].startswith("Controller 1/191 connected")
+    finally:
+        tx.close()
+        gcs.close()

@@ -289,3 +289,46 @@ def test_lockstep_falls_back_to_real_time_when_commands_never_match_the_vehicle(
         recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec > time_usec_of_step(k + 5, 0.01))
     finally:
         ctl.close()
+
+
+def test_a_held_lockstep_step_does_not_starve_the_other_links():
+    """Disarmed, the sim holds the step the controller already answered; a busy first ground
+    station must not keep the second one (or the controller) from being read."""
+    import socket
+
+    from sim.server import SimServer
+
+    s = SimServer(gcs=["udpin:127.0.0.1:0", "udpin:127.0.0.1:0"], controller=["udpin:127.0.0.1:0"],
+                  lockstep=True)
+    socks = []
+    try:
+        addr = [link.local_address() for link in s.links]
+
+        def sock():
+            x = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            x.bind(("127.0.0.1", 0))
+            x.setblocking(False)
+            socks.append(x)
+            return x
+
+        g0, g1, c = sock(), sock(), sock()
+        gcs, ctl = mavlink.MAVLink(None, 255, 190), mavlink.MAVLink(None, 1, 191)
+        s._publish_state()
+        c.sendto(mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, 0, 1).pack(ctl), addr[2])
+        s.run_once(0.01)  # step 0 answered, held: the vehicle is disarmed
+        assert s.autopilot.hil.has_command_for(s.step_index) and s.step_index == 0
+        hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
+        g1.sendto(mavlink.MAVLink_param_request_read_message(1, 1, b"WP_SPEED", -1).pack(gcs), addr[1])
+        answers = []
+        for _ in range(20):  # the first ground station sends something before every loop
+            g0.sendto(hb.pack(gcs), addr[0])
+            s.run_once(0.002)
+            try:
+                answers += mavlink.MAVLink(None, 255, 190).parse_buffer(g1.recv(65535)) or []
+            except BlockingIOError:
+                pass
+        assert "PARAM_VALUE" in [m.get_type() for m in answers]
+    finally:
+        for x in socks:
+            x.close()
+        s.close()
