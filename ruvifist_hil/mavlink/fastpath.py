@@ -131,6 +131,36 @@ class FastCodec:
         return body + _CRC.pack(_crc(body[1:] + extra, 0xFFFF))
 
 
+class Prepacked:
+    """A message given as its full-length payload in wire order, built without a pymavlink
+    object (the sim's state messages, every physics step): a link frames it directly, or through
+    :meth:`message` where it signs. ``message()`` is also what a receiver would decode."""
+
+    __slots__ = ("cls", "payload")
+
+    def __init__(self, cls, payload: bytes) -> None:
+        self.cls = cls
+        self.payload = payload
+
+    def get_type(self) -> str:
+        return self.cls.msgname
+
+    def get_msgId(self) -> int:
+        return self.cls.id
+
+    def message(self):
+        """The pymavlink message with these fields."""
+        vals = self.cls.unpacker.unpack(self.payload)
+        return self.cls(*[vals[s] if n == 0 else list(vals[s:s + n]) for s, n in _decode_plan(self.cls)])
+
+    def frame(self, mav: mavlink.MAVLink) -> bytes:
+        """Packed as ``self.message().pack(mav)`` would be."""
+        if _crc is None or mav.signing.sign_outgoing:
+            return self.message().pack(mav)
+        return FastCodec.frame(self.cls.id, self.payload, mav.seq, mav.srcSystem, mav.srcComponent,
+                               bytes([self.cls.crc_extra]))
+
+
 #: The messages of a mission transfer, and the parameter read a GCS repeats.
 HOT_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT,

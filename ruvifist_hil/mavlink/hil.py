@@ -19,10 +19,12 @@ eight ESC commands, PWM = 1500 + 400 c µs; ``time_usec`` echoes the state it wa
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from .fastpath import Prepacked
 from .message import Out, Peer, Role, statustext
 from .telemetry import GRAVITY_M_S2, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa, rotation
 
@@ -34,7 +36,14 @@ N_ESC = 8
 NEUTRAL_US = 1500.0
 FULL_SCALE_US = 400.0
 HIL_SENSOR_FIELDS = 0x1FFF  # acc, gyro, mag (x, y, z), abs/diff pressure, pressure alt, temperature
-_NAN_COV = [math.nan] + [0.0] * 20
+_NAN_COV = [math.nan] + [0.0] * 20  # covariance unknown (first element NaN, as the spec says)
+_ODOMETRY = mavlink.MAVLink_odometry_message
+_HSQ = mavlink.MAVLink_hil_state_quaternion_message
+_SENSOR = mavlink.MAVLink_hil_sensor_message
+_ODO_HEAD = struct.Struct("<Q13f")  # time_usec, x y z, q[4], vx vy vz, rates: the wire order
+_ODO_TAIL = struct.pack("<21f21fBBBBb", *_NAN_COV, *_NAN_COV, mavlink.MAV_FRAME_LOCAL_NED,
+                        mavlink.MAV_FRAME_BODY_FRD, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+assert _ODO_HEAD.size + len(_ODO_TAIL) == _ODOMETRY.unpacker.size
 
 
 def pwm_from_controls(controls) -> np.ndarray:
@@ -148,20 +157,19 @@ class HilService:
 
     # ------------------------------------------------------------------ out
     def state_messages(self, s: PlantSnapshot) -> list:
-        """ODOMETRY, HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step``."""
-        return [self.odometry(s), *self.truth_and_sensors(s)]
+        """ODOMETRY, HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step`` (pymavlink messages)."""
+        return [p.message() for p in (self.odometry(s), *self.truth_and_sensors(s))]
 
-    def odometry(self, s: PlantSnapshot):
+    def odometry(self, s: PlantSnapshot) -> Prepacked:
         """ODOMETRY of step ``s.step``: what the controller flies on, so the sim sends it first and
-        builds the other two while the controller computes."""
-        px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r = s.x.tolist()
-        return mavlink.MAVLink_odometry_message(
-            time_usec_of_step(s.step, self.dt_s), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-            px, py, pz, [qw, qx, qy, qz], u, v, w, p, q, r, _NAN_COV, _NAN_COV, 0,
-            mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        builds the other two while the controller computes. The state vector is already in the
+        message's wire order (x y z, q, body velocity, rates); frames and covariances are fixed."""
+        return Prepacked(_ODOMETRY, _ODO_HEAD.pack(time_usec_of_step(s.step, self.dt_s), *s.x.tolist())
+                         + _ODO_TAIL)
 
-    def truth_and_sensors(self, s: PlantSnapshot) -> list:
-        """HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step`` (every physics step: scalars)."""
+    def truth_and_sensors(self, s: PlantSnapshot) -> list[Prepacked]:
+        """HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step`` (every physics step: scalars,
+        packed straight into the payloads, whose wire order is the declared one)."""
         tu = time_usec_of_step(s.step, self.dt_s)
         px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r = s.x.tolist()
         # R(q) body -> NED (Fossen (2.72)); its third row is R^T e3, gravity in the body frame
@@ -177,9 +185,9 @@ class HilService:
         spd_cms = min(65535, int(round(math.sqrt(u * u + v * v + w * w) * 100)))
         mg = [int(max(-32768, min(32767, round(a / g * 1000)))) for a in f_b]
         cms = [int(max(-32768, min(32767, round(c * 100)))) for c in (vn, ve, vd)]
-        hsq = mavlink.MAVLink_hil_state_quaternion_message(
-            tu, [qw, qx, qy, qz], p, q, r, int(round(lat * 1e7)), int(round(lon * 1e7)),
-            int(round(alt * 1000)), *cms, spd_cms, spd_cms, *mg)
+        hsq = Prepacked(_HSQ, _HSQ.unpacker.pack(
+            tu, qw, qx, qy, qz, p, q, r, int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round(alt * 1000)), *cms, spd_cms, spd_cms, *mg))
         sm = self.sensors
         acc = sm.noisy3(f_b, "SIM_ACC_NOISE", ("SIM_ACC_BIAS_X", "SIM_ACC_BIAS_Y", "SIM_ACC_BIAS_Z"))
         gyr = sm.noisy3((p, q, r), "SIM_GYR_NOISE", ("SIM_GYR_BIAS_X", "SIM_GYR_BIAS_Y", "SIM_GYR_BIAS_Z"))
@@ -187,6 +195,6 @@ class HilService:
         mag = sm.noisy3((r00 * fn + r10 * fe + r20 * fd, r01 * fn + r11 * fe + r21 * fd,
                          r02 * fn + r12 * fe + r22 * fd), "SIM_MAG_NOISE")
         p_hpa = sm.noisy1(pressure_pa(pz) / 100.0, "SIM_BARO_NOISE")
-        sensor = mavlink.MAVLink_hil_sensor_message(
-            tu, *acc, *gyr, *mag, p_hpa, 0.0, -pz, WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0)
+        sensor = Prepacked(_SENSOR, _SENSOR.unpacker.pack(
+            tu, *acc, *gyr, *mag, p_hpa, 0.0, -pz, WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0))
         return [hsq, sensor]

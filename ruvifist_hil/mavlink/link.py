@@ -14,7 +14,7 @@ from typing import Callable, Hashable
 from pymavlink.dialects.v20 import common as mavlink
 
 from .message import COMPONENT_ID, SYSTEM_ID, Peer, Role
-from .fastpath import HIL_MESSAGES, HOT_MESSAGES, FastCodec
+from .fastpath import HIL_MESSAGES, HOT_MESSAGES, FastCodec, Prepacked
 from .signing import signing_timestamp
 from .transport import Transport, open_transport
 from .url import LinkUrl
@@ -171,7 +171,10 @@ class Link:
         signing = self._sender.signing
         if signing.sign_outgoing:  # keep signing timestamps on the wall clock (pymavlink adds 1 per frame)
             signing.timestamp = max(signing.timestamp, signing_timestamp())
-        buf = _FAST.pack(msg, self._sender) or msg.pack(self._sender)
+        if type(msg) is Prepacked:
+            buf = msg.frame(self._sender)
+        else:
+            buf = _FAST.pack(msg, self._sender) or msg.pack(self._sender)
         self._sender.seq = (self._sender.seq + 1) % 256
         return buf
 

@@ -105,3 +105,27 @@ def test_hil_sensor_matches_pymavlink(tu, f, fields, sid, s):
 def test_hil_actuator_controls_with_trailing_zeros_matches_pymavlink(tu, c, mode, flags, s):
     c[8:] = [0.0] * 8  # the usual case: 8 ESCs, the upper slots zero (trimmed on the wire)
     _roundtrip(mavlink.MAVLink_hil_actuator_controls_message(tu, c, mode, flags), s)
+
+
+def test_prepacked_state_messages_frame_like_pymavlink_and_sign_where_the_link_signs():
+    import numpy as np
+
+    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mavlink.hil import HilService
+    from ruvifist_hil.mavlink.param import ParamStore
+    from ruvifist_hil.mavlink.telemetry import PlantSnapshot
+
+    s = PlantSnapshot(step=7)
+    s.x[:] = [1.5, -2.0, 3.25, 0.9, 0.1, -0.3, 0.2, 0.4, 0.0, -0.1, 0.01, 0.02, -0.03]
+    s.x[3:7] /= np.linalg.norm(s.x[3:7])
+    svc = HilService(ParamStore(), lambda: DEFAULT_HOME, 0.01)
+    for p in (svc.odometry(s), *svc.truth_and_sensors(s)):
+        a, b = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None, 1, 1)
+        a.seq = b.seq = 200
+        assert p.frame(a) == p.message().pack(b)  # the bytes pymavlink would send
+        signed = mavlink.MAVLink(None, 1, 1)
+        signed.signing.secret_key, signed.signing.sign_outgoing = bytes(range(32)), True
+        rx = mavlink.MAVLink(None, 255, 0)
+        rx.signing.secret_key = bytes(range(32))
+        (m,) = rx.parse_buffer(p.frame(signed))
+        assert m.get_type() == p.get_type() and m.get_signed()  # signed, verified by pymavlink

@@ -213,15 +213,20 @@ def test_hil_sensor_and_state_of_a_moving_vehicle_follow_the_reference_formulas(
         s.x[:] = [*rng.uniform(-20, 20, 3), *(q / np.linalg.norm(q)), *rng.uniform(-1, 1, 6)]
         s.nu_dot[:] = rng.uniform(-2, 2, 6)
         s.step = 42
-        odo, hsq, sensor = svc.state_messages(s)
+        odo, hsq, sensor = svc.state_messages(s)  # decoded, as the controller receives them: float32
         assert odo.get_type() == "ODOMETRY" and odo.time_usec == hsq.time_usec == sensor.time_usec == 420_000
         R = rotation(s.x[3:7])
-        assert [sensor.xacc, sensor.yacc, sensor.zacc] == pytest.approx(specific_force_body(s), abs=1e-9)
-        assert [sensor.xgyro, sensor.ygyro, sensor.zgyro] == pytest.approx(s.x[10:13], abs=1e-12)
-        assert [sensor.xmag, sensor.ymag, sensor.zmag] == pytest.approx(R.T @ EARTH_FIELD_NED_G, abs=1e-12)
+        f32 = dict(rel=2e-7, abs=1e-7)
+        assert [sensor.xacc, sensor.yacc, sensor.zacc] == pytest.approx(specific_force_body(s), **f32)
+        assert [sensor.xgyro, sensor.ygyro, sensor.zgyro] == pytest.approx(s.x[10:13], **f32)
+        assert [sensor.xmag, sensor.ymag, sensor.zmag] == pytest.approx(R.T @ EARTH_FIELD_NED_G, **f32)
         v_ned = R @ s.x[7:10]
         assert [hsq.vx, hsq.vy, hsq.vz] == [int(round(c * 100)) for c in v_ned]
-        assert [odo.x, odo.y, odo.z, *odo.q] == pytest.approx(s.x[:7], abs=1e-12)
+        assert [odo.x, odo.y, odo.z, *odo.q] == pytest.approx(s.x[:7], **f32)
+        assert [odo.vx, odo.vy, odo.vz, odo.rollspeed, odo.pitchspeed, odo.yawspeed] == pytest.approx(s.x[7:], **f32)
+        assert (odo.frame_id, odo.child_frame_id, odo.quality) == (mavlink.MAV_FRAME_LOCAL_NED,
+                                                                   mavlink.MAV_FRAME_BODY_FRD, 100)
+        assert math.isnan(odo.pose_covariance[0]) and odo.velocity_covariance[1:] == [0.0] * 20
 
 
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
