@@ -2,8 +2,8 @@
 
 A lockstep sim and its controller poll for each other's answer (see
 :func:`ruvifist_hil.mavlink.transport.wait_readable`). When the scheduler puts both on the same
-core they take turns instead of running side by side: measured on the 2-core CI VM, 2000-2400
-steps/s instead of 6000-9000 (235 without yielding in the poll loop). The demo therefore gives
+core they take turns instead of running side by side: measured on the 2-core CI VM, 2500-2700
+steps/s instead of 5700-6100 (235 without yielding in the poll loop). The demo therefore gives
 each its own CPU when it has two; on a lab machine pick cores that nothing else is busy on.
 """
 from __future__ import annotations
