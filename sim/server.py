@@ -111,7 +111,8 @@ class SimServer:
         except OSError:
             self.close()
             raise
-        self.has_controller = any(link.role is Role.CONTROLLER for link in self.links)
+        self._controller_links = [link for link in self.links if link.role is Role.CONTROLLER]
+        self.has_controller = bool(self._controller_links)
         self.step_index = 0
         self.physics_error: str | None = None
         self.running = False
@@ -186,7 +187,7 @@ class SimServer:
 
     # ------------------------------------------------------------------ physics
     def _controller_peers(self) -> int:
-        return sum(len(link.transport.peers()) for link in self.links if link.role is Role.CONTROLLER)
+        return sum(len(link.transport.peers()) for link in self._controller_links)
 
     def _publish_state(self) -> None:
         self._published_s = self.clock()
@@ -194,12 +195,11 @@ class SimServer:
         self.autopilot.snapshot = snap
         if self.has_controller:  # ODOMETRY first, on its own: the controller computes meanwhile
             hil = self.autopilot.hil
-            links = [link for link in self.links if link.role is Role.CONTROLLER]
             odometry = [hil.odometry(snap)]
-            for link in links:
+            for link in self._controller_links:
                 link.send_batch(odometry)
             rest = hil.truth_and_sensors(snap)
-            for link in links:
+            for link in self._controller_links:
                 link.send_batch(rest)
 
     def step_physics(self, now: float) -> None:

@@ -10,6 +10,7 @@ way; without ``fastcrc`` the fast path is off.
 """
 from __future__ import annotations
 
+import functools
 import struct
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -28,6 +29,7 @@ def _supported(cls) -> bool:
     return not any(t == "char" for t in cls.fieldtypes)
 
 
+@functools.lru_cache(maxsize=None)
 def _decode_plan(cls):
     """Per declared field, (start, length or 0 for a scalar) in the unpacked wire tuple."""
     starts, pos = [], 0
@@ -37,14 +39,18 @@ def _decode_plan(cls):
     return tuple((starts[w], cls.array_lengths[w]) for w in cls.orders)
 
 
+def _message(cls, vals):
+    """A ``cls`` message from its unpacked wire tuple (arrays regrouped, declared order)."""
+    return cls(*[vals[s] if n == 0 else list(vals[s:s + n]) for s, n in _decode_plan(cls)])
+
+
 class _Type:
-    __slots__ = ("cls", "unpacker", "size", "plan", "scalar", "orders", "extra", "wire", "arrays")
+    __slots__ = ("cls", "unpacker", "size", "scalar", "orders", "extra", "wire", "arrays")
 
     def __init__(self, cls) -> None:
         self.cls = cls
         self.unpacker = cls.unpacker
         self.size = cls.unpacker.size
-        self.plan = _decode_plan(cls)
         self.scalar = not any(cls.array_lengths)
         self.orders = tuple(cls.orders)
         self.extra = bytes([cls.crc_extra])
@@ -90,10 +96,7 @@ class FastCodec:
         elif plen > size:
             payload = payload[:size]
         vals = t.unpacker.unpack(payload)
-        if t.scalar:
-            m = t.cls(*[vals[i] for i in t.orders])
-        else:
-            m = t.cls(*[vals[s] if n == 0 else list(vals[s:s + n]) for s, n in t.plan])
+        m = t.cls(*[vals[i] for i in t.orders]) if t.scalar else _message(t.cls, vals)
         m._signed = False
         m._msgbuf = bytearray(data)
         m._payload = data[10:end]
@@ -150,8 +153,7 @@ class Prepacked:
 
     def message(self):
         """The pymavlink message with these fields."""
-        vals = self.cls.unpacker.unpack(self.payload)
-        return self.cls(*[vals[s] if n == 0 else list(vals[s:s + n]) for s, n in _decode_plan(self.cls)])
+        return _message(self.cls, self.cls.unpacker.unpack(self.payload))
 
     def frame(self, mav: mavlink.MAVLink) -> bytes:
         """Packed as ``self.message().pack(mav)`` would be."""
