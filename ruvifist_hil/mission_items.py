@@ -12,7 +12,7 @@ degE7 and ``z`` is altitude in metres (positive up, so depth is ``-z`` relative 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -32,15 +32,19 @@ GLOBAL_REL_FRAMES = {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GL
 LOCAL_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED}
 #: MAV_FRAME_MISSION (2) is the frame of items without a position (DO_* commands).
 SUPPORTED_FRAMES = GLOBAL_ABS_FRAMES | GLOBAL_REL_FRAMES | LOCAL_FRAMES | {mavlink.MAV_FRAME_MISSION}
+#: Frames whose z is a depth relative to home (down or up), so the depth range applies.
+_DEPTH_FRAMES = GLOBAL_REL_FRAMES | LOCAL_FRAMES
 
 #: Deepest position item accepted, m (the vehicle is rated far shallower; this catches sign errors).
 MAX_DEPTH_M = 300.0
 LOCAL_SCALE = 1e4  # MISSION_ITEM_INT local frames: metres * 1e4
 
 
-@dataclass(frozen=True)
-class MissionItem:
-    """One mission item with the fields of MISSION_ITEM_INT (without the target ids)."""
+class MissionItem(NamedTuple):
+    """One mission item with the fields of MISSION_ITEM_INT (without the target ids).
+
+    Immutable; a NamedTuple (not a dataclass) because a mission transfer builds one per item on
+    its hot path. ``item._replace(seq=3)`` makes a changed copy."""
 
     seq: int
     frame: int
@@ -108,7 +112,7 @@ def check_item(item: MissionItem) -> None:
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM7,
                                f"altitude/depth {item.z!r} is not a number")
     depth = item.z if item.frame in LOCAL_FRAMES else -item.z
-    if item.frame in GLOBAL_REL_FRAMES | LOCAL_FRAMES and not -10.0 <= depth <= MAX_DEPTH_M:
+    if item.frame in _DEPTH_FRAMES and not -10.0 <= depth <= MAX_DEPTH_M:
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM7,
                                f"depth {depth} m is outside [-10, {MAX_DEPTH_M}] m")
     if item.command == mavlink.MAV_CMD_NAV_WAYPOINT and not (

@@ -11,6 +11,7 @@ way; without ``fastcrc`` the fast path is off.
 from __future__ import annotations
 
 import functools
+import operator
 import struct
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -44,18 +45,31 @@ def _message(cls, vals):
     return cls(*[vals[s] if n == 0 else list(vals[s:s + n]) for s, n in _decode_plan(cls)])
 
 
+def _getter(make, keys):
+    """``make(*keys)`` returning a tuple for one key too (attrgetter / itemgetter do not)."""
+    if len(keys) == 1:
+        one = make(keys[0])
+        return lambda obj: (one(obj),)
+    return make(*keys)
+
+
 class _Type:
-    __slots__ = ("cls", "unpacker", "size", "scalar", "orders", "extra", "wire", "arrays")
+    """What packing and unpacking one message type needs, precomputed. For messages without
+    arrays, ``fields`` (attributes in wire order) and ``declared`` (wire tuple -> constructor
+    order) are single C calls."""
+
+    __slots__ = ("cls", "unpacker", "size", "scalar", "extra", "wire", "arrays", "fields", "declared")
 
     def __init__(self, cls) -> None:
         self.cls = cls
         self.unpacker = cls.unpacker
         self.size = cls.unpacker.size
         self.scalar = not any(cls.array_lengths)
-        self.orders = tuple(cls.orders)
         self.extra = bytes([cls.crc_extra])
         self.wire = tuple(cls.ordered_fieldnames)
         self.arrays = frozenset(n for n, a in zip(cls.ordered_fieldnames, cls.array_lengths) if a)
+        self.fields = _getter(operator.attrgetter, self.wire)
+        self.declared = _getter(operator.itemgetter, tuple(cls.orders))
 
 
 class FastCodec:
@@ -96,7 +110,7 @@ class FastCodec:
         elif plen > size:
             payload = payload[:size]
         vals = t.unpacker.unpack(payload)
-        m = t.cls(*[vals[i] for i in t.orders]) if t.scalar else _message(t.cls, vals)
+        m = t.cls(*t.declared(vals)) if t.scalar else _message(t.cls, vals)
         m._signed = False
         m._msgbuf = bytearray(data)
         m._payload = data[10:end]
@@ -111,7 +125,7 @@ class FastCodec:
         if t is None or mav.signing.sign_outgoing:
             return None
         if t.scalar:
-            payload = t.unpacker.pack(*[getattr(msg, n) for n in t.wire])
+            payload = t.unpacker.pack(*t.fields(msg))
         else:
             flat = []
             arrays = t.arrays

@@ -108,6 +108,8 @@ class Link:
 
     def __post_init__(self) -> None:
         self._sender = _new_parser(self.configure_codec, self.system_id, self.component_id)
+        #: unsigned links decode their hot messages without pymavlink (signed ones must verify)
+        self._fast_rx = self._sender.signing.secret_key is None
         self._parsers: dict[Hashable, mavlink.MAVLink] = {}
         self._peers: dict[tuple, Peer] = {}
 
@@ -122,6 +124,15 @@ class Link:
         """Decode everything readable now; bad frames are counted and dropped."""
         out = []
         for chunk in self.transport.read():
+            if chunk.datagram and self._fast_rx:  # the usual UDP case: one whole frame per datagram
+                try:
+                    m = _FAST.decode(chunk.data)
+                except mavlink.MAVError:  # bad CRC
+                    self.stats.dropped_bad += 1
+                    continue
+                if m is not None:
+                    self._deliver(chunk.peer, m, out)
+                    continue
             mav = self._parsers.get(chunk.peer)
             if mav is None:
                 mav = self._parsers[chunk.peer] = _new_parser(self.configure_codec, self.system_id,
@@ -132,10 +143,9 @@ class Link:
                     if one is None:  # unknown incompat flags: drop, as the spec requires
                         self.stats.dropped_bad += 1
                         continue
-                    if one:  # the usual UDP case: decode directly (same checks, less overhead)
+                    if one:  # decode directly (same checks as the parser, less overhead)
                         try:
-                            m = _FAST.decode(chunk.data) if mav.signing.secret_key is None else None
-                            msgs = [m if m is not None else mav.decode(bytearray(chunk.data))]
+                            msgs = [mav.decode(bytearray(chunk.data))]
                         except mavlink.MAVError:
                             self.stats.dropped_bad += 1
                             continue
@@ -154,17 +164,22 @@ class Link:
                 if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
                     self.stats.dropped_bad += 1
                     continue
-                self.stats.received += 1
-                if self.recorder is not None:
-                    self.recorder(bytes(m.get_msgbuf()))
-                key = (chunk.peer, m.get_srcSystem(), m.get_srcComponent())
-                peer = self._peers.get(key)
-                if peer is None:
-                    if len(self._peers) > 1024:  # many short-lived UDP ports: forget old ones
-                        self._peers.clear()
-                    peer = self._peers[key] = Peer(self.index, chunk.peer, self.role, key[1], key[2])
-                out.append((peer, m))
+                self._deliver(chunk.peer, m, out)
         return out
+
+    def _deliver(self, key: Hashable, m, out: list) -> None:
+        """Count, record and attribute one good message to its :class:`Peer`."""
+        self.stats.received += 1
+        if self.recorder is not None:
+            self.recorder(bytes(m.get_msgbuf()))
+        h = m._header
+        pkey = (key, h.srcSystem, h.srcComponent)
+        peer = self._peers.get(pkey)
+        if peer is None:
+            if len(self._peers) > 1024:  # many short-lived UDP ports: forget old ones
+                self._peers.clear()
+            peer = self._peers[pkey] = Peer(self.index, key, self.role, pkey[1], pkey[2])
+        out.append((peer, m))
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         """Encode (and sign, if configured) with this link's sequence numbers."""

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import logging
 import math
+import operator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -93,11 +94,12 @@ def _endpoint(peer: Peer) -> tuple:
     return (peer.link, peer.key, peer.sysid, peer.compid)
 
 
+_ITEM_FIELDS = operator.attrgetter(*MissionItem._fields)
+
+
 def item_from_int(msg) -> MissionItem:
     """A MissionItem carrying MISSION_ITEM_INT's fields exactly."""
-    return MissionItem(msg.seq, msg.frame, msg.command, msg.param1, msg.param2, msg.param3,
-                       msg.param4, msg.x, msg.y, msg.z, msg.current, msg.autocontinue,
-                       msg.mission_type)
+    return MissionItem._make(_ITEM_FIELDS(msg))
 
 
 def item_from_legacy(msg) -> MissionItem:

@@ -13,7 +13,6 @@ import json
 import os
 import struct
 import tempfile
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +21,7 @@ from ..mission_items import MissionItem
 FORMAT_VERSION = 2
 _FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "z")
 #: Field order and struct layout of an item in the mission file (MISSION_ITEM_INT's types).
-ITEM_COLUMNS = tuple(f.name for f in fields(MissionItem))
+ITEM_COLUMNS = MissionItem._fields
 ITEM_LAYOUT = "<HBH4fiifBBB"
 _ITEM = struct.Struct(ITEM_LAYOUT)
 assert len(ITEM_COLUMNS) == 13
@@ -80,26 +79,18 @@ def f32_from_hex(text: str) -> float:
 
 
 def item_to_json(item: MissionItem) -> dict:
-    d = {}
-    for f in fields(MissionItem):
-        v = getattr(item, f.name)
-        d[f.name] = f32_hex(v) if f.name in _FLOAT_FIELDS else int(v)
-    return d
+    return {name: f32_hex(v) if name in _FLOAT_FIELDS else int(v) for name, v in item._asdict().items()}
 
 
 def item_from_json(d: dict) -> MissionItem:
-    kw = {}
-    for f in fields(MissionItem):
-        v = d[f.name]
-        kw[f.name] = f32_from_hex(v) if f.name in _FLOAT_FIELDS else int(v)
-    return MissionItem(**kw)
+    return MissionItem(*[f32_from_hex(d[n]) if n in _FLOAT_FIELDS else int(d[n]) for n in ITEM_COLUMNS])
 
 
 def save_mission(path: str | os.PathLike, items: tuple[MissionItem, ...], current: int) -> None:
     """Store the mission: one hex string per item, the little-endian packing :data:`ITEM_LAYOUT`
     of the fields in :data:`ITEM_COLUMNS` order (bit-exact, and fast for thousands of items)."""
     pack = _ITEM.pack
-    rows = [pack(*[getattr(i, n) for n in ITEM_COLUMNS]).hex() for i in items]
+    rows = [pack(*i).hex() for i in items]
     text = json.dumps({"format": FORMAT_VERSION, "current": int(current), "layout": ITEM_LAYOUT,
                        "columns": list(ITEM_COLUMNS), "items": rows}, separators=(",", ":"))
     atomic_write_text(path, text)

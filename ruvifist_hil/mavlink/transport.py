@@ -15,8 +15,7 @@ import select
 import socket
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
-from typing import Hashable
+from typing import Hashable, NamedTuple
 
 from .url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
 
@@ -50,8 +49,9 @@ def wait_readable(fds: list[int], timeout_s: float, spin_s: float = 0.0) -> list
     return select.select(fds, [], [], max(0.0, timeout_s))[0]
 
 
-@dataclass(frozen=True)
-class Chunk:
+class Chunk(NamedTuple):
+    """Bytes read from one peer; ``datagram``: exactly one UDP datagram (a whole unit)."""
+
     peer: Hashable
     data: bytes
     datagram: bool
@@ -99,14 +99,15 @@ class _UdpBase(Transport):
 
     def read(self) -> list[Chunk]:
         out = []
+        recvfrom, seen, now = self.sock.recvfrom, self._seen, time.monotonic()
         for _ in range(self.MAX_READS):
             try:
-                data, addr = self.sock.recvfrom(65535)
+                data, addr = recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 continue  # e.g. ICMP errors reported on the socket
-            self._seen[addr] = time.monotonic()
+            seen[addr] = now
             out.append(Chunk(addr, data, True))
         return out
 

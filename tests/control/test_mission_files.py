@@ -30,7 +30,7 @@ def sample_items():
 
 
 def same(a: MissionItem, b: MissionItem) -> bool:
-    fa, fb = vars(a), vars(b)
+    fa, fb = a._asdict(), b._asdict()
     return all((isinstance(v, float) and math.isnan(v) and math.isnan(fb[k])) or v == fb[k]
                for k, v in fa.items())
 

@@ -3,7 +3,6 @@ import math
 import random
 import socket
 import threading
-from dataclasses import replace
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
@@ -23,7 +22,7 @@ def mission(n, offset=0.0):
     items.insert(1, MissionItem(1, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 0.4, -1, 0))
     items.insert(2, MissionItem(2, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_LOITER_TIME, 5.0, 0, 0,
                                 math.nan, 12345, -6789, 2.0))
-    return [replace(it, seq=i) for i, it in enumerate(items)]
+    return [it._replace(seq=i) for i, it in enumerate(items)]
 
 
 def bits(items):
@@ -37,7 +36,7 @@ def test_upload_then_download_round_trips_bit_exact(sim, connect):
     assert client.upload(items) == mavlink.MAV_MISSION_ACCEPTED
     assert bits(sim.server.autopilot.mission.items) == bits(items)
     got = client.download()
-    assert bits([replace(g, current=0) for g in got]) == bits(items)
+    assert bits([g._replace(current=0) for g in got]) == bits(items)
     assert got[0].current == 1  # the current item is flagged on download
 
 
@@ -73,7 +72,7 @@ def test_rejected_nan_item_and_huge_count_keep_the_old_mission(sim, connect):
     old = mission(2)
     assert client.upload(old) == mavlink.MAV_MISSION_ACCEPTED
     bad = list(old)
-    bad[3] = replace(bad[3], z=math.nan)
+    bad[3] = bad[3]._replace(z=math.nan)
     assert client.upload(bad) == mavlink.MAV_MISSION_INVALID_PARAM7
     text = recv(c, "STATUSTEXT", condition=lambda m: "rejected" in m.text)
     assert text.severity == mavlink.MAV_SEVERITY_ERROR
