@@ -150,14 +150,27 @@ class FastCodec:
 
 class Prepacked:
     """A message given as its full-length payload in wire order, built without a pymavlink
-    object (the sim's state messages, every physics step): a link frames it directly, or through
-    :meth:`message` where it signs. ``message()`` is also what a receiver would decode."""
+    object (the sim's state messages every physics step, mission requests and items during a
+    transfer): a link frames it directly, or through :meth:`message` where it signs.
+
+    Anything else - a field (``p.seq``), ``pack()``, ``to_dict()`` - is read from the equivalent
+    pymavlink message, decoded on demand, so code and tests treat it as that message."""
 
     __slots__ = ("cls", "payload")
 
     def __init__(self, cls, payload: bytes) -> None:
         self.cls = cls
         self.payload = payload
+
+    @staticmethod
+    def factory(cls):
+        """``make(*fields)``: a Prepacked ``cls`` from its fields in the order pymavlink's
+        constructor takes them (messages without arrays)."""
+        if any(cls.array_lengths):
+            raise ValueError(f"{cls.msgname} has arrays: pack its payload directly")
+        to_wire = _getter(operator.itemgetter, tuple(cls.fieldnames.index(n) for n in cls.ordered_fieldnames))
+        pack = cls.unpacker.pack
+        return lambda *fields: Prepacked(cls, pack(*to_wire(fields)))
 
     def get_type(self) -> str:
         return self.cls.msgname
@@ -169,12 +182,24 @@ class Prepacked:
         """The pymavlink message with these fields."""
         return _message(self.cls, self.cls.unpacker.unpack(self.payload))
 
+    def __getattr__(self, name: str):
+        if name in Prepacked.__slots__ or name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.message(), name)
+
+    def __repr__(self) -> str:
+        return f"Prepacked({self.message()})"
+
     def frame(self, mav: mavlink.MAVLink) -> bytes:
         """Packed as ``self.message().pack(mav)`` would be."""
         if _crc is None or mav.signing.sign_outgoing:
             return self.message().pack(mav)
-        return FastCodec.frame(self.cls.id, self.payload, mav.seq, mav.srcSystem, mav.srcComponent,
-                               bytes([self.cls.crc_extra]))
+        cls = self.cls
+        return FastCodec.frame(cls.id, self.payload, mav.seq, mav.srcSystem, mav.srcComponent,
+                               _EXTRA.get(cls.id) or bytes([cls.crc_extra]))
+
+
+_EXTRA = {mid: bytes([cls.crc_extra]) for mid, cls in mavlink.mavlink_map.items()}
 
 
 #: The messages of a mission transfer, and the parameter read a GCS repeats.

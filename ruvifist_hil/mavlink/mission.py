@@ -44,6 +44,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ..mission_items import LOCAL_FRAMES, MissionItem, MissionItemError, check_item
 from . import persist
+from .fastpath import Prepacked
 from .heartbeat import CustomMode, VehicleState
 from .message import Out, Peer, Role, Scope, statustext
 
@@ -123,14 +124,18 @@ def item_from_legacy(msg) -> MissionItem:
                        msg.mission_type)
 
 
+# one of each per item of a transfer: packed straight into their payloads (see Prepacked)
+_item_int = Prepacked.factory(mavlink.MAVLink_mission_item_int_message)
+_request_int = Prepacked.factory(mavlink.MAVLink_mission_request_int_message)
+
+
 def item_message(item: MissionItem, peer: Peer, current: int, legacy: bool):
     """MISSION_ITEM_INT (or legacy MISSION_ITEM) for a download."""
     cur = 1 if item.seq == current else 0
     if not legacy:
-        return mavlink.MAVLink_mission_item_int_message(
-            peer.sysid, peer.compid, item.seq, item.frame, item.command, cur, item.autocontinue,
-            item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z,
-            item.mission_type)
+        return _item_int(peer.sysid, peer.compid, item.seq, item.frame, item.command, cur,
+                         item.autocontinue, item.param1, item.param2, item.param3, item.param4,
+                         item.x, item.y, item.z, item.mission_type)
     scale = _LOCAL_SCALE if item.frame in LOCAL_FRAMES else (
         1.0 if item.frame == mavlink.MAV_FRAME_MISSION else _GLOBAL_FLOAT_SCALE)
     return mavlink.MAVLink_mission_item_message(
@@ -391,8 +396,8 @@ class MissionService:
 
     # ------------------------------------------------------------------ helpers
     def _request(self, up: _Upload) -> Out:
-        cls = mavlink.MAVLink_mission_request_message if up.legacy else mavlink.MAVLink_mission_request_int_message
-        return Out(cls(up.peer.sysid, up.peer.compid, up.expected, _MISSION), up.peer)
+        make = mavlink.MAVLink_mission_request_message if up.legacy else _request_int
+        return Out(make(up.peer.sysid, up.peer.compid, up.expected, _MISSION), up.peer)
 
     @staticmethod
     def _ack(peer: Peer, result: int, mission_type: int = _MISSION) -> Out:

@@ -19,6 +19,14 @@ from typing import Hashable, NamedTuple
 
 from .url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
 
+try:  # bytes waiting on a socket (Linux, macOS); without it a read ends at EAGAIN
+    import fcntl
+    import termios
+    _FIONREAD = termios.FIONREAD
+except ImportError:  # pragma: no cover - Windows
+    _FIONREAD = None
+_INT0 = bytes(4)
+
 #: A UDP peer that has not sent anything for this long no longer receives broadcasts, s.
 UDP_PEER_TIMEOUT_S = 30.0
 #: How long a lockstep loop polls for its peer's answer before it sleeps in ``select``, s.
@@ -109,7 +117,19 @@ class _UdpBase(Transport):
                 continue  # e.g. ICMP errors reported on the socket
             seen[addr] = now
             out.append(Chunk(addr, data, True))
+            if not self._pending():
+                break  # queue empty: no failing recvfrom (its exception costs 4x this check)
         return out
+
+    def _pending(self) -> bool:
+        """True unless the receive queue is known to be empty (FIONREAD: the next datagram's
+        size; a zero-length datagram left behind is read at the next call)."""
+        if _FIONREAD is None:
+            return True
+        try:
+            return fcntl.ioctl(self.sock.fileno(), _FIONREAD, _INT0) != _INT0
+        except OSError:
+            return True
 
     def _sendto(self, data: bytes, addr) -> None:
         try:

@@ -107,15 +107,21 @@ class Autopilot:
             return []  # not ours, not for us, or our own frame looped back by a bridge
         if not signing.is_authorised(msg, self.signing_key is not None):
             return self._refuse(msg, peer, now)
-        before = (self.state.armed, self.state.mode, self.mission.mission_state)
+        before = self._progress_inputs()
         version = self.mission.version
         outs = svc.handle(msg, peer, now)
-        if (self.state.armed, self.state.mode, self.mission.mission_state) != before:
+        if self._progress_inputs() != before:
             # mission_state follows mode and arming: every link (the controller too) hears it now
             outs.append(self.mission.current_out())
         if self.mission.version != version:
             outs += self._bump_mission_version()
         return outs
+
+    def _progress_inputs(self) -> tuple:
+        """What MISSION_CURRENT's mission_state and HEARTBEAT depend on (cheaper to compare than
+        mission_state itself, on the per-item path of a mission transfer)."""
+        st, m = self.state, self.mission
+        return st.armed, st.mode, not m.items, m.started, m.complete
 
     def _bump_mission_version(self) -> list[Out]:
         """MIS_VERSION + 1 after an accepted upload or clear, broadcast as PARAM_VALUE.
@@ -180,7 +186,8 @@ class Autopilot:
         """Timers: heartbeat, mission retries, telemetry streams, failsafe."""
         outs = self.heartbeat.poll(now) + self.mission.poll(now)
         outs += self._check_failsafe(now)
-        outs += self.telemetry.poll(now, self.snapshot, self._ctx())
+        if now >= self.telemetry.next_deadline():  # (the context is built only when a stream is due)
+            outs += self.telemetry.poll(now, self.snapshot, self._ctx())
         return outs
 
     def next_deadline(self) -> float:

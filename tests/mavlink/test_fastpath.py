@@ -129,3 +129,29 @@ def test_prepacked_state_messages_frame_like_pymavlink_and_sign_where_the_link_s
         rx.signing.secret_key = bytes(range(32))
         (m,) = rx.parse_buffer(p.frame(signed))
         assert m.get_type() == p.get_type() and m.get_signed()  # signed, verified by pymavlink
+
+
+@settings(max_examples=150, deadline=None)
+@given(u8, u8, u16, u8, u16, u8, u8, f32, f32, f32, f32, i32, i32, f32, st.integers(0, 2), u8)
+def test_prepacked_mission_item_is_the_message_pymavlink_would_send(ts, tc, seq, frame, cmd, cur, auto, p1, p2, p3,
+                                                                    p4, x, y, z, mt, s):
+    from ruvifist_hil.mavlink.fastpath import Prepacked
+
+    args = (ts, tc, seq, frame, cmd, cur, auto, p1, p2, p3, p4, x, y, z, mt)
+    p = Prepacked.factory(mavlink.MAVLink_mission_item_int_message)(*args)
+    ref = mavlink.MAVLink_mission_item_int_message(*args)
+    a, b = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None, 1, 1)
+    a.seq = b.seq = s
+    assert p.frame(a) == ref.pack(b)  # bit-exact, NaN payloads included
+    # read like the message itself: fields, type, and pymavlink's own methods
+    assert (p.get_type(), p.seq, p.command, p.x, _bits(p.param4)) == (ref.get_type(), seq, cmd, x, _bits(ref.param4))
+    assert p.to_dict()["target_system"] == ts
+
+
+def test_prepacked_factory_refuses_messages_with_arrays():
+    from ruvifist_hil.mavlink.fastpath import Prepacked
+
+    with pytest.raises(ValueError, match="arrays"):
+        Prepacked.factory(mavlink.MAVLink_odometry_message)
+    with pytest.raises(AttributeError):
+        Prepacked.factory(mavlink.MAVLink_mission_request_int_message)(1, 1, 3, 0).no_such_field

@@ -150,3 +150,25 @@ def test_wait_readable_finds_a_datagram_while_polling_and_after_sleeping():
     finally:
         rx.close()
         tx.close()
+
+
+def test_udp_read_drains_the_queue_and_keeps_an_empty_datagram_for_the_next_read():
+    """A read stops when the queue is empty (FIONREAD, no failing recvfrom); a zero-length
+    datagram - FIONREAD reports 0 for it - is not lost, the next read returns it and the rest."""
+    from ruvifist_hil.mavlink.transport import UdpInTransport, wait_readable
+    from ruvifist_hil.mavlink.url import parse_url
+
+    t = UdpInTransport(parse_url("udpin:127.0.0.1:0"))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for d in (b"a", b"bb", b"", b"ccc"):
+            tx.sendto(d, t.local_address())
+        got = []
+        while len(got) < 4:
+            assert wait_readable(t.filenos(), 5.0), f"datagrams lost, got {got}"
+            got += [c.data for c in t.read()]
+        assert got == [b"a", b"bb", b"", b"ccc"]
+        assert t.read() == []
+    finally:
+        t.close()
+        tx.close()
