@@ -111,12 +111,29 @@ def test_failsafe_then_a_restarted_controller_resumes_the_mission(rig):
 
 def test_a_gain_changed_mid_mission_takes_effect(rig):
     r = rig()
+    r.set_param("SR_VFR_HUD", 20.0)  # lockstep runs ~50x real time: sample the speed densely
+    r.set_param("SR_MISSION", 20.0)
     r.fly(MISSIONS / "straight.plan")
-    fast = r.wait("VFR_HUD", 120.0, lambda m: m.groundspeed > 0.3)
-    assert fast is not None
+    seen = []
+
+    def cruising(lo, hi, n=1):
+        """n VFR_HUD in a row with lo < speed < hi while the mission is still being flown."""
+        run, active = 0, True
+        while True:
+            m = r.wait(["VFR_HUD", "MISSION_CURRENT"], 120.0)
+            assert m is not None, f"telemetry stopped; speeds so far {seen[-30:]}"
+            if m.get_type() == "MISSION_CURRENT":
+                active = m.mission_state == mavutil.mavlink.MISSION_STATE_ACTIVE
+                assert m.mission_state != COMPLETE, f"mission over before {lo} < u < {hi}: speeds {seen[-30:]}"
+                continue
+            seen.append(round(m.groundspeed, 3))
+            run = run + 1 if active and lo < m.groundspeed < hi else 0
+            if run >= n:
+                return
+
+    cruising(0.3, 10.0)  # SURGE_MAX at its default: above 0.3 m/s
     assert r.set_param("SURGE_MAX", 5.0) == 5.0  # N: steady speed root of 130.76 u² + 13.1 u = 5
-    slow = r.wait("VFR_HUD", 120.0, lambda m: m.groundspeed < 0.18)
-    assert slow is not None
+    cruising(0.1, 0.18, n=3)  # settles near 0.15 m/s, still flying the mission
 
 
 SHORT_WPL = """QGC WPL 110
