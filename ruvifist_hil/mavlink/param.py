@@ -107,7 +107,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _r("SIM_MAG_NOISE", 0.0, 0, 1, "gauss", "HIL_SENSOR magnetometer white noise, std"),
     _r("SIM_BARO_NOISE", 0.0, 0, 100, "hPa", "HIL_SENSOR pressure white noise, std"),
     _i("SIM_NOISE_SEED", 1, 0, 2**24 - 1, "", "seed of the sensor noise generator"),
-    _r("SR_SYS_STATUS", 1.0, 0, 50, "Hz", "SYS_STATUS rate to ground stations"),
+    _r("SR_SYS_STATUS", 1.0, 0, 50, "Hz", "SYS_STATUS and EXTENDED_SYS_STATE rate"),
     _r("SR_ATTITUDE", 10.0, 0, 50, "Hz", "ATTITUDE and ATTITUDE_QUATERNION rate"),
     _r("SR_POSITION", 5.0, 0, 50, "Hz", "LOCAL_POSITION_NED and GLOBAL_POSITION_INT rate"),
     _r("SR_PRESSURE", 2.0, 0, 50, "Hz", "SCALED_PRESSURE rate"),

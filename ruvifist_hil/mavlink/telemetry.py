@@ -114,6 +114,12 @@ class Telemetry:
             sensors, enabled, health, 0, int(round(s.voltage_v * 1000)), current_ca, -1,
             0, 0, 0, 0, 0, 0)
 
+    def extended_sys_status(self, s, ctx):
+        """EXTENDED_SYS_STATE (MAVSDK subscribes to it): no VTOL; a submarine has no "landed",
+        so IN_AIR stands for "armed, under way in the water" and ON_GROUND for disarmed."""
+        landed = mavlink.MAV_LANDED_STATE_IN_AIR if ctx.get("armed") else mavlink.MAV_LANDED_STATE_ON_GROUND
+        return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
+
     def attitude(self, s, ctx):
         r, p, y = euler(s.x[3:7])
         return mavlink.MAVLink_attitude_message(int(s.t * 1000), r, p, y, *map(float, s.x[10:13]))
@@ -164,6 +170,7 @@ class Telemetry:
 
 BUILDERS: dict[int, Callable] = {
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: Telemetry.sys_status,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: Telemetry.extended_sys_status,
     mavlink.MAVLINK_MSG_ID_ATTITUDE: Telemetry.attitude,
     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: Telemetry.attitude_quaternion,
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: Telemetry.local_position_ned,
@@ -178,6 +185,7 @@ BUILDERS: dict[int, Callable] = {
 #: stream message -> parameter holding its default rate, Hz
 STREAM_RATE_PARAM: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SR_SYS_STATUS",
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "SR_SYS_STATUS",
     mavlink.MAVLINK_MSG_ID_ATTITUDE: "SR_ATTITUDE",
     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: "SR_ATTITUDE",
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "SR_POSITION",

@@ -18,7 +18,7 @@ from ruvifist_hil.mission_items import waypoint_from_local
 
 from .conftest import command, recv, udp_client
 
-STREAMS = ["SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
+STREAMS = ["SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
            "SCALED_PRESSURE", "VFR_HUD", "SERVO_OUTPUT_RAW", "RC_CHANNELS", "MISSION_CURRENT", "HEARTBEAT"]
 CTL_SYSID, CTL_COMPID = 1, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 
@@ -41,6 +41,9 @@ def test_ground_station_receives_every_stream(sim, connect):
     assert p.press_abs == pytest.approx((101325 + 1000 * 9.80665 * max(depth, 0)) / 100, abs=0.5)
     s = recv(c, "SYS_STATUS")
     assert s.voltage_battery == 16000
+    assert recv(c, "EXTENDED_SYS_STATE").landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND  # disarmed
+    assert command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+    assert recv(c, "EXTENDED_SYS_STATE", condition=lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR)
 
 
 def test_hil_state_and_sensors_reach_the_controller_at_the_physics_rate(sim, connect):

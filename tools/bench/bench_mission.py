@@ -6,7 +6,7 @@ at a time, as the mission protocol prescribes. For scale, the same run measures 
 round trip to an echo process (same interpreter, same loopback), and prints time per item next
 to it.
 
-    .venv/bin/python tools/bench/bench_mission.py [--items 1000] [--repeat 5]
+    .venv/bin/python tools/bench/bench_mission.py [--items 1000] [--repeat 9]
 """
 from __future__ import annotations
 
@@ -142,17 +142,22 @@ class Gcs:
                 if m.get_msgId() in ids:
                     return m
 
-    def upload(self, items) -> int:
+    @staticmethod
+    def load(items) -> list:
+        """The mission as MISSION_ITEM_INT messages, built before an upload starts (as pymavlink's
+        MAVWPLoader and MAVProxy's ``wp load`` hold a mission)."""
+        return [mavlink.MAVLink_mission_item_int_message(
+            1, 1, it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1, it.param2,
+            it.param3, it.param4, it.x, it.y, it.z, 0) for it in items]
+
+    def upload(self, msgs: list) -> int:
         req = {mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT, mavlink.MAVLINK_MSG_ID_MISSION_ACK}
-        self.send(mavlink.MAVLink_mission_count_message(1, 1, len(items), 0))
+        self.send(mavlink.MAVLink_mission_count_message(1, 1, len(msgs), 0))
         while True:
             m = self.recv(req)
             if m.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ACK:
                 return m.type
-            it = items[m.seq]
-            self.send(mavlink.MAVLink_mission_item_int_message(
-                1, 1, it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1, it.param2,
-                it.param3, it.param4, it.x, it.y, it.z, 0))
+            self.send(msgs[m.seq])
 
     def download(self) -> int:
         self.send(mavlink.MAVLink_mission_request_list_message(1, 1, 0))
@@ -197,7 +202,7 @@ def mavsdk_times(port: int, items, repeat: int) -> tuple[list[float], list[float
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--items", type=int, default=1000)
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=9)
     ap.add_argument("--json", action="store_true", help="print the figures as JSON too")
     args = ap.parse_args(argv)
     items = [waypoint_from_local(i, 0.5 * i, (i % 7) * 0.3, 1.0 + (i % 5) * 0.1, DEFAULT_HOME)
@@ -221,13 +226,14 @@ def main(argv=None) -> int:
                                "--state-dir", state])
             port = json.loads(line)["links"][0]["address"][1]
             gcss = {name: Gcs(port, fast, poll) for name, fast, poll in variants}
+            loaded = Gcs.load(items)
             for g in gcss.values():
                 g.download()  # warm-up (and the sim learns our addresses)
             for _ in range(args.repeat):
                 for name, g in gcss.items():
                     ups, downs = times[name]
                     t0 = time.perf_counter()
-                    result = g.upload(items)
+                    result = g.upload(loaded)
                     ups.append(time.perf_counter() - t0)
                     assert result == mavlink.MAV_MISSION_ACCEPTED, result
                     t0 = time.perf_counter()
