@@ -154,7 +154,9 @@ class Prepacked:
     transfer): a link frames it directly, or through :meth:`message` where it signs.
 
     Anything else - a field (``p.seq``), ``pack()``, ``to_dict()`` - is read from the equivalent
-    pymavlink message, decoded on demand, so code and tests treat it as that message."""
+    pymavlink message, decoded again at each access (cheap, and rare off the hot path), so code
+    and tests treat it as that message. It does not compare equal to one: compare fields, or
+    ``p.message()``."""
 
     __slots__ = ("cls", "payload")
 
@@ -195,11 +197,13 @@ class Prepacked:
         if _crc is None or mav.signing.sign_outgoing:
             return self.message().pack(mav)
         cls = self.cls
-        return FastCodec.frame(cls.id, self.payload, mav.seq, mav.srcSystem, mav.srcComponent,
-                               _EXTRA.get(cls.id) or bytes([cls.crc_extra]))
+        extra = _EXTRA.get(cls)
+        if extra is None:
+            extra = _EXTRA[cls] = bytes([cls.crc_extra])
+        return FastCodec.frame(cls.id, self.payload, mav.seq, mav.srcSystem, mav.srcComponent, extra)
 
 
-_EXTRA = {mid: bytes([cls.crc_extra]) for mid, cls in mavlink.mavlink_map.items()}
+_EXTRA: dict[type, bytes] = {}  # message class -> its CRC extra byte (by class: dialects reuse ids)
 
 
 #: The messages of a mission transfer, and the parameter read a GCS repeats.

@@ -22,7 +22,7 @@ from .url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
 try:  # bytes waiting on a socket (Linux, macOS); without it a read ends at EAGAIN
     import fcntl
     import termios
-    _FIONREAD = termios.FIONREAD
+    _FIONREAD = getattr(termios, "FIONREAD", None)
 except ImportError:  # pragma: no cover - Windows
     _FIONREAD = None
 _INT0 = bytes(4)

@@ -110,18 +110,20 @@ class Autopilot:
         before = self._progress_inputs()
         version = self.mission.version
         outs = svc.handle(msg, peer, now)
-        if self._progress_inputs() != before:
-            # mission_state follows mode and arming: every link (the controller too) hears it now
+        if self._progress_inputs() != before and not any(
+                o.msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT for o in outs):
+            # mission_state follows mode and arming, and the current item may have moved (a
+            # MISSION_START at another item while flying): every link, the controller too, hears it
             outs.append(self.mission.current_out())
         if self.mission.version != version:
             outs += self._bump_mission_version()
         return outs
 
     def _progress_inputs(self) -> tuple:
-        """What MISSION_CURRENT's mission_state and HEARTBEAT depend on (cheaper to compare than
-        mission_state itself, on the per-item path of a mission transfer)."""
+        """What MISSION_CURRENT (seq, mission_state) and HEARTBEAT depend on (cheaper to compare
+        than the message itself, on the per-item path of a mission transfer)."""
         st, m = self.state, self.mission
-        return st.armed, st.mode, not m.items, m.started, m.complete
+        return st.armed, st.mode, not m.items, m.started, m.complete, m.current
 
     def _bump_mission_version(self) -> list[Out]:
         """MIS_VERSION + 1 after an accepted upload or clear, broadcast as PARAM_VALUE.

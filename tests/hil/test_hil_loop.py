@@ -118,7 +118,7 @@ def test_a_gain_changed_mid_mission_takes_effect(rig):
 
     def cruising(lo, hi, n=1):
         """n VFR_HUD in a row with lo < speed < hi while the mission is still being flown."""
-        run, active = 0, True
+        run, active = 0, False  # until a MISSION_CURRENT says ACTIVE
         while True:
             m = r.wait(["VFR_HUD", "MISSION_CURRENT"], 120.0)
             assert m is not None, f"telemetry stopped; speeds so far {seen[-30:]}"

@@ -329,3 +329,20 @@ def test_mission_start_tells_every_link_the_mission_is_active():
     states = [m.mission_state for m in of_type(outs, "MISSION_CURRENT")]
     assert states and states[-1] == mavlink.MISSION_STATE_ACTIVE  # not a stale PAUSED
     assert mavlink.MISSION_STATE_PAUSED not in states
+
+
+def test_mission_start_at_another_item_while_flying_broadcasts_the_new_current_item():
+    from ruvifist_hil.mavlink.vehicle import Autopilot
+
+    ap = Autopilot()
+    peer = gcs_peer(0)
+    upload(ap.mission, [wp(0), wp(1), wp(2), wp(3)])
+
+    def start(first):
+        return ap.handle(wire(mavlink.MAVLink_command_long_message(
+            1, 1, mavlink.MAV_CMD_MISSION_START, 0, first, 0, 0, 0, 0, 0, 0)), peer, 1.0)
+
+    start(0)
+    outs = start(2)  # already ACTIVE in AUTO: only the current item changes
+    current = of_type(outs, "MISSION_CURRENT")
+    assert [m.seq for m in current] == [2] and current[0].mission_state == mavlink.MISSION_STATE_ACTIVE
