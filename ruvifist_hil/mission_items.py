@@ -12,6 +12,7 @@ degE7 and ``z`` is altitude in metres (positive up, so depth is ``-z`` relative 
 from __future__ import annotations
 
 import math
+import struct
 from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -63,6 +64,29 @@ class MissionItem(NamedTuple):
     @property
     def has_position(self) -> bool:
         return self.command in POSITION_COMMANDS
+
+
+#: An item's fields packed with MISSION_ITEM_INT's own types, in field order (the bits it has on
+#: the wire: float32 params and z, int32 x/y). The mission file stores items this way.
+ITEM_LAYOUT = "<HBH4fiifBBB"
+_ITEM = struct.Struct(ITEM_LAYOUT)
+
+
+def item_bits(item: MissionItem) -> bytes:
+    """The item's fields as MISSION_ITEM_INT carries them (NaN payloads and rounding included)."""
+    return _ITEM.pack(*item)
+
+
+def item_from_bits(data: bytes) -> MissionItem:
+    """The item :func:`item_bits` packed. Raises struct.error if ``data`` has the wrong size."""
+    return MissionItem._make(_ITEM.unpack(data))
+
+
+def same_mission(a, b) -> bool:
+    """True if two item sequences are the same mission bit for bit, ignoring the ``current``
+    flag (it marks the vehicle's current item at download time, not the mission)."""
+    return len(a) == len(b) and all(item_bits(x._replace(current=0)) == item_bits(y._replace(current=0))
+                                    for x, y in zip(a, b))
 
 
 class MissionItemError(ValueError):

@@ -35,7 +35,7 @@ from ..control_params import BY_ID
 from ..geo import Home
 from ..guidance.path import Path, path_from_mission
 from ..mavlink.heartbeat import CustomMode
-from ..mission_items import MissionItemError
+from ..mission_items import MissionItemError, same_mission
 from .mission_download import MissionDownload
 
 AUTOPILOT = (1, mavlink.MAV_COMP_ID_AUTOPILOT1)
@@ -125,6 +125,7 @@ class ControllerNode:
         self.mission_total: int | None = None
         self.mission_state: int | None = None
         self.mission_items: list | None = None
+        self._path_home: Home | None = None  # the home the mission's path was built with
         self.mission_path: Path | None = None
         self.mission_ctl: Controller | None = None
         self.hold_ctl: Controller | None = None
@@ -313,11 +314,15 @@ class ControllerNode:
             self.download_wanted = True
             return
         items = dl.items
+        unchanged = (self.mission_ctl is not None and self.mission_items is not None
+                     and self.home == self._path_home and same_mission(items, self.mission_items))
         self.mission_items = items
         if self.mission_total is None:
             self.mission_total = len(items)  # so the first MISSION_CURRENT does not re-download
         elif len(items) != self.mission_total:
             self.download_wanted = True  # the vehicle's mission changed while we downloaded
+        if unchanged:  # a check (MIS_VERSION and MISSION_CURRENT both asked): keep flying as we are
+            return
         self.mission_ctl = None
         self.mission_path = None
         if not items:
@@ -329,6 +334,7 @@ class ControllerNode:
             self._note(f"mission not usable: {exc}")
             return
         self.mission_ctl = self._new_controller(self.mission_path)
+        self._path_home = self.home
         self._adopted_seq = None
         self._reported.clear()
         if self.record is not None:

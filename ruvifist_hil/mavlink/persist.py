@@ -16,14 +16,12 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from ..mission_items import MissionItem
+from ..mission_items import ITEM_LAYOUT, MissionItem, item_bits, item_from_bits
 
 FORMAT_VERSION = 2
 _FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "z")
 #: Field order and struct layout of an item in the mission file (MISSION_ITEM_INT's types).
 ITEM_COLUMNS = MissionItem._fields
-ITEM_LAYOUT = "<HBH4fiifBBB"
-_ITEM = struct.Struct(ITEM_LAYOUT)
 assert len(ITEM_COLUMNS) == 13
 
 
@@ -89,8 +87,7 @@ def item_from_json(d: dict) -> MissionItem:
 def save_mission(path: str | os.PathLike, items: tuple[MissionItem, ...], current: int) -> None:
     """Store the mission: one hex string per item, the little-endian packing :data:`ITEM_LAYOUT`
     of the fields in :data:`ITEM_COLUMNS` order (bit-exact, and fast for thousands of items)."""
-    pack = _ITEM.pack
-    rows = [pack(*i).hex() for i in items]
+    rows = [item_bits(i).hex() for i in items]
     text = json.dumps({"format": FORMAT_VERSION, "current": int(current), "layout": ITEM_LAYOUT,
                        "columns": list(ITEM_COLUMNS), "items": rows}, separators=(",", ":"))
     atomic_write_text(path, text)
@@ -103,7 +100,7 @@ def load_mission(path: str | os.PathLike) -> tuple[tuple[MissionItem, ...], int]
             or d.get("columns") != list(ITEM_COLUMNS)):
         return None
     try:
-        items = tuple(MissionItem(*_ITEM.unpack(bytes.fromhex(row))) for row in d["items"])
+        items = tuple(item_from_bits(bytes.fromhex(row)) for row in d["items"])
         current = int(d.get("current", 0))
     except (KeyError, TypeError, ValueError, struct.error):
         return None

@@ -307,3 +307,26 @@ def test_the_demo_notices_the_controller_even_while_waiting_for_other_messages()
     finally:
         tx.close()
         gcs.close()
+
+
+def _download(node, items, now=2.0):
+    out = feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, len(items), 0))], now)
+    for it in items:
+        assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == it.seq
+        out = feed(node, [item_int(it)], now)
+    assert types(out) == ["MISSION_ACK"]
+
+
+def test_downloading_the_same_mission_again_keeps_the_running_controller(vehicle):
+    """An upload bumps MIS_VERSION and moves MISSION_CURRENT: both make the controller check the
+    mission. The same mission again (current flag aside) must not reset the PIDs mid-flight."""
+    node = connected(vehicle)
+    feed(node, [_mis_version(4)], 1.0)
+    ctl, events = node.mission_ctl, list(node.events)
+    assert types(feed(node, [_mis_version(5)], 1.1)) == ["MISSION_REQUEST_LIST"]
+    _download(node, [it._replace(current=1 if it.seq == 1 else 0) for it in MISSION])
+    assert node.mission_ctl is ctl and node.events == events  # same mission: nothing changes
+    changed = MISSION[:2] + [MISSION[2]._replace(x=MISSION[2].x + 10)]
+    assert types(feed(node, [_mis_version(6)], 1.2)) == ["MISSION_REQUEST_LIST"]
+    _download(node, changed)
+    assert node.mission_ctl is not ctl and node.events[-1] == "mission of 3 items downloaded"
