@@ -91,3 +91,28 @@ def test_mavsdk_arms_and_disarms_the_vehicle(vehicle):
     assert sim.server.autopilot.state.armed
     action.disarm()
     assert not sim.server.autopilot.state.armed
+
+
+def test_mavsdk_telemetry_sees_the_landed_state_follow_arming(vehicle):
+    """MAVSDK's telemetry subscribes to EXTENDED_SYS_STATE: disarmed is ON_GROUND, armed
+    (under way in the water) IN_AIR."""
+    import threading
+
+    from mavsdk.plugins.telemetry import LandedState, Telemetry
+
+    sim, system = vehicle
+    telemetry, seen = Telemetry(system), {}
+    events = {LandedState.ON_GROUND: threading.Event(), LandedState.IN_AIR: threading.Event()}
+
+    def on_state(state, _):
+        seen[state] = seen.get(state, 0) + 1
+        if state in events:
+            events[state].set()
+
+    handle = telemetry.subscribe_landed_state(on_state)
+    try:
+        assert events[LandedState.ON_GROUND].wait(15.0), f"landed states seen: {seen}"
+        Action(system).arm()
+        assert events[LandedState.IN_AIR].wait(15.0), f"landed states seen: {seen}"
+    finally:
+        telemetry.unsubscribe_landed_state(handle)
