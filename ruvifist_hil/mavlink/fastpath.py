@@ -115,7 +115,8 @@ class FastCodec:
         m._msgbuf = bytearray(data)
         m._payload = data[10:end]
         m._crc = crc
-        m._header = _Header(mid, 0, data[3], plen, data[4], data[5], data[6])
+        h = m._header  # the constructor's MAVLink_header(mid): fill in the frame's fields
+        h.mlen, h.seq, h.srcSystem, h.srcComponent, h.compat_flags = plen, data[4], data[5], data[6], data[3]
         return m
 
     def pack(self, msg, mav: mavlink.MAVLink) -> bytes | None:

@@ -10,13 +10,14 @@ counted). Baseline, measured the same way in the same run: pymavlink's own decod
 MISSION_ITEM_INT plus pack of a MISSION_REQUEST_INT, the least a pymavlink-based vehicle would
 do per item.
 
-    .venv/bin/python tools/bench/bench_mission_cpu.py [--items 200]
+    .venv/bin/python tools/bench/bench_mission_cpu.py [--items 500]
 
 Needs valgrind (Debian package ``valgrind``).
 """
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import socket
@@ -83,9 +84,11 @@ def _codec(items: int, rounds: int) -> None:
 
 
 def _instructions(kind: str, items: int, rounds: int) -> int:
+    # a fixed hash seed: set and dict layouts (and so start-up work) the same in every run
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
     out = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable,
                           __file__, "--inner", kind, "--items", str(items), "--rounds", str(rounds)],
-                         capture_output=True, text=True, check=True)
+                         capture_output=True, text=True, check=True, env=env)
     m = re.search(r"Collected\s*:\s*(\d+)", out.stderr)
     if m is None:
         raise SystemExit(f"no instruction count from valgrind:\n{out.stderr[-2000:]}")
@@ -94,7 +97,7 @@ def _instructions(kind: str, items: int, rounds: int) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--items", type=int, default=200)
+    ap.add_argument("--items", type=int, default=500)
     ap.add_argument("--inner", choices=("vehicle", "codec"), help=argparse.SUPPRESS)
     ap.add_argument("--rounds", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -103,6 +106,8 @@ def main(argv=None) -> int:
         return 0
     if shutil.which("valgrind") is None:
         raise SystemExit("valgrind not found (apt-get install valgrind)")
+    for kind in ("vehicle", "codec"):  # once without valgrind: .pyc and numba caches written, not counted
+        subprocess.run([sys.executable, __file__, "--inner", kind, "--items", "2"], check=True)
     messages = 2 * 2 * (args.items + 1)  # 2 extra rounds x (upload + download) x (items + 1)
     per = {kind: (_instructions(kind, args.items, 3) - _instructions(kind, args.items, 1)) / messages
            for kind in ("vehicle", "codec")}
