@@ -112,7 +112,7 @@ def check_item(item: MissionItem) -> None:
     if item.frame not in SUPPORTED_FRAMES:
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
                                f"frame {item.frame} is not supported for {name}")
-    if item.command not in POSITION_COMMANDS:  # (has_position, without a call: once per item uploaded)
+    if not item.has_position:
         return
     if item.frame == mavlink.MAV_FRAME_MISSION:
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED_FRAME,

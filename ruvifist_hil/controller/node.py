@@ -314,7 +314,7 @@ class ControllerNode:
             self.download_wanted = True
             return
         items = dl.items
-        unchanged = (self.mission_ctl is not None and self.mission_items is not None
+        unchanged = (self.mission_ctl is not None  # (built from mission_items, with _path_home)
                      and self.home == self._path_home and same_mission(items, self.mission_items))
         self.mission_items = items
         if self.mission_total is None:

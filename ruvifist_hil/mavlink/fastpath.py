@@ -197,14 +197,8 @@ class Prepacked:
         """Packed as ``self.message().pack(mav)`` would be."""
         if _crc is None or mav.signing.sign_outgoing:
             return self.message().pack(mav)
-        cls = self.cls
-        extra = _EXTRA.get(cls)
-        if extra is None:
-            extra = _EXTRA[cls] = bytes([cls.crc_extra])
-        return FastCodec.frame(cls.id, self.payload, mav.seq, mav.srcSystem, mav.srcComponent, extra)
-
-
-_EXTRA: dict[type, bytes] = {}  # message class -> its CRC extra byte (by class: dialects reuse ids)
+        return FastCodec.frame(self.cls.id, self.payload, mav.seq, mav.srcSystem, mav.srcComponent,
+                               bytes((self.cls.crc_extra,)))
 
 
 #: The messages of a mission transfer, and the parameter read a GCS repeats.

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import select
 import socket
 import statistics
 import subprocess
@@ -28,7 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 ECHO = r"""
-import select, socket, sys
+import socket, sys
 sys.path.insert(0, sys.argv[1])
 fast, parse_all = sys.argv[2] == "fast", sys.argv[3] == "all"
 from pymavlink.dialects.v20 import common as mavlink
@@ -40,10 +39,7 @@ print(s.getsockname()[1], flush=True)
 mav = mavlink.MAVLink(None, 1, 191); mav.robust_parsing = True
 controls = [0.1] * 8 + [0.0] * 8
 while True:
-    if fast:
-        wait_readable([s.fileno()], 10.0, LOCKSTEP_SPIN_S)
-    else:
-        select.select([s], [], [], 10.0)
+    wait_readable([s.fileno()], 10.0, LOCKSTEP_SPIN_S if fast else 0.0)  # spin 0: plain select
     try:
         d, a = s.recvfrom(65535)
     except BlockingIOError:
@@ -98,10 +94,7 @@ def floor_steps_per_s(steps: int, fast: bool, parse_all: bool = True) -> float:
                 + pack(mavlink.MAVLink_hil_sensor_message(tu, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.01,
                                                           0.4, 1113.0, 0.0, -1.0, 15.0, 0x1FFF, 0)))
             while True:
-                if fast:
-                    wait_readable([s.fileno()], 10.0, LOCKSTEP_SPIN_S)
-                else:
-                    select.select([s], [], [], 10.0)
+                wait_readable([s.fileno()], 10.0, LOCKSTEP_SPIN_S if fast else 0.0)  # spin 0: plain select
                 try:
                     data = s.recv(65535)
                     break
