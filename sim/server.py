@@ -36,6 +36,7 @@ from ruvifist_hil.mavlink.heartbeat import CustomMode
 from ruvifist_hil.mavlink.link import Link
 from ruvifist_hil.mavlink.message import Out, Role, statustext
 from ruvifist_hil.mavlink.mission import MissionTimeouts
+from ruvifist_hil.mavlink.mission_express import MissionExpress
 from ruvifist_hil.mavlink.signing import configure as signing_codec
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot
 from ruvifist_hil.mavlink.tlog import TlogWriter
@@ -111,6 +112,9 @@ class SimServer:
         except OSError:
             self.close()
             raise
+        if signing_key is None:  # (signed links check every write's signature: general path)
+            for link in self.links:
+                link.express = MissionExpress(self.autopilot.mission, link, self.autopilot.system_id, clock)
         self._controller_links = [link for link in self.links if link.role is Role.CONTROLLER]
         self.has_controller = bool(self._controller_links)
         self.step_index = 0

@@ -142,10 +142,8 @@ class FastCodec:
     @staticmethod
     def frame(mid: int, payload: bytes, seq: int, sysid: int, compid: int, extra: bytes) -> bytes:
         """An unsigned MAVLink 2 frame around a full-length ``payload`` (trailing zeros trimmed)."""
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:
-            plen -= 1
-        body = _HDR.pack(0xFD, plen, 0, 0, seq, sysid, compid, mid & 0xFFFF, mid >> 16) + payload[:plen]
+        payload = payload.rstrip(b"\0") or payload[:1]
+        body = _HDR.pack(0xFD, len(payload), 0, 0, seq, sysid, compid, mid & 0xFFFF, mid >> 16) + payload
         return body + _CRC.pack(_crc(body[1:] + extra, 0xFFFF))
 
 

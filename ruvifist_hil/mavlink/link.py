@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Callable, Hashable
+from typing import Callable, Hashable, Iterator
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -94,6 +94,10 @@ class Link:
         ``recorder(raw_frame_bytes)`` for every frame sent or received (the .tlog).
     system_id, component_id : int
         Source ids of the frames sent (``configure_codec`` may still change them).
+    express : callable, optional
+        ``express(datagram, peer_key) -> bool``, offered every datagram of an unsigned link
+        first; True means it handled (and counted) it. The sim's
+        :class:`~.mission_express.MissionExpress`.
     """
 
     transport: Transport
@@ -105,6 +109,7 @@ class Link:
     stats: LinkStats = field(default_factory=LinkStats)
     system_id: int = SYSTEM_ID
     component_id: int = COMPONENT_ID
+    express: Callable[[bytes, Hashable], bool] | None = None
 
     def __post_init__(self) -> None:
         self._sender = _new_parser(self.configure_codec, self.system_id, self.component_id)
@@ -120,18 +125,20 @@ class Link:
     def filenos(self) -> list[int]:
         return self.transport.filenos()
 
-    def receive(self) -> list[tuple[Peer, mavlink.MAVLink_message]]:
-        """Decode everything readable now; bad frames are counted and dropped."""
-        out = []
+    def receive(self) -> Iterator[tuple[Peer, mavlink.MAVLink_message]]:
+        """Decode everything readable now, one message at a time as the caller takes them (it
+        answers each before the next datagram is read); bad frames are counted and dropped."""
         for chunk in self.transport.read():
             if chunk.datagram and self._fast_rx:  # the usual UDP case: one whole frame per datagram
+                if self.express is not None and self.express(chunk.data, chunk.peer):
+                    continue
                 try:
                     m = _FAST.decode(chunk.data)
                 except mavlink.MAVError:  # bad CRC
                     self.stats.dropped_bad += 1
                     continue
                 if m is not None:
-                    self._deliver(chunk.peer, m, out)
+                    yield self._peer(chunk.peer, m), m
                     continue
             mav = self._parsers.get(chunk.peer)
             if mav is None:
@@ -164,14 +171,17 @@ class Link:
                 if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
                     self.stats.dropped_bad += 1
                     continue
-                self._deliver(chunk.peer, m, out)
-        return out
+                yield self._peer(chunk.peer, m), m
 
-    def _deliver(self, key: Hashable, m, out: list) -> None:
-        """Count, record and attribute one good message to its :class:`Peer`."""
+    def count_received(self, frame: bytes) -> None:
+        """Count and record one good frame received."""
         self.stats.received += 1
         if self.recorder is not None:
-            self.recorder(bytes(m.get_msgbuf()))
+            self.recorder(bytes(frame))
+
+    def _peer(self, key: Hashable, m) -> Peer:
+        """Count and record one good message; the :class:`Peer` it came from."""
+        self.count_received(m.get_msgbuf())
         h = m._header
         pkey = (key, h.srcSystem, h.srcComponent)
         peer = self._peers.get(pkey)
@@ -179,7 +189,7 @@ class Link:
             if len(self._peers) > 1024:  # many short-lived UDP ports: forget old ones
                 self._peers.clear()
             peer = self._peers[pkey] = Peer(self.index, key, self.role, pkey[1], pkey[2])
-        out.append((peer, m))
+        return peer
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         """Encode (and sign, if configured) with this link's sequence numbers."""

@@ -129,19 +129,25 @@ _item_int = Prepacked.factory(mavlink.MAVLink_mission_item_int_message)
 _request_int = Prepacked.factory(mavlink.MAVLink_mission_request_int_message)
 
 
-def item_message(item: MissionItem, peer: Peer, current: int, legacy: bool):
-    """MISSION_ITEM_INT (or legacy MISSION_ITEM) for a download."""
+def item_message(item: MissionItem, sysid: int, compid: int, current: int, legacy: bool):
+    """MISSION_ITEM_INT (or legacy MISSION_ITEM) for a download by ground station sysid/compid."""
     cur = 1 if item.seq == current else 0
     if not legacy:
-        return _item_int(peer.sysid, peer.compid, item.seq, item.frame, item.command, cur,
+        return _item_int(sysid, compid, item.seq, item.frame, item.command, cur,
                          item.autocontinue, item.param1, item.param2, item.param3, item.param4,
                          item.x, item.y, item.z, item.mission_type)
     scale = _LOCAL_SCALE if item.frame in LOCAL_FRAMES else (
         1.0 if item.frame == mavlink.MAV_FRAME_MISSION else _GLOBAL_FLOAT_SCALE)
     return mavlink.MAVLink_mission_item_message(
-        peer.sysid, peer.compid, item.seq, item.frame, item.command, cur, item.autocontinue,
+        sysid, compid, item.seq, item.frame, item.command, cur, item.autocontinue,
         item.param1, item.param2, item.param3, item.param4, item.x / scale, item.y / scale,
         item.z, item.mission_type)
+
+
+def request_message(seq: int, sysid: int, compid: int, legacy: bool):
+    """MISSION_REQUEST_INT (legacy uploads: MISSION_REQUEST) for item ``seq``, to sysid/compid."""
+    make = mavlink.MAVLink_mission_request_message if legacy else _request_int
+    return make(sysid, compid, seq, _MISSION)
 
 
 class MissionService:
@@ -282,14 +288,22 @@ class MissionService:
             return [self._ack(peer, err.result)] + statustext(
                 f"Mission rejected, item {err.seq}: {err.reason}; previous mission kept",
                 mavlink.MAV_SEVERITY_ERROR, peer)
-        up.items.append(item)
-        up.retries = 0
-        if up.expected < up.count:
-            up.deadline = now + self.timeouts.item_s
+        if self.take_item(up, item, now, legacy):
             return [self._request(up)]
         self.upload = None
         self._last_result = (_endpoint(peer), msg.seq, mavlink.MAV_MISSION_ACCEPTED)
         return self._commit(tuple(up.items), peer, None)
+
+    def take_item(self, up: _Upload, item: MissionItem, now: float, legacy: bool) -> bool:
+        """Add the next item (checked) to the upload; True if more are to be requested."""
+        up.legacy = legacy
+        up.items.append(item)
+        up.retries = 0
+        self.last_transfer_s = now
+        if up.expected < up.count:
+            up.deadline = now + self.timeouts.item_s
+            return True
+        return False
 
     def _on_ack(self, msg, peer: Peer) -> list[Out]:
         if getattr(msg, "mission_type", _MISSION) != _MISSION:
@@ -324,13 +338,18 @@ class MissionService:
         return outs
 
     # ------------------------------------------------------------------ download
+    def download_items(self, endpoint: tuple) -> tuple[MissionItem, ...]:
+        """What a download by ``endpoint`` (link, key, sysid, compid) serves: the snapshot its
+        REQUEST_LIST took, else the stored mission."""
+        return self._snapshots.get(endpoint, self.items)
+
     def _on_request(self, seq: int, peer: Peer, legacy: bool) -> list[Out]:
-        items = self._snapshots.get(_endpoint(peer), self.items)
+        items = self.download_items(_endpoint(peer))
         if not 0 <= seq < len(items):
             return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE)] + statustext(
                 f"Mission item {seq} requested, the mission has {len(items)}",
                 mavlink.MAV_SEVERITY_WARNING, peer)
-        return [Out(item_message(items[seq], peer, self.current, legacy), peer)]
+        return [Out(item_message(items[seq], peer.sysid, peer.compid, self.current, legacy), peer)]
 
     # ------------------------------------------------------------------ progress
     def set_current(self, seq: int, peer: Peer | None = None) -> tuple[int, list[Out]]:
@@ -395,13 +414,14 @@ class MissionService:
         return Out(self.current_message(), peer, Scope.ALL)
 
     # ------------------------------------------------------------------ helpers
-    def _request(self, up: _Upload) -> Out:
-        make = mavlink.MAVLink_mission_request_message if up.legacy else _request_int
-        return Out(make(up.peer.sysid, up.peer.compid, up.expected, _MISSION), up.peer)
+    @staticmethod
+    def _request(up: _Upload) -> Out:
+        return Out(request_message(up.expected, up.peer.sysid, up.peer.compid, up.legacy), up.peer)
 
     @staticmethod
     def _ack(peer: Peer, result: int, mission_type: int = _MISSION) -> Out:
         return Out(mavlink.MAVLink_mission_ack_message(peer.sysid, peer.compid, result, mission_type), peer)
 
 
-__all__ = ["MissionService", "MissionTimeouts", "item_from_int", "item_from_legacy", "item_message"]
+__all__ = ["MissionService", "MissionTimeouts", "item_from_int", "item_from_legacy", "item_message",
+           "request_message"]

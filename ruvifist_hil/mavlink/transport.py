@@ -15,7 +15,7 @@ import select
 import socket
 import time
 from abc import ABC, abstractmethod
-from typing import Hashable, NamedTuple
+from typing import Hashable, Iterable, Iterator, NamedTuple
 
 from .url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
 
@@ -73,8 +73,9 @@ class Transport(ABC):
         """File descriptors to wait on with ``select``."""
 
     @abstractmethod
-    def read(self) -> list[Chunk]:
-        """Everything that can be read now without blocking."""
+    def read(self) -> Iterable[Chunk]:
+        """Everything that can be read now without blocking (UDP transports read each datagram
+        as the caller takes it, so that the first is answered before the next is read)."""
 
     @abstractmethod
     def write(self, data: bytes, peer: Hashable | None = None) -> None:
@@ -105,21 +106,19 @@ class _UdpBase(Transport):
     def filenos(self) -> list[int]:
         return [self.sock.fileno()]
 
-    def read(self) -> list[Chunk]:
-        out = []
+    def read(self) -> Iterator[Chunk]:
         recvfrom, seen, now = self.sock.recvfrom, self._seen, time.monotonic()
         for _ in range(self.MAX_READS):
             try:
                 data, addr = recvfrom(65535)
             except (BlockingIOError, InterruptedError):
-                break
+                return
             except OSError:
                 continue  # e.g. ICMP errors reported on the socket
             seen[addr] = now
-            out.append(Chunk(addr, data, True))
+            yield Chunk(addr, data, True)
             if not self._pending():
-                break  # queue empty: no failing recvfrom (its exception costs 4x this check)
-        return out
+                return  # queue empty: no failing recvfrom (its exception costs 4x this check)
 
     def _pending(self) -> bool:
         """True unless the receive queue is known to be empty (FIONREAD: the next datagram's

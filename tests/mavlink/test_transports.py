@@ -168,7 +168,7 @@ def test_udp_read_drains_the_queue_and_keeps_an_empty_datagram_for_the_next_read
             assert wait_readable(t.filenos(), 5.0), f"datagrams lost, got {got}"
             got += [c.data for c in t.read()]
         assert got == [b"a", b"bb", b"", b"ccc"]
-        assert t.read() == []
+        assert list(t.read()) == []
     finally:
         t.close()
         tx.close()

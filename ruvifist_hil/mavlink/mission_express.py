@@ -1,0 +1,147 @@
+"""The per-item messages of a mission transfer, from datagram straight to answer.
+
+A 1000-item transfer is 1000 round trips of one small message each way. Through the general
+path (transport -> link -> autopilot -> mission service -> link -> transport) one item costs
+~20 µs of Python, about half of it in the layers rather than the protocol, and the ground
+station waits for every answer. :class:`MissionExpress` takes exactly the messages whose
+handling the transfer in progress has already decided:
+
+* MISSION_ITEM_INT with the next sequence number of the upload in progress, from the
+  uploading endpoint, valid - except the last item (accepting it commits the mission);
+* MISSION_REQUEST_INT for an item of the mission (or download snapshot) the endpoint sees,
+
+and answers them through the mission service's own state (:meth:`MissionService.take_item`,
+:func:`~.mission.item_message`: same checks, same state change, the same bytes sent). Anything
+else - another message, a signed or odd frame, an item out of sequence or invalid, a request
+out of range - it leaves alone (returns False), and the general path answers it; a bad CRC too,
+so that the link counts it. Nothing here changes what the autopilot's generic bookkeeping
+watches (arming, mode, the stored mission, the current item). tests/mavlink/test_mission_express.py
+replays random transfers through both paths and compares every byte and the state.
+"""
+from __future__ import annotations
+
+import logging
+import operator
+from typing import Callable, Hashable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from ..mission_items import MissionItem, MissionItemError, check_item
+from .fastpath import _crc
+from .message import COMPONENT_ID
+from .mission import MissionService, item_message, request_message
+
+_ITEM_INT = mavlink.MAVLink_mission_item_int_message
+_REQUEST_INT = mavlink.MAVLink_mission_request_int_message
+_ITEM_EXTRA = bytes((_ITEM_INT.crc_extra,))
+_REQUEST_EXTRA = bytes((_REQUEST_INT.crc_extra,))
+_ITEM_SIZE = _ITEM_INT.unpacker.size
+_REQUEST_SIZE = _REQUEST_INT.unpacker.size
+_unpack_item = _ITEM_INT.unpacker.unpack
+_unpack_request = _REQUEST_INT.unpacker.unpack
+_WIRE = _ITEM_INT.ordered_fieldnames
+#: MISSION_ITEM_INT's wire tuple -> MissionItem's fields, and its target ids / mission_type
+_as_item = operator.itemgetter(*(_WIRE.index(f) for f in MissionItem._fields))
+_item_targets = operator.itemgetter(_WIRE.index("target_system"), _WIRE.index("target_component"))
+_ITEM_TYPE = _WIRE.index("mission_type")
+_REQ_WIRE = _REQUEST_INT.ordered_fieldnames
+_request_fields = operator.itemgetter(*(_REQ_WIRE.index(f) for f in
+                                        ("seq", "target_system", "target_component", "mission_type")))
+_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+
+log = logging.getLogger(__name__)
+
+
+class MissionExpress:
+    """``express(datagram, peer_key) -> bool``: True if the datagram was one of the transfer's
+    per-item messages and has been answered on ``link``.
+
+    Parameters
+    ----------
+    mission : MissionService
+    link : Link
+        The link the datagrams come from (unsigned: signed links take the general path).
+    system_id : int
+        The vehicle's system id (targets 0 and this are ours; components 0 and 1).
+    clock : callable
+        The clock the services run on, s.
+    """
+
+    def __init__(self, mission: MissionService, link, system_id: int, clock: Callable[[], float]) -> None:
+        self.mission = mission
+        self.link = link
+        self.system_id = system_id
+        self.clock = clock
+        self.enabled = _crc is not None
+
+    def __call__(self, data: bytes, key: Hashable) -> bool:
+        n = len(data)
+        if not self.enabled or n < 12 or data[0] != 0xFD or data[2] != 0 or n != data[1] + 12:
+            return False  # not one whole unsigned MAVLink 2 frame
+        mid = data[7] | data[8] << 8 | data[9] << 16
+        try:
+            if mid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT:
+                return self._item(data, key)
+            if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT:
+                return self._request(data, key)
+        except Exception:  # a bug here must not take the vehicle down: the general path from now on
+            log.exception("mission express path failed on link %s; switched off", self.link.name)
+            self.enabled = False
+        return False
+
+    def _payload(self, data: bytes, extra: bytes, size: int) -> bytes | None:
+        """The full-length payload of a frame whose CRC is right, else None."""
+        end = len(data) - 2
+        if _crc(data[1:end] + extra, 0xFFFF) != data[end] | data[end + 1] << 8:
+            return None  # the general path counts it as garbage
+        plen = end - 10  # MAVLink 2 trims trailing zeros: put them back
+        return data[10:end] + bytes(size - plen) if plen < size else data[10:10 + size]
+
+    def _ours(self, targets) -> bool:
+        ts, tc = targets
+        return ts in (0, self.system_id) and tc in (0, COMPONENT_ID)
+
+    def _item(self, data: bytes, key: Hashable) -> bool:
+        up = self.mission.upload
+        p = up.peer if up is not None else None
+        if (p is None or p.link != self.link.index or p.key != key or p.sysid != data[5]
+                or p.compid != data[6] or up.expected >= up.count - 1):
+            return False  # no upload from this endpoint, or the item that commits
+        payload = self._payload(data, _ITEM_EXTRA, _ITEM_SIZE)
+        if payload is None:
+            return False
+        vals = _unpack_item(payload)
+        if not self._ours(_item_targets(vals)) or vals[_ITEM_TYPE] != _MISSION:
+            return False
+        item = MissionItem._make(_as_item(vals))
+        if item.seq != up.expected:
+            return False
+        try:
+            check_item(item)
+        except MissionItemError:
+            return False  # the general path rejects it, with its reasons
+        link = self.link
+        link.count_received(data)
+        # answer first (the ground station waits for it), then take the item: it is valid
+        link.send(request_message(item.seq + 1, p.sysid, p.compid, False), key)
+        self.mission.take_item(up, item, self.clock(), legacy=False)
+        return True
+
+    def _request(self, data: bytes, key: Hashable) -> bool:
+        sysid, compid = data[5], data[6]
+        if (sysid, compid) == (self.system_id, COMPONENT_ID):
+            return False  # our own frame looped back
+        payload = self._payload(data, _REQUEST_EXTRA, _REQUEST_SIZE)
+        if payload is None:
+            return False
+        seq, ts, tc, mtype = _request_fields(_unpack_request(payload))
+        if not self._ours((ts, tc)) or mtype != _MISSION:
+            return False
+        mission = self.mission
+        items = mission.download_items((self.link.index, key, sysid, compid))
+        if not 0 <= seq < len(items):
+            return False  # the general path explains
+        self.link.count_received(data)
+        self.link.send(item_message(items[seq], sysid, compid, mission.current, False), key)
+        mission.last_transfer_s = self.clock()
+        return True
