@@ -1,8 +1,9 @@
 """Benchmark: 1000-item mission upload and download against the sim process over UDP loopback.
 
 The sim runs as its own process (``ruvifist-hil sim``, physics stepping at 100 Hz in real time
-meanwhile); the ground station is a pymavlink codec on a plain UDP socket, one request answered
-at a time, as the mission protocol prescribes. For scale, the same run measures a bare UDP
+meanwhile); the ground stations - pymavlink's codec on a plain UDP socket (waiting in select, or
+polling), the sim's fast codec, pymavlink's mavutil connection layer, MAVSDK's C++ client - get
+one request answered at a time, as the mission protocol prescribes. For scale, the same run measures a bare UDP
 round trip to an echo process (same interpreter, same loopback), and prints time per item next
 to it.
 
@@ -171,6 +172,43 @@ class Gcs:
         return n
 
 
+def mavutil_times(port: int, msgs: list, repeat: int) -> tuple[list[float], list[float]]:
+    """Upload and download times of a script on pymavlink's own connection layer
+    (``mavutil.mavlink_connection`` + ``recv_match``, as pymavlink scripts and MAVProxy read)."""
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+    try:
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+        ups, downs = [], []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            conn.mav.mission_count_send(1, 1, len(msgs), 0)
+            while True:
+                m = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True, timeout=5)
+                if m is None:
+                    raise SystemExit("mavutil upload: vehicle silent")
+                if m.get_type() == "MISSION_ACK":
+                    assert m.type == mavlink.MAV_MISSION_ACCEPTED, m
+                    break
+                conn.mav.send(msgs[m.seq])
+            ups.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            conn.mav.mission_request_list_send(1, 1, 0)
+            n = conn.recv_match(type="MISSION_COUNT", blocking=True, timeout=5).count
+            for seq in range(n):
+                conn.mav.mission_request_int_send(1, 1, seq, 0)
+                while conn.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=5).seq != seq:
+                    pass
+            conn.mav.mission_ack_send(1, 1, 0, 0)
+            downs.append(time.perf_counter() - t0)
+            assert n == len(msgs)
+        return ups, downs
+    finally:
+        conn.close()
+
+
 def mavsdk_times(port: int, items, repeat: int) -> tuple[list[float], list[float]]:
     """Upload and download times of MAVSDK's own C++ client (``mavsdk`` 4.x, MissionRaw)."""
     from mavsdk import ComponentType, Configuration, Mavsdk
@@ -239,6 +277,7 @@ def main(argv=None) -> int:
                     t0 = time.perf_counter()
                     assert g.download() == args.items
                     downs.append(time.perf_counter() - t0)
+            times["pymavlink mavutil, select"] = mavutil_times(port, loaded, args.repeat)
             times["MAVSDK (C++ client)"] = mavsdk_times(port, items, args.repeat)
         finally:
             if sim is not None:
@@ -248,13 +287,13 @@ def main(argv=None) -> int:
     n = args.items
     print(f"mission transfer, {n} items, UDP loopback, sim process stepping physics at 100 Hz "
           f"(best of {args.repeat}; medians in brackets)")
-    print(f"{'':34}{'total s':>9}{'per item us':>13}{'x bare RTT':>12}")
-    for name, _, poll in variants + (("MAVSDK (C++ client)", True, True),):
+    print(f"{'':37}{'total s':>9}{'per item us':>13}{'x bare RTT':>12}")
+    for name, _, poll in variants + (("pymavlink mavutil, select", False, False), ("MAVSDK (C++ client)", True, True)):
         ups, downs = times[name]
         r = prtt if poll else rtt
         for what, v in (("upload", ups), ("download", downs)):
             best = min(v)
-            print(f"{what + ', ' + name:34}{best:9.3f}{best / n * 1e6:13.1f}{best / n / r:12.1f}"
+            print(f"{what + ', ' + name:37}{best:9.3f}{best / n * 1e6:13.1f}{best / n / r:12.1f}"
                   f"   [{statistics.median(v):.3f} s]")
     print(f"bare UDP round trip: {rtt * 1e6:.1f} us sleeping in recv, {prtt * 1e6:.1f} us polling; pymavlink "
           f"pack + decode of one request and one item: {codec * 1e6:.1f} us")
