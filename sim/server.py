@@ -158,14 +158,15 @@ class SimServer:
                 if o.scope.includes(link.role):
                     link.send(o.msg)
 
-    def receive(self, ready: Iterable[int] | None = None) -> int:
-        """Handle everything readable on the links ``select`` reported (all links if None).
+    def receive(self, ready: Iterable[int] | None = None) -> None:
+        """Handle everything readable on the links ``select`` reported (all links if None), each
+        message answered before the next is read (a mission transfer's per-item messages by the
+        links' express path, see ``mission_express``).
 
         In lockstep it returns as soon as a controller link brought the step's command, so the
         step goes first; the other links are read at the next call, a few µs later. (There is no
         second round: the loop polls for the next message anyway, see ``run_once``.) Links
         without a descriptor to wait on (a serial port being reopened) are always read."""
-        n = 0
         hil = self.autopilot.hil
         want = set(ready) if ready is not None else None
         before = hil.received
@@ -174,12 +175,10 @@ class SimServer:
             if want is not None and fds and want.isdisjoint(fds):
                 continue
             for peer, msg in link.receive():
-                n += 1
                 self.send(self._handle(msg, peer))
             if (self.lockstep and link.role is Role.CONTROLLER and hil.received != before
                     and hil.has_command_for(self.step_index)):
                 break  # a command arrived in this call: not one already held (that would starve)
-        return n
 
     def _handle(self, msg, peer) -> list[Out]:
         """The autopilot's answer; a bug in a service must not take the vehicle down."""
