@@ -15,7 +15,9 @@ and answers them through the mission service's own state (:meth:`MissionService.
 else - another message, a signed or odd frame, an item out of sequence or invalid, a request
 out of range - it leaves alone (returns False), and the general path answers it; a bad CRC too,
 so that the link counts it. Nothing here changes what the autopilot's generic bookkeeping
-watches (arming, mode, the stored mission, the current item). tests/mavlink/test_mission_express.py
+watches (arming, mode, the stored mission, the current item). A failure while deciding leaves
+the datagram to the general path; one while answering (the datagram is taken by then) loses at
+most that answer, which the ground station's retry recovers; either switches the path off, logged. tests/mavlink/test_mission_express.py
 replays random transfers through both paths and compares every byte and the state.
 """
 from __future__ import annotations
@@ -79,15 +81,35 @@ class MissionExpress:
         if not self.enabled or n < 12 or data[0] != 0xFD or data[2] != 0 or n != data[1] + 12:
             return False  # not one whole unsigned MAVLink 2 frame
         mid = data[7] | data[8] << 8 | data[9] << 16
-        try:
+        try:  # deciding: nothing has been done yet, so after a failure the general path takes it
             if mid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT:
-                return self._item(data, key)
-            if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT:
-                return self._request(data, key)
-        except Exception:  # a bug here must not take the vehicle down: the general path from now on
-            log.exception("mission express path failed on link %s; switched off", self.link.name)
-            self.enabled = False
-        return False
+                decided = self._next_item(data, key)
+            elif mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT:
+                decided = self._requested_item(data, key)
+            else:
+                return False
+        except Exception:
+            self._switch_off("deciding on")
+            return False
+        if decided is None:
+            return False
+        answer, up, item = decided
+        link = self.link
+        try:  # doing: the datagram is taken; after a failure the ground station's retry recovers
+            link.count_received(data)
+            link.send(answer, key)  # first: the ground station waits for it
+            if up is not None:
+                self.mission.take_item(up, item, self.clock(), legacy=False)
+            else:
+                self.mission.last_transfer_s = self.clock()
+        except Exception:
+            self._switch_off("answering")
+        return True
+
+    def _switch_off(self, doing: str) -> None:
+        """A bug here must not take the vehicle down: log it, use the general path from now on."""
+        log.exception("mission express path failed %s a datagram on %s; switched off", doing, self.link.name)
+        self.enabled = False
 
     def _payload(self, data: bytes, extra: bytes, size: int) -> bytes | None:
         """The full-length payload of a frame whose CRC is right, else None."""
@@ -101,47 +123,42 @@ class MissionExpress:
         ts, tc = targets
         return ts in (0, self.system_id) and tc in (0, COMPONENT_ID)
 
-    def _item(self, data: bytes, key: Hashable) -> bool:
+    def _next_item(self, data: bytes, key: Hashable):
+        """(request for the item after it, upload, item) if this is the upload's next item and
+        valid, not the last; else None."""
         up = self.mission.upload
         p = up.peer if up is not None else None
         if (p is None or p.link != self.link.index or p.key != key or p.sysid != data[5]
                 or p.compid != data[6] or up.expected >= up.count - 1):
-            return False  # no upload from this endpoint, or the item that commits
+            return None  # no upload from this endpoint, or the item that commits
         payload = self._payload(data, _ITEM_EXTRA, _ITEM_SIZE)
         if payload is None:
-            return False
+            return None
         vals = _unpack_item(payload)
         if not self._ours(_item_targets(vals)) or vals[_ITEM_TYPE] != _MISSION:
-            return False
+            return None
         item = MissionItem._make(_as_item(vals))
         if item.seq != up.expected:
-            return False
+            return None
         try:
             check_item(item)
         except MissionItemError:
-            return False  # the general path rejects it, with its reasons
-        link = self.link
-        link.count_received(data)
-        # answer first (the ground station waits for it), then take the item: it is valid
-        link.send(request_message(item.seq + 1, p.sysid, p.compid, False), key)
-        self.mission.take_item(up, item, self.clock(), legacy=False)
-        return True
+            return None  # the general path rejects it, with its reasons
+        return request_message(item.seq + 1, p.sysid, p.compid, False), up, item
 
-    def _request(self, data: bytes, key: Hashable) -> bool:
+    def _requested_item(self, data: bytes, key: Hashable):
+        """(the item message, None, None) for an in-range MISSION_REQUEST_INT; else None."""
         sysid, compid = data[5], data[6]
         if (sysid, compid) == (self.system_id, COMPONENT_ID):
-            return False  # our own frame looped back
+            return None  # our own frame looped back
         payload = self._payload(data, _REQUEST_EXTRA, _REQUEST_SIZE)
         if payload is None:
-            return False
+            return None
         seq, ts, tc, mtype = _request_fields(_unpack_request(payload))
         if not self._ours((ts, tc)) or mtype != _MISSION:
-            return False
+            return None
         mission = self.mission
         items = mission.download_items((self.link.index, key, sysid, compid))
         if not 0 <= seq < len(items):
-            return False  # the general path explains
-        self.link.count_received(data)
-        self.link.send(item_message(items[seq], sysid, compid, mission.current, False), key)
-        mission.last_transfer_s = self.clock()
-        return True
+            return None  # the general path explains
+        return item_message(items[seq], sysid, compid, mission.current, False), None, None

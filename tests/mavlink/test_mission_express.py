@@ -1,86 +1,110 @@
 """The mission express path (ruvifist_hil/mavlink/mission_express.py) answers exactly as the
 general path does: random transfers - uploads with good, bad, duplicate, out-of-order, foreign
-and corrupted items, downloads in and out of range, cancels, legacy messages, two ground
-stations, time passing - go through two sims, express path on and off; every byte sent back
-and the mission state must be the same after every datagram."""
+and corrupted items, downloads in and out of range, cancels, legacy messages, set-current,
+several ground stations on two sockets (and our own ids looped back), frames re-framed with
+untrimmed or extra payload bytes and other flags, several datagrams per read, time passing -
+go through two sims, express path on and off; every byte sent back, every .tlog frame and the
+mission state must be the same after every batch."""
 from __future__ import annotations
 
 import math
 import random
 import socket
+import struct
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.geo import DEFAULT_HOME
+from ruvifist_hil.mavlink.fastpath import _crc
 from ruvifist_hil.mavlink.transport import wait_readable
 from ruvifist_hil.mission_items import item_bits, waypoint_from_local
 
 MARK = b"--mark--"
+#: ground stations (two on one socket, one on another), our own ids, a companion of ours
+IDS = [(255, 190), (254, 190), (255, 191), (1, 1), (1, 191)]
 
 
 class Twin:
-    """Two sims on one injected clock, fed the same datagrams from one ground-station socket."""
+    """Two sims with two ground-station links each, on one injected clock, fed the same datagrams
+    from two sockets; the sim ``express`` has the express path, ``general`` does not."""
 
-    def __init__(self, tmp_path, **kw) -> None:
+    def __init__(self, tmp_path) -> None:
         from sim.server import SimServer
 
         self.now = 100.0
-        self.servers = []
-        for name in ("express", "general"):
-            self.servers.append(SimServer(gcs=["udpin:127.0.0.1:0"], state_dir=tmp_path / name,
-                                          clock=lambda: self.now, **kw))
-        self.general = self.servers[1]
+        self.servers = [SimServer(gcs=["udpin:127.0.0.1:0"] * 2, state_dir=tmp_path / name, clock=lambda: self.now)
+                        for name in ("express", "general")]
+        self.express, self.general = self.servers
+        self.tlogs = [[], []]
+        for s, frames in zip(self.servers, self.tlogs):
+            for link in s.links:
+                link.recorder = frames.append
+        self.hits = {"item": 0, "request": 0}
+        self.inner = self.express.links[0].express
         for link in self.general.links:
             link.express = None
-        self.express = self.servers[0]
-        inner = self.express.links[0].express
-        self.hits = {"item": 0, "request": 0}
+        for link in self.express.links:
+            link.express = self._counting(link.express)
+        self.socks = []
+        for _ in range(2):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.bind(("127.0.0.1", 0))
+            sock.setblocking(False)
+            self.socks.append(sock)
+        self.addrs = [[link.local_address() for link in s.links] for s in self.servers]
 
+    def _counting(self, inner):
         def counting(data, key):
             handled = inner(data, key)
             if handled:
                 self.hits["item" if data[7] == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT else "request"] += 1
             return handled
-
-        self.inner = inner
-        self.express.links[0].express = counting
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.setblocking(False)
-        self.addrs = [s.links[0].local_address() for s in self.servers]
+        return counting
 
     def close(self) -> None:
-        self.sock.close()
+        for sock in self.socks:
+            sock.close()
         for s in self.servers:
             s.close()
 
-    def _collect(self) -> list[list[bytes]]:
-        """What each sim sent since the last call: each sim sends a marker last (UDP keeps the
-        order between two sockets), so this waits on events, not on time."""
-        me = self.sock.getsockname()
-        for s in self.servers:
-            s.links[0].transport.write(MARK, me)
-        got = {a: [] for a in self.addrs}
-        done = set()
-        while len(done) < len(self.addrs):
-            assert wait_readable([self.sock.fileno()], 10.0), "a sim did not answer"
-            data, addr = self.sock.recvfrom(65535)
-            if data == MARK:
-                done.add(addr)
-            else:
-                assert addr not in done
-                got[addr].append(data)
-        return [got[a] for a in self.addrs]
+    def _collect(self) -> list[list[tuple[int, int, bytes]]]:
+        """What each sim sent since the last call, as (socket, link, datagram): each link sends
+        a marker to each socket last (UDP keeps the order between two sockets) - events, not time."""
+        where = {a: (n, k) for n, links in enumerate(self.addrs) for k, a in enumerate(links)}
+        got = [[], []]
+        for i, sock in enumerate(self.socks):
+            me = sock.getsockname()
+            for s in self.servers:
+                for link in s.links:
+                    link.transport.write(MARK, me)
+            done = set()
+            while len(done) < len(where):
+                assert wait_readable([sock.fileno()], 10.0), "a sim did not answer"
+                data, addr = sock.recvfrom(65535)
+                if data == MARK:
+                    done.add(addr)
+                else:
+                    assert addr not in done
+                    n, k = where[addr]
+                    got[n].append((i, k, data))
+        return got
 
-    def datagram(self, data: bytes) -> list[list[bytes]]:
-        for s, addr in zip(self.servers, self.addrs):
-            self.sock.sendto(data, addr)
-            assert wait_readable(s.links[0].filenos(), 10.0)
-            s.receive()
+    def datagrams(self, batch: list[tuple[int, int, bytes]]) -> list[list[tuple[int, int, bytes]]]:
+        """Send (socket, link, datagram) triples to both sims, let each read until it has taken
+        all of them (a single-frame datagram is counted once: received or dropped as bad)."""
+        for s, addrs in zip(self.servers, self.addrs):
+            count = lambda: sum(link.stats.received + link.stats.dropped_bad for link in s.links)  # noqa: E731
+            target = count() + len(batch)
+            for i, k, data in batch:
+                self.socks[i].sendto(data, addrs[k])
+            while count() < target:
+                ready = wait_readable([fd for link in s.links for fd in link.filenos()], 10.0)
+                assert ready, "datagram lost on loopback"
+                s.receive(ready)
         return self._collect()
 
-    def tick(self, dt: float) -> list[list[bytes]]:
+    def tick(self, dt: float) -> list[list[tuple[int, int, bytes]]]:
         self.now += dt
         for s in self.servers:
             s.send(s.autopilot.mission.poll(self.now))
@@ -89,13 +113,12 @@ class Twin:
     def state(self, s) -> tuple:
         m = s.autopilot.mission
         up = m.upload
-        upload = None if up is None else (up.peer.sysid, up.peer.compid, up.count, [item_bits(i) for i in up.items],
-                                          up.deadline, up.retries, up.legacy)
-        link = s.links[0]
+        upload = None if up is None else (up.peer.link, up.peer.key, up.peer.sysid, up.peer.compid, up.count,
+                                          [item_bits(i) for i in up.items], up.deadline, up.retries, up.legacy)
         snaps = {k: [item_bits(i) for i in v] for k, v in m._snapshots.items()}  # (NaN != NaN)
-        return ([item_bits(i) for i in m.items], m.current, m.version, m.started, m.complete, upload, m._last_result and
-                m._last_result[1:], m.last_transfer_s, snaps, link.stats.received, link.stats.dropped_bad,
-                link.stats.sent, s.autopilot.params["MIS_VERSION"])
+        return ([item_bits(i) for i in m.items], m.current, m.version, m.started, m.complete, upload,
+                m._last_result, m.last_transfer_s, snaps, [link.stats for link in s.links],
+                s.autopilot.params["MIS_VERSION"])
 
 
 @pytest.fixture
@@ -107,10 +130,27 @@ def twin(tmp_path):
         t.close()
 
 
-GCS = [(255, 190), (254, 190)]
+def reframe(data: bytes, rng: random.Random) -> bytes:
+    """The same message framed as other senders may: payload untrimmed or with bytes a newer
+    dialect would add, compat flags set, or an unknown incompat flag (to be dropped)."""
+    mid = data[7] | data[8] << 8 | data[9] << 16
+    cls = mavlink.mavlink_map[mid]
+    hdr, payload = bytearray(data[:10]), bytes(data[10:-2])
+    r = rng.random()
+    if r < 0.3:
+        payload += bytes(cls.unpacker.size - len(payload))
+    elif r < 0.6:
+        payload += bytes(cls.unpacker.size - len(payload)) + bytes(rng.randrange(0, 4)) + b"\x07"
+    elif r < 0.8:
+        hdr[3] = rng.choice([1, 0x80])
+    else:
+        hdr[2] = rng.choice([2, 4, 0x80])
+    hdr[1] = len(payload)
+    body = bytes(hdr) + payload
+    return body + struct.pack("<H", _crc(body[1:] + bytes((cls.crc_extra,)), 0xFFFF))
 
 
-def _item(rng: random.Random, seq: int, sysid_target: int = 1, mission_type: int = 0):
+def _item(rng: random.Random, seq: int, target=(1, 1), mission_type: int = 0):
     kind = rng.random()
     it = waypoint_from_local(seq, rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(0.5, 20), DEFAULT_HOME)
     z, command = it.z, it.command
@@ -119,13 +159,13 @@ def _item(rng: random.Random, seq: int, sysid_target: int = 1, mission_type: int
     elif kind < 0.08:
         command = 31000  # rejected: UNSUPPORTED
     return mavlink.MAVLink_mission_item_int_message(
-        sysid_target, 1, seq, it.frame, command, 0, 1, it.param1, it.param2, it.param3,
+        target[0], target[1], seq, it.frame, command, 0, 1, it.param1, it.param2, it.param3,
         math.nan if rng.random() < 0.3 else it.param4, it.x, it.y, z, mission_type)
 
 
 def _message(rng: random.Random, expected: int):
     r = rng.random()
-    target = 1 if rng.random() < 0.93 else rng.choice([0, 7])
+    target = (1 if rng.random() < 0.93 else rng.choice([0, 7]), 1 if rng.random() < 0.9 else rng.choice([0, 5]))
     mtype = 0 if rng.random() < 0.95 else 1
     if r < 0.08:
         return mavlink.MAVLink_mission_count_message(1, 1, rng.choice([0, 1, 2, 3, 4, 5, 6, 6, 6, 5000]), mtype)
@@ -136,38 +176,47 @@ def _message(rng: random.Random, expected: int):
         it = waypoint_from_local(expected, 1.0, 2.0, 3.0, DEFAULT_HOME)
         return mavlink.MAVLink_mission_item_message(1, 1, max(expected, 0), it.frame, it.command, 0, 1, 0, 2.0,
                                                     0, 0, it.x / 1e7, it.y / 1e7, it.z, 0)
-    if r < 0.66:
+    if r < 0.65:
         return mavlink.MAVLink_mission_request_list_message(1, 1, mtype)
+    if r < 0.87:
+        return mavlink.MAVLink_mission_request_int_message(target[0], target[1], rng.randrange(-1, 7) % 65536, mtype)
     if r < 0.90:
-        return mavlink.MAVLink_mission_request_int_message(target, rng.choice([1, 1, 1, 0, 5]),
-                                                           rng.randrange(-1, 7) % 65536, mtype)
-    if r < 0.93:
         return mavlink.MAVLink_mission_request_message(1, 1, rng.randrange(0, 6), 0)
+    if r < 0.94:
+        return mavlink.MAVLink_mission_set_current_message(1, 1, rng.randrange(0, 6))
     return mavlink.MAVLink_mission_ack_message(1, 1, rng.choice([0, 0, mavlink.MAV_MISSION_OPERATION_CANCELLED]), mtype)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_random_transfers_get_the_same_answers_and_state_with_and_without_the_express_path(twin, seed):
     rng = random.Random(seed)
-    encoders = [mavlink.MAVLink(None, s, c) for s, c in GCS]
-    for step in range(1500):
+    encoders = {i: mavlink.MAVLink(None, *i) for i in IDS}
+    senders = IDS[:3] * 6 + IDS[3:]  # mostly ground stations
+    for step in range(2500):
         if rng.random() < 0.06:
             got = twin.tick(rng.choice([0.1, 0.3, 2.0]))
             what = "time passing"
         else:
-            g = rng.randrange(2)
-            up = twin.general.autopilot.mission.upload
-            msg = _message(rng, up.expected if up is not None else rng.randrange(0, 4))
-            data = bytearray(msg.pack(encoders[g]))
-            if rng.random() < 0.03:
-                data[-1] ^= 0x5A  # bad CRC
-            got = twin.datagram(bytes(data))
-            what = f"{msg} from {GCS[g]}"
+            batch, what = [], []
+            for _ in range(rng.choice([1, 1, 1, 2, 3])):
+                who = rng.choice(senders)
+                up = twin.general.autopilot.mission.upload
+                msg = _message(rng, up.expected if up is not None else rng.randrange(0, 4))
+                data = bytes(msg.pack(encoders[who]))
+                if rng.random() < 0.1:
+                    data = reframe(data, rng)
+                if rng.random() < 0.03:
+                    data = data[:-1] + bytes((data[-1] ^ 0x5A,))  # bad CRC
+                sock, link = int(rng.random() < 0.2), int(rng.random() < 0.15)
+                batch.append((sock, link, data))
+                what.append(f"{msg} from {who} on socket {sock} to link {link}, {len(data)} bytes")
+            got = twin.datagrams(batch)
         assert got[0] == got[1], f"step {step} ({what}): express sent {got[0]}, general path {got[1]}"
         assert twin.state(twin.express) == twin.state(twin.general), f"step {step} ({what})"
+        assert twin.tlogs[0] == twin.tlogs[1], f"step {step} ({what}): .tlog differs"
     # the comparison means something only if both kinds of message went the express way
-    assert twin.hits["item"] > 40 and twin.hits["request"] > 40, twin.hits
-    assert twin.general.autopilot.mission.version > 10  # missions were accepted (or cleared) too
+    assert twin.hits["item"] > 30 and twin.hits["request"] > 30, twin.hits
+    assert twin.general.autopilot.mission.version > 5  # missions were accepted (or cleared) too
     assert twin.inner.enabled
 
 
@@ -176,27 +225,36 @@ def test_a_whole_mission_goes_the_express_way_and_reads_back_bit_exact(twin):
     enc = mavlink.MAVLink(None, 255, 190)
     sent = [_item(random.Random(i), i) for i in range(31)]
     sent = [m for m in sent if math.isfinite(m.z) and m.command != 31000]
-    got = twin.datagram(mavlink.MAVLink_mission_count_message(1, 1, len(sent), 0).pack(enc))
+    for i, m in enumerate(sent):
+        m.seq = i
+    got = twin.datagrams([(0, 0, mavlink.MAVLink_mission_count_message(1, 1, len(sent), 0).pack(enc))])
     for m in sent:
-        got = twin.datagram(m.pack(enc))
+        got = twin.datagrams([(0, 0, m.pack(enc))])
         assert got[0] == got[1]
     assert twin.hits["item"] == len(sent) - 1
     dec = mavlink.MAVLink(None, 1, 1)
-    acks = [dec.decode(bytearray(d)) for d in got[0]]
-    assert acks[0].get_type() == "MISSION_ACK" and acks[0].type == mavlink.MAV_MISSION_ACCEPTED
-    twin.datagram(mavlink.MAVLink_mission_request_list_message(1, 1, 0).pack(enc))
+    answers = [dec.decode(bytearray(d)) for _, _, d in got[0]]
+    assert answers[0].get_type() == "MISSION_ACK" and answers[0].type == mavlink.MAV_MISSION_ACCEPTED
+    twin.datagrams([(0, 0, mavlink.MAVLink_mission_request_list_message(1, 1, 0).pack(enc))])
+    fields = ("seq", "frame", "command", "param1", "param2", "param3", "param4", "x", "y", "z")
     for m in sent:
-        got = twin.datagram(mavlink.MAVLink_mission_request_int_message(1, 1, m.seq, 0).pack(enc))
-        back = dec.decode(bytearray(got[0][0]))
+        got = twin.datagrams([(0, 0, mavlink.MAVLink_mission_request_int_message(1, 1, m.seq, 0).pack(enc))])
+        back = dec.decode(bytearray(got[0][0][2]))
         wire = dec.decode(bytearray(m.pack(mavlink.MAVLink(None, 255, 190))))  # float32 as sent
-        fields = ("seq", "frame", "command", "param1", "param2", "param3", "param4", "x", "y", "z")
         assert [repr(getattr(back, f)) for f in fields] == [repr(getattr(wire, f)) for f in fields]
     assert twin.hits["request"] == len(sent)
 
 
-def test_a_failure_inside_the_express_path_falls_back_to_the_general_path(twin, monkeypatch, caplog):
+def _three_items():
+    items = [_item(random.Random(100 + i), i) for i in range(3)]
+    for m in items:
+        m.z, m.command = 2.0, mavlink.MAV_CMD_NAV_WAYPOINT
+    return items
+
+
+def test_a_failure_while_deciding_leaves_the_datagram_to_the_general_path(twin, monkeypatch, caplog):
     """A bug in the express path must not lose the transfer: it switches itself off, logs, and
-    the general path handles the datagram (and everything after it)."""
+    the general path handles the datagram (and everything after it) - same answers as without it."""
     import ruvifist_hil.mavlink.mission_express as express
 
     def broken(item):
@@ -204,16 +262,50 @@ def test_a_failure_inside_the_express_path_falls_back_to_the_general_path(twin, 
 
     monkeypatch.setattr(express, "check_item", broken)
     enc = mavlink.MAVLink(None, 255, 190)
-    items = [_item(random.Random(100 + i), i) for i in range(3)]
-    for m in items:
-        m.z, m.command = 2.0, mavlink.MAV_CMD_NAV_WAYPOINT
-    twin.datagram(mavlink.MAVLink_mission_count_message(1, 1, 3, 0).pack(enc))
-    for m in items:
-        got = twin.datagram(m.pack(enc))
+    twin.datagrams([(0, 0, mavlink.MAVLink_mission_count_message(1, 1, 3, 0).pack(enc))])
+    for m in _three_items():
+        got = twin.datagrams([(0, 0, m.pack(enc))])
         assert got[0] == got[1]
+        assert twin.state(twin.express) == twin.state(twin.general)
     assert len(twin.express.autopilot.mission.items) == 3
     assert not twin.inner.enabled
-    assert "mission express path failed" in caplog.text
+    assert "mission express path failed deciding on" in caplog.text
+
+
+def test_a_failure_while_answering_sends_no_second_answer_and_the_retry_recovers(twin, caplog):
+    """Once the express path has taken a datagram, a failure (here: the clock, after the answer
+    went out) must not hand it to the general path too - that would answer twice and count it
+    twice. The ground station's next messages and the vehicle's retry complete the upload."""
+    enc = mavlink.MAVLink(None, 255, 190)
+    dec = mavlink.MAVLink(None, 1, 1)
+    srv = twin.express
+    items = _three_items()
+    clock = twin.inner.clock
+
+    def failing():
+        twin.inner.clock = clock
+        raise RuntimeError("simulated bug")
+
+    twin.datagrams([(0, 0, mavlink.MAVLink_mission_count_message(1, 1, 3, 0).pack(enc))])
+    twin.inner.clock = failing
+    got = twin.datagrams([(0, 0, items[0].pack(enc))])
+    assert [dec.decode(bytearray(d)).get_type() for _, _, d in got[0]] == ["MISSION_REQUEST_INT"]
+    assert srv.links[0].stats == twin.general.links[0].stats and srv.links[0].stats.received == 2
+    assert not twin.inner.enabled and "mission express path failed answering" in caplog.text
+    # a ground station answers each request with the item asked for; the vehicle re-requests
+    # what it did not take, on the spot or after its item timeout
+    def mission_answer(sent):
+        return next((m for m in (dec.decode(bytearray(d)) for _, _, d in sent)
+                     if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK")), None)
+
+    m = mission_answer(got[0])
+    for _ in range(20):
+        if m.get_type() == "MISSION_ACK":
+            break
+        m = mission_answer(twin.datagrams([(0, 0, items[m.seq].pack(enc))])[0]) or mission_answer(twin.tick(0.3)[0])
+    assert m.get_type() == "MISSION_ACK" and m.type == mavlink.MAV_MISSION_ACCEPTED
+    assert [item_bits(i) for i in srv.autopilot.mission.items] == [
+        item_bits(i) for i in twin.general.autopilot.mission.items]
 
 
 def test_signed_sims_take_every_message_the_general_way(tmp_path):
