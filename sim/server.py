@@ -102,7 +102,8 @@ class SimServer:
         self.plant.set_voltage(p["SIM_VOLTAGE"])
         self.plant.current_ned = (p["SIM_CUR_N"], p["SIM_CUR_E"], p["SIM_CUR_D"])
         p.subscribe(self._on_param)
-        self.tlog = TlogWriter(tlog) if tlog else None
+        self._notices: list[str] = []  # said as STATUSTEXT at the next loop iteration
+        self.tlog = TlogWriter(tlog, on_error=self._tlog_failed) if tlog else None
         self.links: list[Link] = []
         try:
             for i, (url, role) in enumerate(urls):
@@ -303,11 +304,17 @@ class SimServer:
             self._publish_state()
 
     # ------------------------------------------------------------------ loop
+    def _tlog_failed(self, why: str) -> None:
+        # (called from inside a send: said from the loop, not from here)
+        self._notices.append(f"Telemetry log stopped: {why}; file {self.tlog.path.name}, the vehicle keeps running")
+
     def run_once(self, max_wait_s: float = 0.05) -> None:
         """One loop iteration (wait at most ``max_wait_s`` for input)."""
         now = self.clock()
         self._physics(now)
         self.send(self.autopilot.poll(now))
+        while self._notices:
+            self.send(statustext(self._notices.pop(0), mavlink.MAV_SEVERITY_WARNING))
         deadline = min(self._next_step_s if self._next_step_s is not None else now,
                        self.autopilot.next_deadline())
         wait = max(0.0, min(max_wait_s, deadline - self.clock()))

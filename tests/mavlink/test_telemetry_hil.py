@@ -175,6 +175,43 @@ def test_tlog_records_both_directions_readable_by_pymavlink(make_sim, connect, t
         assert "AUTOPILOT_VERSION" in out.stdout, out.stderr
 
 
+class _FullDisk:
+    """A file whose writes fail as on a full disk."""
+
+    closed = False
+
+    def write(self, data):
+        raise OSError(28, "No space left on device")
+
+    def flush(self):
+        raise OSError(28, "No space left on device")
+
+    def close(self):
+        self.closed = True
+
+
+def test_a_tlog_that_cannot_be_written_stops_recording_not_the_vehicle(make_sim, connect, tmp_path):
+    """Disk full under the .tlog: the sim says so (STATUSTEXT, in words) and keeps serving; what
+    was recorded before stays readable."""
+    path = tmp_path / "run.tlog"
+    h = make_sim(tlog=path)
+    c = connect(h.port(0))
+    h.server.tlog.flush()
+    before = path.stat().st_size
+    h.server.tlog._f = _FullDisk()  # the next frame's write fails
+    text = recv(c, "STATUSTEXT", timeout=10, condition=lambda m: "Telemetry log stopped" in m.text)
+    assert "No space left on device" in text.text
+    assert command(c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == \
+        mavlink.MAV_RESULT_ACCEPTED
+    assert h.thread.is_alive() and h.server.tlog.error is not None
+    log = mavutil.mavlink_connection(str(path), dialect="common")
+    n = 0
+    while log.recv_match() is not None:
+        n += 1
+    log.close()
+    assert before > 0 and n > 0
+
+
 def test_controls_map_to_pwm_and_nan_or_inf_is_neutral():
     pwm = pwm_from_controls([1.0, -1.0, 0.25, 2.0, math.nan, math.inf, -0.5, 0.1])
     assert pwm.tolist() == [1900, 1100, 1600, 1900, 1500, 1500, 1300, 1540]
