@@ -12,6 +12,7 @@ degE7 and ``z`` is altitude in metres (positive up, so depth is ``-z`` relative 
 from __future__ import annotations
 
 import math
+import operator
 import struct
 from typing import NamedTuple
 
@@ -75,6 +76,14 @@ _ITEM = struct.Struct(ITEM_LAYOUT)
 def item_bits(item: MissionItem) -> bytes:
     """The item's fields as MISSION_ITEM_INT carries them (NaN payloads and rounding included)."""
     return _ITEM.pack(*item)
+
+
+_ITEM_FIELDS = operator.attrgetter(*MissionItem._fields)
+
+
+def item_from_int(msg) -> MissionItem:
+    """A MissionItem carrying a MISSION_ITEM_INT message's fields exactly."""
+    return MissionItem._make(_ITEM_FIELDS(msg))
 
 
 def item_from_bits(data: bytes) -> MissionItem:

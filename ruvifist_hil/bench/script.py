@@ -19,7 +19,7 @@ wrong_dlc (frames affected), babbling (duration_s, rate_hz).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mission_items import MissionItem
+from ..mission_items import MissionItem, item_from_int
 
 _MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 
@@ -54,9 +54,7 @@ class MissionDownload:
             self.count = int(msg.count)
             return self._next(now)
         if mtype == "MISSION_ITEM_INT" and self.count is not None and msg.seq == len(self.items):
-            self.items.append(MissionItem(msg.seq, msg.frame, msg.command, msg.param1, msg.param2,
-                                          msg.param3, msg.param4, msg.x, msg.y, msg.z, msg.current,
-                                          msg.autocontinue, msg.mission_type))
+            self.items.append(item_from_int(msg))
             return self._next(now)
         if mtype == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED:
             self._fail(f"vehicle refused the mission download (MAV_MISSION_RESULT {msg.type})")

@@ -12,8 +12,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mission_items import MissionItem
-from .mission import item_from_int
+from ..mission_items import MissionItem, item_from_int
 
 
 class MissionTransferError(RuntimeError):

@@ -35,14 +35,13 @@ from __future__ import annotations
 
 import logging
 import math
-import operator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mission_items import LOCAL_FRAMES, MissionItem, MissionItemError, check_item
+from ..mission_items import LOCAL_FRAMES, MissionItem, MissionItemError, check_item, item_from_int
 from . import persist
 from .fastpath import Prepacked
 from .heartbeat import CustomMode, VehicleState
@@ -93,14 +92,6 @@ class _Upload:
 
 def _endpoint(peer: Peer) -> tuple:
     return (peer.link, peer.key, peer.sysid, peer.compid)
-
-
-_ITEM_FIELDS = operator.attrgetter(*MissionItem._fields)
-
-
-def item_from_int(msg) -> MissionItem:
-    """A MissionItem carrying MISSION_ITEM_INT's fields exactly."""
-    return MissionItem._make(_ITEM_FIELDS(msg))
 
 
 def item_from_legacy(msg) -> MissionItem:
@@ -423,5 +414,5 @@ class MissionService:
         return Out(mavlink.MAVLink_mission_ack_message(peer.sysid, peer.compid, result, mission_type), peer)
 
 
-__all__ = ["MissionService", "MissionTimeouts", "item_from_int", "item_from_legacy", "item_message",
+__all__ = ["MissionService", "MissionTimeouts", "item_from_legacy", "item_message",
            "request_message"]

@@ -125,7 +125,7 @@ def test_report_files_are_written_and_json_matches_text(thesis_report):
 
 
 def test_a_rig_file_with_a_missing_or_negative_value_is_refused(tmp_path):
-    text = (RIG_PATH := __import__("ruvifist_hil.bench.geometry", fromlist=["x"]).DEFAULT_RIG_PATH).read_text()
+    text = __import__("ruvifist_hil.bench.geometry", fromlist=["x"]).DEFAULT_RIG_PATH.read_text()
     bad = tmp_path / "rig.yaml"
     bad.write_text(text.replace("rope_arm_mm: 45", "rope_arm_mm: -45"))
     with pytest.raises(RigConfigError, match="rope_arm_mm' must be a positive number"):

@@ -102,7 +102,7 @@ def test_saturation_keeps_roll_pitch_before_heave(tcm, bounded):
 
 def test_other_tcm_falls_back_to_lsq_linear(tcm):
     other = tcm.copy()
-    other[Y := 1, 0] = 0.1  # thruster 1 toed in: no longer the RUVIFIST layout
+    other[1, 0] = 0.1  # thruster 1 toed in: no longer the RUVIFIST layout
     alloc = Allocator(other, LO, HI)
     assert alloc.arms is None
     tau = np.array([10.0, 0.5, 5.0, 0.0, 0.0, 1.0])
