@@ -203,8 +203,9 @@ class SimServer:
             for link in self._controller_links:
                 link.send_batch(odometry)
             rest = hil.truth_and_sensors(snap)
-            for link in self._controller_links:
-                link.send_batch(rest)
+            if rest:  # (a controller may have turned them off)
+                for link in self._controller_links:
+                    link.send_batch(rest)
 
     def step_physics(self, now: float) -> None:
         """Apply the current output and integrate one step, then publish the new state."""

@@ -24,6 +24,9 @@ def register(subparsers) -> None:
     add_cpu_option(p)
     p.add_argument("--vehicle", type=Path, default=None, help="vehicle YAML (TCM, T200 table, voltage)")
     p.add_argument("--allocation", choices=("bounded", "pinv"), default="bounded")
+    p.add_argument("--hil-state", choices=("odometry", "all"), default="odometry",
+                   help="HIL state messages wanted from the vehicle: ODOMETRY only (default; this "
+                        "controller reads nothing else), or also HIL_STATE_QUATERNION and HIL_SENSOR")
     p.add_argument("--record", type=Path, metavar="DIR",
                    help="on exit write what the controller saw and did (CSV, plots, metrics.json) here")
     p.set_defaults(func=main)
@@ -44,7 +47,7 @@ def main(args) -> int:
         print(f"ruvifist-hil control: {exc}", file=sys.stderr)
         return 2
     node = ControllerNode(vehicle, lockstep=not args.realtime, allocation=args.allocation,
-                          record=args.record is not None,
+                          record=args.record is not None, hil_state=args.hil_state,
                           on_event=lambda text: print(f"controller: {text}", file=sys.stderr, flush=True))
     try:
         proc = ControllerProcess(args.connect, node)

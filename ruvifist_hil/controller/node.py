@@ -102,14 +102,20 @@ class ControllerNode:
     allocation : {"bounded", "pinv"}
     record : bool
         Keep what was flown (:class:`Record`) for the CSV, plots and metrics.
+    hil_state : {"odometry", "all"}
+        "odometry": this controller flies on ODOMETRY alone, so it asks the vehicle (when found)
+        to stop HIL_STATE_QUATERNION and HIL_SENSOR (SET_MESSAGE_INTERVAL -1); "all" leaves them on.
     on_event : callable, optional
         ``on_event(text)`` for each event worth telling the operator (also kept in ``events``).
     """
 
     def __init__(self, vehicle, lockstep: bool = True, params: dict | None = None,
                  state_timeout_s: float = 0.5, allocation: str = "bounded",
-                 record: bool = False, on_event=None) -> None:
+                 record: bool = False, on_event=None, hil_state: str = "odometry") -> None:
+        if hil_state not in ("odometry", "all"):
+            raise ValueError(f"hil_state must be 'odometry' or 'all', not {hil_state!r}")
         self.vehicle = vehicle
+        self.hil_state = hil_state
         self.lockstep = lockstep
         self.allocation = allocation
         self.state_timeout_s = state_timeout_s
@@ -170,7 +176,7 @@ class ControllerNode:
             if not self.connected:
                 self.connected = True
                 self._note("vehicle found")
-                out += self._request_params(now) + self.poll(now)
+                out += self._request_params(now) + self._unsubscribe() + self.poll(now)
             self.armed = bool(msg.base_mode & ARMED_FLAG)
             self.custom_mode = msg.custom_mode
         elif mtype == "MISSION_CURRENT":
@@ -218,6 +224,16 @@ class ControllerNode:
             self._neutral_sent_at = now
             out.append(self._actuators(self.last_time_usec, np.full(8, NEUTRAL_US), 0))
         return out
+
+    def _unsubscribe(self) -> list:
+        """Ask the vehicle to stop the HIL messages this controller does not read (it saves the
+        sim building and both sides parsing them every step; if the vehicle refuses or the
+        request is lost, the transport drops them unparsed anyway, see ``SkipUnused``)."""
+        if self.hil_state == "all":
+            return []
+        return [mavlink.MAVLink_command_long_message(*AUTOPILOT, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                     msg_id, -1, 0, 0, 0, 0, 0)
+                for msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR)]
 
     def next_deadline(self) -> float:
         d = min(self._next_heartbeat, self.download.next_deadline() if self.download else math.inf,

@@ -12,6 +12,11 @@ Per physics step ``k`` the sim sends, to controller links only, with
 * ``ODOMETRY`` - the same state in float32 SI units (position NED m, quaternion, body FRD
   velocity m/s, rates), so a controller needs no integer rounding of degE7 / cm/s.
 
+ODOMETRY goes out every step (in lockstep it is the step's own message); a controller that does
+not read the other two turns them off, or down, with ``MAV_CMD_SET_MESSAGE_INTERVAL`` (-1 off,
+0 every step, else a period rounded to whole steps: the vehicle's setting, for every controller
+link); ours does (``ruvifist-hil control --hil-state``).
+
 The controller answers with ``HIL_ACTUATOR_CONTROLS``: ``controls[0..7]`` in [-1, 1] are the
 eight ESC commands, PWM = 1500 + 400 c µs; ``time_usec`` echoes the state it was computed from;
 ``flags`` bit ``HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP`` asks for lockstep (as PX4 uses it).
@@ -29,6 +34,8 @@ from .message import Out, Peer, Role, statustext
 from .telemetry import GRAVITY_M_S2, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa, rotation
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS})
+#: state messages a controller may turn off or down (ODOMETRY is always sent)
+OPTIONAL_STATE = (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR)
 
 #: Earth magnetic field in NED at the default home (Florence, WMM 2025), gauss.
 EARTH_FIELD_NED_G = np.array([0.2290, 0.0123, 0.4020])
@@ -128,6 +135,26 @@ class HilService:
         self.last_mode = 0
         self.received = 0
         self._peer: Peer | None = None
+        #: steps between two HIL_STATE_QUATERNION / HIL_SENSOR (0 = off)
+        self.every_steps = {msg_id: 1 for msg_id in OPTIONAL_STATE}
+
+    # ------------------------------------------------------------------ rates
+    def set_interval(self, msg_id: int, interval_us: float) -> int:
+        """SET_MESSAGE_INTERVAL for an optional state message: -1 off, 0 every step (default),
+        else the period in µs, rounded to whole physics steps (at least one)."""
+        if msg_id not in self.every_steps or not math.isfinite(interval_us) or (
+                interval_us < 0 and interval_us != -1):
+            return mavlink.MAV_RESULT_DENIED
+        if interval_us == -1:
+            self.every_steps[msg_id] = 0
+        else:
+            self.every_steps[msg_id] = max(1, math.floor(interval_us / (self.dt_s * 1e6) + 0.5)) if interval_us else 1
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def get_interval(self, msg_id: int) -> int:
+        """The period in µs, -1 if off (MESSAGE_INTERVAL semantics)."""
+        n = self.every_steps[msg_id]
+        return -1 if n == 0 else int(round(n * self.dt_s * 1e6))
 
     # ------------------------------------------------------------------ in
     def handle(self, msg, peer: Peer, now: float) -> list[Out]:
@@ -157,7 +184,8 @@ class HilService:
 
     # ------------------------------------------------------------------ out
     def state_messages(self, s: PlantSnapshot) -> list:
-        """ODOMETRY, HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step`` (pymavlink messages)."""
+        """ODOMETRY, HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step`` (those due; pymavlink
+        messages)."""
         return [p.message() for p in (self.odometry(s), *self.truth_and_sensors(s))]
 
     def odometry(self, s: PlantSnapshot) -> Prepacked:
@@ -168,8 +196,14 @@ class HilService:
                          + _ODO_TAIL)
 
     def truth_and_sensors(self, s: PlantSnapshot) -> list[Prepacked]:
-        """HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step`` (every physics step: scalars,
-        packed straight into the payloads, whose wire order is the declared one)."""
+        """HIL_STATE_QUATERNION and HIL_SENSOR of step ``s.step``, those due at their intervals
+        (scalars, packed straight into the payloads, whose wire order is the declared one)."""
+        n_hsq = self.every_steps[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION]
+        n_sensor = self.every_steps[mavlink.MAVLINK_MSG_ID_HIL_SENSOR]
+        want_hsq = n_hsq > 0 and s.step % n_hsq == 0
+        want_sensor = n_sensor > 0 and s.step % n_sensor == 0
+        if not (want_hsq or want_sensor):
+            return []
         tu = time_usec_of_step(s.step, self.dt_s)
         px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r = s.x.tolist()
         # R(q) body -> NED (Fossen (2.72)); its third row is R^T e3, gravity in the body frame
@@ -181,13 +215,17 @@ class HilService:
         du, dv, dw = s.nu_dot[0:3].tolist()
         g = GRAVITY_M_S2
         f_b = (du + q * w - r * v - g * r20, dv + r * u - p * w - g * r21, dw + p * v - q * u - g * r22)
-        lat, lon, alt = self.home().to_geodetic(px, py, pz)
-        spd_cms = min(65535, int(round(math.sqrt(u * u + v * v + w * w) * 100)))
-        mg = [int(max(-32768, min(32767, round(a / g * 1000)))) for a in f_b]
-        cms = [int(max(-32768, min(32767, round(c * 100)))) for c in (vn, ve, vd)]
-        hsq = Prepacked(_HSQ, _HSQ.unpacker.pack(
-            tu, qw, qx, qy, qz, p, q, r, int(round(lat * 1e7)), int(round(lon * 1e7)),
-            int(round(alt * 1000)), *cms, spd_cms, spd_cms, *mg))
+        out = []
+        if want_hsq:
+            lat, lon, alt = self.home().to_geodetic(px, py, pz)
+            spd_cms = min(65535, int(round(math.sqrt(u * u + v * v + w * w) * 100)))
+            mg = [int(max(-32768, min(32767, round(a / g * 1000)))) for a in f_b]
+            cms = [int(max(-32768, min(32767, round(c * 100)))) for c in (vn, ve, vd)]
+            out.append(Prepacked(_HSQ, _HSQ.unpacker.pack(
+                tu, qw, qx, qy, qz, p, q, r, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                int(round(alt * 1000)), *cms, spd_cms, spd_cms, *mg)))
+        if not want_sensor:
+            return out
         sm = self.sensors
         acc = sm.noisy3(f_b, "SIM_ACC_NOISE", ("SIM_ACC_BIAS_X", "SIM_ACC_BIAS_Y", "SIM_ACC_BIAS_Z"))
         gyr = sm.noisy3((p, q, r), "SIM_GYR_NOISE", ("SIM_GYR_BIAS_X", "SIM_GYR_BIAS_Y", "SIM_GYR_BIAS_Z"))
@@ -195,6 +233,6 @@ class HilService:
         mag = sm.noisy3((r00 * fn + r10 * fe + r20 * fd, r01 * fn + r11 * fe + r21 * fd,
                          r02 * fn + r12 * fe + r22 * fd), "SIM_MAG_NOISE")
         p_hpa = sm.noisy1(pressure_pa(pz) / 100.0, "SIM_BARO_NOISE")
-        sensor = Prepacked(_SENSOR, _SENSOR.unpacker.pack(
-            tu, *acc, *gyr, *mag, p_hpa, 0.0, -pz, WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0))
-        return [hsq, sensor]
+        out.append(Prepacked(_SENSOR, _SENSOR.unpacker.pack(
+            tu, *acc, *gyr, *mag, p_hpa, 0.0, -pz, WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0)))
+        return out

@@ -23,7 +23,7 @@ from ..geo import Home
 from . import signing
 from .command import CommandService, autopilot_version_message
 from .heartbeat import CustomMode, HeartbeatService, VehicleState, heartbeat_message
-from .hil import HilService
+from .hil import OPTIONAL_STATE, HilService
 from .manual import ManualControlService
 from .message import COMPONENT_ID, Out, Peer, Scope, addressed_to_us, statustext
 from .mission import MissionService, MissionTimeouts
@@ -70,7 +70,7 @@ class Autopilot:
         self.hil = HilService(self.params, self.home, dt_s)
         self.manual = ManualControlService(tcm, self.params["SIM_VOLTAGE"]) if tcm is not None else None
         self.command = CommandService(self.heartbeat, self.mission, self.produce,
-                                      self.telemetry.set_interval, self.telemetry.get_interval)
+                                      self._set_interval, self._get_interval)
         self.services = [s for s in (self.heartbeat, self.mission, self.param, self.command,
                                      self.telemetry, self.hil, self.manual) if s is not None]
         self.routes: dict[int, object] = {}
@@ -160,6 +160,17 @@ class Autopilot:
             if name in self.params.index:
                 return text + [Out(self.param.value_message(self.params.index[name]), peer)]
         return text
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> int:
+        """SET_MESSAGE_INTERVAL: ground-station streams, or the HIL state messages."""
+        if msg_id in OPTIONAL_STATE:
+            return self.hil.set_interval(msg_id, interval_us)
+        return self.telemetry.set_interval(msg_id, interval_us)
+
+    def _get_interval(self, msg_id: int) -> int:
+        if msg_id in OPTIONAL_STATE:
+            return self.hil.get_interval(msg_id)
+        return self.telemetry.get_interval(msg_id)
 
     def produce(self, msg_id: int):
         """A message for REQUEST_MESSAGE, or None."""

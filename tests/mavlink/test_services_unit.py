@@ -175,3 +175,30 @@ def test_px4_auto_mission_and_loiter_from_mavsdk_start_and_hold_the_mission():
     other = a.handle(cmd(mavlink.MAV_CMD_DO_SET_MODE, custom, 4, 5), P, 0.2)  # PX4 AUTO.RTL: not here
     assert of_type(other, "COMMAND_ACK")[0].result == mavlink.MAV_RESULT_DENIED
     assert a.state.mode is CustomMode.HOLD
+
+
+def test_hil_state_intervals_round_to_whole_steps_and_refuse_what_they_cannot_do():
+    """SET_MESSAGE_INTERVAL on HIL_STATE_QUATERNION / HIL_SENSOR: periods round to whole 10 ms
+    steps (half up; faster than the physics is every step), -1 off, 0 back to every step;
+    negative or not-a-number intervals, and ODOMETRY, are refused."""
+    import math
+
+    from ruvifist_hil.mavlink.telemetry import PlantSnapshot
+
+    ap = Autopilot(dt_s=0.01)
+    hsq, sensor = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR
+    ok, denied = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
+    for us, steps in ((25_000, 3), (24_999, 2), (1_000, 1), (10_000, 1), (1e6, 100)):
+        assert ap._set_interval(hsq, us) == ok
+        assert ap.hil.every_steps[hsq] == steps and ap._get_interval(hsq) == steps * 10_000
+    for bad in (-2, -0.5, math.nan, math.inf):
+        assert ap._set_interval(sensor, bad) == denied
+    assert ap._set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, -1) == denied
+    assert ap._set_interval(sensor, -1) == ok and ap._get_interval(sensor) == -1
+    assert ap._set_interval(hsq, 30_000) == ok  # every 3rd step
+    sent = {k: [p.get_type() for p in ap.hil.truth_and_sensors(PlantSnapshot(step=k))] for k in range(7)}
+    assert sent == {0: ["HIL_STATE_QUATERNION"], 1: [], 2: [], 3: ["HIL_STATE_QUATERNION"], 4: [], 5: [],
+                    6: ["HIL_STATE_QUATERNION"]}
+    assert ap._set_interval(sensor, 0) == ok and ap._set_interval(hsq, 0) == ok
+    assert [p.get_type() for p in ap.hil.truth_and_sensors(PlantSnapshot(step=1))] == [
+        "HIL_STATE_QUATERNION", "HIL_SENSOR"]

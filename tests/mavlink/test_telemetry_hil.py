@@ -66,6 +66,29 @@ def test_hil_state_and_sensors_reach_the_controller_at_the_physics_rate(sim, con
     assert gcs.recv_match(type=list(got), blocking=True, timeout=0.3) is None
 
 
+def test_a_controller_turns_hil_messages_off_or_down_with_set_message_interval(sim, connect):
+    ctl = connect(sim.port(2), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)
+    recv(ctl, "ODOMETRY")
+    hsq, sensor = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR
+    assert command(ctl, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, sensor, -1).result == mavlink.MAV_RESULT_ACCEPTED
+    assert command(ctl, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, hsq, 50_000).result == mavlink.MAV_RESULT_ACCEPTED
+    # everything from here on was published after both answers (one socket keeps the order)
+    got = {"HIL_STATE_QUATERNION": [], "HIL_SENSOR": [], "ODOMETRY": []}
+    while len(got["ODOMETRY"]) < 30:
+        m = recv(ctl, list(got))
+        got[m.get_type()].append(round(m.time_usec / 10_000))
+    assert got["HIL_SENSOR"] == []
+    assert got["HIL_STATE_QUATERNION"] and all(k % 5 == 0 for k in got["HIL_STATE_QUATERNION"])  # 20 Hz
+    assert 5 <= len(got["HIL_STATE_QUATERNION"]) <= 7, got["HIL_STATE_QUATERNION"]
+    ack = command(ctl, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, sensor)
+    assert [m.interval_us for m in ack.before if m.get_type() == "MESSAGE_INTERVAL"] == [-1]
+    # ODOMETRY is the lockstep step's own message: it cannot be turned off
+    assert command(ctl, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ODOMETRY, -1).result == \
+        mavlink.MAV_RESULT_DENIED
+    assert command(ctl, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, sensor, 0).result == mavlink.MAV_RESULT_ACCEPTED
+    assert recv(ctl, "HIL_SENSOR")  # back at the physics rate
+
+
 def test_actuator_controls_drive_the_escs_only_when_armed_and_failsafe_on_silence(sim, connect):
     gcs = connect(sim.port(0))
     ctl = connect(sim.port(2), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)

@@ -4,13 +4,15 @@
 
 The floor is what one lockstep step cannot avoid, measured in the same run on the same loopback
 with the same codec and the same waiting as the loop (``FastCodec``, ``wait_readable`` polling):
-the sim side packs ODOMETRY and sends it, then packs HIL_STATE_QUATERNION + HIL_SENSOR and sends
-them in a second datagram, as the sim does; an echo process parses the ODOMETRY, answers one
-packed HIL_ACTUATOR_CONTROLS, which the sim side parses, and parses the other two (the tighter
-floor skips them, as the controller does). No physics, no control, no services, no .tlog. For reference the same floor is also measured the plain way (pymavlink's
-codec, sleeping in ``select``). The HIL figure is the demo's own lockstep run of the mission
-(physics and control at 100 Hz, .tlog on, a ground station reading telemetry): steps per second
-of wall time from MISSION_START to the last waypoint.
+the sim side packs ODOMETRY and sends it; an echo process parses it and answers one packed
+HIL_ACTUATOR_CONTROLS, which the sim side parses - the messages the demo's loop exchanges, its
+controller having turned HIL_STATE_QUATERNION and HIL_SENSOR off (SET_MESSAGE_INTERVAL). For
+reference, as measured before that: the 4-message floor (those two packed into a second
+datagram and parsed too), the same with only ODOMETRY parsed, and the 4-message floor the plain
+way (pymavlink's codec, sleeping in ``select``). No physics, no control, no services, no .tlog.
+The HIL figure is the demo's own lockstep run of the mission (physics and control at 100 Hz,
+.tlog on, a ground station reading telemetry): steps per second of wall time from MISSION_START
+to the last waypoint.
 """
 from __future__ import annotations
 
@@ -58,9 +60,10 @@ while True:
 """
 
 
-def floor_steps_per_s(steps: int, fast: bool, parse_all: bool = True) -> float:
+def floor_steps_per_s(steps: int, fast: bool, parse_all: bool = True, extras: bool = True) -> float:
     """Steps per second of the bare exchange (see the module docstring); ``parse_all=False``: the
-    echo parses only the ODOMETRY it answers, like the controller."""
+    echo parses only the ODOMETRY it answers; ``extras=False``: HIL_STATE_QUATERNION and
+    HIL_SENSOR are not sent at all (what our controller asks the sim for)."""
     from pymavlink.dialects.v20 import common as mavlink
 
     from ruvifist_hil.mavlink.fastpath import HIL_MESSAGES, FastCodec
@@ -89,10 +92,11 @@ def floor_steps_per_s(steps: int, fast: bool, parse_all: bool = True) -> float:
             tu = k * 10_000
             s.send(pack(mavlink.MAVLink_odometry_message(tu, 1, 12, 1.0, 2.0, 3.0, [1.0, 0, 0, 0], 0.5, 0.0,
                                                          0.0, 0.0, 0.0, 0.1, nan, nan, 0, 0, 100)))
-            s.send(pack(mavlink.MAVLink_hil_state_quaternion_message(
-                tu, [1.0, 0, 0, 0], 0.1, 0.2, 0.3, 437680000, 112531000, -1000, 10, 20, 30, 40, 40, 1, 2, 3))
-                + pack(mavlink.MAVLink_hil_sensor_message(tu, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.01,
-                                                          0.4, 1113.0, 0.0, -1.0, 15.0, 0x1FFF, 0)))
+            if extras:
+                s.send(pack(mavlink.MAVLink_hil_state_quaternion_message(
+                    tu, [1.0, 0, 0, 0], 0.1, 0.2, 0.3, 437680000, 112531000, -1000, 10, 20, 30, 40, 40, 1, 2, 3))
+                    + pack(mavlink.MAVLink_hil_sensor_message(tu, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.01,
+                                                              0.4, 1113.0, 0.0, -1.0, 15.0, 0x1FFF, 0)))
             while True:
                 wait_readable([s.fileno()], 10.0, LOCKSTEP_SPIN_S if fast else 0.0)  # spin 0: plain select
                 try:
@@ -117,7 +121,8 @@ def main() -> int:
     sys.path.insert(0, str(ROOT))
     from ruvifist_hil.hil_demo import run_demo
 
-    floor = floor_steps_per_s(args.floor_steps, fast=True)
+    floor = floor_steps_per_s(args.floor_steps, fast=True, extras=False)
+    four = floor_steps_per_s(args.floor_steps, fast=True)
     tight = floor_steps_per_s(args.floor_steps, fast=True, parse_all=False)
     plain = floor_steps_per_s(args.floor_steps, fast=False)
     runs = []
@@ -129,16 +134,18 @@ def main() -> int:
                 return 1
             runs.append(result.metrics["steps_per_s"])
     hil, med = max(runs), statistics.median(runs)
-    rows = (("floor: 1 round trip, the 4 messages packed and parsed (same codec/polling)", floor),
-            ("  tighter: only ODOMETRY and HIL_ACTUATOR_CONTROLS parsed", tight),
-            ("  plain: pymavlink codec, sleeping in select", plain),
+    rows = (("floor: 1 round trip, ODOMETRY out, HIL_ACTUATOR_CONTROLS back (same codec/polling)", floor),
+            ("  4 messages: HIL_STATE_QUATERNION + HIL_SENSOR sent and parsed too", four),
+            ("  4 sent, only ODOMETRY and HIL_ACTUATOR_CONTROLS parsed", tight),
+            ("  4 messages, plain: pymavlink codec, sleeping in select", plain),
             (f"lockstep HIL, sim + controller processes ({args.mission.stem}), best of {args.repeat}", hil),
             ("  median", med))
-    print(f"{'what':<76} {'steps/s':>8} {'x real time':>11}")
+    print(f"{'what':<84} {'steps/s':>8} {'x real time':>11}")
     for name, v in rows:
-        print(f"{name:<76} {v:>8.0f} {v / 100:>10.1f}x")
-    print(f"HIL (best) is {floor / hil:.2f}x slower than the floor (goal <= 3x; {tight / hil:.2f}x the tighter "
-          f"one) at {hil:.0f} steps/s (goal >= 5000); {result.metrics.get('steps', 0)} steps per run")
+        print(f"{name:<84} {v:>8.0f} {v / 100:>10.1f}x")
+    print(f"HIL (best) is {floor / hil:.2f}x slower than the floor of the messages it exchanges (goal <= 3x; "
+          f"{four / hil:.2f}x the 4-message floor) at {hil:.0f} steps/s (goal >= 5000); "
+          f"{result.metrics.get('steps', 0)} steps per run")
     return 0
 
 
