@@ -152,12 +152,15 @@ class SimServer:
 
     def send(self, outs: list[Out]) -> None:
         for o in outs:
-            if o.peer is not None:
-                self.links[o.peer.link].send(o.msg, o.peer.key)
-                continue
-            for link in self.links:
-                if o.scope.includes(link.role):
-                    link.send(o.msg)
+            try:
+                if o.peer is not None:
+                    self.links[o.peer.link].send(o.msg, o.peer.key)
+                    continue
+                for link in self.links:
+                    if o.scope.includes(link.role):
+                        link.send(o.msg)
+            except Exception:  # a message that cannot be packed (a field out of range) is a bug
+                log.exception("cannot send %s", o.msg.get_type())  # to log, not a reason to stop
 
     def receive(self, ready: Iterable[int] | None = None) -> None:
         """Handle everything readable on the links ``select`` reported (all links if None), each

@@ -11,6 +11,8 @@ item) and AUTO.LOITER (= HOLD), which MAVSDK sends to any autopilot but ArduPilo
 """
 from __future__ import annotations
 
+import logging
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -19,6 +21,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from .heartbeat import MODE_HELP, CustomMode, HeartbeatService, mode_from_request
 from .message import Out, Peer, statustext
 from .mission import MissionService
+
+log = logging.getLogger(__name__)
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT})
 
@@ -57,6 +61,18 @@ def command_from_message(msg) -> Command:
                                      float(msg.x), float(msg.y), msg.z), True, msg.frame)
     return Command(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5,
                                  msg.param6, msg.param7), False)
+
+
+def whole(value: float, low: int, high: int) -> int | None:
+    """A command parameter that must be a whole number in [low, high] (an item, a message id),
+    or None if it is not (NaN, infinite, fractional, out of range)."""
+    if not math.isfinite(value) or value != int(value) or not low <= value <= high:
+        return None
+    return int(value)
+
+
+_SEQ_MAX = 2**16 - 1  # mission item numbers and MESSAGE_INTERVAL.message_id are uint16
+_MSG_ID_MAX = 2**24 - 1  # MAVLink 2 message ids
 
 
 class CommandService:
@@ -106,7 +122,12 @@ class CommandService:
 
     def handle(self, msg, peer: Peer, now: float) -> list[Out]:
         cmd = command_from_message(msg)
-        result, outs = self.execute(cmd, peer, now)
+        try:
+            result, outs = self.execute(cmd, peer, now)
+        except Exception:  # every command gets its ACK, a bug here too
+            log.exception("command %d with params %s failed", cmd.command, cmd.params)
+            result, outs = mavlink.MAV_RESULT_FAILED, statustext(
+                f"Command {cmd.command} failed inside the vehicle (see its log)", mavlink.MAV_SEVERITY_ERROR, peer)
         return outs + [self.ack(cmd.command, result, peer)]
 
     @staticmethod
@@ -123,11 +144,11 @@ class CommandService:
         return mavlink.MAV_RESULT_ACCEPTED, self.heartbeat.set_armed(p1 == 1.0, now)
 
     def _mission_start(self, cmd: Command, peer: Peer, now: float):
-        first = cmd.params[0]
-        if first != int(first) or first < 0:
+        first = whole(cmd.params[0], 0, _SEQ_MAX)
+        if first is None:
             return mavlink.MAV_RESULT_DENIED, statustext(
-                f"MISSION_START first item {first:g} is not an item number", mavlink.MAV_SEVERITY_WARNING, peer)
-        return self._start(int(first), now)
+                f"MISSION_START first item {cmd.params[0]:g} is not an item number", mavlink.MAV_SEVERITY_WARNING, peer)
+        return self._start(first, now)
 
     def _start(self, first: int, now: float):
         result, outs = self.mission.start(first)
@@ -142,8 +163,12 @@ class CommandService:
         return result, outs
 
     def _set_mode(self, cmd: Command, peer: Peer, now: float):
-        base, custom, sub = cmd.params[0], cmd.params[1], cmd.params[2]
-        if int(base) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and custom == PX4_MAIN_AUTO:
+        base, custom, sub = whole(cmd.params[0], 0, 255), cmd.params[1], cmd.params[2]
+        if base is None or whole(custom, 0, 2**32 - 1) is None:
+            return mavlink.MAV_RESULT_DENIED, statustext(
+                f"DO_SET_MODE base mode {cmd.params[0]:g} / custom mode {custom:g} are not mode numbers",
+                mavlink.MAV_SEVERITY_WARNING, peer)
+        if base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and custom == PX4_MAIN_AUTO:
             # MAVSDK speaks PX4's modes to every autopilot but ArduPilot: its start_mission() is
             # AUTO.MISSION (start or resume, as in PX4), its pause_mission() / hold() AUTO.LOITER
             if sub == PX4_SUB_MISSION:
@@ -159,30 +184,34 @@ class CommandService:
         return mavlink.MAV_RESULT_ACCEPTED, self.heartbeat.set_mode(mode, now)
 
     def _set_current(self, cmd: Command, peer: Peer, now: float):
-        seq = cmd.params[0]
-        if seq != int(seq):
+        seq = whole(cmd.params[0], 0, _SEQ_MAX)
+        if seq is None:
             return mavlink.MAV_RESULT_DENIED, statustext(
-                f"DO_SET_MISSION_CURRENT item {seq:g} is not an item number", mavlink.MAV_SEVERITY_WARNING, peer)
-        return self.mission.set_current(int(seq), peer)
+                f"DO_SET_MISSION_CURRENT item {cmd.params[0]:g} is not an item number",
+                mavlink.MAV_SEVERITY_WARNING, peer)
+        return self.mission.set_current(seq, peer)
 
     def _request_message(self, cmd: Command, peer: Peer, now: float):
-        msg_id = cmd.params[0]
-        msg = self.produce(int(msg_id)) if msg_id == int(msg_id) else None
+        msg_id = whole(cmd.params[0], 0, _MSG_ID_MAX)
+        msg = self.produce(msg_id) if msg_id is not None else None
         if msg is None:
             return mavlink.MAV_RESULT_DENIED, statustext(
-                f"Message {msg_id:g} cannot be sent on request", mavlink.MAV_SEVERITY_WARNING, peer)
+                f"Message {cmd.params[0]:g} cannot be sent on request", mavlink.MAV_SEVERITY_WARNING, peer)
         return mavlink.MAV_RESULT_ACCEPTED, [Out(msg, peer)]
 
     def _set_interval(self, cmd: Command, peer: Peer, now: float):
-        msg_id, interval = cmd.params[0], cmd.params[1]
-        result = self.set_interval(int(msg_id), interval)
+        msg_id, interval = whole(cmd.params[0], 0, _MSG_ID_MAX), cmd.params[1]
+        result = self.set_interval(msg_id, interval) if msg_id is not None else mavlink.MAV_RESULT_DENIED
         if result != mavlink.MAV_RESULT_ACCEPTED:
-            return result, statustext(f"Message {msg_id:g} has no stream, or interval {interval:g} us "
-                                      "is invalid", mavlink.MAV_SEVERITY_WARNING, peer)
+            return result, statustext(f"SET_MESSAGE_INTERVAL: message {cmd.params[0]:g} has no stream here, or "
+                                      f"interval {interval:g} us is not possible", mavlink.MAV_SEVERITY_WARNING, peer)
         return result, []
 
     def _get_interval(self, cmd: Command, peer: Peer, now: float):
-        msg_id = int(cmd.params[0])
+        msg_id = whole(cmd.params[0], 0, _SEQ_MAX)  # MESSAGE_INTERVAL carries a 16-bit id
+        if msg_id is None:
+            return mavlink.MAV_RESULT_DENIED, statustext(
+                f"GET_MESSAGE_INTERVAL: {cmd.params[0]:g} is not a message id", mavlink.MAV_SEVERITY_WARNING, peer)
         return mavlink.MAV_RESULT_ACCEPTED, [
             Out(mavlink.MAVLink_message_interval_message(msg_id, int(self.get_interval(msg_id))), peer)]
 

@@ -1,5 +1,6 @@
 """Parameter and command services against pymavlink clients; persistence across kill -9."""
 import json
+import math
 import os
 import select
 import signal
@@ -253,3 +254,37 @@ def test_system_id_parameter_applies_at_the_next_start(make_sim, tmp_path, conne
             ack = m
     assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
     assert sim.server.autopilot.state.armed
+
+
+@pytest.mark.parametrize("cmd, params", [
+    (mavlink.MAV_CMD_MISSION_START, [math.nan]), (mavlink.MAV_CMD_MISSION_START, [math.inf]),
+    (mavlink.MAV_CMD_MISSION_START, [70000]), (mavlink.MAV_CMD_DO_SET_MODE, [math.nan, 16]),
+    (mavlink.MAV_CMD_DO_SET_MODE, [1, math.inf]), (mavlink.MAV_CMD_REQUEST_MESSAGE, [math.nan]),
+    (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [math.nan, 1e6]), (mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, [math.nan]),
+    (mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, [70000]), (mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, [-1]),
+    (mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, [math.nan]), (mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, [2.5]),
+])
+def test_commands_with_impossible_numbers_are_denied_in_words_and_the_vehicle_goes_on(sim, connect, cmd, params):
+    """NaN, infinite, fractional or out-of-range numbers where a whole number belongs (MAVLink
+    lets senders put NaN in unused params): one COMMAND_ACK DENIED, a STATUSTEXT saying which
+    number, and the vehicle keeps serving (GET_MESSAGE_INTERVAL 70000 used to end the sim)."""
+    c = connect(sim.port(0))
+    ack = command(c, cmd, *params)
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+    assert [m for m in ack.before if m.get_type() == "STATUSTEXT" and "not" in m.text], ack.before
+    assert command(c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == \
+        mavlink.MAV_RESULT_ACCEPTED
+    assert sim.thread.is_alive()
+
+
+def test_a_message_that_cannot_be_packed_is_logged_and_the_loop_goes_on(tmp_path, caplog):
+    from ruvifist_hil.mavlink.message import Out
+    from sim.server import SimServer
+
+    s = SimServer(gcs=["udpin:127.0.0.1:0"], state_dir=tmp_path)
+    try:
+        s.send([Out(mavlink.MAVLink_message_interval_message(70000, 0))])  # uint16 field out of range
+        s.run_once(0.0)
+        assert "cannot send MESSAGE_INTERVAL" in caplog.text
+    finally:
+        s.close()
