@@ -343,6 +343,9 @@ class SimServer:
 
     def start_banner(self) -> None:
         self.send(statustext("RUVIFIST sim ready"))
+        ap = self.autopilot
+        for i, text in enumerate(ap.mission.problems + ap.params.problems):  # (also logged)
+            self.send(statustext(text, mavlink.MAV_SEVERITY_WARNING, chunk_id=100 + i))
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
         """Loop until ``should_stop()`` or :meth:`stop`."""

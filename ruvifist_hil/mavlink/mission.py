@@ -176,8 +176,15 @@ class MissionService:
         self._snapshots: dict[tuple, tuple[MissionItem, ...]] = {}
         self._last_result: tuple | None = None  # (endpoint, seq, result) of the last finished upload
         self.last_transfer_s = -math.inf  # when an upload or download message was last handled
+        #: what was wrong with the stored mission at start, for the operator (empty: nothing)
+        self.problems: list[str] = []
         if self.path is not None:
-            loaded = persist.load_mission(self.path)
+            try:
+                loaded = persist.load_mission(self.path)
+            except persist.StateFileError as exc:
+                loaded = None
+                self.problems.append(persist.set_aside(self.path, f"Stored mission not loaded: {exc}"))
+                log.warning("%s", self.problems[-1])
             if loaded is not None:
                 self.items, self.current = loaded
 

@@ -135,15 +135,38 @@ class ParamStore:
         self.values: dict[str, float] = {p.name: p.default for p in defs}
         self.path = Path(path) if path is not None else None
         self._listeners: list[Callable[[str, float], None]] = []
+        #: what was wrong with the stored parameters at start, for the operator (empty: nothing)
+        self.problems: list[str] = []
         if self.path is not None:
+            self._load()
+
+    def _load(self) -> None:
+        """Stored values over the defaults. An unusable file is moved aside (not overwritten at
+        the next PARAM_SET); a value that is unknown, not a number or out of range is skipped;
+        either way :attr:`problems` says so."""
+        try:
             saved = persist.read_json(self.path)
-            if isinstance(saved, dict):
-                for name, value in saved.get("params", {}).items():
-                    p = self.defs[self.index[name]] if name in self.index else None
-                    if p is None or not isinstance(value, (int, float)) or p.check(float(value)):
-                        log.warning("ignoring stored parameter %s = %r", name, value)
-                        continue
-                    self.values[name] = self._coerce(p, float(value))
+            if saved is not None and not (isinstance(saved, dict) and isinstance(saved.get("params"), dict)):
+                raise persist.StateFileError(f"{self.path} is not a parameter file (no 'params' table)")
+        except persist.StateFileError as exc:
+            self.problems.append(persist.set_aside(self.path, f"Stored parameters not loaded: {exc}"))
+            log.warning("%s", self.problems[-1])
+            return
+        skipped = []
+        for name, value in (saved or {}).get("params", {}).items():
+            p = self.defs[self.index[name]] if name in self.index else None
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            try:
+                why = "unknown" if p is None else p.check(float(value)) if number else "not a number"
+            except OverflowError:
+                why = "not a number"
+            if why:
+                skipped.append(f"{name}={value!r:.20} ({why})")
+                continue
+            self.values[name] = self._coerce(p, float(value))
+        if skipped:
+            self.problems.append(f"Stored parameters skipped, defaults used: {'; '.join(skipped)}")
+            log.warning("%s (in %s)", self.problems[-1], self.path)
 
     def __getitem__(self, name: str) -> float:
         return self.values[name]

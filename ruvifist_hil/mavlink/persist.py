@@ -13,6 +13,7 @@ import json
 import os
 import struct
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -58,13 +59,37 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         pass
 
 
+class StateFileError(ValueError):
+    """A state file exists but cannot be used; the message says which and why (and, after
+    :func:`set_aside`, where the file went)."""
+
+
 def read_json(path: str | os.PathLike) -> Any | None:
-    """The JSON in ``path``, or None if it does not exist or is unreadable."""
+    """The JSON in ``path``, None if there is no such file.
+
+    Raises
+    ------
+    StateFileError
+        It exists but cannot be read or is not JSON (a torn write by another tool, a bad disk).
+    """
     try:
         with open(path, encoding="utf-8") as f:
             return json.load(f)
-    except (OSError, ValueError):
+    except FileNotFoundError:
         return None
+    except (OSError, ValueError) as exc:
+        raise StateFileError(f"{path} is unreadable ({exc})") from None
+
+
+def set_aside(path: Path, why: str) -> str:
+    """Rename an unusable state file to ``NAME.bad-YYYYmmdd-HHMMSS`` so that it is not overwritten
+    (the lab may want what was in it); returns what to tell the operator."""
+    target = path.with_name(f"{path.name}.bad-{time.strftime('%Y%m%d-%H%M%S')}")
+    try:
+        os.replace(path, target)
+    except OSError as exc:
+        return f"{why}; could not move it aside ({exc.strerror}), it will be overwritten"
+    return f"{why}; kept as {target.name}, starting from defaults"
 
 
 def f32_hex(value: float) -> str:
@@ -94,16 +119,24 @@ def save_mission(path: str | os.PathLike, items: tuple[MissionItem, ...], curren
 
 
 def load_mission(path: str | os.PathLike) -> tuple[tuple[MissionItem, ...], int] | None:
-    """(items, current) from ``path``; None if absent or unreadable (then start empty)."""
+    """(items, current) from ``path``; None if there is no such file.
+
+    Raises
+    ------
+    StateFileError
+        The file is unreadable, of another format, or its items are damaged.
+    """
     d = read_json(path)
+    if d is None:
+        return None
     if (not isinstance(d, dict) or d.get("format") != FORMAT_VERSION or d.get("layout") != ITEM_LAYOUT
             or d.get("columns") != list(ITEM_COLUMNS)):
-        return None
+        raise StateFileError(f"{path} is not a mission file of format {FORMAT_VERSION} ({ITEM_LAYOUT})")
     try:
         items = tuple(item_from_bits(bytes.fromhex(row)) for row in d["items"])
         current = int(d.get("current", 0))
-    except (KeyError, TypeError, ValueError, struct.error):
-        return None
+    except (KeyError, TypeError, ValueError, struct.error) as exc:
+        raise StateFileError(f"{path} has damaged items ({exc})") from None
     if any(it.seq != i for i, it in enumerate(items)):
-        return None
+        raise StateFileError(f"{path} has items out of sequence")
     return items, (current if 0 <= current < max(len(items), 1) else 0)

@@ -66,15 +66,57 @@ def test_hil_actuator_controls_from_a_ground_station_link_are_ignored():
     assert a.output_pwm(0.01).tolist() == [1500.0] * 8
 
 
-def test_corrupt_or_foreign_state_files_start_clean(tmp_path):
+def test_corrupt_or_foreign_state_files_start_clean_and_say_so(tmp_path):
     (tmp_path / "mission.json").write_text('{"format": 2, "items": [')  # torn write of another tool
     (tmp_path / "params.json").write_text(json.dumps({"format": 1, "params": {
-        "WP_SPEED": 99.0, "NOPE": 1, "LOS_LOOKAHEAD": 2.0, "MIS_CAPACITY": "x"}}))
+        "WP_SPEED": 99.0, "NOPE": 1, "LOS_LOOKAHEAD": 2.0, "MIS_CAPACITY": "x", "YAW_KP": 10**400}}))
     m = MissionService(VehicleState(), path=tmp_path / "mission.json")
     assert m.items == ()
+    assert len(m.problems) == 1 and "Stored mission not loaded" in m.problems[0] and "unreadable" in m.problems[0]
+    kept = list(tmp_path.glob("mission.json.bad-*"))  # moved aside, not overwritten by the next upload
+    assert len(kept) == 1 and kept[0].read_text() == '{"format": 2, "items": [' and kept[0].name in m.problems[0]
     store = ParamStore(tmp_path / "params.json")
     assert store["WP_SPEED"] == pytest.approx(0.3) and store["LOS_LOOKAHEAD"] == 2.0
     assert store["MIS_CAPACITY"] == 5000
+    (problem,) = store.problems
+    for name in ("WP_SPEED=99.0 (99 is outside", "NOPE=1 (unknown)", "MIS_CAPACITY='x' (not a number)",
+                 "YAW_KP=", "(not a number)"):
+        assert name in problem, problem
+
+
+@pytest.mark.parametrize("content", ['{"format": 1, "params": [1, 2]}', '{"format": 1, "params": null}',
+                                     '[]', '{"format": 1, "par', "\x00\xff"])
+def test_a_parameter_file_that_is_not_one_is_moved_aside_before_anything_overwrites_it(tmp_path, content):
+    path = tmp_path / "params.json"
+    path.write_text(content)
+    store = ParamStore(path)
+    assert store["WP_SPEED"] == pytest.approx(0.3)  # defaults
+    assert "Stored parameters not loaded" in store.problems[0], store.problems
+    (kept,) = tmp_path.glob("params.json.bad-*")
+    assert kept.read_text() == content
+    assert store.set("YAW_KP", 60.0) is None  # the next write makes a new file; the old is kept
+    assert kept.read_text() == content and json.loads(path.read_text())["params"]["YAW_KP"] == 60.0
+
+
+def test_the_sim_tells_ground_stations_what_was_wrong_with_its_state_files(tmp_path):
+    import socket
+
+    from ruvifist_hil.mavlink.transport import wait_readable
+    from sim.server import SimServer
+
+    (tmp_path / "params.json").write_text('{"format": 1, "par')
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    s = SimServer(gcs=[f"udpout:127.0.0.1:{rx.getsockname()[1]}"], state_dir=tmp_path)
+    try:
+        s.start_banner()
+        dec, texts = mavlink.MAVLink(None, 255, 0), []
+        while wait_readable([rx.fileno()], 5.0) and not any("parameters not loaded" in t for t in texts):
+            texts += [m.text for m in dec.parse_buffer(rx.recv(65535)) or [] if m.get_type() == "STATUSTEXT"]
+        assert any("Stored parameters not loaded" in t for t in texts), texts
+    finally:
+        s.close()
+        rx.close()
 
 
 def test_mission_file_round_trip_is_bit_exact(tmp_path):
