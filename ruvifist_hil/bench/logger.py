@@ -13,6 +13,7 @@ watchdog on the wall clock catches the latter, and unplugged adapters or a wrong
 """
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import os
@@ -119,7 +120,7 @@ class SessionRecorder(can.Listener):
 
     def write_failed(self, exc: OSError) -> None:
         self._fail(f"cannot write the session files in {self.out_dir}: {exc.strerror or exc}"
-                   + (" (disk full)" if getattr(exc, "errno", None) == 28 else ""))
+                   + (" (disk full)" if getattr(exc, "errno", None) == errno.ENOSPC else ""))
 
     def on_error(self, exc: Exception) -> None:
         self._fail(f"the CAN interface reported an error and stopped delivering frames: {exc} "
@@ -264,6 +265,11 @@ class BenchLogger:
                                   "the raw .log can be converted later") from None
         self.bus = bus
         self.out_dir = Path(out_dir)
+        earlier = self.out_dir / RAW_LOG
+        if earlier.exists():  # a second session must not truncate the first one's files
+            stamp = time.strftime("%Y-%m-%d %H:%M", time.localtime(earlier.stat().st_mtime))
+            raise LoggerError(f"{self.out_dir} already holds a session ({RAW_LOG} of {stamp}, "
+                              f"{earlier.stat().st_size} bytes): give each session its own --out")
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -271,12 +277,16 @@ class BenchLogger:
         from ruvifist_hil.bench.geometry import DEFAULT_RIG_PATH, load_rig
         rig_source = Path(rig_path) if rig_path else DEFAULT_RIG_PATH
         load_rig(rig_source)  # refuse a bad rig file before recording anything
-        shutil.copyfile(rig_source, self.out_dir / RIG_FILE)
         self.silence_timeout_s = silence_timeout_s
         self.status_stream = status_stream
         self.convert = convert
         self.monitor = HealthMonitor(NODES, timeout_s=heartbeat_timeout_s)
-        self.recorder = SessionRecorder(self.out_dir, self.monitor, flush_interval_s)
+        try:
+            shutil.copyfile(rig_source, self.out_dir / RIG_FILE)
+            self.recorder = SessionRecorder(self.out_dir, self.monitor, flush_interval_s)
+        except OSError as exc:
+            raise LoggerError(f"cannot write the session files in {self.out_dir}: {exc.strerror or exc}"
+                              + (" (disk full)" if exc.errno == errno.ENOSPC else "")) from None
         self.notifier: can.Notifier | None = None
         from ruvifist_hil.bench.commands import HostCommands
         self.commands = HostCommands(bus)

@@ -195,6 +195,29 @@ def test_disk_full_stops_the_logger_and_names_the_problem(virtual_pair, tmp_path
         assert sum(1 for _ in reader) > 50
 
 
+def test_a_second_session_into_the_same_directory_is_refused_and_the_first_kept(virtual_pair, tmp_path,
+                                                                                  session_runner):
+    tx, rx = virtual_pair
+    script = parse_script({"hold_s": 0.3, "ramp_s": 0.1, "rest_s": 0.2, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
+    session_runner(tx, rx, script, tmp_path)
+    before = {f.name: f.read_bytes() for f in tmp_path.iterdir()}
+    assert len(before[RAW_LOG]) > 0
+    with pytest.raises(LoggerError, match="already holds a session .* give each session its own --out"):
+        BenchLogger(rx, tmp_path)
+    assert {f.name: f.read_bytes() for f in tmp_path.iterdir()} == before
+
+
+def test_a_disk_that_is_full_at_start_is_named_not_a_traceback(virtual_pair, tmp_path, monkeypatch):
+    _, rx = virtual_pair
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(SessionRecorder, "__init__", full)
+    with pytest.raises(LoggerError, match="cannot write the session files .* No space left on device .disk full."):
+        BenchLogger(rx, tmp_path / "new")
+
+
 def test_bad_scripts_and_options_are_refused_in_plain_words(tmp_path):
     with pytest.raises(ScriptError, match="'tests' must be a non-empty list"):
         parse_script({"tests": []})
