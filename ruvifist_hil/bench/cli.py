@@ -184,7 +184,7 @@ def _startup_commands(logger, args) -> None:
     """Run --tare/--zero/--rate once each node has been heard from."""
     import time
 
-    from ruvifist_hil.bench.commands import Command, CommandError, Result
+    from ruvifist_hil.bench.commands import Command, CommandError, Result, result_name
 
     todo = [(n, Command.TARE, 0.0) for n in args.tare] + [(n, Command.ZERO_ENCODER, 0.0) for n in args.zero]
     for item in args.rate:
@@ -206,9 +206,9 @@ def _startup_commands(logger, args) -> None:
             result = logger.command(node, command, hz)
         except (CommandError, ValueError) as exc:
             raise ValueError(str(exc)) from None
-        print(f"node {node}: {command.name} -> {Result(result).name}", file=sys.stderr)
+        print(f"node {node}: {command.name} -> {result_name(result)}", file=sys.stderr)
         if result != Result.ACCEPTED:
-            raise ValueError(f"node {node} refused {command.name}: {Result(result).name}")
+            raise ValueError(f"node {node} refused {command.name}: {result_name(result)}")
 
 
 def cmd_report(args) -> int:

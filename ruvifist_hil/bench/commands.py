@@ -30,6 +30,11 @@ class Result(enum.IntEnum):
     BUSY = 4
 
 
+def result_name(result: Result | int) -> str:
+    """ACCEPTED, BUSY, ... or "unknown result code N" for a code this host does not know."""
+    return result.name if isinstance(result, Result) else f"unknown result code {result}"
+
+
 class CommandError(RuntimeError):
     """A command could not be sent or was not acknowledged in time."""
 
@@ -46,15 +51,17 @@ class HostCommands:
     def on_ack(self, node_id: int, signals: dict) -> None:
         """Called by the receiver for every CommandAck frame."""
         key = (node_id, int(signals["CommandCode"]), int(signals["Sequence"]))
-        with self._cond:
-            self._acks[key] = Result(int(signals["Result"]))
+        code = int(signals["Result"])
+        with self._cond:  # a code this host does not know (newer firmware) stays a number
+            self._acks[key] = Result(code) if code in Result._value2member_map_ else code
             if len(self._acks) > 256:
                 self._acks.pop(next(iter(self._acks)))
             self._cond.notify_all()
 
     def send(self, node_id: int, command: Command, publish_rate_hz: float = 0,
-             timeout_s: float = 1.0) -> Result:
-        """Send one command and wait for its acknowledgement.
+             timeout_s: float = 1.0) -> Result | int:
+        """Send one command and wait for its acknowledgement (a :class:`Result`, or the raw code
+        if the node answered one this host does not know; see :func:`result_name`).
 
         Raises
         ------

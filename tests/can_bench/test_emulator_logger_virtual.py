@@ -432,3 +432,28 @@ def test_a_report_can_be_made_from_a_session_that_is_still_recording(virtual_pai
     assert live["running"]
     assert [len(t.steps) for t in live["tests"]] == [3, 2]
     assert live["tests"][1].preload_before_n == pytest.approx(8 * 9.81, abs=0.5)
+
+
+def test_an_ack_with_a_result_code_this_host_does_not_know_is_logged_not_fatal(virtual_pair, tmp_path):
+    """Newer firmware may answer with a code the host does not know: the session goes on, the
+    ack is in events.jsonl, and a command waiting for it gets the raw code, named in words."""
+    from ruvifist_hil.bench.commands import HostCommands, result_name
+
+    tx, rx = virtual_pair
+    odd_ack = can.Message(arbitration_id=0x583, data=bytes([0xFF] * 5), is_extended_id=False, timestamp=100.0)
+    after = can.Message(arbitration_id=0x183, is_extended_id=False, timestamp=100.1, data=encode(
+        "LoadCellData_3", {"Force": 12.0, "RawAdc": 1, "TareState": 1, "Overload": 0}, counter=0))
+    logger = BenchLogger(rx, tmp_path)
+    try:
+        logger.start()
+        tx.send(odd_ack)
+        tx.send(after)
+        result = logger.run(duration_s=30, until=lambda: logger.recorder.frames >= 2)
+    finally:
+        logger.stop()
+    assert result.ok and logger.recorder.fatal is None, result.reason
+    events = [json.loads(line) for line in (tmp_path / EVENTS_FILE).read_text().splitlines()]
+    assert [e["Result"] for e in events if e["type"] == "command_ack"] == [255]
+    commands = HostCommands(None)
+    commands.on_ack(3, {"CommandCode": 1, "Sequence": 7, "Result": 255})
+    assert commands._acks[(3, 1, 7)] == 255 and result_name(255) == "unknown result code 255"
