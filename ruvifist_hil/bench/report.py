@@ -38,8 +38,12 @@ def test_report(test: BenchTest, rig: RigGeometry) -> dict[str, Any]:
         "after_kg": None if test.preload_after_n is None else rig.n_to_kg(test.preload_after_n),
         "loss_percent": None if loss is None else 100 * loss,   # table 7.4
     }
-    chain = test.modulus_chain(rig)
-    if chain is None:
+    loaded = any(st.direction != "rest" for st in test.steps)
+    chain = test.modulus_chain(rig) if loaded else None
+    if not loaded:
+        out["modulus"] = None
+        out["notes"].append("no load step with samples: no experimental modulus")
+    elif chain is None:
         out["modulus"] = None
         out["notes"].append("the joint did not open: no strain, no experimental modulus")
     else:

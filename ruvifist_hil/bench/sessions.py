@@ -135,15 +135,21 @@ def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float
         else:
             merged.append(p)
 
-    def step(p: Plateau, direction: str) -> LoadStep:
+    origin = float(force.t_s[0]) if len(force.t_s) else 0.0
+
+    def step(p: Plateau, direction: str, notes: list[str]) -> LoadStep | None:
+        """The step's means; None (and a note) if the free-joint encoder has no samples in it."""
         trim = 0.1 * (p.end_s - p.start_s)
         if direction == "rest":  # opening and tension at rest: the end, after any re-tensioning
             t0, t1 = max(p.start_s, p.end_s - preload_window_s), p.end_s
         else:
             t0, t1 = p.start_s + trim, p.end_s - trim
         opening = angle.mean_between(t0, t1)
-        if opening is None:
-            raise SessionError(f"no encoder samples between {t0:.2f} s and {t1:.2f} s")
+        if opening is None:  # the node dropped out (its loss and return are in events.jsonl)
+            what = "the rest before the test" if direction == "rest" else f"the {p.force_n / 9.80665:.1f} kg step"
+            notes.append(f"no free-joint encoder (node {FREE_JOINT_NODE}) samples during {what}, "
+                         f"{t0 - origin:.1f}-{t1 - origin:.1f} s into the session: left out")
+            return None
         return LoadStep(p.force_n, opening, direction, p.start_s, p.end_s,
                         tension.mean_between(t0, t1) if tension is not None else None)
 
@@ -164,13 +170,18 @@ def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float
             m += 1
         if not loaded:
             break
-        steps = [step(rest, "rest")]
-        previous = 0.0
-        for p in loaded:
-            steps.append(step(p, "unloading" if p.force_n < previous - 2.0 else "loading"))
-            previous = p.force_n
+        notes: list[str] = []
+        steps = [step(rest, "rest", notes)]
+        if steps[0] is None:  # no reference opening: the load steps cannot be evaluated either
+            notes.append("without the opening at rest this test has no result")
+            steps = []
+        else:
+            previous = 0.0
+            for p in loaded:
+                steps.append(step(p, "unloading" if p.force_n < previous - 2.0 else "loading", notes))
+                previous = p.force_n
+        steps = [st for st in steps if st is not None]
         after = None
-        notes = []
         if m < len(merged):
             nxt = merged[m]
             after = tension_at(nxt.start_s, min(nxt.end_s, nxt.start_s + preload_window_s))

@@ -457,3 +457,34 @@ def test_an_ack_with_a_result_code_this_host_does_not_know_is_logged_not_fatal(v
     commands = HostCommands(None)
     commands.on_ack(3, {"CommandCode": 1, "Sequence": 7, "Result": 255})
     assert commands._acks[(3, 1, 7)] == 255 and result_name(255) == "unknown result code 255"
+
+
+@pytest.mark.parametrize("at_s, what", [(2.6, "kg step"), (0.2, "the rest before the test")])
+def test_a_node_dropping_out_during_one_step_costs_that_step_not_the_report(virtual_pair, tmp_path,
+                                                                             session_runner, at_s, what):
+    """The free-joint encoder goes silent for a while in test 1: that step (or, at rest, that
+    test) is left out with a note in session time; the other tests are reported as without it."""
+    import yaml
+
+    from ruvifist_hil.bench.script import SCRIPTS_DIR
+
+    tx, rx = virtual_pair
+    doc = yaml.safe_load((SCRIPTS_DIR / "thesis_ch7.yaml").read_text())
+    clean = parse_script(doc)
+    doc["faults"] = [{"at_s": at_s, "node": 2, "kind": "dropout", "duration_s": 1.5}]
+    session_runner(tx, rx, parse_script(doc), tmp_path / "dropout")
+    with can.Bus(interface="virtual", channel=f"clean-{id(tmp_path)}", preserve_timestamps=True) as tx2, \
+            can.Bus(interface="virtual", channel=f"clean-{id(tmp_path)}") as rx2:
+        session_runner(tx2, rx2, clean, tmp_path / "clean")
+    got = bench_report.build_report(sessions.tests_from_session(tmp_path / "dropout"), RIG, "dropout")["tests"]
+    ref = bench_report.build_report(sessions.tests_from_session(tmp_path / "clean"), RIG, "clean")["tests"]
+    assert [t["name"] for t in got] == [t["name"] for t in ref] and len(ref) >= 3
+    (note,) = [n for n in got[0]["notes"] if "samples during" in n]
+    assert what in note and "node 2" in note and "s into the session" in note
+    assert len(got[0]["rows"]) < len(ref[0]["rows"])
+    for a, b in zip(got[1:], ref[1:]):  # the other tests: as if nothing had happened (same emulated
+        # loads; the sensor noise of two runs differs)
+        assert [r["direction"] for r in a["rows"]] == [r["direction"] for r in b["rows"]]
+        assert [r["fd_kg"] for r in a["rows"]] == pytest.approx([r["fd_kg"] for r in b["rows"]], abs=0.05)
+        assert [r["opening_deg"] for r in a["rows"]] == pytest.approx([r["opening_deg"] for r in b["rows"]], abs=0.02)
+        assert a["modulus"]["modulus_ex_gpa"] == pytest.approx(b["modulus"]["modulus_ex_gpa"], rel=0.1)
