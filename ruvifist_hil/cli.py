@@ -44,7 +44,12 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except OSError as exc:  # the machine said no (disk full, a path that is a file): words, not a traceback
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"ruvifist-hil {args.command}: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

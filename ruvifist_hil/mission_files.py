@@ -56,10 +56,10 @@ def _make_item(source: str, index: int, seq: int, frame: int, command: int,
                autocontinue: int) -> MissionItem:
     """An item from file values (degrees or metres), checked; errors name ``index``."""
     p = [_number(v, source, index, f"param{i + 1}", allow_nan=True) for i, v in enumerate(params)]
-    if frame in LOCAL_FRAMES:
-        xi, yi = round(x * LOCAL_SCALE), round(y * LOCAL_SCALE)
-    else:
-        xi, yi = round(x * 1e7), round(y * 1e7)
+    scale = LOCAL_SCALE if frame in LOCAL_FRAMES else 1e7
+    if not (math.isfinite(x * scale) and math.isfinite(y * scale)):
+        raise MissionFileError(source, f"x/y ({x!r}, {y!r}) are not usable coordinates", index)
+    xi, yi = round(x * scale), round(y * scale)
     item = MissionItem(seq, frame, command, p[0], p[1], p[2], p[3], xi, yi, z, current,
                        autocontinue)
     try:

@@ -107,9 +107,12 @@ class SimServer:
         self.links: list[Link] = []
         try:
             for i, (url, role) in enumerate(urls):
-                self.links.append(Link.open(
-                    url, i, role, configure_codec=signing_codec(signing_key, i) if signing_key else None,
-                    recorder=self.tlog, system_id=self.autopilot.system_id))
+                try:
+                    self.links.append(Link.open(
+                        url, i, role, configure_codec=signing_codec(signing_key, i) if signing_key else None,
+                        recorder=self.tlog, system_id=self.autopilot.system_id))
+                except OSError as exc:  # say which link: "udpin:0.0.0.0:14560: Address already in use"
+                    raise OSError(exc.errno, f"{url}: {exc.strerror or exc}") from None
         except OSError:
             self.close()
             raise

@@ -99,6 +99,12 @@ def cmd_emulate(args) -> int:
         script = load_script(args.script)
     except ScriptError as exc:
         return _error(str(exc))
+    if args.truth:  # checked before playing, not after
+        from ruvifist_hil.commands.outputs import writable_dir
+
+        why = writable_dir(args.truth.parent)
+        if why:
+            return _error(f"--truth: {why}")
     if args.serve_socketcand or args.serve_slcan:
         from ruvifist_hil.bench.slcan_server import SlcanServer
         from ruvifist_hil.bench.socketcand_server import SocketcandServer
@@ -249,7 +255,10 @@ def cmd_report(args) -> int:
     if not tests:
         return _error("no test found: the log needs a rest period, load steps held for "
                       f"{args.min_plateau_s:g} s or more, and the load removed again")
-    data = report.write_report(tests, rig, out, source, plot=not args.no_plot)
+    try:
+        data = report.write_report(tests, rig, out, source, plot=not args.no_plot)
+    except OSError as exc:
+        return _error(f"cannot write the report to {out}: {exc.strerror or exc}")
     print(json.dumps(data, indent=2) if args.json else report.format_report(data), end="" if not args.json else "\n")
     if not args.json:
         print(f"written: {out / report.REPORT_JSON}, {out / report.REPORT_TEXT}"

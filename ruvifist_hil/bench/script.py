@@ -19,6 +19,7 @@ wrong_dlc (frames affected), babbling (duration_s, rate_hz).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -107,6 +108,8 @@ def _number(tree: dict, key: str, where: str, default=None, minimum: float = 0.0
         value = float(tree[key])
     except (TypeError, ValueError):
         raise ScriptError(f"{where}: '{key}' must be a number, got {tree[key]!r}") from None
+    if not math.isfinite(value):  # a hold of .nan would never end, .inf cycles never stop
+        raise ScriptError(f"{where}: '{key}' must be a finite number, got {value:g}")
     if value < minimum:
         raise ScriptError(f"{where}: '{key}' must be >= {minimum:g}, got {value:g}")
     return value

@@ -14,6 +14,7 @@ removed, preload measured again, rope re-tensioned before the next test. In the 
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
@@ -22,6 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from ruvifist_hil.bench.results import BenchTest, LoadStep
+
+log = logging.getLogger(__name__)
 
 SAMPLES_FILE = "samples.csv"
 SAMPLE_COLUMNS = ("timestamp", "node", "quantity", "value", "unit")
@@ -215,10 +218,27 @@ def series_from_raw_log(path: str | Path) -> dict[tuple[int, str], Series]:
     columns: dict[tuple[int, str], tuple[list[float], list[float]]] = {}
     try:
         reader = can.LogReader(path)
-    except (OSError, ValueError) as exc:
-        raise SessionError(f"cannot read CAN log {path}: {exc}") from None
+    except OSError as exc:
+        raise SessionError(f"cannot read CAN log {path}: {exc.strerror or exc}") from None
+    except Exception as exc:  # the format's parser: BLFParseError, ValueError, ...
+        raise SessionError(f"cannot read CAN log {path}: not a log python-can reads "
+                           f"({type(exc).__name__}: {exc})") from None
     with reader:
-        for msg in reader:
+        frames = 0
+        messages = iter(reader)
+        while True:
+            try:
+                msg = next(messages)
+            except StopIteration:
+                break
+            except Exception as exc:  # python-can readers raise what their format's parser raises
+                if frames == 0:
+                    raise SessionError(f"cannot read CAN log {path}: not a log python-can reads "
+                                       f"({type(exc).__name__}: {exc})") from None
+                log.warning("CAN log %s is cut short after %d frames (%s: %s): reporting what it has",
+                            path, frames, type(exc).__name__, exc)
+                break
+            frames += 1
             node_id = msg.arbitration_id - DATA_BASE_ID
             if msg.is_error_frame or msg.is_extended_id or node_id not in NODES:
                 continue

@@ -41,6 +41,13 @@ def main(args) -> int:
 
     if not apply_cpu_option(args, "control"):
         return 2
+    if args.record is not None:  # before the flight, not after it
+        from .outputs import writable_dir
+
+        why = writable_dir(args.record)
+        if why:
+            print(f"ruvifist-hil control: --record: {why}", file=sys.stderr)
+            return 2
     try:
         vehicle = sim.load_vehicle(args.vehicle)
     except sim.VehicleConfigError as exc:
@@ -62,6 +69,11 @@ def main(args) -> int:
     if args.record is not None:
         from ruvifist_hil.controller.record import write_record
 
-        if write_record(node, args.record) is None:
-            print("controller: no mission steps flown, nothing recorded", file=sys.stderr)
+        try:
+            if write_record(node, args.record) is None:
+                print("controller: no mission steps flown, nothing recorded", file=sys.stderr)
+        except OSError as exc:
+            print(f"ruvifist-hil control: the record could not be written to {args.record}: "
+                  f"{exc.strerror or exc}", file=sys.stderr)
+            return 1
     return 0

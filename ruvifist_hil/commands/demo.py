@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -42,9 +43,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .outputs import writable_dir
+
+    why = writable_dir(args.out)
+    if why:
+        print(f"ruvifist-hil demo: --out: {why}", file=sys.stderr)
+        return 2
     if args.open_loop:
         return run_open_loop(args)
-    import sys
 
     from ruvifist_hil.hil_demo import DemoError, run_demo
     from ruvifist_hil.mission_files import MissionFileError
@@ -89,7 +95,11 @@ def run_open_loop(args: argparse.Namespace) -> int:
     import sim
     from sim.kinematics import euler_from_quat
 
-    vehicle = sim.load_vehicle(args.vehicle)
+    try:
+        vehicle = sim.load_vehicle(args.vehicle)
+    except sim.VehicleConfigError as exc:
+        print(f"ruvifist-hil demo: {exc}", file=sys.stderr)
+        return 2
     plant = sim.Plant(vehicle, dt=0.01)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from pathlib import Path
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -10,9 +12,19 @@ def _triple(text: str) -> tuple[float, float, float]:
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         values = ()
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"expected N,E,D in m/s (three numbers), got {text!r}")
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected N,E,D in m/s (three finite numbers), got {text!r}")
     return values  # type: ignore[return-value]
+
+
+def _duration(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a simulated time in s above 0, got {text!r}")
+    return value
 
 
 def _param(text: str) -> tuple[str, float]:
@@ -40,7 +52,7 @@ def register(subparsers) -> None:
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                    help="controller parameter override (SI units; name or MAVLink id, e.g. "
                         "los_lookahead_m=0.05 or YAW_KP=60), repeatable")
-    p.add_argument("--t-max", type=float, default=None, metavar="S",
+    p.add_argument("--t-max", type=_duration, default=None, metavar="S",
                    help="give up after this simulated time (default: from the path length)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=main)
@@ -56,6 +68,12 @@ def main(args: argparse.Namespace) -> int:
     from ..mission_items import MissionItemError
     from ..offline import run_offline, write_outputs
 
+    from .outputs import writable_dir
+
+    why = writable_dir(Path(args.out))
+    if why:
+        print(f"ruvifist-hil run: --out: {why}", file=sys.stderr)
+        return 2
     for name, _ in args.param:
         if name not in PARAM_NAMES and name not in PARAM_IDS.values():
             print(f"ruvifist-hil run: unknown controller parameter {name!r} (known: "
@@ -67,7 +85,7 @@ def main(args: argparse.Namespace) -> int:
         result = run_offline(items, home or DEFAULT_HOME, vehicle=vehicle,
                              current_ned=args.current, params=dict(args.param),
                              allocation=args.allocation, t_max_s=args.t_max)
-    except (MissionFileError, MissionItemError, sim.VehicleConfigError, ValueError,
+    except (MissionFileError, MissionItemError, sim.VehicleConfigError, sim.SimulationDiverged, ValueError,
             KeyError) as exc:
         print(f"ruvifist-hil run: {exc}", file=sys.stderr)
         return 2

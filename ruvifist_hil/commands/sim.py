@@ -62,6 +62,13 @@ def main(args) -> int:
 
     from sim.server import SimServer, print_ready
 
+    if args.tlog is not None:
+        from .outputs import writable_dir
+
+        why = writable_dir(args.tlog.parent)
+        if why:
+            print(f"ruvifist-hil sim: --tlog: {why}", file=sys.stderr)
+            return 2
     try:
         server = SimServer(gcs, controller, state_dir=args.state_dir, tlog=args.tlog,
                            signing_key=key, lockstep=args.lockstep, dt=args.dt)

@@ -72,3 +72,38 @@ def test_emulate_on_a_virtual_bus_plays_the_whole_script(capsys, tmp_path, chann
     data = json.loads(truth.read_text())
     # rest 0.4 + ramp 0.1 + hold 0.3 + ramp 0.1 + rest 0.4 = 1.3 s; 4 nodes x (100 Hz data + 10 Hz heartbeat)
     assert data["frames_sent"] == pytest.approx(1.3 * 4 * 110, abs=4)
+
+
+def test_report_on_a_damaged_can_log_reports_what_it_has_or_says_what_it_is_not(capsys, tmp_path, caplog):
+    """A candump log whose last line a crash cut short: reported up to there, with a warning;
+    a file that only claims to be BLF: one line, no traceback."""
+    import time
+
+    import can
+
+    from ruvifist_hil.bench.emulator import BenchEmulator
+    from ruvifist_hil.bench.script import load_script
+
+    log = tmp_path / "session.log"
+    with can.Bus(interface="virtual", channel=f"torn-{id(tmp_path)}", preserve_timestamps=True) as tx, \
+            can.Bus(interface="virtual", channel=f"torn-{id(tmp_path)}") as rx:
+        with can.Logger(str(log)) as writer:
+            notifier = can.Notifier(rx, [writer])
+            summary = BenchEmulator(tx, load_script("thesis_ch9"), speed=0).run()
+            deadline = time.monotonic() + 30
+            while True:  # until the notifier thread has written every frame sent
+                writer.file.flush()
+                if sum(1 for _ in open(log)) >= summary.frames_sent:
+                    break
+                assert time.monotonic() < deadline, "frames not logged"
+                time.sleep(0.01)
+            notifier.stop()
+    text = log.read_text()
+    log.write_text(text + "(17972649")  # the last line, torn by a crash
+    code, out, _ = run(capsys, "report", str(log), "--no-plot", "--out", str(tmp_path / "r"))
+    assert code == 0 and "test 1" in out
+    assert "cut short after" in caplog.text
+    fake = tmp_path / "fake.blf"
+    fake.write_bytes(bytes(range(256)) * 4)  # not BLF inside
+    code, _, err = run(capsys, "report", str(fake), "--no-plot", "--out", str(tmp_path / "r2"))
+    assert code == 2 and "not a log python-can reads" in err and "Traceback" not in err
