@@ -39,8 +39,10 @@ def test_report(test: BenchTest, rig: RigGeometry) -> dict[str, Any]:
         "loss_percent": None if loss is None else 100 * loss,   # table 7.4
     }
     loaded = any(st.direction != "rest" for st in test.steps)
-    chain = test.modulus_chain(rig) if loaded else None
-    if not loaded:
+    chain = test.modulus_chain(rig) if loaded and test.complete else None
+    if not test.complete:
+        out["modulus"] = None  # (the note that says why comes with the test)
+    elif not loaded:
         out["modulus"] = None
         out["notes"].append("no load step with samples: no experimental modulus")
     elif chain is None:

@@ -38,6 +38,9 @@ class BenchTest:
     preload_before_n: float | None = None
     preload_after_n: float | None = None
     notes: tuple[str, ...] = field(default=())
+    #: False when the log ends during the test (the logger stopped or was killed): its steps are
+    #: what was measured, but the largest planned load may not have been reached
+    complete: bool = True
 
     def rope_forces_n(self, rig: RigGeometry) -> list[float]:
         return [pulley.rope_force_n(s.disturbance_force_n, rig.bd_m, rig.bc_m) for s in self.steps]

@@ -17,7 +17,7 @@ import csv
 import logging
 import math
 from bisect import bisect_left, bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -185,13 +185,15 @@ def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float
                 previous = p.force_n
         steps = [st for st in steps if st is not None]
         after = None
-        if m < len(merged):
+        complete = m < len(merged)
+        if complete:
             nxt = merged[m]
             after = tension_at(nxt.start_s, min(nxt.end_s, nxt.start_s + preload_window_s))
         else:
-            notes.append("the log ends before the load was removed: no preload after the test")
+            notes.append("the log ends before the load was removed: no preload after the test, and the "
+                         "test may be incomplete, so no modulus")
         before = tension_at(max(rest.start_s, rest.end_s - preload_window_s), rest.end_s)
-        tests.append(BenchTest(f"test {len(tests) + 1}", tuple(steps), before, after, tuple(notes)))
+        tests.append(BenchTest(f"test {len(tests) + 1}", tuple(steps), before, after, tuple(notes), complete))
         k = m
     return tests
 
@@ -201,7 +203,22 @@ def tests_from_session(directory: str | Path, **kwargs) -> list[BenchTest]:
     path = Path(directory) / SAMPLES_FILE
     if not path.exists():
         raise SessionError(f"{directory} has no {SAMPLES_FILE}: is it a 'bench log' output directory?")
-    return tests_from_series(read_samples(path, REPORT_SERIES), **kwargs)
+    tests = tests_from_series(read_samples(path, REPORT_SERIES), **kwargs)
+    if tests and not session_closed(directory):
+        last = tests[-1]
+        tests[-1] = replace(last, notes=last.notes + (
+            "the session was not closed (no session_end in events.jsonl: the logger was killed or is "
+            "still running)",))
+    return tests
+
+
+def session_closed(directory: str | Path) -> bool:
+    """True if the logger wrote its session_end event (it stopped, not killed)."""
+    try:
+        with open(Path(directory) / "events.jsonl", encoding="utf-8") as f:
+            return any('"session_end"' in line for line in f)
+    except OSError:
+        return False
 
 
 def series_from_raw_log(path: str | Path) -> dict[tuple[int, str], Series]:

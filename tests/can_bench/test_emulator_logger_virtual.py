@@ -488,3 +488,26 @@ def test_a_node_dropping_out_during_one_step_costs_that_step_not_the_report(virt
         assert [r["fd_kg"] for r in a["rows"]] == pytest.approx([r["fd_kg"] for r in b["rows"]], abs=0.05)
         assert [r["opening_deg"] for r in a["rows"]] == pytest.approx([r["opening_deg"] for r in b["rows"]], abs=0.02)
         assert a["modulus"]["modulus_ex_gpa"] == pytest.approx(b["modulus"]["modulus_ex_gpa"], rel=0.1)
+
+
+def test_a_session_cut_by_a_killed_logger_reports_its_last_test_as_incomplete(thesis_session, tmp_path):
+    """What kill -9 leaves (whole lines up to the kill, no session_end): the tests before are
+    reported as usual; the one the log ends in gets no modulus and says why."""
+    import shutil
+
+    src, _, _ = thesis_session
+    cut = tmp_path / "killed"
+    shutil.copytree(src, cut)
+    full = sessions.tests_from_session(src)
+    t_kill = 0.5 * (full[1].steps[1].start_s + full[1].steps[-1].end_s)  # during test 2's loads
+    lines = (cut / SAMPLES_FILE).read_text().splitlines(keepends=True)
+    (cut / SAMPLES_FILE).write_text(lines[0] + "".join(l for l in lines[1:] if float(l.split(",")[0]) < t_kill))
+    events = (cut / EVENTS_FILE).read_text().splitlines(keepends=True)
+    (cut / EVENTS_FILE).write_text("".join(e for e in events if '"session_end"' not in e))
+    assert sessions.session_closed(src) and not sessions.session_closed(cut)
+    got = bench_report.build_report(sessions.tests_from_session(cut), RIG, "killed")["tests"]
+    ref = bench_report.build_report(full, RIG, "full")["tests"]
+    assert len(got) == 2 and got[0]["rows"] == ref[0]["rows"] and got[0]["modulus"] == ref[0]["modulus"]
+    assert got[1]["modulus"] is None and len(got[1]["rows"]) < len(ref[1]["rows"])
+    notes = " ".join(got[1]["notes"])
+    assert "may be incomplete, so no modulus" in notes and "session was not closed" in notes
