@@ -366,6 +366,8 @@ class ControllerNode:
 
     def _on_state(self, msg, now: float) -> list:
         self.last_state_rx = now
+        # the vehicle's step clock went back: it restarted and forgot what we asked of it
+        again = self._unsubscribe() if int(msg.time_usec) < self.last_time_usec else []
         key = (int(msg.time_usec), self.armed, self.custom_mode, self.mission_state, self.executing_mission)
         if key == self._last_key:
             # the same state again (the sim re-sends a step whose answer it did not get): answer
@@ -373,7 +375,7 @@ class ControllerNode:
             return [m for m in self._last_answer if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
         out = self._answer(msg, now)
         self._last_key, self._last_answer = key, out
-        return out
+        return again + out
 
     def _answer(self, msg, now: float) -> list:
         self.last_time_usec = int(msg.time_usec)

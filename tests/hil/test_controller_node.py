@@ -108,6 +108,22 @@ def test_the_controller_asks_the_vehicle_to_stop_the_hil_messages_it_does_not_re
         ControllerNode(vehicle, hil_state="some")
 
 
+def test_a_vehicle_that_restarted_is_asked_again_to_stop_the_unused_hil_messages(vehicle):
+    """A restarted sim starts its step clock at 0 again and sends everything by default."""
+    node = ControllerNode(vehicle)
+    feed(node, [heartbeat()])
+
+    def asked(out):
+        return [m.param1 for m in out if m.get_type() == "COMMAND_LONG"
+                and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+
+    assert asked(feed(node, [odometry(500, rest())])) == []
+    assert asked(feed(node, [odometry(501, rest())])) == []
+    assert sorted(asked(feed(node, [odometry(0, rest())]))) == sorted(
+        [mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR])
+    assert asked(feed(node, [odometry(1, rest())])) == []
+
+
 def flying(vehicle):
     """A connected node, armed in AUTO with the mission active (as the vehicle reports it)."""
     node = connected(vehicle)
