@@ -266,7 +266,7 @@ class BenchLogger:
         self.bus = bus
         self.out_dir = Path(out_dir)
         earlier = self.out_dir / RAW_LOG
-        if earlier.exists():  # a second session must not truncate the first one's files
+        if earlier.exists() and earlier.stat().st_size > 0:  # a second session must not truncate the first
             stamp = time.strftime("%Y-%m-%d %H:%M", time.localtime(earlier.stat().st_mtime))
             raise LoggerError(f"{self.out_dir} already holds a session ({RAW_LOG} of {stamp}, "
                               f"{earlier.stat().st_size} bytes): give each session its own --out")

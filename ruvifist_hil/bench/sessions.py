@@ -120,8 +120,10 @@ def find_plateaus(series: Series, min_duration_s: float = 0.6, tolerance_n: floa
 
 
 def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float = 9.81,
-                      min_plateau_s: float = 0.6, preload_window_s: float = 0.3) -> list[BenchTest]:
-    """Split a session into bench tests (see the module docstring)."""
+                      min_plateau_s: float = 0.6, preload_window_s: float = 0.3,
+                      log_closed: bool = True) -> list[BenchTest]:
+    """Split a session into bench tests (see the module docstring). ``log_closed=False``: the
+    logger did not close the session (killed), so a test the log ends in is incomplete."""
     try:
         force = series[(DISTURBANCE_NODE, "force")]
         angle = series[(FREE_JOINT_NODE, "joint_angle")]
@@ -185,13 +187,16 @@ def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float
                 previous = p.force_n
         steps = [st for st in steps if st is not None]
         after = None
-        complete = m < len(merged)
-        if complete:
+        complete = True
+        if m < len(merged):
             nxt = merged[m]
             after = tension_at(nxt.start_s, min(nxt.end_s, nxt.start_s + preload_window_s))
+        elif log_closed:  # stopped by the operator before the load came off: the steps are whole
+            notes.append("the log ends before the load was removed: no preload after the test")
         else:
-            notes.append("the log ends before the load was removed: no preload after the test, and the "
-                         "test may be incomplete, so no modulus")
+            complete = False
+            notes.append("the log ends during this test and the session was not closed: the test may "
+                         "be incomplete, so no modulus")
         before = tension_at(max(rest.start_s, rest.end_s - preload_window_s), rest.end_s)
         tests.append(BenchTest(f"test {len(tests) + 1}", tuple(steps), before, after, tuple(notes), complete))
         k = m
@@ -203,12 +208,13 @@ def tests_from_session(directory: str | Path, **kwargs) -> list[BenchTest]:
     path = Path(directory) / SAMPLES_FILE
     if not path.exists():
         raise SessionError(f"{directory} has no {SAMPLES_FILE}: is it a 'bench log' output directory?")
-    tests = tests_from_series(read_samples(path, REPORT_SERIES), **kwargs)
-    if tests and not session_closed(directory):
+    closed = session_closed(directory)
+    tests = tests_from_series(read_samples(path, REPORT_SERIES), log_closed=closed, **kwargs)
+    if tests and not closed:
         last = tests[-1]
         tests[-1] = replace(last, notes=last.notes + (
-            "the session was not closed (no session_end in events.jsonl: the logger was killed or is "
-            "still running)",))
+            "the session was not closed (no session_end in events.jsonl: the logger was killed, lost "
+            "its disk, or is still running)",))
     return tests
 
 

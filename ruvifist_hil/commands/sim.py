@@ -62,12 +62,15 @@ def main(args) -> int:
 
     from sim.server import SimServer, print_ready
 
-    if args.tlog is not None:
-        from .outputs import writable_dir
+    from .outputs import writable_dir
 
-        why = writable_dir(args.tlog.parent)
+    checks = [("--state-dir", writable_dir(Path(args.state_dir)))] if args.state_dir is not None else []
+    if args.tlog is not None:
+        checks.append(("--tlog", f"{args.tlog} is a directory; give a file name" if args.tlog.is_dir()
+                       else writable_dir(args.tlog.parent)))
+    for option, why in checks:
         if why:
-            print(f"ruvifist-hil sim: --tlog: {why}", file=sys.stderr)
+            print(f"ruvifist-hil sim: {option}: {why}", file=sys.stderr)
             return 2
     try:
         server = SimServer(gcs, controller, state_dir=args.state_dir, tlog=args.tlog,

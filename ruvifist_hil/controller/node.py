@@ -104,7 +104,8 @@ class ControllerNode:
         Keep what was flown (:class:`Record`) for the CSV, plots and metrics.
     hil_state : {"odometry", "all"}
         "odometry": this controller flies on ODOMETRY alone, so it asks the vehicle (when found)
-        to stop HIL_STATE_QUATERNION and HIL_SENSOR (SET_MESSAGE_INTERVAL -1); "all" leaves them on.
+        to stop HIL_STATE_QUATERNION and HIL_SENSOR (SET_MESSAGE_INTERVAL -1); "all" asks for
+        them at every step (0), undoing an earlier controller's request.
     on_event : callable, optional
         ``on_event(text)`` for each event worth telling the operator (also kept in ``events``).
     """
@@ -228,11 +229,12 @@ class ControllerNode:
     def _unsubscribe(self) -> list:
         """Ask the vehicle to stop the HIL messages this controller does not read (it saves the
         sim building and both sides parsing them every step; if the vehicle refuses or the
-        request is lost, the transport drops them unparsed anyway, see ``SkipUnused``)."""
-        if self.hil_state == "all":
-            return []
+        request is lost, the transport drops them unparsed anyway, see ``SkipUnused``). With
+        ``hil_state="all"``: ask for them every step (0, the default), whatever an earlier
+        controller asked - the setting is the vehicle's, for all its controller links."""
+        interval = 0 if self.hil_state == "all" else -1
         return [mavlink.MAVLink_command_long_message(*AUTOPILOT, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                     msg_id, -1, 0, 0, 0, 0, 0)
+                                                     msg_id, interval, 0, 0, 0, 0, 0)
                 for msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR)]
 
     def next_deadline(self) -> float:

@@ -184,9 +184,11 @@ class CommandService:
         return mavlink.MAV_RESULT_ACCEPTED, self.heartbeat.set_mode(mode, now)
 
     def _set_current(self, cmd: Command, peer: Peer, now: float):
+        if cmd.params[0] == -1:  # the spec's "current item unchanged" (we have no mission reset)
+            return mavlink.MAV_RESULT_ACCEPTED, [self.mission.current_out(peer)]
         seq = whole(cmd.params[0], 0, _SEQ_MAX)
         if seq is None:
-            return mavlink.MAV_RESULT_DENIED, statustext(
+            return mavlink.MAV_RESULT_DENIED, [self.mission.current_out(peer)] + statustext(
                 f"DO_SET_MISSION_CURRENT item {cmd.params[0]:g} is not an item number",
                 mavlink.MAV_SEVERITY_WARNING, peer)
         return self.mission.set_current(seq, peer)

@@ -31,7 +31,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .fastpath import Prepacked
 from .message import Out, Peer, Role, statustext
-from .telemetry import GRAVITY_M_S2, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa, rotation
+from .telemetry import (GRAVITY_M_S2, MAX_INTERVAL_US, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa,
+                        rotation)
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS})
 #: state messages a controller may turn off or down (ODOMETRY is always sent)
@@ -143,7 +144,7 @@ class HilService:
         """SET_MESSAGE_INTERVAL for an optional state message: -1 off, 0 every step (default),
         else the period in µs, rounded to whole physics steps (at least one)."""
         if msg_id not in self.every_steps or not math.isfinite(interval_us) or (
-                interval_us < 0 and interval_us != -1):
+                interval_us < 0 and interval_us != -1) or interval_us > MAX_INTERVAL_US:
             return mavlink.MAV_RESULT_DENIED
         if interval_us == -1:
             self.every_steps[msg_id] = 0
@@ -154,7 +155,7 @@ class HilService:
     def get_interval(self, msg_id: int) -> int:
         """The period in µs, -1 if off (MESSAGE_INTERVAL semantics)."""
         n = self.every_steps[msg_id]
-        return -1 if n == 0 else int(round(n * self.dt_s * 1e6))
+        return -1 if n == 0 else min(MAX_INTERVAL_US, int(round(n * self.dt_s * 1e6)))
 
     # ------------------------------------------------------------------ in
     def handle(self, msg, peer: Peer, now: float) -> list[Out]:

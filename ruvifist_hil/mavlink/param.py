@@ -164,8 +164,10 @@ class ParamStore:
                 skipped.append(f"{name}={value!r:.20} ({why})")
                 continue
             self.values[name] = self._coerce(p, float(value))
-        if skipped:
-            self.problems.append(f"Stored parameters skipped, defaults used: {'; '.join(skipped)}")
+        if skipped:  # the next write drops them from params.json: keep the file as it was
+            kept = persist.keep_copy(self.path)
+            self.problems.append(f"Stored parameters skipped, defaults used: {'; '.join(skipped)}"
+                                 + (f" (file kept as {kept})" if kept else ""))
             log.warning("%s (in %s)", self.problems[-1], self.path)
 
     def __getitem__(self, name: str) -> float:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import struct
 import tempfile
 import time
@@ -81,10 +82,29 @@ def read_json(path: str | os.PathLike) -> Any | None:
         raise StateFileError(f"{path} is unreadable ({exc})") from None
 
 
+def _bad_name(path: Path) -> Path:
+    """``NAME.bad-YYYYmmdd-HHMMSS`` next to ``path``, not yet taken (two in a second: -1, -2, ...)."""
+    stem = f"{path.name}.bad-{time.strftime('%Y%m%d-%H%M%S')}"
+    target, n = path.with_name(stem), 1
+    while target.exists():
+        target, n = path.with_name(f"{stem}-{n}"), n + 1
+    return target
+
+
+def keep_copy(path: Path) -> str | None:
+    """Copy ``path`` to a :func:`_bad_name` (its name), or None if that failed."""
+    target = _bad_name(path)
+    try:
+        shutil.copy2(path, target)
+    except OSError:
+        return None
+    return target.name
+
+
 def set_aside(path: Path, why: str) -> str:
     """Rename an unusable state file to ``NAME.bad-YYYYmmdd-HHMMSS`` so that it is not overwritten
     (the lab may want what was in it); returns what to tell the operator."""
-    target = path.with_name(f"{path.name}.bad-{time.strftime('%Y%m%d-%H%M%S')}")
+    target = _bad_name(path)
     try:
         os.replace(path, target)
     except OSError as exc:

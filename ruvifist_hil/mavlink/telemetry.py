@@ -198,6 +198,8 @@ STREAM_RATE_PARAM: dict[int, str] = {
 }
 
 MAX_RATE_HZ = 100.0
+#: the longest period MESSAGE_INTERVAL can report (int32 µs, ~36 min)
+MAX_INTERVAL_US = 2**31 - 1
 
 
 class TelemetryService:
@@ -236,7 +238,7 @@ class TelemetryService:
             self.override_us.pop(msg_id, None)
         elif interval_us == -1:
             self.override_us[msg_id] = -1
-        elif interval_us >= 1e6 / MAX_RATE_HZ:
+        elif 1e6 / MAX_RATE_HZ <= interval_us <= MAX_INTERVAL_US:
             self.override_us[msg_id] = float(interval_us)
         else:
             return mavlink.MAV_RESULT_DENIED

@@ -511,3 +511,29 @@ def test_a_session_cut_by_a_killed_logger_reports_its_last_test_as_incomplete(th
     assert got[1]["modulus"] is None and len(got[1]["rows"]) < len(ref[1]["rows"])
     notes = " ".join(got[1]["notes"])
     assert "may be incomplete, so no modulus" in notes and "session was not closed" in notes
+
+
+def test_a_session_stopped_before_the_load_came_off_keeps_its_last_modulus(thesis_session, tmp_path):
+    """Closed by the operator (session_end written) with the last load still on: the steps are
+    whole, so the modulus stands; only the preload after the test is missing."""
+    import shutil
+
+    src, _, _ = thesis_session
+    cut = tmp_path / "stopped"
+    shutil.copytree(src, cut)
+    full = sessions.tests_from_session(src)
+    t_stop = full[1].steps[-1].end_s + 0.3  # just after test 2's last load step
+    lines = (cut / SAMPLES_FILE).read_text().splitlines(keepends=True)
+    (cut / SAMPLES_FILE).write_text(lines[0] + "".join(l for l in lines[1:] if float(l.split(",")[0]) < t_stop))
+    got = bench_report.build_report(sessions.tests_from_session(cut), RIG, "stopped")["tests"]
+    ref = bench_report.build_report(full, RIG, "full")["tests"]
+    assert len(got) == 2 and got[1]["rows"] == ref[1]["rows"]
+    assert got[1]["modulus"] == ref[1]["modulus"] and got[1]["modulus"] is not None
+    assert any("before the load was removed" in n for n in got[1]["notes"])
+
+
+def test_a_start_that_recorded_nothing_can_be_retried_in_the_same_directory(virtual_pair, tmp_path):
+    _, rx = virtual_pair
+    BenchLogger(rx, tmp_path, silence_timeout_s=0.2).run(duration_s=5)  # a silent bus: 0 frames
+    assert (tmp_path / RAW_LOG).stat().st_size == 0
+    BenchLogger(rx, tmp_path).stop()  # not refused: there was nothing to lose

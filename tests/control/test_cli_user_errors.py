@@ -74,3 +74,10 @@ def test_an_os_error_inside_a_command_is_one_line(capsys, monkeypatch):
     monkeypatch.setattr(run, "main", disk_full)
     rc = main(["run", "--mission", MISSION, "--out", "x"])
     assert rc == 1 and capsys.readouterr().err == "ruvifist-hil run: No space left on device: out/run/run.csv\n"
+
+
+def test_sim_state_dir_and_tlog_that_cannot_be_are_refused_by_option(capsys, blocker, tmp_path):
+    assert main(["sim", "--gcs", "udpin:127.0.0.1:0", "--state-dir", str(blocker / "state")]) == 2
+    assert "--state-dir: cannot write to" in capsys.readouterr().err
+    assert main(["sim", "--gcs", "udpin:127.0.0.1:0", "--tlog", str(tmp_path)]) == 2
+    assert "--tlog: " in (err := capsys.readouterr().err) and "is a directory" in err

@@ -96,14 +96,15 @@ def connected(vehicle, **kw):
 
 def test_the_controller_asks_the_vehicle_to_stop_the_hil_messages_it_does_not_read(vehicle):
     """It flies on ODOMETRY: HIL_STATE_QUATERNION and HIL_SENSOR off (SET_MESSAGE_INTERVAL -1)
-    when the vehicle is found - unless told to keep them."""
+    when the vehicle is found; told to keep them, it asks for them (0: every step)."""
     asked = [(m.param1, m.param2) for m in feed(ControllerNode(vehicle), [heartbeat()])
              if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
     assert sorted(asked) == sorted([(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, -1),
                                     (mavlink.MAVLINK_MSG_ID_HIL_SENSOR, -1)])
-    kept = feed(ControllerNode(vehicle, hil_state="all"), [heartbeat()])
-    assert not [m for m in kept if m.get_type() == "COMMAND_LONG"
-                and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+    kept = feed(ControllerNode(vehicle, hil_state="all"), [heartbeat()])  # undoes an earlier one's
+    assert sorted((m.param1, m.param2) for m in kept if m.get_type() == "COMMAND_LONG"
+                  and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == sorted(
+        [(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 0), (mavlink.MAVLINK_MSG_ID_HIL_SENSOR, 0)])
     with pytest.raises(ValueError, match="hil_state"):
         ControllerNode(vehicle, hil_state="some")
 

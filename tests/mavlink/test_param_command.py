@@ -263,6 +263,8 @@ def test_system_id_parameter_applies_at_the_next_start(make_sim, tmp_path, conne
     (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [math.nan, 1e6]), (mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, [math.nan]),
     (mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, [70000]), (mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, [-1]),
     (mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, [math.nan]), (mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, [2.5]),
+    (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [mavlink.MAVLINK_MSG_ID_ATTITUDE, 3e9]),
+    (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [mavlink.MAVLINK_MSG_ID_HIL_SENSOR, 3e9]),
 ])
 def test_commands_with_impossible_numbers_are_denied_in_words_and_the_vehicle_goes_on(sim, connect, cmd, params):
     """NaN, infinite, fractional or out-of-range numbers where a whole number belongs (MAVLink
@@ -271,7 +273,8 @@ def test_commands_with_impossible_numbers_are_denied_in_words_and_the_vehicle_go
     c = connect(sim.port(0))
     ack = command(c, cmd, *params)
     assert ack.result == mavlink.MAV_RESULT_DENIED
-    assert [m for m in ack.before if m.get_type() == "STATUSTEXT" and "not" in m.text], ack.before
+    bad = next(f"{v:g}" for v in params if not math.isfinite(v) or v != int(v) or v in (70000, -1, 3e9))
+    assert [m for m in ack.before if m.get_type() == "STATUSTEXT" and f" {bad} " in m.text], (bad, ack.before)
     assert command(c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == \
         mavlink.MAV_RESULT_ACCEPTED
     assert sim.thread.is_alive()
@@ -288,3 +291,28 @@ def test_a_message_that_cannot_be_packed_is_logged_and_the_loop_goes_on(tmp_path
         assert "cannot send MESSAGE_INTERVAL" in caplog.text
     finally:
         s.close()
+
+
+def test_a_command_whose_handler_fails_still_gets_its_ack(monkeypatch, caplog):
+    from ruvifist_hil.mavlink.vehicle import Autopilot
+
+    from .conftest import gcs_peer, texts, wire
+
+    ap = Autopilot()
+
+    def broken(cmd, peer, now):
+        raise RuntimeError("simulated bug")
+
+    monkeypatch.setitem(ap.command._table, mavlink.MAV_CMD_MISSION_START, broken)
+    outs = ap.handle(wire(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_MISSION_START, 0,
+                                                               0, 0, 0, 0, 0, 0, 0)), gcs_peer(), 0.0)
+    (ack,) = [o.msg for o in outs if o.msg.get_type() == "COMMAND_ACK"]
+    assert ack.result == mavlink.MAV_RESULT_FAILED and ack.command == mavlink.MAV_CMD_MISSION_START
+    assert any("failed inside the vehicle" in t for t in texts(outs)) and "simulated bug" in caplog.text
+
+
+def test_do_set_mission_current_minus_one_keeps_the_current_item(sim, connect):
+    c = connect(sim.port(0))
+    ack = command(c, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, -1)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    assert [m.seq for m in ack.before if m.get_type() == "MISSION_CURRENT"][-1:] == [0]

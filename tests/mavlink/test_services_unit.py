@@ -244,3 +244,23 @@ def test_hil_state_intervals_round_to_whole_steps_and_refuse_what_they_cannot_do
     assert ap._set_interval(sensor, 0) == ok and ap._set_interval(hsq, 0) == ok
     assert [p.get_type() for p in ap.hil.truth_and_sensors(PlantSnapshot(step=1))] == [
         "HIL_STATE_QUATERNION", "HIL_SENSOR"]
+
+
+def test_bad_state_files_set_aside_within_one_second_are_all_kept(tmp_path):
+    path = tmp_path / "params.json"
+    for content in ('{"format": 1, "par', '{"format": 1, "params": null}'):
+        path.write_text(content)
+        ParamStore(path)
+    assert sorted(f.read_text() for f in tmp_path.glob("params.json.bad-*")) == sorted(
+        ['{"format": 1, "par', '{"format": 1, "params": null}'])
+
+
+def test_a_file_with_skipped_parameters_is_copied_before_a_write_drops_them(tmp_path):
+    path = tmp_path / "params.json"
+    original = json.dumps({"format": 1, "params": {"YAW_KP": 60.0, "FROM_A_NEWER_VERSION": 3.0}})
+    path.write_text(original)
+    store = ParamStore(path)
+    assert store["YAW_KP"] == 60.0 and "file kept as params.json.bad-" in store.problems[0]
+    assert store.set("SURGE_KP", 1.0) is None  # rewrites params.json without the unknown one
+    (kept,) = tmp_path.glob("params.json.bad-*")
+    assert kept.read_text() == original
