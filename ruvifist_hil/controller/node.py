@@ -49,6 +49,7 @@ AUTO_FLAG = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 HOLD_RADIUS_M = 0.3
 DOWNLOAD_BACKOFF_S = 5.0  # after a failed mission download, before the next try
 CURRENT_POLL_S = 2.0  # MISSION_CURRENT is asked for this often (a lost broadcast heals)
+INTERVAL_RETRY_S = 1.0  # SET_MESSAGE_INTERVAL is sent again until the vehicle answers it
 
 
 def _same_f32(a: float, b: float) -> bool:
@@ -151,6 +152,7 @@ class ControllerNode:
         self._neutral_sent_at = -math.inf
         self._download_not_before = -math.inf
         self._next_current_request = 0.0
+        self._interval_retry_at = math.inf  # when to ask again for the HIL message intervals
         self._reported: set[int] = set()  # items reported reached in this mission
         self._bad_state_noted = False
         self._last_key: tuple | None = None  # the state last answered, and the answer
@@ -177,11 +179,13 @@ class ControllerNode:
             if not self.connected:
                 self.connected = True
                 self._note("vehicle found")
-                out += self._request_params(now) + self._unsubscribe() + self.poll(now)
+                out += self._request_params(now) + self._unsubscribe(now) + self.poll(now)
             self.armed = bool(msg.base_mode & ARMED_FLAG)
             self.custom_mode = msg.custom_mode
         elif mtype == "MISSION_CURRENT":
             out += self._on_mission_current(msg, now)
+        elif mtype == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._interval_retry_at = math.inf  # answered (accepted or not): nothing to repeat
         elif mtype == "PARAM_VALUE":
             self._on_param(msg.param_id, msg.param_value)
         if self.download is not None and (self.download.done or self.download.error):
@@ -197,6 +201,8 @@ class ControllerNode:
             out.append(mavlink.MAVLink_heartbeat_message(
                 mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                 mavlink.MAV_STATE_ACTIVE, 3))
+        if self.connected and now >= self._interval_retry_at:  # the request or its answer was lost
+            out += self._unsubscribe(now)
         if self.connected and now >= self._next_param_request and self._missing_params():
             out += self._request_params(now)
         if self.connected and now >= self._next_current_request:
@@ -226,20 +232,21 @@ class ControllerNode:
             out.append(self._actuators(self.last_time_usec, np.full(8, NEUTRAL_US), 0))
         return out
 
-    def _unsubscribe(self) -> list:
+    def _unsubscribe(self, now: float) -> list:
         """Ask the vehicle to stop the HIL messages this controller does not read (it saves the
         sim building and both sides parsing them every step; if the vehicle refuses or the
         request is lost, the transport drops them unparsed anyway, see ``SkipUnused``). With
         ``hil_state="all"``: ask for them every step (0, the default), whatever an earlier
         controller asked - the setting is the vehicle's, for all its controller links."""
         interval = 0 if self.hil_state == "all" else -1
+        self._interval_retry_at = now + INTERVAL_RETRY_S  # until the vehicle answers (UDP, serial)
         return [mavlink.MAVLink_command_long_message(*AUTOPILOT, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                      msg_id, interval, 0, 0, 0, 0, 0)
                 for msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR)]
 
     def next_deadline(self) -> float:
         d = min(self._next_heartbeat, self.download.next_deadline() if self.download else math.inf,
-                min(self.pending_reached.values(), default=math.inf))
+                min(self.pending_reached.values(), default=math.inf), self._interval_retry_at)
         if self.last_state_rx is not None:
             d = min(d, self.last_state_rx + self.state_timeout_s)
         return d
@@ -369,7 +376,7 @@ class ControllerNode:
     def _on_state(self, msg, now: float) -> list:
         self.last_state_rx = now
         # the vehicle's step clock went back: it restarted and forgot what we asked of it
-        again = self._unsubscribe() if int(msg.time_usec) < self.last_time_usec else []
+        again = self._unsubscribe(now) if int(msg.time_usec) < self.last_time_usec else []
         key = (int(msg.time_usec), self.armed, self.custom_mode, self.mission_state, self.executing_mission)
         if key == self._last_key:
             # the same state again (the sim re-sends a step whose answer it did not get): answer

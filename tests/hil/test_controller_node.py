@@ -109,6 +109,20 @@ def test_the_controller_asks_the_vehicle_to_stop_the_hil_messages_it_does_not_re
         ControllerNode(vehicle, hil_state="some")
 
 
+def test_the_interval_request_is_repeated_until_the_vehicle_answers_it(vehicle):
+    node = ControllerNode(vehicle)
+
+    def asked(out):
+        return [m for m in out if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+
+    assert len(asked(feed(node, [heartbeat()], now=0.0))) == 2
+    assert asked(node.poll(0.5)) == [] and node.next_deadline() <= 1.0
+    assert len(asked(node.poll(1.0))) == 2  # lost (UDP, a noisy serial link): again
+    feed(node, [from_vehicle(mavlink.MAVLink_command_ack_message(
+        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_ACCEPTED, 0, 0, 1, 191))], now=1.1)
+    assert asked(node.poll(5.0)) == []
+
+
 def test_a_vehicle_that_restarted_is_asked_again_to_stop_the_unused_hil_messages(vehicle):
     """A restarted sim starts its step clock at 0 again and sends everything by default."""
     node = ControllerNode(vehicle)
