@@ -233,19 +233,20 @@ def cmd_report(args) -> int:
             rig_path = args.rig or (args.source / "rig.yaml" if (args.source / "rig.yaml").exists() else None)
             rig = load_rig(rig_path)
             if args.steps == "marks":
-                marks = sessions.read_marks(args.source / "events.jsonl")
+                marks = sessions.read_marks(args.source / sessions.EVENTS_FILE)
                 if not marks:
                     return _error(f"{args.source} has no operator marks (log with --marks)")
                 tests = sessions.tests_from_marks(
                     sessions.read_samples(args.source / sessions.SAMPLES_FILE, sessions.REPORT_SERIES), marks)
             else:
                 tests = sessions.tests_from_session(args.source, rest_force_n=args.rest_force_kg * rig.g_m_s2,
+                                                    g_m_s2=rig.g_m_s2,
                                                     min_plateau_s=args.min_plateau_s)
             source, out = str(args.source), args.out or args.source
         elif args.source.exists():
             rig = load_rig(args.rig)
             tests = sessions.tests_from_series(sessions.series_from_raw_log(args.source),
-                                               rest_force_n=args.rest_force_kg * rig.g_m_s2,
+                                               rest_force_n=args.rest_force_kg * rig.g_m_s2, g_m_s2=rig.g_m_s2,
                                                min_plateau_s=args.min_plateau_s)
             source, out = str(args.source), args.out or args.source.parent
         else:

@@ -30,10 +30,9 @@ from firmware_protocol.database import (
     ACK_BASE_ID, DATA_BASE_ID, HEARTBEAT_BASE_ID, NODES, NodeKind,
 )
 from ruvifist_hil.bench.health import HealthEvent, HealthMonitor
-from ruvifist_hil.bench.sessions import SAMPLE_COLUMNS, SAMPLES_FILE
+from ruvifist_hil.bench.sessions import EVENTS_FILE, SAMPLE_COLUMNS, SAMPLES_FILE
 
 RAW_LOG = "raw.log"
-EVENTS_FILE = "events.jsonl"
 HEALTH_FILE = "health.json"
 RIG_FILE = "rig.yaml"
 FILE_BUFFER_BYTES = 1 << 20

@@ -27,6 +27,7 @@ from ruvifist_hil.bench.results import BenchTest, LoadStep
 log = logging.getLogger(__name__)
 
 SAMPLES_FILE = "samples.csv"
+EVENTS_FILE = "events.jsonl"
 SAMPLE_COLUMNS = ("timestamp", "node", "quantity", "value", "unit")
 
 #: which node plays which part in the analysis (firmware_protocol.database.NODES)
@@ -121,9 +122,10 @@ def find_plateaus(series: Series, min_duration_s: float = 0.6, tolerance_n: floa
 
 def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float = 9.81,
                       min_plateau_s: float = 0.6, preload_window_s: float = 0.3,
-                      log_closed: bool = True) -> list[BenchTest]:
+                      log_closed: bool = True, g_m_s2: float = 9.81) -> list[BenchTest]:
     """Split a session into bench tests (see the module docstring). ``log_closed=False``: the
-    logger did not close the session (killed), so a test the log ends in is incomplete."""
+    logger did not close the session (killed), so a test the log ends in is incomplete;
+    ``g_m_s2``: the rig's standard gravity, for loads in kg in the notes."""
     try:
         force = series[(DISTURBANCE_NODE, "force")]
         angle = series[(FREE_JOINT_NODE, "joint_angle")]
@@ -151,7 +153,7 @@ def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float
             t0, t1 = p.start_s + trim, p.end_s - trim
         opening = angle.mean_between(t0, t1)
         if opening is None:  # the node dropped out (its loss and return are in events.jsonl)
-            what = "the rest before the test" if direction == "rest" else f"the {p.force_n / 9.80665:.1f} kg step"
+            what = "the rest before the test" if direction == "rest" else f"the {p.force_n / g_m_s2:.1f} kg step"
             notes.append(f"no free-joint encoder (node {FREE_JOINT_NODE}) samples during {what}, "
                          f"{t0 - origin:.1f}-{t1 - origin:.1f} s into the session: left out")
             return None
@@ -176,16 +178,18 @@ def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float
         if not loaded:
             break
         notes: list[str] = []
-        steps = [step(rest, "rest", notes)]
-        if steps[0] is None:  # no reference opening: the load steps cannot be evaluated either
+        steps = []
+        at_rest = step(rest, "rest", notes)
+        if at_rest is None:  # no reference opening: the load steps cannot be evaluated either
             notes.append("without the opening at rest this test has no result")
-            steps = []
         else:
+            steps.append(at_rest)
             previous = 0.0
             for p in loaded:
-                steps.append(step(p, "unloading" if p.force_n < previous - 2.0 else "loading", notes))
+                st = step(p, "unloading" if p.force_n < previous - 2.0 else "loading", notes)
                 previous = p.force_n
-        steps = [st for st in steps if st is not None]
+                if st is not None:
+                    steps.append(st)
         after = None
         complete = True
         if m < len(merged):
@@ -221,7 +225,7 @@ def tests_from_session(directory: str | Path, **kwargs) -> list[BenchTest]:
 def session_closed(directory: str | Path) -> bool:
     """True if the logger wrote its session_end event (it stopped, not killed)."""
     try:
-        with open(Path(directory) / "events.jsonl", encoding="utf-8") as f:
+        with open(Path(directory) / EVENTS_FILE, encoding="utf-8") as f:
             return any('"session_end"' in line for line in f)
     except OSError:
         return False

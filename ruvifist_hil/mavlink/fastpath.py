@@ -53,7 +53,11 @@ def _getter(make, keys):
     return make(*keys)
 
 
-class _Type:
+#: False without ``fastcrc``: then every message goes the pymavlink way
+AVAILABLE = _crc is not None
+
+
+class WireType:
     """What packing and unpacking one message type needs, precomputed. For messages without
     arrays, ``fields`` (attributes in wire order) and ``declared`` (wire tuple -> constructor
     order) are single C calls."""
@@ -71,18 +75,29 @@ class _Type:
         self.fields = _getter(operator.attrgetter, self.wire)
         self.declared = _getter(operator.itemgetter, tuple(cls.orders))
 
+    def payload(self, data: bytes) -> bytes | None:
+        """The full-length payload of ``data``, one whole unsigned MAVLink 2 frame of this type
+        (trailing zeros put back, extension bytes of a newer dialect cut); None if its CRC is wrong."""
+        end = len(data) - 2
+        if _crc(bytes(data[1:end]) + self.extra, 0xFFFF) != data[end] | data[end + 1] << 8:
+            return None
+        plen, size = end - 10, self.size
+        if plen < size:  # MAVLink 2 trims trailing zeros
+            return bytes(data[10:end]) + bytes(size - plen)
+        return bytes(data[10:10 + size])
+
 
 class FastCodec:
     """Decode / pack of a fixed set of message ids; ``None`` means "use pymavlink"."""
 
     def __init__(self, msg_ids) -> None:
-        self.types: dict[int, _Type] = {}
-        if _crc is None:
+        self.types: dict[int, WireType] = {}
+        if not AVAILABLE:
             return
         for mid in msg_ids:
             cls = mavlink.mavlink_map.get(mid)
             if cls is not None and _supported(cls):
-                self.types[mid] = _Type(cls)
+                self.types[mid] = WireType(cls)
 
     def decode(self, data: bytes):
         """The message in one unsigned MAVLink 2 frame, None if not handled here.
@@ -99,22 +114,16 @@ class FastCodec:
         plen = data[1]
         if t is None or len(data) != plen + 12:
             return None
-        end = 10 + plen
-        crc = data[end] | data[end + 1] << 8
-        if _crc(bytes(data[1:end]) + t.extra, 0xFFFF) != crc:
+        payload = t.payload(data)
+        if payload is None:
             raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {mid}")
-        payload = bytes(data[10:end])
-        size = t.size
-        if plen < size:  # MAVLink 2 trims trailing zeros: put them back
-            payload += bytes(size - plen)
-        elif plen > size:
-            payload = payload[:size]
+        end = 10 + plen
         vals = t.unpacker.unpack(payload)
         m = t.cls(*t.declared(vals)) if t.scalar else _message(t.cls, vals)
         m._signed = False
         m._msgbuf = bytearray(data)
         m._payload = data[10:end]
-        m._crc = crc
+        m._crc = data[end] | data[end + 1] << 8
         h = m._header  # the constructor's MAVLink_header(mid): fill in the frame's fields
         h.mlen, h.seq, h.srcSystem, h.srcComponent, h.compat_flags = plen, data[4], data[5], data[6], data[3]
         return m

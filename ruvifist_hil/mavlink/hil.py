@@ -147,9 +147,12 @@ class HilService:
                 interval_us < 0 and interval_us != -1) or interval_us > MAX_INTERVAL_US:
             return mavlink.MAV_RESULT_DENIED
         if interval_us == -1:
-            self.every_steps[msg_id] = 0
-        else:
-            self.every_steps[msg_id] = max(1, math.floor(interval_us / (self.dt_s * 1e6) + 0.5)) if interval_us else 1
+            steps = 0
+        elif interval_us == 0:
+            steps = 1
+        else:  # half up (round() would take 2.5 steps to 2)
+            steps = max(1, math.floor(interval_us / (self.dt_s * 1e6) + 0.5))
+        self.every_steps[msg_id] = steps
         return mavlink.MAV_RESULT_ACCEPTED
 
     def get_interval(self, msg_id: int) -> int:

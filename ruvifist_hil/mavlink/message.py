@@ -96,7 +96,13 @@ def addressed_to_us(msg: mavlink.MAVLink_message, system_id: int = SYSTEM_ID,
     ts = getattr(msg, "target_system", None)
     if ts is None:
         ts = getattr(msg, "target", None) if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL else None
-    if ts is not None and ts not in (0, system_id):
+    return targets_us(ts, getattr(msg, "target_component", None), system_id, component_id)
+
+
+def targets_us(target_system: int | None, target_component: int | None, system_id: int = SYSTEM_ID,
+               component_id: int = COMPONENT_ID) -> bool:
+    """True if these target ids (None: the message has no such field) include this system
+    (0 = broadcast) and component."""
+    if target_system is not None and target_system not in (0, system_id):
         return False
-    tc = getattr(msg, "target_component", None)
-    return tc is None or tc in (0, component_id)
+    return target_component is None or target_component in (0, component_id)

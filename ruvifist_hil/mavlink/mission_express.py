@@ -17,8 +17,9 @@ out of range - it leaves alone (returns False), and the general path answers it;
 so that the link counts it. Nothing here changes what the autopilot's generic bookkeeping
 watches (arming, mode, the stored mission, the current item). A failure while deciding leaves
 the datagram to the general path; one while answering (the datagram is taken by then) loses at
-most that answer, which the ground station's retry recovers; either switches the path off, logged. tests/mavlink/test_mission_express.py
-replays random transfers through both paths and compares every byte and the state.
+most that answer, which the ground station's retry recovers; either switches the path off,
+logged. tests/mavlink/test_mission_express.py replays random transfers through both paths and
+compares every byte and the state.
 """
 from __future__ import annotations
 
@@ -29,25 +30,17 @@ from typing import Callable, Hashable
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..mission_items import MissionItem, MissionItemError, check_item
-from .fastpath import _crc
-from .message import COMPONENT_ID
+from .fastpath import AVAILABLE, WireType
+from .message import COMPONENT_ID, targets_us
 from .mission import MissionService, item_message, request_message
 
-_ITEM_INT = mavlink.MAVLink_mission_item_int_message
-_REQUEST_INT = mavlink.MAVLink_mission_request_int_message
-_ITEM_EXTRA = bytes((_ITEM_INT.crc_extra,))
-_REQUEST_EXTRA = bytes((_REQUEST_INT.crc_extra,))
-_ITEM_SIZE = _ITEM_INT.unpacker.size
-_REQUEST_SIZE = _REQUEST_INT.unpacker.size
-_unpack_item = _ITEM_INT.unpacker.unpack
-_unpack_request = _REQUEST_INT.unpacker.unpack
-_WIRE = _ITEM_INT.ordered_fieldnames
+_ITEM = WireType(mavlink.MAVLink_mission_item_int_message)
+_REQUEST = WireType(mavlink.MAVLink_mission_request_int_message)
 #: MISSION_ITEM_INT's wire tuple -> MissionItem's fields, and its target ids / mission_type
-_as_item = operator.itemgetter(*(_WIRE.index(f) for f in MissionItem._fields))
-_item_targets = operator.itemgetter(_WIRE.index("target_system"), _WIRE.index("target_component"))
-_ITEM_TYPE = _WIRE.index("mission_type")
-_REQ_WIRE = _REQUEST_INT.ordered_fieldnames
-_request_fields = operator.itemgetter(*(_REQ_WIRE.index(f) for f in
+_as_item = operator.itemgetter(*(_ITEM.wire.index(f) for f in MissionItem._fields))
+_item_targets = operator.itemgetter(_ITEM.wire.index("target_system"), _ITEM.wire.index("target_component"))
+_ITEM_TYPE = _ITEM.wire.index("mission_type")
+_request_fields = operator.itemgetter(*(_REQUEST.wire.index(f) for f in
                                         ("seq", "target_system", "target_component", "mission_type")))
 _MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 
@@ -74,7 +67,7 @@ class MissionExpress:
         self.link = link
         self.system_id = system_id
         self.clock = clock
-        self.enabled = _crc is not None
+        self.enabled = AVAILABLE
 
     def __call__(self, data: bytes, key: Hashable) -> bool:
         n = len(data)
@@ -111,17 +104,6 @@ class MissionExpress:
         log.exception("mission express path failed %s a datagram on %s; switched off", doing, self.link.name)
         self.enabled = False
 
-    def _payload(self, data: bytes, extra: bytes, size: int) -> bytes | None:
-        """The full-length payload of a frame whose CRC is right, else None."""
-        end = len(data) - 2
-        if _crc(data[1:end] + extra, 0xFFFF) != data[end] | data[end + 1] << 8:
-            return None  # the general path counts it as garbage
-        plen = end - 10  # MAVLink 2 trims trailing zeros: put them back
-        return data[10:end] + bytes(size - plen) if plen < size else data[10:10 + size]
-
-    def _ours(self, targets) -> bool:
-        ts, tc = targets
-        return ts in (0, self.system_id) and tc in (0, COMPONENT_ID)
 
     def _next_item(self, data: bytes, key: Hashable):
         """(request for the item after it, upload, item) if this is the upload's next item and
@@ -131,11 +113,11 @@ class MissionExpress:
         if (p is None or p.link != self.link.index or p.key != key or p.sysid != data[5]
                 or p.compid != data[6] or up.expected >= up.count - 1):
             return None  # no upload from this endpoint, or the item that commits
-        payload = self._payload(data, _ITEM_EXTRA, _ITEM_SIZE)
+        payload = _ITEM.payload(data)
         if payload is None:
-            return None
-        vals = _unpack_item(payload)
-        if not self._ours(_item_targets(vals)) or vals[_ITEM_TYPE] != _MISSION:
+            return None  # bad CRC: the general path counts it as garbage
+        vals = _ITEM.unpacker.unpack(payload)
+        if not targets_us(*_item_targets(vals), self.system_id) or vals[_ITEM_TYPE] != _MISSION:
             return None
         item = MissionItem._make(_as_item(vals))
         if item.seq != up.expected:
@@ -151,11 +133,11 @@ class MissionExpress:
         sysid, compid = data[5], data[6]
         if (sysid, compid) == (self.system_id, COMPONENT_ID):
             return None  # our own frame looped back
-        payload = self._payload(data, _REQUEST_EXTRA, _REQUEST_SIZE)
+        payload = _REQUEST.payload(data)
         if payload is None:
             return None
-        seq, ts, tc, mtype = _request_fields(_unpack_request(payload))
-        if not self._ours((ts, tc)) or mtype != _MISSION:
+        seq, ts, tc, mtype = _request_fields(_REQUEST.unpacker.unpack(payload))
+        if not targets_us(ts, tc, self.system_id) or mtype != _MISSION:
             return None
         mission = self.mission
         items = mission.download_items((self.link.index, key, sysid, compid))
