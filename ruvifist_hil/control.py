@@ -10,8 +10,14 @@ MISSION_CURRENT). Gains and guidance parameters can be changed between steps wit
 
 Per step (thesis ch. 3, with the errata of shared/design/EQUATIONS.md):
 
-* leg from the previous waypoint (or the position at the first step) to the target waypoint;
-  LOS errors and desired heading (3.17)-(3.25), beta = atan2(v, u) low-passed;
+* progress first, so that the step steers at a waypoint not yet reached: a pass-through waypoint
+  is reached inside its acceptance radius or once the vehicle has passed the perpendicular at
+  the waypoint; a stop point inside its radius at a horizontal speed below ``settle_speed_mps``
+  (or after ``settle_time_s`` inside it), then its hold time. At rest abreast of a stop point
+  but outside its radius, a new leg starts from the vehicle;
+* leg from the previous waypoint (or, for waypoint 0, the position where it became the target)
+  to the target waypoint; LOS errors and desired heading (3.17)-(3.25), beta = atan2(v, u)
+  low-passed;
 * yaw PID (3.27) on the wrapped heading error (3.26) -> N;
 * surge PID (3.27) on the distance still to go along the path to the next *stop point* -> X,
   multiplied by the **surge gate** g: 1 while |heading error| <= ``gate_full_rad``, 0 from
@@ -23,11 +29,7 @@ Per step (thesis ch. 3, with the errata of shared/design/EQUATIONS.md):
   along a leg only while facing along it. A DO_CHANGE_SPEED caps X at ``speed_kp (v_max - U)``;
 * depth PID on NED down (+ the ``heave_trim_n`` feed-forward for B - W), roll and pitch PIDs
   to level -> Z, K, M for thrusters 5-8;
-* allocation (``bounded`` or ``pinv``) and the inverse T200 table -> 8 ESC commands;
-* progress: a pass-through waypoint is reached inside its acceptance radius or once the vehicle
-  has passed the perpendicular at the waypoint; a stop point inside its radius at a horizontal
-  speed below ``settle_speed_mps`` (or after ``settle_time_s`` inside it), then its hold time.
-  At rest abreast of a stop point but outside its radius, a new leg starts from the vehicle.
+* allocation (``bounded`` or ``pinv``) and the inverse T200 table -> 8 ESC commands.
 """
 from __future__ import annotations
 
@@ -143,6 +145,54 @@ def _surge_gate(err_abs, full, zero):
 
 
 @njit(cache=True)
+def _leg_start(k, x, wp, st):
+    """Start (north, east, down) of the leg to waypoint ``k``: the previous waypoint, or a
+    recorded position (the start of the mission, a re-approach of a stop point). Waypoint 0 has
+    no previous waypoint: sent back to it (``S_ORIGIN_K`` -1), its leg starts at the vehicle."""
+    if k == 0 and st[S_ORIGIN_K] != 0.0:
+        st[S_ORIGIN_N], st[S_ORIGIN_E], st[S_ORIGIN_K] = x[0], x[1], 0.0
+    if k == st[S_ORIGIN_K]:
+        return st[S_ORIGIN_N], st[S_ORIGIN_E], wp[k, COL_D]
+    return wp[k - 1, COL_N], wp[k - 1, COL_E], wp[k - 1, COL_D]
+
+
+@njit(cache=True)
+def _progress(t, x, speed, k, wp, prm, st):
+    """Mission progress at position ``x`` and horizontal speed ``speed`` (module docstring):
+    returns the target index and the sequence number reached at this step (-1: none)."""
+    n = wp.shape[0]
+    if k >= n:
+        return k, -1.0
+    xa, ya, _ = _leg_start(k, x, wp, st)
+    xb, yb = wp[k, COL_N], wp[k, COL_E]
+    leg = math.hypot(xb - xa, yb - ya)
+    x_e = ((x[0] - xa) * (xb - xa) + (x[1] - ya) * (yb - ya)) / leg if leg > 1e-6 else 0.0
+    dist = math.hypot(xb - x[0], yb - x[1])
+    radius = wp[k, COL_RADIUS]
+    stop = k == n - 1 or wp[k, COL_TURN] > prm[P_STOPTURN] or wp[k, COL_HOLD] > 0.0
+    if dist > radius:
+        st[S_INSIDE_T] = math.nan
+    elif st[S_INSIDE_T] != st[S_INSIDE_T]:
+        st[S_INSIDE_T] = t
+    if stop:
+        arrived = dist <= radius and (speed <= prm[P_SETTLE] or
+                                      t - st[S_INSIDE_T] >= prm[P_SETTLE_T])
+    else:
+        arrived = dist <= radius or (leg > 1e-6 and x_e >= leg)
+    if stop and not arrived and abs(leg - x_e) <= radius and speed <= prm[P_SETTLE]:
+        # at rest abreast of the stop point but beside it: a new leg from here to it
+        st[S_ORIGIN_N], st[S_ORIGIN_E], st[S_ORIGIN_K] = x[0], x[1], k
+    if arrived or st[S_HOLD_T] == st[S_HOLD_T]:
+        if st[S_HOLD_T] != st[S_HOLD_T]:
+            st[S_HOLD_T] = t
+        if t - st[S_HOLD_T] >= wp[k, COL_HOLD]:
+            st[S_HOLD_T] = math.nan
+            st[S_INSIDE_T] = math.nan
+            return k + 1, wp[k, COL_SEQ]
+    return k, -1.0
+
+
+@njit(cache=True)
 def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
                  thrust_fwd, pwm_fwd, thrust_rev, pwm_rev, pwm_out):
     """One controller step (see the module docstring). Returns the new waypoint index.
@@ -170,12 +220,13 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
         st[S_ORIGIN_N], st[S_ORIGIN_E] = x[0], x[1]
     st[S_TPREV] = t
 
+    # ---- the target first: a waypoint reached at this position is not steered at any more
+    # (started inside waypoint 0's radius, the leg "start -> waypoint 0" points anywhere)
+    k, reached = _progress(t, x, math.hypot(vn, ve), k, wp, prm, st)
+
     # ---- the leg: previous waypoint (or the start position) -> target waypoint
     kk = min(k, n - 1)
-    if kk == st[S_ORIGIN_K]:  # leg from a recorded position (the start, or a re-approach)
-        xa, ya, za = st[S_ORIGIN_N], st[S_ORIGIN_E], wp[kk, COL_D]
-    else:
-        xa, ya, za = wp[kk - 1, COL_N], wp[kk - 1, COL_E], wp[kk - 1, COL_D]
+    xa, ya, za = _leg_start(kk, x, wp, st)
     xb, yb, zb = wp[kk, COL_N], wp[kk, COL_E], wp[kk, COL_D]
     leg = math.hypot(xb - xa, yb - ya)
     # side-slip (3.24), low-passed so that the sway of a turn does not feed back into heading
@@ -257,31 +308,6 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
     if alloc_mode != ALLOC_EXTERNAL:
         pwm_from_forces(forces, thrust_fwd, pwm_fwd, thrust_rev, pwm_rev, pwm_out)
 
-    # ---- mission progress
-    reached = -1.0
-    if k < n:
-        stop = k == n - 1 or wp[k, COL_TURN] > prm[P_STOPTURN] or wp[k, COL_HOLD] > 0.0
-        if dist > wp[k, COL_RADIUS]:
-            st[S_INSIDE_T] = math.nan
-        elif st[S_INSIDE_T] != st[S_INSIDE_T]:
-            st[S_INSIDE_T] = t
-        if stop:
-            arrived = dist <= wp[k, COL_RADIUS] and (math.hypot(vn, ve) <= prm[P_SETTLE] or
-                                                     t - st[S_INSIDE_T] >= prm[P_SETTLE_T])
-        else:
-            arrived = dist <= wp[k, COL_RADIUS] or (leg > 1e-6 and x_e >= leg)
-        if stop and not arrived and abs(leg - x_e) <= wp[k, COL_RADIUS] and \
-                math.hypot(vn, ve) <= prm[P_SETTLE]:
-            # at rest abreast of the stop point but beside it: a new leg from here to it
-            st[S_ORIGIN_N], st[S_ORIGIN_E], st[S_ORIGIN_K] = x[0], x[1], k
-        if arrived or st[S_HOLD_T] == st[S_HOLD_T]:
-            if st[S_HOLD_T] != st[S_HOLD_T]:
-                st[S_HOLD_T] = t
-            if t - st[S_HOLD_T] >= wp[k, COL_HOLD]:
-                reached = wp[k, COL_SEQ]
-                k += 1
-                st[S_HOLD_T] = math.nan
-                st[S_INSIDE_T] = math.nan
     diag[0] = wp[min(k, n - 1), COL_SEQ]
     diag[1] = reached
     diag[2] = 1.0 if k >= n else 0.0
@@ -463,7 +489,7 @@ class Controller:
         if current_seq is not None and current_seq != self.current_seq:
             self._k = self.path.index_of_seq(current_seq)
             self._state[S_HOLD_T] = math.nan
-            self._state[S_ORIGIN_K] = -1
+            self._state[S_ORIGIN_K] = -1  # from the previous waypoint (waypoint 0: from here)
         self._k = packed_step(float(t), x, self._k, self._wp, self._work, self._pmap)
         if self._external:
             forces = self.allocator.forces(self._diag[_D_TAU:_D_TAU + 6])

@@ -214,3 +214,28 @@ def test_holding_a_single_point_pulls_back_from_afar(tcm, pwm_map_16v):
     assert d[D["psi_d_rad"]] == pytest.approx(-math.pi / 2)
     assert d[D["to_go_m"]] == pytest.approx(3.0)
     assert tau(d)[0] > 0.0
+
+
+def test_started_inside_the_first_radius_it_steers_along_the_first_leg(north):
+    # A HIL vehicle starts a few cm off waypoint 0 (its home travels as float32 parameters): here
+    # 0.17 m past it and 0.03 m right, inside its 0.2 m radius. Waypoint 0 is reached at once, and
+    # the same step steers along the leg 0 -> 1, not back at waypoint 0 behind the vehicle.
+    _, d = north.step(0.0, state(n=0.17, e=0.03))
+    assert d[D["reached_seq"]] == 0 and d[D["current_seq"]] == 1
+    assert d[D["gamma_p_rad"]] == pytest.approx(0.0)  # the leg 0 -> 1, northwards
+    assert d[D["cross_track_m"]] == pytest.approx(0.03)
+    e_psi = math.atan(-0.03 / DEFAULT_PARAMS["los_lookahead_m"])  # (3.22), at rest: beta = 0
+    assert d[D["heading_error_rad"]] == pytest.approx(e_psi)
+    assert tau(d)[5] == pytest.approx(DEFAULT_PARAMS["yaw_kp"] * e_psi)  # first step: P only
+
+
+def test_sent_back_to_the_first_item_the_leg_starts_at_the_vehicle(north):
+    north.step(0.0, state())
+    north.step(0.01, state(n=10.0, e=3.0, yaw=math.pi / 2), current_seq=2)
+    # MISSION_CURRENT 0 (a restart, or "set current item 0"): waypoint 0 has no previous
+    # waypoint, so its leg runs from where the vehicle is
+    _, d = north.step(0.02, state(n=10.0, e=3.0, yaw=math.pi / 2), current_seq=0)
+    assert d[D["current_seq"]] == 0
+    assert d[D["gamma_p_rad"]] == pytest.approx(math.atan2(-3.0, -10.0))
+    assert d[D["cross_track_m"]] == pytest.approx(0.0, abs=1e-12)
+    assert d[D["to_go_m"]] == pytest.approx(math.hypot(10.0, 3.0) + 10.0)  # to the corner, 1

@@ -113,3 +113,23 @@ def test_metrics_of_a_record_match_the_run():
     assert again == m
     assert result.x.shape == (m["steps"], 13) and result.thrust_n.shape == (m["steps"], 8)
     assert np.array_equal(result.column("cross_track_m"), result.record[:, 1 + 13 + 5])
+
+
+def test_a_start_beside_the_first_waypoint_does_not_kick_the_yaw():
+    # The HIL vehicle's home arrives as float32 parameters, so it starts up to ~0.2 m off
+    # waypoint 0 (inside its radius). The first steps must steer along the first leg: no yaw
+    # moment beyond what the S-path's bends need later.
+    import sim
+
+    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mission_files import load_mission
+    from ruvifist_hil.offline import run_offline
+
+    x0 = sim.rest_state()
+    x0[:3] = 0.173, 0.032, 2.0  # 0.18 m ahead of and right of waypoint 0 (radius 0.2 m)
+    result = run_offline(load_mission(MISSIONS / "s_path.plan"), DEFAULT_HOME, x0=x0)
+    assert result.metrics["completed"] is True
+    tau_n = np.abs(result.column("tau_n_nm"))
+    first = result.t < 1.0
+    assert tau_n[first].max() <= tau_n[~first].max()
+    assert tau_n[first].max() < 0.25 * result.metrics["params"]["yaw_max_nm"]
