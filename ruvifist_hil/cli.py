@@ -4,12 +4,20 @@ Each subcommand lives in its own module exposing ``register(subparsers)``, which
 and sets ``func`` to a callable taking the parsed arguments and returning an exit code. Modules
 are imported lazily so that ``ruvifist-hil bench ...`` does not pay for the plant's JIT, and a
 subcommand whose module is not present yet is simply not listed.
+
+Exit status, for every subcommand: 0 done, 1 the run failed (mission not completed, a link
+that cannot be opened), 2 bad input (a wrong option, mission file, YAML), 128 + N ended by
+signal N (Ctrl-C 130, SIGHUP 129, SIGTERM 143), after the outputs were written
+(:mod:`ruvifist_hil.signals`).
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+
+from . import signals
 
 #: subcommand name -> module providing ``register(subparsers)``
 SUBCOMMANDS: dict[str, str] = {
@@ -44,12 +52,19 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    signals.install()
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP reached a command without a loop to stop
+        signum = getattr(exc, "signum", None) or signals.received() or signal.SIGINT
+        print(f"\nruvifist-hil {args.command}: interrupted by {signals.name(signum)}", file=sys.stderr)
+        return signals.exit_status(signum)
     except OSError as exc:  # the machine said no (disk full, a path that is a file): words, not a traceback
         where = f": {exc.filename}" if exc.filename else ""
         print(f"ruvifist-hil {args.command}: {exc.strerror or exc}{where}", file=sys.stderr)
         return 1
+    signum = signals.received()
+    return signals.exit_status(signum) if signum is not None else code
 
 
 if __name__ == "__main__":

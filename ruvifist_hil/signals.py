@@ -1,0 +1,83 @@
+"""SIGTERM and SIGHUP end a command exactly as Ctrl-C does.
+
+A service manager stops a run with SIGTERM, a closed terminal or SSH session sends SIGHUP, an
+operator types Ctrl-C (SIGINT). Python only turns the last into ``KeyboardInterrupt``; the
+others kill the process where it stands, leaving child processes running and outputs unwritten.
+:func:`install` routes all three to the same place:
+
+* a command that owns a loop registers its graceful stop with :func:`on_stop` (``server.stop``):
+  the first signal calls it, the loop ends at its next iteration and the command writes its
+  outputs as at a normal end;
+* otherwise, and for a second signal while the first is being handled, :class:`Interrupted`
+  (a ``KeyboardInterrupt``) is raised, so the ``finally`` blocks that already handle Ctrl-C run.
+
+The command's exit status is then ``128 + N`` (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP), the shell's
+convention for "ended by signal N", whatever the command itself returned (:func:`exit_status`).
+"""
+from __future__ import annotations
+
+import signal
+import threading
+from typing import Callable
+
+#: The signals that mean "stop now, cleanly".
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised in the main thread by a stop signal (a ``KeyboardInterrupt``, so Ctrl-C's cleanup
+    paths handle it)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _State:
+    signum: int | None = None
+    stop: Callable[[], None] | None = None
+
+
+_state = _State()
+
+
+def _handler(signum: int, frame) -> None:
+    first = _state.signum is None
+    if first:
+        _state.signum = signum
+    if first and _state.stop is not None:
+        _state.stop()
+        return
+    raise Interrupted(signum)
+
+
+def install() -> None:
+    """Route SIGINT, SIGTERM and SIGHUP to the handler above (main thread only; a no-op
+    elsewhere). Resets what an earlier command in the same process recorded."""
+    _state.signum, _state.stop = None, None
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for s in STOP_SIGNALS:
+        signal.signal(s, _handler)
+
+
+def on_stop(stop: Callable[[], None] | None) -> None:
+    """The graceful stop the first stop signal calls (None: raise :class:`Interrupted`)."""
+    _state.stop = stop
+
+
+def received() -> int | None:
+    """The first stop signal received since :func:`install`, or None."""
+    return _state.signum
+
+
+def name(signum: int) -> str:
+    return signal.Signals(signum).name
+
+
+def exit_status(signum: int) -> int:
+    """128 + N: how a shell reports a process ended by signal N."""
+    return 128 + int(signum)
+
+
+__all__ = ["STOP_SIGNALS", "Interrupted", "install", "on_stop", "received", "name", "exit_status"]
