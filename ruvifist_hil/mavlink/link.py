@@ -119,8 +119,10 @@ class Link:
         self._peers: dict[tuple, Peer] = {}
 
     @classmethod
-    def open(cls, url: LinkUrl, index: int, role: Role = Role.GCS, **kw) -> "Link":
-        return cls(open_transport(url), index, role, str(url), **kw)
+    def open(cls, url: LinkUrl, index: int, role: Role = Role.GCS, udp_peer_timeout_s: float | None = None,
+             **kw) -> "Link":
+        transport = open_transport(url) if udp_peer_timeout_s is None else open_transport(url, udp_peer_timeout_s)
+        return cls(transport, index, role, str(url), **kw)
 
     def filenos(self) -> list[int]:
         return self.transport.filenos()

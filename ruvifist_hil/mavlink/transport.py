@@ -10,12 +10,14 @@ parser at each datagram so that a truncated frame cannot swallow the next one.
 from __future__ import annotations
 
 import errno
+import logging
+import math
 import os
 import select
 import socket
 import time
 from abc import ABC, abstractmethod
-from typing import Hashable, Iterable, Iterator, NamedTuple
+from typing import Callable, Hashable, Iterable, Iterator, NamedTuple
 
 from .url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
 
@@ -26,8 +28,9 @@ try:  # bytes waiting on a socket (Linux, macOS); without it a read ends at EAGA
 except ImportError:  # pragma: no cover - Windows
     _FIONREAD = None
 _INT0 = bytes(4)
+log = logging.getLogger(__name__)
 
-#: A UDP peer that has not sent anything for this long no longer receives broadcasts, s.
+#: A UDP peer silent for this long no longer receives broadcasts, unless it is the last one, s.
 UDP_PEER_TIMEOUT_S = 30.0
 #: How long a lockstep loop polls for its peer's answer before it sleeps in ``select``, s.
 LOCKSTEP_SPIN_S = 0.002
@@ -93,21 +96,102 @@ class Transport(ABC):
         """Bound address (host, port) for socket transports, e.g. to learn an ephemeral port."""
         return None
 
+    def unreachable(self) -> str | None:
+        """Why nothing can be sent now (a TCP server that does not accept), else None."""
+        return None
+
+
+class UdpPeers:
+    """The addresses a UDP link sends its broadcasts (telemetry) to.
+
+    UDP has no connection: a peer is an address that sent a datagram. One that has been silent
+    for ``timeout_s`` (a ground station sends HEARTBEAT at 1 Hz; the timeout is 30 s by default,
+    ``sim --udp-peer-timeout``) is dropped, so that a closed ground station's port does not
+    receive telemetry forever - but never the one heard last: a script that sent one HEARTBEAT
+    and only listens since keeps receiving, as it does from ArduPilot. Each drop and each return
+    is logged (warning) with the address and what to do about it. ``fixed`` (udpout's target)
+    is always a peer.
+    """
+
+    CHECK_S = 1.0  # silent peers are looked for this often (peers() is called at every send)
+
+    def __init__(self, name: str, timeout_s: float = 30.0, clock: Callable[[], float] = time.monotonic,
+                 fixed: Hashable | None = None) -> None:
+        self.name = name
+        self.timeout_s = float(timeout_s)
+        self.clock = clock
+        self.fixed = fixed
+        self.heard: dict[Hashable, float] = {}  # address -> when it last sent
+        self.last: Hashable | None = None  # the address heard last (of one read's batch, the last)
+        self.active: list[Hashable] = [fixed] if fixed is not None else []
+        self._dropped: set[Hashable] = set()
+        self._next_check = -math.inf
+
+    def heard_from(self, addr: Hashable, now: float) -> None:
+        self.heard[addr] = now
+        self.last = addr
+        if addr not in self.active:
+            self.active.append(addr)
+            if addr in self._dropped:
+                self._dropped.discard(addr)
+                log.warning("%s: %s is sending again; telemetry to it resumed", self.name, _addr(addr))
+
+    def current(self) -> list[Hashable]:
+        now = self.clock()
+        if now >= self._next_check:
+            self._next_check = now + self.CHECK_S
+            self._expire(now)
+        return self.active
+
+    def _expire(self, now: float) -> None:
+        movable = [a for a in self.active if a != self.fixed]
+        silent = [a for a in movable if now - self.heard[a] >= self.timeout_s]
+        if not silent:
+            return
+        if len(silent) == len(movable) and self.fixed is None:  # keep the one heard last
+            silent.remove(self.last if self.last in silent else max(silent, key=self.heard.__getitem__))
+        for addr in silent:
+            self.active.remove(addr)
+            self._dropped.add(addr)
+            log.warning("%s: %s silent for %.0f s, no more telemetry sent to it (a ground station "
+                        "sends HEARTBEAT at 1 Hz to stay; --udp-peer-timeout sets the limit)",
+                        self.name, _addr(addr), now - self.heard[addr])
+        if len(self._dropped) > 1024:  # many short-lived ports: forget the oldest
+            self._dropped.clear()
+            for a in [a for a in self.heard if a not in self.active]:
+                del self.heard[a]  # (in place: a read in progress holds this dict)
+
+
+def _addr(addr) -> str:
+    return f"{addr[0]}:{addr[1]}" if isinstance(addr, tuple) and len(addr) >= 2 else str(addr)
+
+
+def _bind_error(exc: OSError, url) -> OSError:
+    """An OSError naming the link, and for a busy port what to do (the OS only says 'in use')."""
+    why = exc.strerror or str(exc)
+    if exc.errno == errno.EADDRINUSE:
+        why += (" - another program (a second sim, MAVProxy, QGroundControl?) holds this port: "
+                "stop it or choose another port")
+    return OSError(exc.errno, f"{url}: {why}")
+
 
 class _UdpBase(Transport):
     MAX_READS = 256
 
-    def __init__(self) -> None:
+    def __init__(self, name: str, peer_timeout_s: float, clock: Callable[[], float],
+                 fixed: Hashable | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.setblocking(False)
-        self._seen: dict[Hashable, float] = {}
+        self.udp_peers = UdpPeers(name, peer_timeout_s, clock, fixed)
 
     def filenos(self) -> list[int]:
         return [self.sock.fileno()]
 
     def read(self) -> Iterator[Chunk]:
-        recvfrom, seen, now = self.sock.recvfrom, self._seen, time.monotonic()
+        peers = self.udp_peers
+        recvfrom, now = self.sock.recvfrom, peers.clock()
+        heard, active, heard_from = peers.heard, peers.active, peers.heard_from
         for _ in range(self.MAX_READS):
             try:
                 data, addr = recvfrom(65535)
@@ -115,7 +199,11 @@ class _UdpBase(Transport):
                 return
             except OSError:
                 continue  # e.g. ICMP errors reported on the socket
-            seen[addr] = now
+            if addr in heard and addr in active:
+                heard[addr] = now
+                peers.last = addr
+            else:
+                heard_from(addr, now)
             yield Chunk(addr, data, True)
             if not self._pending():
                 return  # queue empty: no failing recvfrom (its exception costs 4x this check)
@@ -136,6 +224,13 @@ class _UdpBase(Transport):
         except OSError:
             pass  # nobody listening, buffer full: UDP is lossy by contract
 
+    def peers(self) -> list[Hashable]:
+        return list(self.udp_peers.current())
+
+    def write(self, data: bytes, peer: Hashable | None = None) -> None:
+        for addr in ([peer] if peer is not None else self.udp_peers.current()):
+            self._sendto(data, addr)
+
     def close(self) -> None:
         self.sock.close()
 
@@ -144,38 +239,30 @@ class _UdpBase(Transport):
 
 
 class UdpInTransport(_UdpBase):
-    """Bind to a port and answer whoever sends to it."""
+    """Bind to a port and answer whoever sends to it.
 
-    def __init__(self, url: UdpIn) -> None:
-        super().__init__()
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind((url.host, url.port))
+    No SO_REUSEADDR: a port another process holds (a second sim, MAVProxy) is refused at
+    start, instead of the two silently splitting the traffic."""
 
-    def peers(self) -> list[Hashable]:
-        now = time.monotonic()
-        return [a for a, t in self._seen.items() if now - t < UDP_PEER_TIMEOUT_S]
-
-    def write(self, data: bytes, peer: Hashable | None = None) -> None:
-        for addr in ([peer] if peer is not None else self.peers()):
-            self._sendto(data, addr)
+    def __init__(self, url: UdpIn, peer_timeout_s: float = UDP_PEER_TIMEOUT_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        super().__init__(str(url), peer_timeout_s, clock)
+        try:
+            self.sock.bind((url.host, url.port))
+        except OSError as exc:
+            self.sock.close()
+            raise _bind_error(exc, url) from None
 
 
 class UdpOutTransport(_UdpBase):
     """Send to a fixed address (replies from any address are accepted as their own peers)."""
 
-    def __init__(self, url: UdpOut) -> None:
-        super().__init__()
+    def __init__(self, url: UdpOut, peer_timeout_s: float = UDP_PEER_TIMEOUT_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        target = (socket.gethostbyname(url.host), url.port)
+        super().__init__(str(url), peer_timeout_s, clock, fixed=target)
         self.sock.bind(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
-        self.target = (socket.gethostbyname(url.host), url.port)
-
-    def peers(self) -> list[Hashable]:
-        now = time.monotonic()
-        extra = [a for a, t in self._seen.items() if a != self.target and now - t < UDP_PEER_TIMEOUT_S]
-        return [self.target] + extra
-
-    def write(self, data: bytes, peer: Hashable | None = None) -> None:
-        for addr in ([peer] if peer is not None else self.peers()):
-            self._sendto(data, addr)
+        self.target = target
 
 
 class _Stream:
@@ -217,8 +304,14 @@ class TcpInTransport(Transport):
 
     def __init__(self, url: TcpIn) -> None:
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        # SO_REUSEADDR: a restarted sim may bind while old connections are in TIME_WAIT; a port
+        # another process listens on is still refused (Linux), see test_busy_ports
         self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.server.bind((url.host, url.port))
+        try:
+            self.server.bind((url.host, url.port))
+        except OSError as exc:
+            self.server.close()
+            raise _bind_error(exc, url) from None
         self.server.listen(8)
         self.server.setblocking(False)
         self.clients: dict[int, _Stream] = {}
@@ -334,6 +427,9 @@ class TcpOutTransport(Transport):
     def peers(self) -> list[Hashable]:
         return [self.PEER] if self.stream else []
 
+    def unreachable(self) -> str | None:
+        return None if self.stream else f"no TCP server accepts at {self.url.host}:{self.url.port}"
+
     def close(self) -> None:
         if self.stream:
             self.stream.sock.close()
@@ -378,12 +474,12 @@ class SerialTransport(Transport):
         self.port.close()
 
 
-def open_transport(url: LinkUrl) -> Transport:
-    """Open the transport a parsed URL names."""
+def open_transport(url: LinkUrl, udp_peer_timeout_s: float = UDP_PEER_TIMEOUT_S) -> Transport:
+    """Open the transport a parsed URL names (``udp_peer_timeout_s``: see :class:`UdpPeers`)."""
     if isinstance(url, UdpIn):
-        return UdpInTransport(url)
+        return UdpInTransport(url, udp_peer_timeout_s)
     if isinstance(url, UdpOut):
-        return UdpOutTransport(url)
+        return UdpOutTransport(url, udp_peer_timeout_s)
     if isinstance(url, TcpIn):
         return TcpInTransport(url)
     if isinstance(url, TcpOut):
@@ -393,4 +489,4 @@ def open_transport(url: LinkUrl) -> Transport:
     raise TypeError(f"not a link URL: {url!r}")
 
 
-__all__ = ["Chunk", "Transport", "open_transport"]
+__all__ = ["Chunk", "Transport", "UdpPeers", "UDP_PEER_TIMEOUT_S", "open_transport"]
