@@ -13,7 +13,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from ..mavlink.link import Link
 from ..mavlink.message import Role
 from ..mavlink.transport import LOCKSTEP_SPIN_S, Chunk, Transport, open_transport, wait_readable
-from ..mavlink.url import parse_url
+from ..mavlink.url import Serial, TcpIn, TcpOut, UdpIn, UdpOut, parse_url
+from ..waiting import WaitNotice
 from .node import ControllerNode
 
 SYSTEM_ID = 1
@@ -74,6 +75,9 @@ class SkipUnused(Transport):
     def local_address(self):
         return self.inner.local_address()
 
+    def unreachable(self):
+        return self.inner.unreachable()
+
 
 def _identity(mav) -> None:
     mav.srcSystem = SYSTEM_ID
@@ -96,10 +100,35 @@ class ControllerProcess:
     def __init__(self, url: str, node: ControllerNode, clock: Callable[[], float] = time.monotonic) -> None:
         self.node = node
         self.clock = clock
-        transport = SkipUnused(open_transport(parse_url(url)))
+        self.url = parse_url(url)
+        transport = SkipUnused(open_transport(self.url))
         self.link = Link(transport, 0, Role.CONTROLLER, url, configure_codec=_identity)
         self.running = False
         self._state_gap = float("inf")  # between the last two states received, s
+        self._wait = WaitNotice(node.on_event or (lambda text: None))
+        self._next_wait_check = 0.0
+
+    def waiting_for(self) -> str | None:
+        """What the process waits for before it can fly (None once the vehicle's HEARTBEAT came)."""
+        if self.node.connected:
+            return None
+        url = self.url
+        why = self.link.transport.unreachable()
+        if why is not None:  # tcp: the vehicle's server does not accept
+            return f"{why} - is `ruvifist-hil sim --controller tcpin:{url.host}:{url.port}` running?"
+        if isinstance(url, UdpOut):
+            hint = f"is `ruvifist-hil sim --controller udpin:{url.host}:{url.port}` running?"
+        elif isinstance(url, UdpIn):
+            hint = f"is a vehicle sending to port {url.port} (`ruvifist-hil sim --controller udpout:HOST:{url.port}`)?"
+        elif isinstance(url, TcpOut):
+            hint = "connected, but nothing that speaks MAVLink answers"
+        elif isinstance(url, TcpIn):
+            hint = f"is the vehicle connecting (`ruvifist-hil sim --controller tcp:HOST:{url.port}`)?"
+        elif isinstance(url, Serial):
+            hint = f"is the vehicle powered, on {url.device}, at {url.baud} baud?"
+        else:  # pragma: no cover
+            hint = "is the vehicle running?"
+        return f"waiting for a HEARTBEAT on {url} - {hint}"
 
     def send(self, msgs) -> None:
         for m in msgs:
@@ -108,6 +137,9 @@ class ControllerProcess:
     def run_once(self, max_wait_s: float = 0.05) -> None:
         now = self.clock()
         self.send(self.node.poll(now))
+        if now >= self._next_wait_check:  # (cheap, but not at every lockstep step)
+            self._next_wait_check = now + 0.5
+            self._wait.check(now, self.waiting_for())
         wait = max(0.0, min(max_wait_s, self.node.next_deadline() - self.clock()))
         fds = self.link.filenos()
         if fds:
