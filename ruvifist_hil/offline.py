@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from . import mission_budget
 from .control import D, DIAG_NAMES, Controller
 from .geo import DEFAULT_HOME, Home
 from .guidance.path import Path as GuidancePath
@@ -95,9 +96,9 @@ def _record(rec, k, t, x, thrust, outputs):
         row[_C_PWM + i] = outputs[_ND + i]
 
 
-def default_t_max(path: GuidancePath) -> float:
-    """Time budget of a mission: 60 s plus 6 s per metre of path plus the hold times."""
-    return 60.0 + 6.0 * float(path.cumulative_m[-1]) + float(np.sum(path.hold_s))
+def default_t_max(path: GuidancePath, start_ned=None) -> float:
+    """Time budget of a mission flown from ``start_ned`` (:func:`.mission_budget.default_t_max`)."""
+    return mission_budget.default_t_max(path, start_ned)
 
 
 def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle=None,
@@ -139,7 +140,7 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     controller.step(0.0, plant.x)
     controller.reset()
     sim.Plant(vehicle, x0=x0, dt=dt).step()
-    t_max_s = default_t_max(path) if t_max_s is None else float(t_max_s)
+    t_max_s = default_t_max(path, x0[:3]) if t_max_s is None else float(t_max_s)
     n_max = int(math.ceil(t_max_s / dt)) + 1
     rec = np.empty((n_max, _N_COLS))
     reached: list[tuple[int, float]] = []

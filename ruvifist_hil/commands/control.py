@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from pathlib import Path
 
+from ruvifist_hil import signals
+from ruvifist_hil.commands.run import _duration
 from ruvifist_hil.cpu import add_cpu_option, apply_cpu_option
 
 DESCRIPTION = """\
@@ -28,7 +29,12 @@ def register(subparsers) -> None:
                    help="HIL state messages wanted from the vehicle: ODOMETRY only (default; this "
                         "controller reads nothing else), or also HIL_STATE_QUATERNION and HIL_SENSOR")
     p.add_argument("--record", type=Path, metavar="DIR",
-                   help="on exit write what the controller saw and did (CSV, plots, metrics.json) here")
+                   help="record what the controller saw and did (streamed to DIR/record.f64 while flying) "
+                        "and write the CSV, plots and metrics.json there on exit")
+    p.add_argument("--t-max", type=_duration, default=None, metavar="S",
+                   help="stop (exit 1, with the waypoint and the distance left) when a mission has not "
+                        "completed after this many simulated s; default with --record: from the mission "
+                        "and where the vehicle starts it (see docs/hil.md)")
     p.set_defaults(func=main)
 
 
@@ -53,18 +59,25 @@ def main(args) -> int:
     except sim.VehicleConfigError as exc:
         print(f"ruvifist-hil control: {exc}", file=sys.stderr)
         return 2
+    record = False
+    if args.record is not None:
+        from ruvifist_hil.controller.record import STREAM_FILE, StreamRecord
+
+        args.record.mkdir(parents=True, exist_ok=True)
+        record = lambda: StreamRecord(args.record / STREAM_FILE)  # noqa: E731 (one per mission)
+    t_max = args.t_max if args.t_max is not None else ("auto" if args.record is not None else None)
     node = ControllerNode(vehicle, lockstep=not args.realtime, allocation=args.allocation,
-                          record=args.record is not None, hil_state=args.hil_state,
+                          record=record, hil_state=args.hil_state, t_max_s=t_max,
                           on_event=lambda text: print(f"controller: {text}", file=sys.stderr, flush=True))
     try:
         proc = ControllerProcess(args.connect, node)
-    except (LinkUrlError, OSError) as exc:
+    except (LinkUrlError, OSError) as exc:  # a wrong string is bad input; a busy port a failed run
         print(f"ruvifist-hil control: cannot open {args.connect}: {exc}", file=sys.stderr)
-        return 2
-    signal.signal(signal.SIGTERM, lambda *_: proc.stop())
+        return 2 if isinstance(exc, LinkUrlError) else 1
+    signals.on_stop(proc.stop)  # Ctrl-C, SIGTERM, SIGHUP: the loop ends, the record is written
     try:
-        proc.run()  # closes the link when it returns
-    except KeyboardInterrupt:
+        proc.run(should_stop=lambda: node.finished is not None)  # closes the link when it returns
+    except KeyboardInterrupt:  # a second signal: write the record all the same
         pass
     if args.record is not None:
         from ruvifist_hil.controller.record import write_record
@@ -76,4 +89,4 @@ def main(args) -> int:
             print(f"ruvifist-hil control: the record could not be written to {args.record}: "
                   f"{exc.strerror or exc}", file=sys.stderr)
             return 1
-    return 0
+    return 1 if node.finished is not None else 0

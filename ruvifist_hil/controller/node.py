@@ -24,11 +24,11 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from .. import mission_budget
 from ..allocation import PwmMap
 from ..control import D, DEFAULT_PARAMS, Controller
 from ..control_params import BY_ID
@@ -37,6 +37,7 @@ from ..guidance.path import Path, path_from_mission
 from ..mavlink.heartbeat import CustomMode
 from ..mission_items import MissionItemError, same_mission
 from .mission_download import MissionDownload
+from .record import Record
 
 AUTOPILOT = (1, mavlink.MAV_COMP_ID_AUTOPILOT1)
 NEUTRAL_US = 1500.0
@@ -70,23 +71,6 @@ def _state_values(msg) -> list[float]:
     return [msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
 
 
-@dataclass
-class Record:
-    """What the controller saw and did at each active step (for CSV, plots and metrics)."""
-
-    t: list = field(default_factory=list)
-    x: list = field(default_factory=list)
-    diag: list = field(default_factory=list)
-    pwm: list = field(default_factory=list)
-    reached: list = field(default_factory=list)  # (seq, t)
-
-    def append(self, t: float, x, diag, pwm) -> None:
-        self.t.append(t)
-        self.x.append(np.array(x))
-        self.diag.append(np.array(diag))
-        self.pwm.append(np.array(pwm))
-
-
 class ControllerNode:
     """Sans-IO controller process.
 
@@ -101,8 +85,14 @@ class ControllerNode:
     state_timeout_s : float
         Command neutral when no state arrived for this long.
     allocation : {"bounded", "pinv"}
-    record : bool
-        Keep what was flown (:class:`Record`) for the CSV, plots and metrics.
+    record : bool or callable
+        Keep what was flown for the CSV, plots and metrics: True in memory (:class:`.Record`),
+        or a factory of records (``lambda: StreamRecord(path)``), called anew for each mission.
+    t_max_s : float, optional
+        Time budget of a mission, simulated s from its first step; None: no budget, "auto": the
+        default of :mod:`~ruvifist_hil.mission_budget` from where the vehicle starts it. Past it
+        :attr:`finished` holds the reason (which waypoint, how far left) and the node commands
+        neutral; the process then ends.
     hil_state : {"odometry", "all"}
         "odometry": this controller flies on ODOMETRY alone, so it asks the vehicle (when found)
         to stop HIL_STATE_QUATERNION and HIL_SENSOR (SET_MESSAGE_INTERVAL -1); "all" asks for
@@ -113,7 +103,8 @@ class ControllerNode:
 
     def __init__(self, vehicle, lockstep: bool = True, params: dict | None = None,
                  state_timeout_s: float = 0.5, allocation: str = "bounded",
-                 record: bool = False, on_event=None, hil_state: str = "odometry") -> None:
+                 record=False, on_event=None, hil_state: str = "odometry",
+                 t_max_s: float | str | None = None) -> None:
         if hil_state not in ("odometry", "all"):
             raise ValueError(f"hil_state must be 'odometry' or 'all', not {hil_state!r}")
         self.vehicle = vehicle
@@ -143,7 +134,11 @@ class ControllerNode:
         self.last_state_rx: float | None = None
         self.last_time_usec = 0
         self.steps = 0
-        self.record = Record() if record else None
+        self._new_record = (record if callable(record) else Record) if record else None
+        self.record = self._new_record() if self._new_record else None
+        self.t_max_s = t_max_s
+        self._budget: tuple[float, float] | None = None  # (t of the mission's first step, budget s)
+        self.finished: str | None = None  # why this node stopped flying (budget), else None
         self.events: list[str] = []
         self.on_event = on_event
         self._adopted_seq: int | None = None
@@ -362,8 +357,10 @@ class ControllerNode:
         self._path_home = self.home
         self._adopted_seq = None
         self._reported.clear()
+        self._budget = None
         if self.record is not None:
-            self.record = Record()  # what is recorded is the flight of this mission
+            self.record.close()
+            self.record = self._new_record()  # what is recorded is the flight of this mission
         self._note(f"mission of {len(items)} items downloaded")
 
     # ------------------------------------------------------------------ control
@@ -400,9 +397,13 @@ class ControllerNode:
         if not self.armed or self.custom_mode == MANUAL_MODE:
             self.hold_ctl = None
             return [self._actuators(msg.time_usec, np.full(8, NEUTRAL_US), 0)]
+        if self.finished is not None:
+            return [self._actuators(msg.time_usec, np.full(8, NEUTRAL_US), 0)]
         if self.executing_mission:
             self.hold_ctl = None
             ctl = self.mission_ctl
+            if self._out_of_time(t, x, ctl):
+                return [self._actuators(msg.time_usec, np.full(8, NEUTRAL_US), 0)]
             seq = self._vehicle_seq_change(ctl)
             pwm, diag = ctl.step(t, x, seq)
             out = []
@@ -415,7 +416,7 @@ class ControllerNode:
                     self.record.reached.append((reached, t))
             out.append(self._actuators(msg.time_usec, pwm, ARMED_FLAG | AUTO_FLAG))
             if self.record is not None:
-                self.record.append(t, x, diag, pwm)
+                self.record.append(t, x, diag, pwm, now)
             return out
         if self.hold_ctl is None:  # HOLD, paused, complete, or waiting for the mission
             point = (x[0], x[1], x[2])
@@ -424,6 +425,24 @@ class ControllerNode:
             self.hold_ctl = self._new_controller(self._hold_path(point))
         pwm, _ = self.hold_ctl.step(t, x)
         return [self._actuators(msg.time_usec, pwm, ARMED_FLAG)]
+
+    def _out_of_time(self, t: float, x, ctl: Controller) -> bool:
+        """Start the mission's clock at its first step; True (and :attr:`finished`) past the budget."""
+        if self.t_max_s is None:
+            return False
+        if self._budget is None:
+            budget = (mission_budget.default_t_max(self.mission_path, x[:3]) if self.t_max_s == "auto"
+                      else float(self.t_max_s))
+            self._budget = (t, budget)
+            if self.t_max_s == "auto" and (note := mission_budget.capped_note(self.mission_path, x[:3], budget)):
+                self._note(f"warning: {note}")
+        t0, budget = self._budget
+        if t - t0 <= budget or ctl.complete:
+            return False
+        k = self.mission_path.index_of_seq(ctl.current_seq)
+        self.finished = mission_budget.out_of_time(self.mission_path, budget, k, x[:3])
+        self._note(self.finished)
+        return True
 
     @staticmethod
     def _hold_path(point) -> Path:

@@ -1,47 +1,132 @@
-"""What the controller flew, as the offline run's outputs (CSV, plots, metrics.json).
+"""What the controller flew: kept while flying, written at the end as the offline run's outputs
+(CSV, plots, metrics.json).
 
-The rows have the layout of :class:`~ruvifist_hil.offline.RunResult` so the same writers serve
-both. In HIL the controller does not see the propellers: the thrust columns are the forces it
-commanded (diagnostics f1..f8) and the currents are the T200 table's at those forces.
+A record is one row per mission step: t | plant state (13) | diagnostics (DIAG_NAMES) | PWM (8).
+:class:`Record` keeps them in memory (tests, short runs); :class:`StreamRecord` appends them to a
+binary file as they come, so that a run of hours flies in constant memory (``control --record``)
+and a killed controller leaves the steps it flew on disk.
+
+:func:`result_from_node` turns the rows into the layout of
+:class:`~ruvifist_hil.offline.RunResult` so the same writers serve both. In HIL the controller
+does not see the propellers: the thrust columns are the forces it commanded (diagnostics f1..f8)
+and the currents are the T200 table's at those forces.
 """
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .. import offline
-from ..control import D
-from .node import ControllerNode
+from ..control import D, DIAG_NAMES
+
+if TYPE_CHECKING:  # (the node imports this module)
+    from .node import ControllerNode
+
+_ND = len(DIAG_NAMES)
+ROW = 1 + 13 + _ND + 8  # t | x | diag | pwm
+STREAM_FILE = "record.f64"
 
 
-def result_from_node(node: ControllerNode, dt: float = 0.01) -> offline.RunResult | None:
+class Record:
+    """Rows in memory; ``reached``: (seq, t) of each waypoint reached; ``wall_s``: the wall time
+    from the first to the last step."""
+
+    def __init__(self) -> None:
+        self._rows: list[np.ndarray] = []
+        self.reached: list[tuple[int, float]] = []
+        self._wall0: float | None = None
+        self._wall1: float | None = None
+
+    def append(self, t: float, x, diag, pwm, now: float | None = None) -> None:
+        self._write(np.concatenate(([t], x, diag, pwm)))
+        if now is not None:
+            if self._wall0 is None:
+                self._wall0 = now
+            self._wall1 = now
+
+    def _write(self, row: np.ndarray) -> None:
+        self._rows.append(row)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    @property
+    def wall_s(self) -> float | None:
+        return None if self._wall0 is None else self._wall1 - self._wall0
+
+    def rows(self) -> np.ndarray:
+        return np.array(self._rows).reshape(-1, ROW)
+
+    def close(self) -> None:
+        pass
+
+
+class StreamRecord(Record):
+    """Rows appended to ``path`` (float64, native order, ROW columns) as they come: memory stays
+    flat however long the run (~1 KB a step would be ~0.3 GB per hour at 100 Hz in memory).
+    Flushed by the file's 1 MiB buffer; :meth:`rows` reads the file back for the outputs."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__()
+        self.path = Path(path)
+        self._f = open(self.path, "wb", buffering=1 << 20)  # a new mission's record starts anew
+        self._n = 0
+
+    def _write(self, row: np.ndarray) -> None:
+        self._f.write(row.astype(np.float64, copy=False).tobytes())
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def rows(self) -> np.ndarray:
+        if not self._f.closed:
+            self._f.flush()
+        return np.fromfile(self.path, dtype=np.float64).reshape(-1, ROW)
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.close()
+
+
+def result_from_node(node: "ControllerNode", dt: float = 0.01) -> offline.RunResult | None:
     """A RunResult of the mission steps the node recorded (None if it recorded none)."""
     rec = node.record
-    if rec is None or not rec.t or node.mission_path is None:
+    if rec is None or not len(rec) or node.mission_path is None:
         return None
-    n = len(rec.t)
+    flown = rec.rows()
+    n = len(flown)
     rows = np.empty((n, offline.N_COLUMNS))
-    rows[:, offline.COL_T] = rec.t
-    rows[:, offline.COL_X:offline.COL_DIAG] = np.array(rec.x)
-    diag = np.array(rec.diag)
+    rows[:, offline.COL_T] = flown[:, 0]
+    rows[:, offline.COL_X:offline.COL_DIAG] = flown[:, 1:14]
+    diag = flown[:, 14:14 + _ND]
     rows[:, offline.COL_DIAG:offline.COL_THRUST] = diag
     forces = diag[:, D["f1_n"]:D["f1_n"] + 8]
     rows[:, offline.COL_THRUST:offline.COL_PWM] = forces
-    rows[:, offline.COL_PWM:] = np.array(rec.pwm)
+    rows[:, offline.COL_PWM:] = flown[:, 14 + _ND:]
+    del flown
     current = np.asarray(node.vehicle.t200.current_for_thrust_a(forces, node.vehicle.voltage_v))
     ctl = node.mission_ctl
     metrics = offline.metrics_of(rows, current, node.mission_path, dt=dt,
                                  completed=bool(ctl is not None and ctl.complete),
                                  voltage_v=node.vehicle.voltage_v,
                                  reached=[(int(s), float(t)) for s, t in rec.reached],
-                                 params=ctl.params if ctl is not None else {})
+                                 params=ctl.params if ctl is not None else {}, wall_s=rec.wall_s)
+    if node.finished is not None:
+        metrics["stop_reason"] = node.finished
     return offline.RunResult(metrics, rows, current, node.mission_path)
 
 
-def write_record(node: ControllerNode, out_dir: Path, dt: float = 0.01) -> Path | None:
+def write_record(node: "ControllerNode", out_dir: Path, dt: float = 0.01) -> Path | None:
+    """The outputs of what the node flew into ``out_dir``; the stream file is removed once they
+    are written (None, and nothing written, if no mission step was flown)."""
     result = result_from_node(node, dt)
-    if result is None:
-        return None
-    return offline.write_outputs(result, out_dir, title="HIL")
-
+    rec = node.record
+    if rec is not None:
+        rec.close()
+    out = offline.write_outputs(result, out_dir, title="HIL") if result is not None else None
+    if isinstance(rec, StreamRecord):
+        rec.path.unlink(missing_ok=True)
+    return out

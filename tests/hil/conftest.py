@@ -76,13 +76,13 @@ class Rig:
                 return proc.stdout.readline()
         raise AssertionError("the sim did not report ready")
 
-    def start_controller(self, record: Path | None = None) -> subprocess.Popen:
-        cmd = cli("control", "--connect", f"udpout:127.0.0.1:{self.ctl_port}")
+    def start_controller(self, record: Path | None = None, *extra: str, **kw) -> subprocess.Popen:
+        cmd = cli("control", "--connect", f"udpout:127.0.0.1:{self.ctl_port}", *extra)
         if record is not None:
             cmd += ["--record", str(record)]
         if not self.lockstep:
             cmd.append("--realtime")
-        return self._start(cmd)
+        return self._start(cmd, **kw)
 
     def kill_controller(self, sig=signal.SIGKILL) -> None:
         kill(self.controller, sig)
