@@ -1,11 +1,13 @@
 """The full HIL demo: sim and controller as separate processes, a ground station driving them.
 
 :func:`run_demo` starts ``ruvifist-hil sim`` (lockstep unless ``realtime``) and
-``ruvifist-hil control`` on loopback (ephemeral ports), then acts as a ground station over UDP:
-uploads the mission with the mission protocol, starts it, arms, shows progress (waypoint,
-cross-track error, depth), waits for the last MISSION_ITEM_REACHED, disarms and shuts both
-processes down (also on Ctrl-C or an error: no orphan process). The sim records the ``.tlog``;
-the controller writes the CSV, the plots and ``metrics.json`` of what it flew.
+``ruvifist-hil control`` on loopback (ephemeral ports), then acts as a ground station over UDP
+(HEARTBEAT at 1 Hz, as QGC and MAVProxy do): uploads the mission with the mission protocol,
+starts it, arms, shows progress (waypoint, cross-track error, depth), waits for the last
+MISSION_ITEM_REACHED or the end of its time budget (simulated time, ``t_max_s``), disarms and
+shuts both processes down - also on Ctrl-C, SIGTERM, SIGHUP or an error, and if the demo itself
+is killed (the children get SIGTERM from the kernel): no orphan process. The sim records the
+``.tlog``; the controller writes the CSV, the plots and ``metrics.json`` of what it flew.
 """
 from __future__ import annotations
 
@@ -22,17 +24,28 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
+from . import mission_budget
+from .cpu import usable_cpus
 from .guidance.path import path_from_mission
 from .mavlink.client import MissionClient
-from .cpu import usable_cpus
 from .mission_files import load_mission_with_home
+from .waiting import WaitNotice
 
-START_TIMEOUT_S = 60.0  # first start compiles the numba kernels
+START_TIMEOUT_S = 120.0  # first start compiles the numba kernels (a minute on a slow machine)
 ACK_TIMEOUT_S = 5.0
+HEARTBEAT_S = 1.0  # a ground station's HEARTBEAT period (MAVLink heartbeat microservice)
+#: The simulated clock has not moved for this long (wall s) during the mission: something is wrong.
+STALL_S = 30.0
+#: The controller's own --t-max is the demo's plus this: the demo ends the run, with its reason.
+CONTROLLER_SLACK_S = 60.0
 
 
 class DemoError(RuntimeError):
-    """The demo could not run; the message says which step failed."""
+    """The demo could not run; the message says which step failed (exit 1)."""
+
+
+class DemoInputError(DemoError):
+    """The mission cannot be flown as given (exit 2, like every command's bad input)."""
 
 
 @dataclass
@@ -41,20 +54,37 @@ class DemoResult:
     reached: list[int] = field(default_factory=list)
     metrics: dict = field(default_factory=dict)
     out_dir: Path | None = None
+    reason: str = ""  # why the mission ended, in words
 
 
 def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "ruvifist_hil.cli", *args]
 
 
-def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the demo dies, even by SIGKILL (Linux prctl)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the demo's own cleanup is all there is
+        pass
+
+
+def _spawn(cmd: list[str], **kw) -> subprocess.Popen:
+    return subprocess.Popen(cmd, start_new_session=True, preexec_fn=_die_with_parent, **kw)
+
+
+def _read_line(proc: subprocess.Popen, timeout_s: float, notice: WaitNotice) -> str:
+    start = time.monotonic()
+    while time.monotonic() - start < timeout_s:
         if proc.poll() is not None:
             raise DemoError(f"the sim exited with code {proc.returncode} before it was ready")
         ready, _, _ = select.select([proc.stdout], [], [], 0.2)
         if ready:
             return proc.stdout.readline()
+        notice.check(time.monotonic(), "waiting for the sim to start (its first start compiles the "
+                                       "plant's kernels, up to a minute)")
     raise DemoError(f"the sim did not report ready within {timeout_s:.0f} s")
 
 
@@ -73,43 +103,82 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float = 10.0) -> None:
         proc.wait()
 
 
-def _watch_for_controller(gcs) -> list:
-    """A list that gets an entry when the sim's STATUSTEXT "Controller ... connected" (sent at
-    the controller's first actuator command) arrives, whichever recv_match reads it."""
-    seen: list = []
+class GroundStation:
+    """The demo's ground-station side of a pymavlink connection: a HEARTBEAT every second
+    whatever it is waiting for (the vehicle keeps sending telemetry only to peers it hears),
+    the sim's STATUSTEXT warnings passed on, the last position and controller report kept."""
 
-    def hook(_, m) -> None:
-        if m.get_type() == "STATUSTEXT" and m.text.startswith("Controller ") and " connected" in m.text:
-            seen.append(m.text)
+    def __init__(self, url: str, say) -> None:
+        self.conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
+        self.url = url
+        self.say = say
+        self.controller_seen = False
+        self.position: tuple[float, float, float] | None = None
+        self.t_sim = 0.0
+        self._next_beat = 0.0
+        self.conn.message_hooks.append(self._hook)  # whichever recv_match reads the message
+        self.beat()
 
-    gcs.message_hooks.append(hook)
-    return seen
+    def beat(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_beat:
+            self._next_beat = now + HEARTBEAT_S
+            self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+                                         0, 0, mavutil.mavlink.MAV_STATE_ACTIVE)
+
+    def _hook(self, _, m) -> None:
+        self.beat()
+        kind = m.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            self.position, self.t_sim = (m.x, m.y, m.z), m.time_boot_ms / 1000.0
+        elif kind == "STATUSTEXT":
+            if m.text.startswith("Controller ") and " connected" in m.text:
+                self.controller_seen = True
+            elif m.severity <= mavutil.mavlink.MAV_SEVERITY_WARNING:
+                self.say(f"sim: {m.text}")
+
+    def recv(self, types=None, timeout_s: float = 0.5):
+        self.beat()
+        return self.conn.recv_match(type=types, blocking=True, timeout=min(timeout_s, HEARTBEAT_S))
+
+    def wait_heartbeat(self, timeout_s: float, notice: WaitNotice):
+        start = time.monotonic()
+        while time.monotonic() - start < timeout_s:
+            m = self.recv("HEARTBEAT")
+            if m is not None and m.get_srcSystem() == 1:
+                return m
+            notice.check(time.monotonic(), f"waiting for the sim's HEARTBEAT on {self.url}")
+        return None
+
+    def command(self, command: int, *params: float) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(3):
+            self.conn.mav.command_long_send(1, 1, command, attempt, *p)
+            deadline = time.monotonic() + ACK_TIMEOUT_S / 3
+            while time.monotonic() < deadline:
+                ack = self.recv("COMMAND_ACK", 0.2)
+                if ack is not None and ack.command == command:
+                    return ack.result
+        raise DemoError(f"no COMMAND_ACK for command {command}")
+
+    def close(self) -> None:
+        self.conn.close()
 
 
-def _wait_for_controller(gcs, seen: list, sim_proc, ctl_proc, progress) -> None:
-    """Until the controller is connected (see _watch_for_controller).
+def _wait_for_controller(gcs: GroundStation, sim_proc, ctl_proc, notice: WaitNotice) -> None:
+    """Until the sim reports the controller (STATUSTEXT at its first actuator command).
 
     Not an error when that is not reported within START_TIMEOUT_S (a lost datagram): a lockstep
     sim holds physics until the controller answers, only the wall time then includes the wait."""
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while not seen and time.monotonic() < deadline:
-        gcs.recv_match(blocking=True, timeout=0.5)
+    start = time.monotonic()
+    while not gcs.controller_seen and time.monotonic() - start < START_TIMEOUT_S:
+        gcs.recv()
         if ctl_proc.poll() is not None or sim_proc.poll() is not None:
             raise DemoError("the sim or the controller exited before the mission started")
-    if not seen and progress is not None:
-        progress("the sim did not report the controller; starting anyway")
-
-
-def _command(gcs, command: int, *params: float) -> int:
-    p = list(params) + [0.0] * (7 - len(params))
-    for attempt in range(3):
-        gcs.mav.command_long_send(1, 1, command, attempt, *p)
-        deadline = time.monotonic() + ACK_TIMEOUT_S / 3
-        while time.monotonic() < deadline:
-            ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
-            if ack is not None and ack.command == command:
-                return ack.result
-    raise DemoError(f"no COMMAND_ACK for command {command}")
+        notice.check(time.monotonic(), "waiting for the controller to connect to the sim (it loads "
+                                       "its kernels first)")
+    if not gcs.controller_seen:
+        gcs.say("the sim did not report the controller; starting anyway")
 
 
 def _cross_track(path, seq: int, n: float, e: float) -> float:
@@ -124,10 +193,21 @@ def _cross_track(path, seq: int, n: float, e: float) -> float:
     return abs((n - n0) * (e1 - e0) - (e - e0) * (n1 - n0)) / length
 
 
+def _say(text: str) -> None:
+    print(f"\n{text}" if sys.stdout.isatty() else text, file=sys.stderr, flush=True)
+
+
 def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tuple[str, ...] = (),
-             timeout_s: float | None = None, progress=None, extra_sim_args: tuple[str, ...] = ()) -> DemoResult:
-    """Run the HIL demo; see the module docstring. ``progress(text)`` receives the live line."""
+             t_max_s: float | None = None, progress=None, say=_say,
+             extra_sim_args: tuple[str, ...] = ()) -> DemoResult:
+    """Run the HIL demo; see the module docstring. ``progress(text)`` receives the live line,
+    ``say(text)`` what the operator should read (waits, warnings, the budget). ``t_max_s``:
+    simulated time budget from the mission start (default :mod:`~.mission_budget`'s)."""
     items, home = load_mission_with_home(mission)
+    try:
+        path = path_from_mission(items, home) if home is not None else path_from_mission(items)
+    except ValueError as exc:  # MissionItemError included
+        raise DemoInputError(f"{mission}: {exc}") from None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     state_dir = out_dir / "sim_state"
@@ -143,10 +223,12 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
     pin = not realtime and len(cpus) >= 2  # lockstep: a core each (see ruvifist_hil.cpu)
     if pin:
         sim_cmd += ["--cpu", str(cpus[0])]
+    notice = WaitNotice(say)
     sim_proc = ctl_proc = gcs = None
+    reason, wall, reached, complete = "", 0.0, [], False
     try:
-        sim_proc = subprocess.Popen(sim_cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
-        line = _read_line(sim_proc, START_TIMEOUT_S)
+        sim_proc = _spawn(sim_cmd, stdout=subprocess.PIPE, text=True)
+        line = _read_line(sim_proc, START_TIMEOUT_S, notice)
         try:
             links = json.loads(line)["links"]
             # the first link of each role is the demo's own (extra --gcs links follow it)
@@ -154,50 +236,54 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
                      for role in ("gcs", "controller")}
         except (ValueError, KeyError, StopIteration, TypeError):
             raise DemoError(f"unexpected ready line from the sim: {line!r}") from None
+        gcs = GroundStation(f"udpout:127.0.0.1:{ports['gcs']}", say)
+        if gcs.wait_heartbeat(START_TIMEOUT_S, WaitNotice(say)) is None:
+            raise DemoError("no HEARTBEAT from the sim")
+        start = gcs.position if gcs.position is not None else (0.0, 0.0, 0.0)
+        budget = mission_budget.default_t_max(path, start) if t_max_s is None else float(t_max_s)
+        if t_max_s is None and (note := mission_budget.capped_note(path, start, budget)):
+            say(f"warning: {note}")
         ctl_cmd = _cli("control", "--connect", f"udpout:127.0.0.1:{ports['controller']}",
-                       "--record", str(out_dir))
+                       "--record", str(out_dir), "--t-max", f"{budget + CONTROLLER_SLACK_S:g}")
         if realtime:
             ctl_cmd.append("--realtime")
         if pin:
             ctl_cmd += ["--cpu", str(cpus[1])]
-        ctl_proc = subprocess.Popen(ctl_cmd, start_new_session=True)
-        gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{ports['gcs']}", source_system=255,
-                                         source_component=190, dialect="common")
-        controller_seen = _watch_for_controller(gcs)
-        gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        if gcs.wait_heartbeat(timeout=START_TIMEOUT_S) is None:
-            raise DemoError("no HEARTBEAT from the sim")
+        ctl_proc = _spawn(ctl_cmd)
         if home is not None:  # the plan's home becomes the vehicle's home
             for name, value in (("HOME_LAT", home.lat_deg), ("HOME_LON", home.lon_deg), ("HOME_ALT", home.alt_m)):
-                gcs.mav.param_set_send(1, 1, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
-                gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=ACK_TIMEOUT_S)
-        result = MissionClient(gcs).upload(items)
+                gcs.conn.mav.param_set_send(1, 1, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+                gcs.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=ACK_TIMEOUT_S)
+        result = MissionClient(gcs.conn).upload(items)
         if result != mavutil.mavlink.MAV_MISSION_ACCEPTED:
             raise DemoError(f"mission upload refused: MAV_MISSION_RESULT {result}")
-        try:
-            path = path_from_mission(items, home) if home is not None else path_from_mission(items)
-        except ValueError as exc:  # MissionItemError included
-            raise DemoError(f"{mission}: {exc}") from None
         # The controller is a process of its own that may still be loading (numba kernels): wait
         # for the sim to report it, so the wall time measured below is the mission's.
-        _wait_for_controller(gcs, controller_seen, sim_proc, ctl_proc, progress)
+        _wait_for_controller(gcs, sim_proc, ctl_proc, WaitNotice(say))
         # Start, then arm: a lockstep sim holds physics until the controller answers a state
         # with a command computed for the armed, active mission, so every run starts alike.
-        if _command(gcs, mavutil.mavlink.MAV_CMD_MISSION_START, 0, 0) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
+        if gcs.command(mavutil.mavlink.MAV_CMD_MISSION_START, 0, 0) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
             raise DemoError("MISSION_START refused")
-        if _command(gcs, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
+        if gcs.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
             raise DemoError("arming refused")
         wall0 = time.monotonic()
-        last_seq = path.seq[-1]  # the last item to fly to (trailing DO_* items are not 'reached')
-        reached: list[int] = []
-        complete = False
-        seq, pos, t_boot = 0, (0.0, 0.0, 0.0), 0.0
-        budget = timeout_s if timeout_s is not None else (600.0 if realtime else 300.0)
-        while time.monotonic() - wall0 < budget:
-            m = gcs.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT", "LOCAL_POSITION_NED"],
-                               blocking=True, timeout=0.5)
+        t0, moved_at, t_seen = gcs.t_sim, wall0, gcs.t_sim
+        last_seq = int(path.seq[-1])  # the last item to fly to (trailing DO_* items are not 'reached')
+        seq = 0
+        while True:
+            m = gcs.recv(["MISSION_ITEM_REACHED", "MISSION_CURRENT", "LOCAL_POSITION_NED"])
             if ctl_proc.poll() is not None or sim_proc.poll() is not None:
                 raise DemoError("the sim or the controller exited during the mission")
+            now = time.monotonic()
+            if gcs.t_sim != t_seen:
+                t_seen, moved_at = gcs.t_sim, now
+            elif now - moved_at > STALL_S:
+                raise DemoError(f"the simulated clock has not moved for {STALL_S:.0f} s (at t = {t_seen:.1f} s): "
+                                "see the sim's messages above")
+            if gcs.t_sim - t0 > budget:
+                k = path.index_of_seq(seq)
+                reason = mission_budget.out_of_time(path, budget, k, gcs.position or start)
+                break
             if m is None:
                 continue
             kind = m.get_type()
@@ -205,21 +291,22 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
                 if m.seq not in reached:
                     reached.append(m.seq)
                 if m.seq == last_seq:
+                    complete = True
                     break
             elif kind == "MISSION_CURRENT":
                 seq = m.seq
                 if m.mission_state == mavutil.mavlink.MISSION_STATE_COMPLETE and reached:
                     complete = True  # (also if the last MISSION_ITEM_REACHED datagram was lost)
                     break
-            elif kind == "LOCAL_POSITION_NED":
-                pos, t_boot = (m.x, m.y, m.z), m.time_boot_ms / 1000.0
-                if progress is not None:
-                    xte = _cross_track(path, seq, pos[0], pos[1])
-                    progress(f"t {t_boot:7.1f} s  waypoint {seq:3d}/{last_seq}  "
-                             f"cross-track {xte:5.2f} m  depth {pos[2]:5.2f} m")
+            elif kind == "LOCAL_POSITION_NED" and progress is not None:
+                k = min(path.index_of_seq(seq), len(path) - 1)
+                xte = _cross_track(path, seq, m.x, m.y)
+                progress(f"t {gcs.t_sim - t0:7.1f} s  waypoint {k + 1:3d} of {len(path)}  "
+                         f"cross-track {xte:5.2f} m  depth {m.z:5.2f} m")
         wall = time.monotonic() - wall0
-        _command(gcs, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-        completed = complete or last_seq in reached
+        gcs.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        if complete:
+            reason = f"all {len(path)} waypoints reached"
     finally:
         try:
             _stop(ctl_proc)  # SIGTERM: the controller writes its record
@@ -229,10 +316,10 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
                 gcs.close()
     metrics_path = out_dir / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
-    metrics.update({"completed": completed and metrics.get("completed", False),
-                    "mode": "realtime" if realtime else "lockstep",
-                    "waypoints_reported": reached, "hil_wall_s": wall})
+    metrics.update({"completed": complete and metrics.get("completed", False),
+                    "mode": "realtime" if realtime else "lockstep", "t_max_s": budget,
+                    "stop_reason": reason, "waypoints_reported": reached, "hil_wall_s": wall})
     if "steps" in metrics:
         metrics["steps_per_s"] = metrics["steps"] / wall if wall > 0 else math.inf
     metrics_path.write_text(json.dumps(metrics, indent=2))
-    return DemoResult(completed, reached, metrics, out_dir)
+    return DemoResult(metrics["completed"], reached, metrics, out_dir, reason)

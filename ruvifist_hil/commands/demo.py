@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .run import _duration
+
 #: (start time s, label, eight ESC commands in µs); thrusters 3 and 4 push backwards.
 SCRIPT = [
     (0.0, "dive", [1500, 1500, 1500, 1500, 1640, 1640, 1640, 1640]),
@@ -37,6 +39,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     p.add_argument("--gcs", action="append", default=[], metavar="URL",
                    help="also serve this ground-station link (e.g. udpout:127.0.0.1:14550 for QGC)")
+    p.add_argument("--t-max", type=_duration, default=None, metavar="S",
+                   help="stop (exit 1, saying which waypoint and how far is left) when the mission has not "
+                        "completed after this many simulated s (default: from the mission, the transit to "
+                        "its first waypoint included, at most 3600 s)")
     p.add_argument("--open-loop", action="store_true", help="plant only, scripted ESC commands")
     p.add_argument("--vehicle", type=Path, default=None, help="vehicle YAML for --open-loop")
     p.set_defaults(func=run)
@@ -52,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     if args.open_loop:
         return run_open_loop(args)
 
-    from ruvifist_hil.hil_demo import DemoError, run_demo
+    from ruvifist_hil.hil_demo import DemoError, DemoInputError, run_demo
     from ruvifist_hil.mission_files import MissionFileError
 
     live = sys.stdout.isatty()
@@ -68,25 +74,32 @@ def run(args: argparse.Namespace) -> int:
             print(text, flush=True)
 
     mode = "real time" if args.realtime else "lockstep"
-    print(f"HIL demo ({mode}): sim and controller on loopback, mission {args.mission}")
+    print(f"HIL demo ({mode}): sim and controller on loopback, mission {args.mission}", flush=True)
     try:
         result = run_demo(args.mission, args.out, realtime=args.realtime, gcs_urls=tuple(args.gcs),
-                          progress=progress)
-    except (DemoError, MissionFileError, OSError) as exc:
+                          t_max_s=args.t_max, progress=progress)
+    except (DemoInputError, MissionFileError) as exc:
+        print(f"\nruvifist-hil demo: {exc}", file=sys.stderr)
+        return 2
+    except (DemoError, OSError) as exc:
         print(f"\nruvifist-hil demo: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("\ninterrupted: sim and controller stopped", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP (ruvifist_hil.signals)
+        print(f"\nruvifist-hil demo: interrupted ({exc or 'SIGINT'}): sim and controller stopped, "
+              f"what was flown is in {args.out}", file=sys.stderr)
         return 130
     if live:
         print()
+    print(f"mission {'completed' if result.completed else 'NOT completed'}: {result.reason}")
     m = result.metrics
-    print(f"mission {'completed' if result.completed else 'NOT completed'}: waypoints reached "
-          f"{len(result.reached)}")
-    for key in ("duration_s", "max_cross_track_m", "rms_cross_track_m", "max_depth_error_m", "energy_wh",
-                "steps", "steps_per_s", "hil_wall_s"):
-        if key in m:
-            print(f"  {key:<20} {m[key]:.4g}")
+    reached = len(result.metrics.get("waypoints_reached", ())) or len(result.reached)
+    print(f"  {'waypoints reached':<20} {reached} of {m.get('waypoints', '?')}")
+    for key in ("duration_s", "max_cross_track_m", "rms_cross_track_m", "max_depth_error_m",
+                "max_depth_error_steady_m", "energy_wh", "steps", "steps_per_s", "hil_wall_s"):
+        value = m.get(key)
+        if isinstance(value, bool) or value is None:
+            continue
+        print(f"  {key:<20} {value:d}" if isinstance(value, int) else f"  {key:<20} {value:.4g}")
     print(f"outputs in {result.out_dir}: run.csv, *.png, metrics.json, demo.tlog")
     return 0 if result.completed else 1
 

@@ -336,19 +336,18 @@ def test_the_demo_notices_the_controller_even_while_waiting_for_other_messages()
 
     from pymavlink import mavutil
 
-    from ruvifist_hil.hil_demo import _watch_for_controller
+    from ruvifist_hil.hil_demo import GroundStation
 
-    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="common")
+    gcs = GroundStation("udpin:127.0.0.1:0", say=lambda text: None)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        seen = _watch_for_controller(gcs)
-        port = gcs.port.getsockname()[1]
+        port = gcs.conn.port.getsockname()[1]
         mav = mavlink.MAVLink(None, 1, 1)
         text = b"Controller 1/191 connected (lockstep, first time_u"  # the first 50-char chunk
         tx.sendto(mavlink.MAVLink_statustext_message(6, text, 7, 0).pack(mav), ("127.0.0.1", port))
         tx.sendto(mavlink.MAVLink_param_value_message(b"WP_SPEED", 0.3, 9, 65, 5).pack(mav), ("127.0.0.1", port))
-        assert gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=10) is not None  # skips the text
-        assert seen and seen[0].startswith("Controller 1/191 connected")
+        assert gcs.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=10) is not None  # skips the text
+        assert gcs.controller_seen
     finally:
         tx.close()
         gcs.close()
