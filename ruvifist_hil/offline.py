@@ -45,7 +45,8 @@ class RunResult:
     ----------
     metrics : dict
         ``completed``, ``duration_s``, ``wall_s``, ``max_cross_track_m``, ``rms_cross_track_m``,
-        ``max_depth_error_m``, ``energy_wh`` and more (see :func:`run_offline`).
+        ``max_depth_error_m``, ``max_depth_error_steady_m``, ``energy_wh`` and more (see
+        :func:`metrics_of`).
     record : ndarray (steps, n)
         One row per step: t, plant state (13), diagnostics (``DIAG_NAMES``), thrust (8),
         PWM (8) (offline: the thrust after dead time and lag).
@@ -171,14 +172,23 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     return RunResult(metrics, rec, current, path)
 
 
+#: The vehicle has reached its depth once |depth error| first comes within this, m; the steady
+#: depth figures cover the record from then on (docs/control.md, "Steady-state depth error").
+DEPTH_REACHED_M = 0.01
+
+
 def metrics_of(record: np.ndarray, current_a: np.ndarray, path: GuidancePath, dt: float,
                completed: bool, voltage_v: float, reached: Sequence[tuple[int, float]] = (),
                params: dict | None = None, wall_s: float | None = None,
-               allocation: str = "bounded", current_ned=(0.0, 0.0, 0.0)) -> dict:
+               allocation: str = "bounded", current_ned=(0.0, 0.0, 0.0),
+               depth_reached_m: float = DEPTH_REACHED_M) -> dict:
     """The ``metrics.json`` dictionary of a record (layout of :attr:`RunResult.record`).
 
     Shared by the offline run and the controller process. ``wall_s`` is the compute time of the
-    loop (``None`` if not measured); energy is sum(I) V dt from the T200 current table.
+    loop (``None`` if not measured: then ``real_time_factor`` is ``None`` too); energy is
+    sum(I) V dt from the T200 current table. ``max_depth_error_m`` includes the dive to the
+    mission depth; the ``*_steady_m`` figures start where the vehicle has reached it
+    (:func:`steady_depth_metrics`).
     """
     steps = len(record)
     duration = steps * dt
@@ -189,12 +199,13 @@ def metrics_of(record: np.ndarray, current_a: np.ndarray, path: GuidancePath, dt
     return {
         "completed": bool(completed),
         "duration_s": round(duration, 6),
-        "wall_s": wall_s,
+        "wall_s": None if wall_s is None else float(wall_s),
         "steps": steps,
-        "real_time_factor": (duration / wall_s if wall_s else None),
+        "real_time_factor": real_time_factor(duration, wall_s),
         "max_cross_track_m": float(np.max(np.abs(cross))),
         "rms_cross_track_m": float(np.sqrt(np.mean(cross ** 2))),
         "max_depth_error_m": float(np.max(np.abs(depth_err))),
+        **steady_depth_metrics(record[:, 0], depth_err, depth_reached_m),
         "energy_wh": float(np.sum(current_a) * voltage_v * dt / 3600.0),
         "final_position_error_m": float(np.hypot(end[0] - final[0], end[1] - final[1])),
         "max_roll_deg": float(np.degrees(np.max(np.abs(record[:, _C_D + D["roll_rad"]])))),
@@ -206,6 +217,35 @@ def metrics_of(record: np.ndarray, current_a: np.ndarray, path: GuidancePath, dt
         "current_ned_mps": [float(c) for c in current_ned],
         "voltage_v": float(voltage_v),
         "params": dict(params or {}),
+    }
+
+
+def real_time_factor(duration_s: float, wall_s: float | None) -> float | None:
+    """Simulated time per wall time; ``None`` when the wall time was not measured (or is 0)."""
+    if wall_s is None or not wall_s > 0.0:
+        return None
+    return duration_s / float(wall_s)
+
+
+def depth_reached_index(depth_error_m: np.ndarray, tolerance_m: float = DEPTH_REACHED_M
+                        ) -> int | None:
+    """First step at which |depth error| <= ``tolerance_m`` (``None``: never)."""
+    inside = np.flatnonzero(np.abs(depth_error_m) <= tolerance_m)
+    return int(inside[0]) if inside.size else None
+
+
+def steady_depth_metrics(t: np.ndarray, depth_error_m: np.ndarray,
+                         tolerance_m: float = DEPTH_REACHED_M) -> dict:
+    """Depth tracking once the vehicle has reached its depth: ``depth_reached_s`` (the time of
+    :func:`depth_reached_index`), then the largest and the rms |depth error| from that step to
+    the end (all ``None`` if it never came within ``tolerance_m``)."""
+    k = depth_reached_index(depth_error_m, tolerance_m)
+    steady = depth_error_m[k:] if k is not None else None
+    return {
+        "depth_reached_tolerance_m": float(tolerance_m),
+        "depth_reached_s": None if k is None else round(float(t[k]), 6),
+        "max_depth_error_steady_m": None if k is None else float(np.max(np.abs(steady))),
+        "rms_depth_error_steady_m": None if k is None else float(np.sqrt(np.mean(steady ** 2))),
     }
 
 
