@@ -2,8 +2,8 @@
 
 :func:`run_offline` steps ``sim.Plant`` and :class:`~ruvifist_hil.control.Controller` at the
 plant's ``dt`` (100 Hz) until the mission completes or ``t_max_s`` passes, recording every step.
-:func:`write_outputs` writes the CSV time series, the PNG plots (like thesis figures 4.1-4.11) and
-``metrics.json``.
+:func:`write_outputs` writes the CSV time series, the PNG plots (like thesis figures 4.1-4.11, plus
+the tracking errors) and ``metrics.json``.
 """
 from __future__ import annotations
 
@@ -267,80 +267,161 @@ def write_csv(result: RunResult, path: str | Path) -> None:
                fmt="%.6g")
 
 
-def write_plots(result: RunResult, out_dir: str | Path, title: str = "") -> list[Path]:
-    """PNG plots like thesis figures 4.1-4.11; returns the files written."""
-    import matplotlib
+# Plots: one function per figure, each returning a matplotlib Figure (no pyplot state). Legends
+# sit right of the axes, where they cannot cover a curve.
+_LEGEND = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize="small")
+#: Line styles of the four motors of a panel: curves that coincide (the vertical thrusters of a
+#: level vehicle) still show all four.
+_MOTOR_STYLES = ("-", "--", "-.", ":")
+#: The depth panel of xy_time.png spans at least this, m: millimetres of depth error (drawn in
+#: errors.png) do not look like excursions.
+_DEPTH_SPAN_M = 0.2
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    out_dir = Path(out_dir)
-    t, x = result.t, result.x
-    ref_n, ref_e = result.column("ref_n_m"), result.column("ref_e_m")
-    files = []
+def _time_figure(rows: int, height: float, title: str, title_pad: float = 6.0):
+    """A figure of ``rows`` panels against a shared time axis."""
+    from matplotlib.figure import Figure
 
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig = Figure(figsize=(8, height))
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    for ax in axes:
+        ax.grid(True)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(title, pad=title_pad)
+    return fig, axes
+
+
+def figure_xy(result: RunResult, title: str = ""):
+    """Path in the horizontal plane against the waypoints (thesis figs 4.2, 4.4, 4.8, 4.10)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 6))
+    ax = fig.subplots()
     ax.plot(result.path.ned[:, 1], result.path.ned[:, 0], "o--", ms=3, color="0.5",
             label="reference (waypoints)")
-    ax.plot(x[:, 1], x[:, 0], color="C0", label="vehicle")
+    ax.plot(result.x[:, 1], result.x[:, 0], color="C0", label="vehicle")
     ax.set_xlabel("East Y (m)")
     ax.set_ylabel("North X (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True)
-    ax.legend()
+    ax.legend(**_LEGEND)
     ax.set_title(f"{title} trajectories comparison".strip())
-    files.append(out_dir / "xy.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    return fig
 
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for ax, ref, val, name in ((axes[0], ref_n, x[:, 0], "X north (m)"),
-                               (axes[1], ref_e, x[:, 1], "Y east (m)")):
-        ax.plot(t, ref, "--", color="0.5", label="reference")
+
+def figure_xy_time(result: RunResult, title: str = ""):
+    """North, east and depth against time with their references (figs 4.1, 4.3, 4.7, 4.9)."""
+    t, x = result.t, result.x
+    fig, axes = _time_figure(3, 7, f"{title} evolution of X and Y".strip())
+    for ax, ref, val, name in ((axes[0], result.column("ref_n_m"), x[:, 0], "X north (m)"),
+                               (axes[1], result.column("ref_e_m"), x[:, 1], "Y east (m)")):
+        ax.plot(t, ref, "--", color="0.5", label="reference\n(path point abreast)")
         ax.plot(t, val, color="C0", label="vehicle")
         ax.set_ylabel(name)
-        ax.grid(True)
-    axes[0].legend()
-    axes[2].plot(t, result.column("depth_ref_m"), "--", color="0.5")
-    axes[2].plot(t, x[:, 2], color="C0")
+    z_ref = result.column("depth_ref_m")
+    axes[2].plot(t, z_ref, "--", color="0.5", label="reference\n(depth of the leg)")
+    axes[2].plot(t, x[:, 2], color="C0", label="vehicle")
+    lo, hi = min(z_ref.min(), x[:, 2].min()), max(z_ref.max(), x[:, 2].max())
+    if hi - lo < _DEPTH_SPAN_M:
+        mid = 0.5 * (lo + hi)
+        axes[2].set_ylim(mid - 0.5 * _DEPTH_SPAN_M, mid + 0.5 * _DEPTH_SPAN_M)
+    axes[2].invert_yaxis()  # down is down
     axes[2].set_ylabel("depth Z (m)")
-    axes[2].invert_yaxis()
-    axes[2].grid(True)
-    axes[2].set_xlabel("time (s)")
-    axes[0].set_title(f"{title} evolution of X and Y".strip())
-    files.append(out_dir / "xy_time.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    for ax in axes:
+        ax.legend(**_LEGEND)
+    return fig
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+
+def figure_forces(result: RunResult, title: str = ""):
+    """Commanded forces X Y Z and moments K M N (figs 4.5, 4.6, 4.11)."""
+    fig, axes = _time_figure(2, 6, f"{title} propulsion: commanded forces and moments".strip())
     for name, label in (("tau_x_n", "X"), ("tau_y_n", "Y"), ("tau_z_n", "Z")):
-        axes[0].plot(t, result.column(name), label=label)
+        axes[0].plot(result.t, result.column(name), label=label)
     for name, label in (("tau_k_nm", "K"), ("tau_m_nm", "M"), ("tau_n_nm", "N")):
-        axes[1].plot(t, result.column(name), label=label)
+        axes[1].plot(result.t, result.column(name), label=label)
     axes[0].set_ylabel("force (N)")
     axes[1].set_ylabel("moment (N m)")
-    axes[1].set_xlabel("time (s)")
     for ax in axes:
-        ax.grid(True)
-        ax.legend(ncol=3)
-    axes[0].set_title(f"{title} propulsion: commanded forces and moments".strip())
-    files.append(out_dir / "forces.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+        ax.legend(**_LEGEND)
+    return fig
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+
+def figure_motors(result: RunResult, title: str = ""):
+    """The 8 ESC commands, horizontal thrusters 1-4 and vertical 5-8 (the motor actuation of
+    §4.1-4.2)."""
+    fig, axes = _time_figure(2, 6, f"{title} motor commands".strip())
     for i in range(8):
-        axes[0 if i < 4 else 1].plot(t, result.pwm_us[:, i], label=f"motor {i + 1}")
+        axes[i // 4].plot(result.t, result.pwm_us[:, i], _MOTOR_STYLES[i % 4],
+                          color=f"C{i % 4}", label=f"motor {i + 1}")
     axes[0].set_ylabel("horizontal ESC (µs)")
     axes[1].set_ylabel("vertical ESC (µs)")
-    axes[1].set_xlabel("time (s)")
     for ax in axes:
-        ax.grid(True)
-        ax.legend(ncol=4)
-    axes[0].set_title(f"{title} motor commands".strip())
-    files.append(out_dir / "motors.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+        ax.legend(**_LEGEND)
+    return fig
+
+
+def _mark_waypoints(axes, result: RunResult) -> None:
+    """A dotted line at each waypoint-reached step, its sequence number above the top panel."""
+    t, seq = result.t, result.column("reached_seq")
+    for k in np.flatnonzero(seq >= 0):
+        for ax in axes:
+            ax.axvline(t[k], color="0.6", lw=0.7, ls=":")
+        axes[0].text(t[k], 1.02, str(int(seq[k])), fontsize=6, color="0.35", ha="center",
+                     va="bottom", transform=axes[0].get_xaxis_transform())
+
+
+def _depth_error_axis(ax, e_z: np.ndarray, tolerance_m: float) -> None:
+    """Linear while the error stays small; with a dive from the surface, symlog (linear within
+    the tolerance) so that the steady error stays readable next to the metres of the dive."""
+    if np.max(np.abs(e_z)) > 10.0 * tolerance_m:
+        ax.set_yscale("symlog", linthresh=tolerance_m)
+        ax.set_ylabel(f"depth error (m)\nsymlog, linear ±{tolerance_m:g}")
+    else:
+        ax.set_ylabel("depth error (m)")
+
+
+def figure_errors(result: RunResult, title: str = "",
+                  depth_reached_m: float = DEPTH_REACHED_M):
+    """What to read first when a run goes wrong (no thesis figure): cross-track error (3.21),
+    heading against the LOS desired heading (3.25) and depth error against time, with the
+    waypoint-reached steps and the step the vehicle reached its depth (the steady metrics)."""
+    t = result.t
+    # (the title pad leaves room for the waypoint numbers above the top panel)
+    fig, axes = _time_figure(3, 7.5, f"{title} tracking errors".strip(), title_pad=14.0)
+    axes[0].axhline(0.0, color="0.5", lw=0.8)
+    axes[0].plot(t, result.column("cross_track_m"), color="C0", label="cross-track y_e\n(3.21)")
+    axes[0].set_ylabel("cross-track (m)\n+ right of the leg")
+    yaw = np.unwrap(result.column("yaw_rad"))
+    psi_d = yaw + result.column("heading_error_rad")  # the same turns as yaw: no 360° jumps
+    axes[1].plot(t, np.degrees(psi_d), "--", color="0.5", label="desired ψ_d\n(LOS, 3.25)")
+    axes[1].plot(t, np.degrees(yaw), color="C0", label="vehicle ψ")
+    axes[1].set_ylabel("heading (deg)")
+    e_z = result.column("depth_error_m")
+    axes[2].axhline(0.0, color="0.5", lw=0.8)
+    axes[2].plot(t, e_z, color="C0", label="z_ref − z\n(+: too shallow)")
+    _depth_error_axis(axes[2], e_z, depth_reached_m)
+    k = depth_reached_index(e_z, depth_reached_m)
+    if k is not None:
+        axes[2].axvline(t[k], color="C3", ls="--", lw=1.0,
+                        label=f"depth reached\n(|error| ≤ {depth_reached_m:g} m)")
+    _mark_waypoints(axes, result)
+    axes[0].plot([], [], color="0.6", lw=0.7, ls=":", label="waypoint reached\n(seq above)")
+    for ax in axes:
+        ax.legend(**_LEGEND)
+    return fig
+
+
+#: The PNG files :func:`write_plots` writes and the function drawing each.
+PLOTS = {"xy.png": figure_xy, "xy_time.png": figure_xy_time, "forces.png": figure_forces,
+         "motors.png": figure_motors, "errors.png": figure_errors}
+
+
+def write_plots(result: RunResult, out_dir: str | Path, title: str = "") -> list[Path]:
+    """The PNG plots of :data:`PLOTS` into ``out_dir``; returns the files written."""
+    files = []
+    for name, figure in PLOTS.items():
+        files.append(Path(out_dir) / name)
+        figure(result, title).savefig(files[-1], dpi=110, bbox_inches="tight")
     return files
 
 

@@ -1,4 +1,4 @@
-"""What a run's outputs tell an engineer: the metrics of a known record."""
+"""What a run's outputs tell an engineer: the metrics of a known record, and the plots."""
 from __future__ import annotations
 
 import json
@@ -9,7 +9,8 @@ import pytest
 
 from ruvifist_hil.control import D
 from ruvifist_hil.guidance import path_from_points
-from ruvifist_hil.offline import COL_DIAG, COL_T, COL_X, DEPTH_REACHED_M, N_COLUMNS, metrics_of
+from ruvifist_hil.offline import (COL_DIAG, COL_T, COL_X, DEPTH_REACHED_M, N_COLUMNS, PLOTS,
+                                  RunResult, metrics_of, write_outputs)
 
 DT = 0.01
 PATH = path_from_points([[0, 0, 2], [10, 0, 2]], radius_m=0.2)
@@ -80,3 +81,50 @@ def test_wall_time_and_real_time_factor():
     measured = metrics(rec, wall_s=0.25)  # as the controller process passes it
     assert measured["wall_s"] == 0.25 and measured["real_time_factor"] == pytest.approx(4.0)
     assert metrics(rec, wall_s=0.0)["real_time_factor"] is None
+
+
+def _result(n=600):
+    t = np.arange(n) * DT
+    rec = record_of(2.0 * np.exp(-t), cross_track=0.1 * np.sin(t), reached=[(0, 0), (300, 1)])
+    yaw = np.pi - 0.01 + 0.02 * np.arange(n) / n  # turning through south: crosses +-180 deg
+    rec[:, COL_DIAG + D["yaw_rad"]] = np.angle(np.exp(1j * yaw))  # wrapped as the controller does
+    rec[:, COL_DIAG + D["heading_error_rad"]] = 0.05
+    return RunResult(metrics(rec), rec, np.zeros((n, 8)), PATH)
+
+
+def test_outputs_include_the_error_plot(tmp_path):
+    write_outputs(_result(), tmp_path, title="t")
+    assert json.loads((tmp_path / "metrics.json").read_text())["depth_reached_s"] is not None
+    assert (tmp_path / "run.csv").is_file()
+    for name in ("xy.png", "xy_time.png", "forces.png", "motors.png", "errors.png"):
+        assert (tmp_path / name).stat().st_size > 10_000, name
+
+
+@pytest.mark.parametrize("name", sorted(PLOTS))
+def test_every_panel_has_a_legend_outside_its_axes(name):
+    fig = PLOTS[name](_result(), "t")
+    fig.draw_without_rendering()  # lay out, as savefig does
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        assert legend is not None, f"{name}: a panel without a legend"
+        assert not legend.get_window_extent().overlaps(ax.get_window_extent())
+
+
+def test_error_plot_shows_the_diagnostics_it_names():
+    result = _result()
+    fig = PLOTS["errors.png"](result)
+    cross, heading, depth = fig.axes
+    lines = {line.get_label().split("\n")[0]: line for ax in fig.axes for line in ax.get_lines()}
+    assert np.array_equal(lines["cross-track y_e"].get_ydata(), result.column("cross_track_m"))
+    assert np.array_equal(lines["z_ref − z"].get_ydata(), result.column("depth_error_m"))
+    # heading in degrees, continuous through +-180, the desired one heading_error ahead
+    yaw = lines["vehicle ψ"].get_ydata()
+    assert np.max(np.abs(np.diff(yaw))) < 1.0
+    assert lines["desired ψ_d"].get_ydata() - yaw == pytest.approx(np.degrees(0.05))
+    # one mark per waypoint reached (at its time) in every panel, and where the depth was reached
+    marks = [line.get_xdata()[0] for line in cross.get_lines()
+             if line.get_linestyle() == ":" and len(line.get_xdata())]
+    assert marks == pytest.approx([0.0, 3.0])
+    k = int(np.argmax(np.abs(result.column("depth_error_m")) <= DEPTH_REACHED_M))
+    reached = [ln for ln in depth.get_lines() if ln.get_label().startswith("depth reached")]
+    assert reached[0].get_xdata()[0] == pytest.approx(result.t[k])

@@ -84,7 +84,7 @@ def test_pinv_allocation_also_flies_the_l_shape(runs):
 
 def test_outputs_of_a_run(runs):
     folder = runs["l_shape"]["dir"]
-    for name in ("xy.png", "xy_time.png", "forces.png", "motors.png"):
+    for name in ("xy.png", "xy_time.png", "forces.png", "motors.png", "errors.png"):
         assert (folder / name).stat().st_size > 10_000
     with open(folder / "run.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
