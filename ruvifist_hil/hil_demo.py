@@ -109,6 +109,7 @@ class GroundStation:
     the sim's STATUSTEXT warnings passed on, the last position and controller report kept."""
 
     def __init__(self, url: str, say) -> None:
+        os.environ["MAVLINK20"] = "1"  # MAVLink 2 from the first frame: one sequence in the .tlog
         self.conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
         self.url = url
         self.say = say

@@ -39,10 +39,11 @@ from ruvifist_hil.mavlink.mission import MissionTimeouts
 from ruvifist_hil.mavlink.mission_express import MissionExpress
 from ruvifist_hil.mavlink.signing import configure as signing_codec
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot
-from ruvifist_hil.mavlink.tlog import TlogWriter
-from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, wait_readable
+from ruvifist_hil.mavlink.tlog import TLOG_CLOCKS, TlogWriter, sim_stamps, tlog_paths, wall_stamps
+from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, UDP_PEER_TIMEOUT_S, Transport, wait_readable
 from ruvifist_hil.mavlink.url import LinkUrl, parse_url
 from ruvifist_hil.mavlink.vehicle import Autopilot
+from ruvifist_hil.waiting import WaitNotice
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +73,13 @@ class SimServer:
     state_dir : Path, optional
         Where mission and parameters persist.
     tlog : Path, optional
-        Record all traffic there.
+        Record the traffic of one link there (both directions), see ``tlog_links``.
+    tlog_links : str
+        Which links ``tlog`` records (:data:`~ruvifist_hil.mavlink.tlog.TLOG_LINKS`): ``gcs`` the
+        first ground-station link (default), ``each`` one file per link, ``hil`` the first
+        controller link.
+    tlog_clock : str
+        ``wall`` (default) or ``sim`` (the wall clock at the start + simulated time) timestamps.
     signing_key : bytes, optional
     lockstep : bool
     plant : sim.Plant, optional
@@ -81,13 +88,18 @@ class SimServer:
         Physics step, s.
     clock : callable
         Monotonic clock, s (injectable for tests).
+    udp_peer_timeout_s : float
+        A UDP peer silent this long stops receiving telemetry, unless it is its link's last one
+        (:class:`~ruvifist_hil.mavlink.transport.UdpPeers`).
     """
 
     def __init__(self, gcs: Iterable[str | LinkUrl] = (DEFAULT_GCS,), controller: Iterable[str | LinkUrl] = (),
                  state_dir: Path | None = None, tlog: Path | None = None, signing_key: bytes | None = None,
                  lockstep: bool = False, plant=None, dt: float = 0.01,
                  clock: Callable[[], float] = time.monotonic,
-                 mission_timeouts: MissionTimeouts = MissionTimeouts()) -> None:
+                 mission_timeouts: MissionTimeouts = MissionTimeouts(),
+                 udp_peer_timeout_s: float = UDP_PEER_TIMEOUT_S,
+                 tlog_links: str = "gcs", tlog_clock: str = "wall") -> None:
         import sim  # the plant (numba JIT on first use)
 
         urls = [(parse_url(u) if isinstance(u, str) else u, Role.GCS) for u in gcs]
@@ -103,16 +115,20 @@ class SimServer:
         self.plant.current_ned = (p["SIM_CUR_N"], p["SIM_CUR_E"], p["SIM_CUR_D"])
         p.subscribe(self._on_param)
         self._notices: list[str] = []  # said as STATUSTEXT at the next loop iteration
-        self.tlog = TlogWriter(tlog, on_error=self._tlog_failed) if tlog else None
+        #: link index -> its recording; ``tlog`` is the first (the only one unless ``each``)
+        self.tlogs = self._open_tlogs(tlog, tlog_links, tlog_clock, [role for _, role in urls]) if tlog else {}
+        self.tlog = next(iter(self.tlogs.values()), None)
         self.links: list[Link] = []
         try:
             for i, (url, role) in enumerate(urls):
                 try:
                     self.links.append(Link.open(
                         url, i, role, configure_codec=signing_codec(signing_key, i) if signing_key else None,
-                        recorder=self.tlog, system_id=self.autopilot.system_id))
+                        recorder=self.tlogs.get(i), system_id=self.autopilot.system_id,
+                        udp_peer_timeout_s=udp_peer_timeout_s))
                 except OSError as exc:  # say which link: "udpin:0.0.0.0:14560: Address already in use"
-                    raise OSError(exc.errno, f"{url}: {exc.strerror or exc}") from None
+                    text = exc.strerror or str(exc)
+                    raise OSError(exc.errno, text if text.startswith(str(url)) else f"{url}: {text}") from None
         except OSError:
             self.close()
             raise
@@ -120,6 +136,10 @@ class SimServer:
             for link in self.links:
                 link.express = MissionExpress(self.autopilot.mission, link, self.autopilot.system_id, clock)
         self._controller_links = [link for link in self.links if link.role is Role.CONTROLLER]
+        # links that can be unable to send (a TCP server that does not accept): said, not silent
+        self._waits = [(link, WaitNotice(log.warning)) for link in self.links
+                       if type(link.transport).unreachable is not Transport.unreachable]
+        self._next_wait_check = 0.0
         self.has_controller = bool(self._controller_links)
         self.step_index = 0
         self.physics_error: str | None = None
@@ -311,15 +331,46 @@ class SimServer:
             self._publish_state()
 
     # ------------------------------------------------------------------ loop
-    def _tlog_failed(self, why: str) -> None:
+    def _open_tlogs(self, path: Path, links: str, clock: str, roles: list[Role]) -> dict[int, TlogWriter]:
+        """One writer per recorded link (ValueError for an unknown choice or no such link)."""
+        if clock not in TLOG_CLOCKS:
+            raise ValueError(f"unknown tlog clock {clock!r}: one of {', '.join(TLOG_CLOCKS)}")
+        stamps = sim_stamps(lambda: self.plant.t) if clock == "sim" else wall_stamps(self.clock)
+        writers: dict[int, TlogWriter] = {}
+        try:
+            for i, p in tlog_paths(path, links, roles).items():
+                writers[i] = TlogWriter(p, stamps, on_error=lambda why, p=p: self._tlog_failed(why, p))
+        except OSError:
+            for w in writers.values():
+                w.close()
+            raise
+        return writers
+
+    def _tlog_failed(self, why: str, path: Path | None = None) -> None:
         # (called from inside a send: said from the loop, not from here)
-        self._notices.append(f"Telemetry log stopped: {why}; file {self.tlog.path.name}, the vehicle keeps running")
+        name = (path or self.tlog.path).name
+        self._notices.append(f"Telemetry log stopped: {why}; file {name}, the vehicle keeps running")
+
+    def _say_waits(self, now: float) -> None:
+        self._next_wait_check = now + 0.5
+        for link, notice in self._waits:
+            why = link.transport.unreachable()
+            if why is None:
+                notice.check(now, None)
+                continue
+            host_port = link.name.partition(":")[2]
+            fix = (f"start the ground station's TCP server first (e.g. `mavproxy.py --master tcpin:{host_port}`), "
+                   f"or give a udpout: link, which needs no server" if link.role is Role.GCS
+                   else f"is `ruvifist-hil control --connect tcpin:{host_port}` running?")
+            notice.check(now, f"{link.name}: {why} - {fix}")
 
     def run_once(self, max_wait_s: float = 0.05) -> None:
         """One loop iteration (wait at most ``max_wait_s`` for input)."""
         now = self.clock()
         self._physics(now)
         self.send(self.autopilot.poll(now))
+        if self._waits and now >= self._next_wait_check:
+            self._say_waits(now)
         while self._notices:
             self.send(statustext(self._notices.pop(0), mavlink.MAV_SEVERITY_WARNING))
         deadline = min(self._next_step_s if self._next_step_s is not None else now,
@@ -370,8 +421,8 @@ class SimServer:
                 link.close()
             except OSError:
                 pass
-        if self.tlog:
-            self.tlog.close()
+        for writer in getattr(self, "tlogs", {}).values():  # (also when __init__ failed midway)
+            writer.close()
 
 
 def _warm_up(plant) -> None:

@@ -3,11 +3,12 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from pathlib import Path
 
+from ruvifist_hil import signals
 from ruvifist_hil.cpu import add_cpu_option, apply_cpu_option
+from ruvifist_hil.mavlink.transport import UDP_PEER_TIMEOUT_S
 
 DESCRIPTION = """\
 Run the RUVIFIST plant as a MAVLink vehicle (system 1, component 1, MAV_TYPE_SUBMARINE).
@@ -28,13 +29,25 @@ def register(subparsers) -> None:
                         "out at the physics rate; HIL_ACTUATOR_CONTROLS in); repeatable")
     p.add_argument("--state-dir", type=Path, default=Path("sim_state"), metavar="DIR",
                    help="where mission.json and params.json persist (default ./sim_state)")
-    p.add_argument("--tlog", type=Path, metavar="FILE", help="record all MAVLink traffic to a .tlog")
+    p.add_argument("--tlog", type=Path, metavar="FILE",
+                   help="record the MAVLink traffic of one link, both directions, to a .tlog (see --tlog-links)")
+    p.add_argument("--tlog-links", choices=("gcs", "each", "hil"), metavar="{gcs,each,hil}",
+                   help="what --tlog records: gcs (default) the first --gcs link, as one ground station "
+                        "would have recorded it (no HIL traffic); each: every link in its own file, FILE's "
+                        "stem + .INDEX-ROLE.tlog (sim.0-gcs.tlog, sim.1-controller.tlog); hil: the first "
+                        "--controller link (the HIL traffic only)")
+    p.add_argument("--tlog-clock", choices=("wall", "sim"), metavar="{wall,sim}",
+                   help="the .tlog's timestamps: wall (default) the wall clock; sim: the wall clock at the "
+                        "start + the simulated time, so a --lockstep run replays at the simulated pace")
     p.add_argument("--signing-key", type=Path, metavar="FILE",
                    help="MAVLink 2 signing key file (32 raw bytes, 64 hex digits or a passphrase); "
                         "writes must then be signed")
     p.add_argument("--lockstep", action="store_true",
                    help="integrate a step only when the controller's command for it has arrived")
     p.add_argument("--dt", type=float, default=0.01, metavar="S", help="physics step, s (default 0.01)")
+    p.add_argument("--udp-peer-timeout", type=float, default=UDP_PEER_TIMEOUT_S, metavar="S",
+                   help="a UDP ground station silent this long stops receiving telemetry, unless it "
+                        f"is the link's only one (default {UDP_PEER_TIMEOUT_S:g} s; logged when it happens)")
     add_cpu_option(p)
     p.add_argument("--quiet", action="store_true", help="no ready line on stdout")
     p.add_argument("-v", "--verbose", action="store_true")
@@ -57,6 +70,9 @@ def main(args) -> int:
     if not 0.0 < args.dt <= 0.1:
         print(f"ruvifist-hil sim: --dt {args.dt} s must be in (0, 0.1]", file=sys.stderr)
         return 2
+    if not args.udp_peer_timeout > 0.0:  # (also NaN)
+        print(f"ruvifist-hil sim: --udp-peer-timeout {args.udp_peer_timeout} s must be above 0", file=sys.stderr)
+        return 2
     if not apply_cpu_option(args, "sim"):
         return 2
 
@@ -68,22 +84,28 @@ def main(args) -> int:
     if args.tlog is not None:
         checks.append(("--tlog", f"{args.tlog} is a directory; give a file name" if args.tlog.is_dir()
                        else writable_dir(args.tlog.parent)))
+        from ruvifist_hil.mavlink.message import Role
+        from ruvifist_hil.mavlink.tlog import tlog_paths
+        try:
+            tlog_paths(args.tlog, args.tlog_links or "gcs", [Role.GCS] * len(gcs) + [Role.CONTROLLER] * len(controller))
+        except ValueError as exc:
+            checks.append(("--tlog-links", str(exc)))
+    elif args.tlog_links or args.tlog_clock:
+        checks.append(("--tlog-links" if args.tlog_links else "--tlog-clock", "needs --tlog FILE"))
     for option, why in checks:
         if why:
             print(f"ruvifist-hil sim: {option}: {why}", file=sys.stderr)
             return 2
     try:
         server = SimServer(gcs, controller, state_dir=args.state_dir, tlog=args.tlog,
-                           signing_key=key, lockstep=args.lockstep, dt=args.dt)
+                           tlog_links=args.tlog_links or "gcs", tlog_clock=args.tlog_clock or "wall",
+                           signing_key=key, lockstep=args.lockstep, dt=args.dt,
+                           udp_peer_timeout_s=args.udp_peer_timeout)
     except OSError as exc:
         print(f"ruvifist-hil sim: cannot open link: {exc}", file=sys.stderr)
         return 1
 
-    def _stop(signum, frame):
-        server.stop()
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    signals.on_stop(server.stop)  # Ctrl-C, SIGTERM, SIGHUP: the loop ends, links and .tlog closed
     if not args.quiet:
         print_ready(server)
     server.run()
