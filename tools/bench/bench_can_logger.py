@@ -102,7 +102,8 @@ def run_python_can(frames, out_dir: Path) -> float:
 
 def run_ours(frames, out_dir: Path) -> float:
     rx = _fill("bench-ours", frames)
-    logger = BenchLogger(rx, out_dir / "ours", silence_timeout_s=60)
+    # each run a session of its own: the logger refuses a directory that holds one
+    logger = BenchLogger(rx, tempfile.mkdtemp(prefix="ours-", dir=out_dir), silence_timeout_s=60)
     t0 = time.perf_counter()
     logger.start()
     result = logger.run(until=lambda: logger.recorder.frames >= len(frames))
