@@ -85,8 +85,8 @@ def register(subparsers) -> None:
     ds.set_defaults(func=cmd_design)
 
 
-def _error(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
+def _error(command: str, message: str) -> int:
+    print(f"ruvifist-hil bench {command}: {message}", file=sys.stderr)
     return EXIT_BAD_INPUT
 
 
@@ -98,13 +98,13 @@ def cmd_emulate(args) -> int:
     try:
         script = load_script(args.script)
     except ScriptError as exc:
-        return _error(str(exc))
+        return _error("emulate", str(exc))
     if args.truth:  # checked before playing, not after
         from ruvifist_hil.commands.outputs import writable_dir
 
         why = writable_dir(args.truth.parent)
         if why:
-            return _error(f"--truth: {why}")
+            return _error("emulate", f"--truth: {why}")
     if args.serve_socketcand or args.serve_slcan:
         from ruvifist_hil.bench.slcan_server import SlcanServer
         from ruvifist_hil.bench.socketcand_server import SocketcandServer
@@ -113,21 +113,21 @@ def cmd_emulate(args) -> int:
         try:
             bus = server_class(host, port, args.channel)
         except OSError as exc:
-            return _error(f"cannot listen on {host}:{port}: {exc.strerror}")
+            return _error("emulate", f"cannot listen on {host}:{port}: {exc.strerror}")
         print(f"{kind} server listening on {bus.host}:{bus.port} channel {args.channel}", flush=True)
         if not bus.wait_for_clients(args.wait_clients, timeout_s=120):
             bus.shutdown()
-            return _error(f"no client connected to {bus.host}:{bus.port} within 120 s")
+            return _error("emulate", f"no client connected to {bus.host}:{bus.port} within 120 s")
     else:
         options = {}
         if args.interface == "socketcand":
             if args.host is None or args.port is None:
-                return _error("the socketcand interface needs --host and --port of the socketcand server")
+                return _error("emulate", "the socketcand interface needs --host and --port of the socketcand server")
             options = {"host": args.host, "port": args.port}
         try:
             bus = open_bus(args.interface, args.channel, args.bitrate, **options)
         except LoggerError as exc:
-            return _error(str(exc))
+            return _error("emulate", str(exc))
     stop = threading.Event()
     try:
         print(f"playing '{script.name}' ({script.duration_s:.1f} s simulated) at speed {args.speed:g}",
@@ -151,25 +151,25 @@ def cmd_log(args) -> int:
     options = {}
     if args.interface == "socketcand":
         if args.host is None or args.port is None:
-            return _error("the socketcand interface needs --host and --port of the socketcand server")
+            return _error("log", "the socketcand interface needs --host and --port of the socketcand server")
         options = {"host": args.host, "port": args.port}
     convert = tuple(c.strip().lstrip(".") for c in args.convert.split(",") if c.strip())
     try:
         bus = open_bus(args.interface, args.channel, args.bitrate, **options)
     except LoggerError as exc:
-        return _error(str(exc))
+        return _error("log", str(exc))
     try:
         logger = BenchLogger(bus, args.out, rig_path=args.rig, silence_timeout_s=args.silence_timeout,
                              status_stream=None if args.quiet else sys.stderr, convert=convert)
     except (LoggerError, RigConfigError) as exc:
         bus.shutdown()
-        return _error(str(exc))
+        return _error("log", str(exc))
     try:
         _startup_commands(logger, args)
     except ValueError as exc:
         logger.stop("start-up command failed")
         bus.shutdown()
-        return _error(str(exc))
+        return _error("log", str(exc))
     if args.marks:
         def read_marks():
             for line in sys.stdin:
@@ -181,9 +181,12 @@ def cmd_log(args) -> int:
     finally:
         logger.stop()
         bus.shutdown()
-    print(f"{'stopped' if result.ok else 'STOPPED'}: {result.reason}; {result.frames} frames in {args.out}",
-          file=sys.stderr)
-    return EXIT_OK if result.ok else EXIT_FAILED
+    if not result.ok:
+        print(f"ruvifist-hil bench log: {result.reason}; {result.frames} frames recorded in {args.out}",
+              file=sys.stderr)
+        return EXIT_FAILED
+    print(f"stopped: {result.reason}; {result.frames} frames in {args.out}", file=sys.stderr)
+    return EXIT_OK
 
 
 def _startup_commands(logger, args) -> None:
@@ -228,14 +231,14 @@ def cmd_report(args) -> int:
             rig = load_rig(args.rig)
             tests, source, out = [from_printed(t, rig) for t in TESTS], "thesis tables 7.1-7.4, 9.1", args.out or Path("out/bench_thesis_report")
         elif args.source is None:
-            return _error("give a session directory or a CAN log file, or --thesis")
+            return _error("report", "give a session directory or a CAN log file, or --thesis")
         elif args.source.is_dir():
             rig_path = args.rig or (args.source / "rig.yaml" if (args.source / "rig.yaml").exists() else None)
             rig = load_rig(rig_path)
             if args.steps == "marks":
                 marks = sessions.read_marks(args.source / sessions.EVENTS_FILE)
                 if not marks:
-                    return _error(f"{args.source} has no operator marks (log with --marks)")
+                    return _error("report", f"{args.source} has no operator marks (log with --marks)")
                 tests = sessions.tests_from_marks(
                     sessions.read_samples(args.source / sessions.SAMPLES_FILE, sessions.REPORT_SERIES), marks)
             else:
@@ -250,16 +253,16 @@ def cmd_report(args) -> int:
                                                min_plateau_s=args.min_plateau_s)
             source, out = str(args.source), args.out or args.source.parent
         else:
-            return _error(f"{args.source} does not exist")
+            return _error("report", f"{args.source} does not exist")
     except (sessions.SessionError, RigConfigError) as exc:
-        return _error(str(exc))
+        return _error("report", str(exc))
     if not tests:
-        return _error("no test found: the log needs a rest period, load steps held for "
+        return _error("report", "no test found: the log needs a rest period, load steps held for "
                       f"{args.min_plateau_s:g} s or more, and the load removed again")
     try:
         data = report.write_report(tests, rig, out, source, plot=not args.no_plot)
     except OSError as exc:
-        return _error(f"cannot write the report to {out}: {exc.strerror or exc}")
+        return _error("report", f"cannot write the report to {out}: {exc.strerror or exc}")
     print(json.dumps(data, indent=2) if args.json else report.format_report(data), end="" if not args.json else "\n")
     if not args.json:
         print(f"written: {out / report.REPORT_JSON}, {out / report.REPORT_TEXT}"
@@ -274,7 +277,7 @@ def cmd_design(args) -> int:
     try:
         rig = load_rig(args.rig)
     except RigConfigError as exc:
-        return _error(str(exc))
+        return _error("design", str(exc))
     data = report.design_report(rig)
     print(json.dumps(data, indent=2) if args.json else report.format_design(data), end="" if not args.json else "\n")
     return EXIT_OK

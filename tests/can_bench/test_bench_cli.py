@@ -40,26 +40,27 @@ def test_report_on_the_thesis_tables_writes_json_text_and_png(capsys, tmp_path):
 
 def test_report_on_a_missing_or_empty_session_explains_itself(capsys, tmp_path):
     code, _, err = run(capsys, "report", str(tmp_path / "nope"))
-    assert code == 2 and "does not exist" in err
+    assert code == 2 and err.startswith("ruvifist-hil bench report: ") and "does not exist" in err
     code, _, err = run(capsys, "report", str(tmp_path))
-    assert code == 2 and "no samples.csv" in err and "bench log" in err
+    assert code == 2 and err.startswith("ruvifist-hil bench report: ")
+    assert "no samples.csv" in err and "bench log" in err
 
 
 def test_log_with_socketcand_needs_the_server_address(capsys, tmp_path):
     code, _, err = run(capsys, "log", "--interface", "socketcand", "--channel", "can0", "--out", str(tmp_path))
-    assert code == 2 and "--host and --port" in err
+    assert code == 2 and err.startswith("ruvifist-hil bench log: ") and "--host and --port" in err
 
 
 def test_log_on_an_unknown_interface_names_it(capsys, tmp_path):
     code, _, err = run(capsys, "log", "--interface", "no_such_adapter", "--channel", "x", "--out", str(tmp_path))
-    assert code == 2 and "no_such_adapter" in err
+    assert code == 2 and err.startswith("ruvifist-hil bench log: ") and "no_such_adapter" in err
 
 
 def test_emulate_with_a_broken_script_names_the_problem(capsys, tmp_path, channel):
     script = tmp_path / "bad.yaml"
     script.write_text("tests:\n  - preload_kg: 5\n")
     code, _, err = run(capsys, "emulate", "--interface", "virtual", "--channel", channel, "--script", str(script))
-    assert code == 2 and "loads_kg" in err
+    assert code == 2 and err.startswith("ruvifist-hil bench emulate: ") and "loads_kg" in err
 
 
 def test_emulate_on_a_virtual_bus_plays_the_whole_script(capsys, tmp_path, channel):
@@ -107,3 +108,24 @@ def test_report_on_a_damaged_can_log_reports_what_it_has_or_says_what_it_is_not(
     fake.write_bytes(bytes(range(256)) * 4)  # not BLF inside
     code, _, err = run(capsys, "report", str(fake), "--no-plot", "--out", str(tmp_path / "r2"))
     assert code == 2 and "not a log python-can reads" in err and "Traceback" not in err
+    assert err.startswith("ruvifist-hil bench report: ")
+
+
+def test_no_bench_error_says_error_colon_like_no_other_command_does(capsys, tmp_path, channel):
+    """Every bench error names the command (`ruvifist-hil bench CMD: ...`), as sim, control and
+    run do; bad input exits 2."""
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "raw.log").write_text("(1.0) can0 181#00\n")
+    cases = [
+        (("design", "--rig", str(tmp_path / "no_rig.yaml")), "design"),
+        (("report",), "report"),
+        (("emulate", "--interface", "virtual", "--channel", channel, "--script", str(tmp_path / "none.yaml")),
+         "emulate"),
+        (("log", "--interface", "virtual", "--channel", channel, "--out", str(tmp_path / "s")), "log"),
+        (("log", "--interface", "virtual", "--channel", channel, "--out", str(tmp_path / "t"), "--convert", "xlsx"),
+         "log"),
+    ]
+    for argv, command in cases:
+        code, _, err = run(capsys, *argv)
+        assert code == 2, (argv, err)
+        assert err.startswith(f"ruvifist-hil bench {command}: ") and "error:" not in err, (argv, err)
