@@ -31,6 +31,7 @@ from firmware_protocol.database import (
 )
 from ruvifist_hil.bench.health import HealthEvent, HealthMonitor
 from ruvifist_hil.bench.sessions import EVENTS_FILE, SAMPLE_COLUMNS, SAMPLES_FILE
+from ruvifist_hil.bench.status import LiveStep, NodeStatus, format_status, terminal_width
 
 RAW_LOG = "raw.log"
 HEALTH_FILE = "health.json"
@@ -213,28 +214,6 @@ def _write_json_atomically(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-class LiveStep:
-    """Progress of the test step for the status line: holding a plateau or ramping."""
-
-    def __init__(self, tolerance_n: float = 2.0, hold_s: float = 0.6):
-        self.tolerance_n, self.hold_s = tolerance_n, hold_s
-        self.ref_n: float | None = None
-        self.since_s = 0.0
-        self.steps = 0
-        self.counted = False
-
-    def update(self, t_s: float, force_n: float) -> str:
-        if self.ref_n is None or abs(force_n - self.ref_n) > max(self.tolerance_n, 0.02 * abs(self.ref_n)):
-            self.ref_n, self.since_s, self.counted = force_n, t_s, False
-            return "ramping"
-        if t_s - self.since_s >= self.hold_s:
-            if not self.counted:
-                self.steps += 1
-                self.counted = True
-            return f"plateau {self.steps}: holding {force_n / 9.81:.2f} kg for {t_s - self.since_s:.1f} s"
-        return "settling"
-
-
 class BenchLogger:
     """Record a bench session from ``bus`` into ``out_dir``.
 
@@ -393,17 +372,16 @@ class BenchLogger:
             return
         r = self.recorder
         with r.lock:
-            parts = [f"frames {r.frames}"]
+            nodes = []
             for nid, h in self.monitor.nodes.items():
-                state = "LOST" if h.lost else ("BABBLING" if h.babbling else "ok")
-                q = "joint_angle" if NODES[nid].kind is NodeKind.ENCODER else "force"
-                unit = "deg" if q == "joint_angle" else "N"
-                value = r.latest.get((nid, q))
-                reading = "-" if value is None else f"{value:.3f} {unit}"
-                faults = h.counter_gaps + h.checksum_failures + h.out_of_range + h.wrong_dlc
-                parts.append(f"n{nid} {NODES[nid].role} {state} {reading} faults {faults}")
-            progress = self._progress
-        print(" | ".join(parts) + " | " + progress, file=self.status_stream, flush=True)
+                encoder = NODES[nid].kind is NodeKind.ENCODER
+                nodes.append(NodeStatus(nid, NODES[nid].role, "LOST" if h.lost else ("BABBLING" if h.babbling else "ok"),
+                                        r.latest.get((nid, "joint_angle" if encoder else "force")),
+                                        "deg" if encoder else "N",
+                                        h.counter_gaps + h.checksum_failures + h.out_of_range + h.wrong_dlc))
+            frames, progress = r.frames, self._progress
+        line = format_status(frames, nodes, progress, terminal_width(self.status_stream))
+        print(line, file=self.status_stream, flush=True)
 
     def stop(self, reason: str = "stopped") -> LoggerResult:
         """Stop receiving, flush and close every file, convert if asked. Idempotent."""

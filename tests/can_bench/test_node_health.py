@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from ruvifist_hil.bench.health import HealthMonitor
-from ruvifist_hil.bench.logger import LiveStep
+from ruvifist_hil.bench.status import LiveStep
 
 
 def feed(monitor, node, times_counters, **kw):
@@ -59,6 +59,6 @@ def test_live_step_progress_counts_held_plateaus():
     step = LiveStep(hold_s=0.6)
     assert step.update(0.0, 0.0) == "ramping"
     assert step.update(0.3, 0.1) == "settling"
-    assert step.update(0.7, 0.2).startswith("plateau 1: holding")
+    assert step.update(0.7, 0.2).startswith("plateau 1: 0.0")
     assert step.update(0.8, 50.0) == "ramping"
-    assert step.update(1.5, 50.3).startswith("plateau 2: holding 5.1")
+    assert step.update(1.5, 50.3).startswith("plateau 2: 5.1")
