@@ -5,6 +5,8 @@ publishes at its own rate, faults fire at their scripted times. Frame timestamps
 simulated times (offset to the epoch), so a receiver that keeps them (``preserve_timestamps``
 on the virtual bus, socketcand's own timestamps) sees the same session at any ``speed``.
 ``speed=1`` paces frames in real time, ``speed=0`` sends as fast as the bus takes them.
+The run ends, at the end of the script or when stopped, as a CANopen node stops: each node
+sends one heartbeat in state STOPPED, which tells the logger the session ended normally.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from dataclasses import dataclass, field, replace
 import can
 
 from firmware_protocol.database import COMMAND_BASE_ID, NODES, NodeKind
-from ruvifist_hil.bench.nodes import EmulatedNode, EncoderNode, LoadCellNode
+from ruvifist_hil.bench.nodes import NODE_STOPPED, EmulatedNode, EncoderNode, LoadCellNode
 from ruvifist_hil.bench.rig_model import RigModel
 from ruvifist_hil.bench.script import Script
 
@@ -170,8 +172,13 @@ class BenchEmulator:
             self._send(frame_id, data, t_s, node.node_id)
             self.summary.acks_sent += 1
 
+    def _stop_nodes(self, t_s: float) -> None:
+        for nid, node in self.nodes.items():
+            self._send(*node.heartbeat(t_s, NODE_STOPPED), t_s, nid)
+
     def run(self, stop: threading.Event | None = None) -> EmulationSummary:
-        """Play the whole script (or until ``stop`` is set); return the ground truth."""
+        """Play the whole script (or until ``stop`` is set), then stop the nodes; return the
+        ground truth."""
         stop = stop or threading.Event()
         end_s = self.script.duration_s
         for f in self.script.faults:
@@ -205,4 +212,5 @@ class BenchEmulator:
                 heapq.heappush(queue, (t_s + HEARTBEAT_PERIOD_S, seq, "heartbeat", nid))
             seq += 1
         self.summary.duration_s = min(end_s, t_s if queue else end_s)
+        self._stop_nodes(self.summary.duration_s)
         return self.summary

@@ -10,7 +10,9 @@ Counting rules (what the emulator's fault injection is checked against):
 * a frame with a bad checksum or a wrong data length takes its slot in the counter sequence
   (the node did send a frame) but yields no samples;
 * *babbling*: more than ``babble_factor`` x the expected data frames in one
-  ``babble_window_s`` window; one episode until a window is back under half that.
+  ``babble_window_s`` window; one episode until a window is back under half that;
+* *stopped*: every node heard from last reported the CANopen state STOPPED with no fault bit
+  set (:meth:`HealthMonitor.all_stopped`), an orderly end: the emulator ends its script so.
 """
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ DEFAULT_TIMEOUT_S = 0.35     # 3.5 heartbeat periods of 100 ms
 BABBLE_WINDOW_S = 0.1
 BABBLE_FACTOR = 4.0
 TIMEOUT_CHECK_PERIOD_S = 0.01
+#: heartbeat NodeState STOPPED (bench.dbc NodeStateTable; CANopen: no more data frames)
+NODE_STOPPED = 4
 
 
 @dataclass
@@ -168,6 +172,11 @@ class HealthMonitor:
         events = self.check_timeouts(t_s)
         self._seen(self.nodes[node_id], t_s, events)
         return events
+
+    def all_stopped(self) -> bool:
+        """True once every node heard from has reported STOPPED without a fault bit."""
+        heard = [n for n in self.nodes.values() if n.frames]
+        return bool(heard) and all(n.node_state == NODE_STOPPED and not n.fault_bits for n in heard)
 
     def summary(self) -> dict:
         return {str(n): h.summary() for n, h in self.nodes.items()}

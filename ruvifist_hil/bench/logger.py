@@ -7,9 +7,12 @@ at least every ``flush_interval_s`` (default 50 ms) and every 4096 frames, so a 
 at most that much and leaves every file readable. BLF/MF4 (which lose whole blocks, or
 everything, on a kill) are only written by converting the primary log when the session ends.
 
-The logger stops with a clear reason when the transport dies: python-can's Notifier thread
-either dies (``notifier.exception``) or, with socketcand, spins silently; a receive-silence
-watchdog on the wall clock catches the latter, and unplugged adapters or a wrong bitrate too.
+A session ends normally (``LoggerResult.ok``) when its source ends it: every node reports
+STOPPED (the emulator's end of script), the socketcand server closes the connection
+(:mod:`~ruvifist_hil.bench.socketcand_client`), ``duration_s`` passes, or the caller stops it.
+It fails, with a reason in lab terms, when the transport does: the adapter reports an error,
+or nothing arrives for ``silence_timeout_s`` (wall clock: an unplugged adapter, a wrong bitrate,
+unpowered nodes, a transport that died with its connection open), or the disk fails.
 """
 from __future__ import annotations
 
@@ -29,8 +32,9 @@ from firmware_protocol import codec
 from firmware_protocol.database import (
     ACK_BASE_ID, DATA_BASE_ID, HEARTBEAT_BASE_ID, NODES, NodeKind,
 )
-from ruvifist_hil.bench.health import HealthEvent, HealthMonitor
+from ruvifist_hil.bench.health import NODE_STOPPED, HealthEvent, HealthMonitor
 from ruvifist_hil.bench.sessions import EVENTS_FILE, SAMPLE_COLUMNS, SAMPLES_FILE
+from ruvifist_hil.bench.socketcand_client import ConnectionClosed
 from ruvifist_hil.bench.status import LiveStep, NodeStatus, format_status, terminal_width
 
 RAW_LOG = "raw.log"
@@ -40,6 +44,8 @@ FILE_BUFFER_BYTES = 1 << 20
 FLUSH_EVERY_FRAMES = 4096
 CONVERTIBLE = ("asc", "blf", "csv", "mf4", "trc")
 MAX_UNKNOWN_IDS = 256
+END_OF_SCRIPT = "the bench emulator ended its script (every node reported STOPPED)"
+DURATION_REACHED = "--duration reached"
 
 
 class LoggerError(RuntimeError):
@@ -74,7 +80,8 @@ class SessionRecorder(can.Listener):
         self.unknown_ids: dict[str, int] = {}
         self.latest: dict[tuple[int, str], float] = {}
         self.ack_callback = None
-        self.fatal: str | None = None
+        self.fatal: str | None = None      # why the session failed
+        self.ended: str | None = None      # why its source ended it normally
         self.stop_requested = threading.Event()
         self.last_frame_wall_s = time.monotonic()
         self.last_frame_t_s: float | None = None
@@ -123,12 +130,20 @@ class SessionRecorder(can.Listener):
                    + (" (disk full)" if getattr(exc, "errno", None) == errno.ENOSPC else ""))
 
     def on_error(self, exc: Exception) -> None:
-        self._fail(f"the CAN interface reported an error and stopped delivering frames: {exc} "
-                   "(adapter unplugged, bus-off, or the transport closed)")
+        if isinstance(exc, ConnectionClosed):
+            self._end(str(exc))
+        else:
+            self._fail(f"the CAN interface reported an error and stopped delivering frames: {exc} "
+                       "(adapter unplugged, bus-off, or the transport closed)")
 
     def _fail(self, reason: str) -> None:
-        if self.fatal is None:
+        if self.fatal is None and self.ended is None:   # the first reason stands
             self.fatal = reason
+        self.stop_requested.set()
+
+    def _end(self, reason: str) -> None:
+        if self.fatal is None and self.ended is None:
+            self.ended = reason
         self.stop_requested.set()
 
     def _record(self, msg: can.Message) -> None:
@@ -165,6 +180,8 @@ class SessionRecorder(can.Listener):
         elif base == HEARTBEAT_BASE_ID:
             s = frame.signals
             self._health_events(self.monitor.observe_heartbeat(node_id, t, int(s["NodeState"]), int(s["FaultBits"])))
+            if int(s["NodeState"]) == NODE_STOPPED and self.monitor.all_stopped():
+                self._end(END_OF_SCRIPT)
         elif base == ACK_BASE_ID:
             self._health_events(self.monitor.observe_other(node_id, t))
             self.event(t, "command_ack", node=node_id, **{k: v for k, v in frame.signals.items()})
@@ -314,7 +331,8 @@ class BenchLogger:
 
     def run(self, duration_s: float | None = None, stop: threading.Event | None = None,
             until=None) -> LoggerResult:
-        """Log until ``duration_s`` (wall clock), ``stop`` is set, ``until()`` is true, or a failure."""
+        """Log until ``duration_s`` (wall clock), ``stop`` is set, ``until()`` is true, the source
+        ends the session, or a failure."""
         if self.notifier is None:
             self.start()
         stop = stop or threading.Event()
@@ -323,7 +341,7 @@ class BenchLogger:
         try:
             while True:
                 if self.recorder.stop_requested.wait(0.05):
-                    reason = self.recorder.fatal or "stopped"
+                    reason = self.recorder.fatal or self.recorder.ended or "stopped"
                     break
                 now = time.monotonic()
                 try:
@@ -335,10 +353,10 @@ class BenchLogger:
                     reason = "stopped"
                     break
                 if t_end is not None and now >= t_end:
-                    reason = "duration reached"
+                    reason = DURATION_REACHED
                     break
-                if self.notifier.exception is not None and self.recorder.fatal is None:
-                    self.recorder._fail(f"the CAN receive thread died: {self.notifier.exception!r}")
+                if self.notifier.exception is not None:   # seen before the Notifier reported it
+                    self.recorder.on_error(self.notifier.exception)
                     continue
                 silent = now - self.recorder.last_frame_wall_s
                 if silent > self.silence_timeout_s:
@@ -433,8 +451,11 @@ def open_bus(interface: str, channel: str, bitrate: int | None = None, **options
     if interface == "slcan" and str(channel).startswith(("socket://", "rfc2217://")):
         kwargs.setdefault("sleep_after_open", 0)   # a TCP "adapter" needs no reset delay
     try:
+        if interface == "socketcand":   # python-can's driver, told when the server closes the connection
+            from ruvifist_hil.bench.socketcand_client import SocketcandBus
+            return SocketcandBus(channel=channel, **kwargs)
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanInterfaceNotImplementedError, ImportError) as exc:
         raise LoggerError(f"CAN interface '{interface}' is not available here: {exc}") from None
-    except (can.CanInitializationError, can.CanOperationError, OSError, ValueError, TimeoutError) as exc:
+    except (can.CanError, OSError, ValueError, TimeoutError) as exc:   # CanError: a failed handshake
         raise LoggerError(f"cannot open CAN interface '{interface}' channel '{channel}': {exc}") from None

@@ -16,7 +16,7 @@ from firmware_protocol.database import (
 )
 
 FIRMWARE_VERSION = (1, 2)
-NODE_OPERATIONAL = 5
+NODE_OPERATIONAL, NODE_STOPPED = 5, 4   # heartbeat NodeState (bench.dbc NodeStateTable)
 TARE, ZERO_ENCODER, SET_PUBLISH_RATE = 1, 2, 3
 ACCEPTED, NOT_SUPPORTED, NOT_STABLE, ARGUMENT_OUT_OF_RANGE = 0, 1, 2, 3
 #: load-cell ADC sensitivity and the unloaded cell's offset
@@ -42,9 +42,9 @@ class EmulatedNode:
         self.counter = (self.counter + 1) % 16
         return c
 
-    def heartbeat(self, t_s: float) -> tuple[int, bytes]:
+    def heartbeat(self, t_s: float, state: int = NODE_OPERATIONAL) -> tuple[int, bytes]:
         return HEARTBEAT_BASE_ID + self.node_id, codec.encode(heartbeat_frame_name(self.node_id), {
-            "NodeState": NODE_OPERATIONAL, "FaultBits": 0, "FirmwareMajor": FIRMWARE_VERSION[0],
+            "NodeState": state, "FaultBits": 0, "FirmwareMajor": FIRMWARE_VERSION[0],
             "FirmwareMinor": FIRMWARE_VERSION[1], "Uptime": min(t_s, 4294967.295)})
 
     def values(self, t_s: float) -> dict[str, float]:

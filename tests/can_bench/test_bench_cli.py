@@ -71,8 +71,9 @@ def test_emulate_on_a_virtual_bus_plays_the_whole_script(capsys, tmp_path, chann
                        "--speed", "0", "--truth", str(truth))
     assert code == 0
     data = json.loads(truth.read_text())
-    # rest 0.4 + ramp 0.1 + hold 0.3 + ramp 0.1 + rest 0.4 = 1.3 s; 4 nodes x (100 Hz data + 10 Hz heartbeat)
-    assert data["frames_sent"] == pytest.approx(1.3 * 4 * 110, abs=4)
+    # rest 0.4 + ramp 0.1 + hold 0.3 + ramp 0.1 + rest 0.4 = 1.3 s; 4 nodes x (100 Hz data + 10 Hz
+    # heartbeat), and the STOPPED heartbeat of each node at the end
+    assert data["frames_sent"] == pytest.approx(1.3 * 4 * 110 + 4, abs=4)
 
 
 def test_report_on_a_damaged_can_log_reports_what_it_has_or_says_what_it_is_not(capsys, tmp_path, caplog):

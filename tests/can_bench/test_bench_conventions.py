@@ -32,3 +32,11 @@ def test_physics_and_analysis_modules_do_no_io(module):
     imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
     imported |= {node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module}
     assert not imported & {"socket", "time", "can", "threading", "subprocess"}, module
+
+
+def test_the_stopped_state_that_ends_a_session_is_the_dbcs():
+    from ruvifist_hil.bench import health, nodes
+
+    choices = load_database().get_message_by_name(heartbeat_frame_name(1)).get_signal_by_name("NodeState").choices
+    stopped = {str(name): value for value, name in choices.items()}["STOPPED"]
+    assert health.NODE_STOPPED == nodes.NODE_STOPPED == stopped

@@ -411,14 +411,26 @@ def test_a_report_can_be_made_from_a_session_that_is_still_recording(virtual_pai
     tx, rx = virtual_pair
     script = parse_script({"hold_s": 0.8, "ramp_s": 0.2, "rest_s": 1.0,
                            "tests": [{"preload_kg": 6, "loads_kg": [10, 20]}, {"preload_kg": 8, "loads_kg": [15]}]})
+    played = []
+
+    class Tap:   # the emulator's frames, to send all but the nodes' final STOPPED heartbeats:
+        def send(self, msg, timeout=None):   # the nodes go on, the session is still recording
+            played.append(msg)
+
+        def recv(self, timeout=None):
+            return None
+
+    BenchEmulator(Tap(), script, speed=0).run()
+    running = played[:-4]
     logger = BenchLogger(rx, tmp_path)
     try:
         logger.start()
-        summary = BenchEmulator(tx, script, speed=0).run()
+        for msg in running:
+            tx.send(msg)
         live = {}
 
         def report_while_recording():
-            if logger.recorder.frames < summary.frames_sent:
+            if logger.recorder.frames < len(running):
                 return False
             with logger.recorder.lock:
                 logger.recorder.flush()          # what the 50 ms flush does anyway
@@ -537,3 +549,22 @@ def test_a_start_that_recorded_nothing_can_be_retried_in_the_same_directory(virt
     BenchLogger(rx, tmp_path, silence_timeout_s=0.2).run(duration_s=5)  # a silent bus: 0 frames
     assert (tmp_path / RAW_LOG).stat().st_size == 0
     BenchLogger(rx, tmp_path).stop()  # not refused: there was nothing to lose
+
+
+def test_on_the_virtual_bus_the_end_of_the_emulators_script_ends_the_session(virtual_pair, tmp_path):
+    """The virtual bus has no connection to close: the nodes' STOPPED heartbeats end the session
+    (the watchdog, 10 s here, would fail it instead)."""
+    from ruvifist_hil.bench.emulator import BenchEmulator
+    from ruvifist_hil.bench.logger import END_OF_SCRIPT
+
+    tx, rx = virtual_pair
+    script = parse_script({"hold_s": 0.3, "ramp_s": 0.1, "rest_s": 0.4, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
+    logger = BenchLogger(rx, tmp_path, silence_timeout_s=10)
+    try:
+        logger.start()
+        summary = BenchEmulator(tx, script, speed=0).run()
+        result = logger.run(duration_s=60)    # nothing but the source ends it
+    finally:
+        logger.stop()
+    assert result.ok and result.reason == END_OF_SCRIPT and result.frames == summary.frames_sent
+    assert json.loads((tmp_path / EVENTS_FILE).read_text().splitlines()[-1])["reason"] == END_OF_SCRIPT

@@ -62,3 +62,16 @@ def test_live_step_progress_counts_held_plateaus():
     assert step.update(0.7, 0.2).startswith("plateau 1: 0.0")
     assert step.update(0.8, 50.0) == "ramping"
     assert step.update(1.5, 50.3).startswith("plateau 2: 5.1")
+
+
+def test_all_stopped_needs_every_node_heard_from_stopped_without_a_fault_bit():
+    m = HealthMonitor([1, 2, 3, 4])
+    assert not m.all_stopped()                 # nothing heard yet
+    m.observe_heartbeat(1, 0.0, 5, 0)
+    m.observe_heartbeat(2, 0.0, 5, 0)
+    m.observe_heartbeat(1, 0.1, 4, 0)
+    assert not m.all_stopped()                 # node 2 is still operational
+    m.observe_heartbeat(2, 0.1, 4, 1)
+    assert not m.all_stopped()                 # stopped with a fault: not an orderly end
+    m.observe_heartbeat(2, 0.2, 4, 0)
+    assert m.all_stopped()                     # nodes 3 and 4 were never heard: not waited for
