@@ -1,4 +1,9 @@
-"""``ruvifist-hil bench emulate | log | report | design``: thin commands over the library."""
+"""``ruvifist-hil bench emulate | log | report | design``: thin commands over the library.
+
+Errors read ``ruvifist-hil bench CMD: ...``; exit status 0 done, 1 the run failed, 2 bad input,
+128 + N ended by signal N (SIGINT, SIGTERM and SIGHUP alike, after the outputs were written:
+:mod:`ruvifist_hil.signals`).
+"""
 from __future__ import annotations
 
 import argparse
@@ -7,7 +12,24 @@ import sys
 import threading
 from pathlib import Path
 
+from ruvifist_hil import signals
+
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class StopFlag:
+    """Set by the first stop signal, polled by the emulator's and the logger's loops. Setting it
+    takes no lock (``threading.Event.set`` does, one the interrupted main thread may hold)."""
+
+    def __init__(self):
+        self.reason: str | None = None
+
+    def set(self) -> None:
+        signum = signals.received()
+        self.reason = f"interrupted by {signals.name(signum)}" if signum is not None else "stopped"
+
+    def is_set(self) -> bool:
+        return self.reason is not None
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -90,9 +112,15 @@ def _error(command: str, message: str) -> int:
     return EXIT_BAD_INPUT
 
 
+def _tell(text: str) -> None:
+    """The end-of-run line on stderr; a terminal that went away (SIGHUP) changes nothing."""
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except OSError:
+        pass
+
+
 def cmd_emulate(args) -> int:
-    from ruvifist_hil.bench.emulator import BenchEmulator
-    from ruvifist_hil.bench.logger import LoggerError, open_bus
     from ruvifist_hil.bench.script import ScriptError, load_script
 
     try:
@@ -105,6 +133,22 @@ def cmd_emulate(args) -> int:
         why = writable_dir(args.truth.parent)
         if why:
             return _error("emulate", f"--truth: {why}")
+    stop = StopFlag()
+    signals.on_stop(stop.set)   # Ctrl-C, SIGTERM, SIGHUP: the nodes stop, the bus closes, --truth is written
+    try:
+        return _emulate(args, script, stop)
+    finally:
+        signals.on_stop(None)
+
+
+def _emulate(args, script, stop: StopFlag) -> int:
+    import time
+
+    import can
+
+    from ruvifist_hil.bench.emulator import BenchEmulator, EmulationSummary
+    from ruvifist_hil.bench.logger import LoggerError, open_bus
+
     if args.serve_socketcand or args.serve_slcan:
         from ruvifist_hil.bench.slcan_server import SlcanServer
         from ruvifist_hil.bench.socketcand_server import SocketcandServer
@@ -115,9 +159,11 @@ def cmd_emulate(args) -> int:
         except OSError as exc:
             return _error("emulate", f"cannot listen on {host}:{port}: {exc.strerror}")
         print(f"{kind} server listening on {bus.host}:{bus.port} channel {args.channel}", flush=True)
-        if not bus.wait_for_clients(args.wait_clients, timeout_s=120):
-            bus.shutdown()
-            return _error("emulate", f"no client connected to {bus.host}:{bus.port} within 120 s")
+        deadline = time.monotonic() + 120
+        while not stop.is_set() and not bus.wait_for_clients(args.wait_clients, timeout_s=0.1):
+            if time.monotonic() > deadline:
+                bus.shutdown()
+                return _error("emulate", f"no client connected to {bus.host}:{bus.port} within 120 s")
     else:
         options = {}
         if args.interface == "socketcand":
@@ -128,19 +174,26 @@ def cmd_emulate(args) -> int:
             bus = open_bus(args.interface, args.channel, args.bitrate, **options)
         except LoggerError as exc:
             return _error("emulate", str(exc))
-    stop = threading.Event()
+    summary, failed = EmulationSummary(), None
     try:
-        print(f"playing '{script.name}' ({script.duration_s:.1f} s simulated) at speed {args.speed:g}",
-              file=sys.stderr, flush=True)
-        summary = BenchEmulator(bus, script, speed=args.speed).run(stop)
-    except KeyboardInterrupt:
-        stop.set()
-        return EXIT_FAILED
+        if not stop.is_set():   # not stopped while waiting for clients
+            print(f"playing '{script.name}' ({script.duration_s:.1f} s simulated) at speed {args.speed:g}",
+                  file=sys.stderr, flush=True)
+            emulator = BenchEmulator(bus, script, speed=args.speed)
+            try:
+                summary = emulator.run(stop)
+            except KeyboardInterrupt:   # a second signal: stop now, the truth is written all the same
+                summary = emulator.summary
+            except (can.CanError, OSError) as exc:   # the bus failed, or its server closed the connection
+                summary, failed = emulator.summary, getattr(exc, "strerror", None) or str(exc)
     finally:
         bus.shutdown()
     if args.truth:
         args.truth.write_text(json.dumps(summary.as_dict(), indent=2))
-    print(f"sent {summary.frames_sent} frames", file=sys.stderr)
+    if failed:
+        _tell(f"ruvifist-hil bench emulate: the bus failed after {summary.frames_sent} frames: {failed}")
+        return EXIT_FAILED
+    _tell(f"sent {summary.frames_sent} frames" + (f" ({stop.reason})" if stop.is_set() else ""))
     return EXIT_OK
 
 
@@ -164,33 +217,34 @@ def cmd_log(args) -> int:
     except (LoggerError, RigConfigError) as exc:
         bus.shutdown()
         return _error("log", str(exc))
+    stop = StopFlag()
+    signals.on_stop(stop.set)   # Ctrl-C, SIGTERM, SIGHUP: the session ends as at a normal end
     try:
-        _startup_commands(logger, args)
-    except ValueError as exc:
-        logger.stop("start-up command failed")
-        bus.shutdown()
-        return _error("log", str(exc))
-    if args.marks:
-        def read_marks():
-            for line in sys.stdin:
-                text = line.strip()
-                logger.mark("preload" if text.lower() in ("p", "preload", "rest") else (text or "step"))
-        threading.Thread(target=read_marks, name="operator-marks", daemon=True).start()
-    try:
-        result = logger.run(duration_s=args.duration)
+        try:
+            _startup_commands(logger, args, stop)
+        except ValueError as exc:
+            logger.stop("start-up command failed")
+            return _error("log", str(exc))
+        if args.marks:
+            def read_marks():
+                for line in sys.stdin:
+                    text = line.strip()
+                    logger.mark("preload" if text.lower() in ("p", "preload", "rest") else (text or "step"))
+            threading.Thread(target=read_marks, name="operator-marks", daemon=True).start()
+        result = logger.run(duration_s=args.duration, stop=stop)
     finally:
         logger.stop()
         bus.shutdown()
+        signals.on_stop(None)
     if not result.ok:
-        print(f"ruvifist-hil bench log: {result.reason}; {result.frames} frames recorded in {args.out}",
-              file=sys.stderr)
+        _tell(f"ruvifist-hil bench log: {result.reason}; {result.frames} frames recorded in {args.out}")
         return EXIT_FAILED
-    print(f"stopped: {result.reason}; {result.frames} frames in {args.out}", file=sys.stderr)
+    _tell(f"stopped: {result.reason}; {result.frames} frames in {args.out}")
     return EXIT_OK
 
 
-def _startup_commands(logger, args) -> None:
-    """Run --tare/--zero/--rate once each node has been heard from."""
+def _startup_commands(logger, args, stop: StopFlag) -> None:
+    """Run --tare/--zero/--rate once each node has been heard from (none once stopped)."""
     import time
 
     from ruvifist_hil.bench.commands import Command, CommandError, Result, result_name
@@ -208,6 +262,8 @@ def _startup_commands(logger, args) -> None:
     for node, command, hz in todo:
         deadline = time.monotonic() + 5.0
         while logger.monitor.nodes.get(node) is not None and logger.monitor.nodes[node].frames == 0:
+            if stop.is_set():
+                return
             if time.monotonic() > deadline:
                 raise ValueError(f"node {node} sent nothing for 5 s, so it cannot be commanded")
             time.sleep(0.05)

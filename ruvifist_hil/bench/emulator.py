@@ -28,6 +28,7 @@ from ruvifist_hil.bench.script import Script
 HELD_JOINT, FREE_JOINT, DISTURBANCE, TENSION = 1, 2, 3, 4
 HEARTBEAT_PERIOD_S = 0.1
 WRONG_DLC_LENGTH = 6
+STOP_POLL_S = 0.05
 
 
 @dataclass
@@ -176,9 +177,21 @@ class BenchEmulator:
         for nid, node in self.nodes.items():
             self._send(*node.heartbeat(t_s, NODE_STOPPED), t_s, nid)
 
-    def run(self, stop: threading.Event | None = None) -> EmulationSummary:
-        """Play the whole script (or until ``stop`` is set), then stop the nodes; return the
-        ground truth."""
+    @staticmethod
+    def _sleep(delay_s: float, stop) -> bool:
+        """Sleep unless ``stop`` gets set (polled: a signal handler sets it, and must not wait
+        for a lock the interrupted thread holds). True if stopped."""
+        end = time.monotonic() + delay_s
+        while not stop.is_set():
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            time.sleep(min(left, STOP_POLL_S))
+        return True
+
+    def run(self, stop=None) -> EmulationSummary:
+        """Play the whole script, or until ``stop.is_set()`` (a :class:`threading.Event`, or
+        any flag with ``is_set``); then stop the nodes; return the ground truth."""
         stop = stop or threading.Event()
         end_s = self.script.duration_s
         for f in self.script.faults:
@@ -196,7 +209,7 @@ class BenchEmulator:
                 break
             if self.speed > 0:
                 delay = wall0 + t_s / self.speed - time.monotonic()
-                if delay > 0 and stop.wait(delay):
+                if delay > 0 and self._sleep(delay, stop):
                     break
             self._advance_rig(t_s)
             node = self.nodes[nid]

@@ -329,10 +329,10 @@ class BenchLogger:
         self.recorder.last_frame_wall_s = time.monotonic()
         self.notifier = can.Notifier(self.bus, [self.recorder], timeout=0.05)
 
-    def run(self, duration_s: float | None = None, stop: threading.Event | None = None,
-            until=None) -> LoggerResult:
-        """Log until ``duration_s`` (wall clock), ``stop`` is set, ``until()`` is true, the source
-        ends the session, or a failure."""
+    def run(self, duration_s: float | None = None, stop=None, until=None) -> LoggerResult:
+        """Log until ``duration_s`` (wall clock), ``stop.is_set()``, ``until()`` is true, the
+        source ends the session, or a failure. ``stop`` is a :class:`threading.Event` or any flag
+        with ``is_set`` (polled every 50 ms); its ``reason``, if it has one, is the end reason."""
         if self.notifier is None:
             self.start()
         stop = stop or threading.Event()
@@ -350,7 +350,7 @@ class BenchLogger:
                     self.recorder.write_failed(exc)
                     continue
                 if stop.is_set() or (until is not None and until()):
-                    reason = "stopped"
+                    reason = getattr(stop, "reason", None) or "stopped"
                     break
                 if t_end is not None and now >= t_end:
                     reason = DURATION_REACHED
@@ -399,7 +399,10 @@ class BenchLogger:
                                         h.counter_gaps + h.checksum_failures + h.out_of_range + h.wrong_dlc))
             frames, progress = r.frames, self._progress
         line = format_status(frames, nodes, progress, terminal_width(self.status_stream))
-        print(line, file=self.status_stream, flush=True)
+        try:
+            print(line, file=self.status_stream, flush=True)
+        except OSError:   # the terminal went away (SIGHUP): record on without a status line
+            self.status_stream = None
 
     def stop(self, reason: str = "stopped") -> LoggerResult:
         """Stop receiving, flush and close every file, convert if asked. Idempotent."""

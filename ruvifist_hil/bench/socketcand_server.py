@@ -114,9 +114,10 @@ class SocketcandServer:
         """Close the listening socket and every client connection."""
         self._closed.set()
         try:
-            self._listener.close()
+            self._listener.shutdown(socket.SHUT_RDWR)   # wakes the accept thread (close alone does not)
         except OSError:
             pass
+        self._listener.close()
         with self._lock:
             clients, self._clients = self._clients, []
         for c in clients:
