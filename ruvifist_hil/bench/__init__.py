@@ -8,7 +8,9 @@ One module per responsibility:
   logged session (plateaus or operator marks); :mod:`report` tables, JSON, figure 7.4;
 * :mod:`rig_model` the rig's physics; :mod:`script` test scripts; :mod:`nodes` the emulated
   firmware nodes; :mod:`emulator` plays a script on a bus;
-* :mod:`logger` recording and :mod:`health` node health; :mod:`commands` host commands;
+* :mod:`logger` recording, :mod:`health` node health, :mod:`status` the live status line;
+  :mod:`commands` host commands;
 * :mod:`socketcand_server`, :mod:`slcan_server` TCP transports for a separate process;
+  :mod:`socketcand_client` python-can's socketcand driver, told when the server closes;
 * :mod:`cli` ``ruvifist-hil bench emulate | log | report | design``.
 """
