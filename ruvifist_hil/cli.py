@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 
@@ -52,17 +53,22 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    signals.install()
+    previous = signals.install()
     try:
         code = int(args.func(args) or 0)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP reached a command without a loop to stop
         signum = getattr(exc, "signum", None) or signals.received() or signal.SIGINT
         print(f"\nruvifist-hil {args.command}: interrupted by {signals.name(signum)}", file=sys.stderr)
         return signals.exit_status(signum)
+    except BrokenPipeError:  # `ruvifist-hil ... | head`: the reader is gone; end quietly, as `cat` does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     except OSError as exc:  # the machine said no (disk full, a path that is a file): words, not a traceback
         where = f": {exc.filename}" if exc.filename else ""
         print(f"ruvifist-hil {args.command}: {exc.strerror or exc}{where}", file=sys.stderr)
         return 1
+    finally:
+        signals.restore(previous)
     signum = signals.received()
     return signals.exit_status(signum) if signum is not None else code
 

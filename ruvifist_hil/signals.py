@@ -51,14 +51,21 @@ def _handler(signum: int, frame) -> None:
     raise Interrupted(signum)
 
 
-def install() -> None:
+def install() -> dict:
     """Route SIGINT, SIGTERM and SIGHUP to the handler above (main thread only; a no-op
-    elsewhere). Resets what an earlier command in the same process recorded."""
+    elsewhere). Resets what an earlier command in the same process recorded. Returns the
+    handlers it replaced, for :func:`restore`."""
     _state.signum, _state.stop = None, None
     if threading.current_thread() is not threading.main_thread():
-        return
-    for s in STOP_SIGNALS:
-        signal.signal(s, _handler)
+        return {}
+    return {s: signal.signal(s, _handler) for s in STOP_SIGNALS}
+
+
+def restore(previous: dict) -> None:
+    """Put back the handlers :func:`install` replaced (a caller that runs commands in-process)."""
+    _state.stop = None
+    for s, handler in previous.items():
+        signal.signal(s, handler)
 
 
 def on_stop(stop: Callable[[], None] | None) -> None:
@@ -80,4 +87,4 @@ def exit_status(signum: int) -> int:
     return 128 + int(signum)
 
 
-__all__ = ["STOP_SIGNALS", "Interrupted", "install", "on_stop", "received", "name", "exit_status"]
+__all__ = ["STOP_SIGNALS", "Interrupted", "install", "restore", "on_stop", "received", "name", "exit_status"]
