@@ -105,7 +105,7 @@ def default_t_max(path: GuidancePath, start_ned=None) -> float:
 def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle=None,
                 current_ned=(0.0, 0.0, 0.0), params: dict | None = None,
                 allocation: str = "bounded", t_max_s: float | None = None, x0=None,
-                dt: float = 0.01) -> RunResult:
+                dt: float = 0.01, should_stop=None) -> RunResult:
     """Run a mission offline and measure it.
 
     Parameters
@@ -127,6 +127,11 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
         Initial state; default at home, at the first waypoint's depth, level, facing north.
     dt : float
         Plant and control step, s.
+    should_stop : callable, optional
+        Asked every 1000 steps; True ends the run there (Ctrl-C): the result is what was flown.
+
+    ``metrics["stop_reason"]`` says why the run ended: every waypoint reached, the budget (which
+    waypoint, how far left), or an interruption.
     """
     import sim
 
@@ -162,6 +167,8 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
             reached.append((int(diag[i_reached]), t))
             if diag[i_complete]:
                 break
+        if should_stop is not None and k % 1000 == 0 and should_stop():
+            break
     wall_s = clock() - start
     rec = rec[:k]
     current = np.asarray(vehicle.t200.current_for_thrust_a(rec[:, _C_F:_C_PWM],
@@ -169,6 +176,14 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     metrics = metrics_of(rec, current, path, dt=dt, completed=controller.complete,
                          voltage_v=plant.voltage_v, reached=reached, params=controller.params,
                          wall_s=wall_s, allocation=allocation, current_ned=current_ned)
+    if controller.complete:
+        metrics["stop_reason"] = f"all {len(path)} waypoints reached"
+    elif k >= n_max:
+        k_target = path.index_of_seq(controller.current_seq)
+        metrics["stop_reason"] = mission_budget.out_of_time(path, t_max_s, k_target, plant.x[:3])
+    else:
+        metrics["stop_reason"] = f"interrupted after {k * dt:.1f} s simulated"
+    metrics["t_max_s"] = t_max_s
     return RunResult(metrics, rec, current, path)
 
 

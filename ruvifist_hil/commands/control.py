@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from ruvifist_hil import signals
-from ruvifist_hil.commands.run import _duration
+from ruvifist_hil.commands.options import simulated_seconds
 from ruvifist_hil.cpu import add_cpu_option, apply_cpu_option
 
 DESCRIPTION = """\
@@ -31,7 +31,7 @@ def register(subparsers) -> None:
     p.add_argument("--record", type=Path, metavar="DIR",
                    help="record what the controller saw and did (streamed to DIR/record.f64 while flying) "
                         "and write the CSV, plots and metrics.json there on exit")
-    p.add_argument("--t-max", type=_duration, default=None, metavar="S",
+    p.add_argument("--t-max", type=simulated_seconds, default=None, metavar="S",
                    help="stop (exit 1, with the waypoint and the distance left) when a mission has not "
                         "completed after this many simulated s; default with --record: from the mission "
                         "and where the vehicle starts it (see docs/hil.md)")

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .run import _duration
+from .options import simulated_seconds
 
 #: (start time s, label, eight ESC commands in µs); thrusters 3 and 4 push backwards.
 SCRIPT = [
@@ -39,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     p.add_argument("--gcs", action="append", default=[], metavar="URL",
                    help="also serve this ground-station link (e.g. udpout:127.0.0.1:14550 for QGC)")
-    p.add_argument("--t-max", type=_duration, default=None, metavar="S",
+    p.add_argument("--t-max", type=simulated_seconds, default=None, metavar="S",
                    help="stop (exit 1, saying which waypoint and how far is left) when the mission has not "
                         "completed after this many simulated s (default: from the mission, the transit to "
                         "its first waypoint included, at most 3600 s)")

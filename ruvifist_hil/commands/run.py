@@ -6,6 +6,9 @@ import math
 import sys
 from pathlib import Path
 
+from .. import signals
+from .options import simulated_seconds
+
 
 def _triple(text: str) -> tuple[float, float, float]:
     try:
@@ -15,16 +18,6 @@ def _triple(text: str) -> tuple[float, float, float]:
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise argparse.ArgumentTypeError(f"expected N,E,D in m/s (three finite numbers), got {text!r}")
     return values  # type: ignore[return-value]
-
-
-def _duration(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a simulated time in s above 0, got {text!r}")
-    return value
 
 
 def _param(text: str) -> tuple[str, float]:
@@ -52,8 +45,9 @@ def register(subparsers) -> None:
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                    help="controller parameter override (SI units; name or MAVLink id, e.g. "
                         "los_lookahead_m=0.05 or YAW_KP=60), repeatable")
-    p.add_argument("--t-max", type=_duration, default=None, metavar="S",
-                   help="give up after this simulated time (default: from the path length)")
+    p.add_argument("--t-max", type=simulated_seconds, default=None, metavar="S",
+                   help="give up after this simulated time (default: from the mission and the transit to "
+                        "its first waypoint, at most 3600 s; see docs/hil.md)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=main)
 
@@ -79,12 +73,15 @@ def main(args: argparse.Namespace) -> int:
             print(f"ruvifist-hil run: unknown controller parameter {name!r} (known: "
                   f"{', '.join(PARAM_NAMES)})", file=sys.stderr)
             return 2
+    stop = []
+    signals.on_stop(lambda: stop.append(True))  # Ctrl-C, SIGTERM, SIGHUP: what was flown is written
     try:
         items, home = load_mission_with_home(args.mission)
         vehicle = sim.load_vehicle(args.vehicle)
+        print(f"{args.mission}: flying {len(items)} items offline...", flush=True)
         result = run_offline(items, home or DEFAULT_HOME, vehicle=vehicle,
                              current_ned=args.current, params=dict(args.param),
-                             allocation=args.allocation, t_max_s=args.t_max)
+                             allocation=args.allocation, t_max_s=args.t_max, should_stop=lambda: bool(stop))
     except (MissionFileError, MissionItemError, sim.VehicleConfigError, sim.SimulationDiverged, ValueError,
             KeyError) as exc:
         print(f"ruvifist-hil run: {exc}", file=sys.stderr)
@@ -93,9 +90,9 @@ def main(args: argparse.Namespace) -> int:
     m = result.metrics
     state = "completed" if m["completed"] else "NOT completed"
     print(f"{args.mission}: {state} in {m['duration_s']:.1f} s simulated "
-          f"({m['wall_s']:.3f} s wall, {m['real_time_factor']:.0f}x real time)")
+          f"({m['wall_s']:.3f} s wall, {m['real_time_factor']:.0f}x real time): {m['stop_reason']}")
     print(f"  cross-track max {m['max_cross_track_m']:.3f} m, rms {m['rms_cross_track_m']:.3f} m;"
           f" depth error max {m['max_depth_error_m']:.4f} m; energy {m['energy_wh']:.2f} Wh")
-    plots = "" if args.no_plots else "xy.png, xy_time.png, forces.png, motors.png, "
+    plots = "" if args.no_plots else "xy.png, xy_time.png, errors.png, forces.png, motors.png, "
     print(f"  outputs in {out}/ (run.csv, {plots}metrics.json)")
     return 0 if m["completed"] else 1

@@ -81,3 +81,20 @@ def test_sim_state_dir_and_tlog_that_cannot_be_are_refused_by_option(capsys, blo
     assert "--state-dir: cannot write to" in capsys.readouterr().err
     assert main(["sim", "--gcs", "udpin:127.0.0.1:0", "--tlog", str(tmp_path)]) == 2
     assert "--tlog: " in (err := capsys.readouterr().err) and "is a directory" in err
+
+
+@pytest.mark.parametrize("text, words", [
+    ("QGC WPL 110\n0\t1\t3\t16\t0\t0.5\t0\t0\tnan\t11.25\t-1\t1\n", "item 0"),  # a NaN waypoint
+    ("QGC WPL 110\n0\t1\t3\t178\t0\t0.5\t0\t0\t0\t0\t0\t1\n", "no position item"),  # DO_CHANGE_SPEED only
+])
+def test_a_bad_mission_is_bad_input_for_the_demo_as_for_run(capsys, tmp_path, text, words):
+    """Exit 2 in both (it was 1 in the demo), before any process is started."""
+    wpl = tmp_path / "bad.txt"
+    wpl.write_text(text)
+    codes = []
+    for cmd in ("demo", "run"):
+        codes.append(main([cmd, "--mission", str(wpl), "--out", str(tmp_path / cmd)]))
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err, err
+    assert codes == [2, 2]
+    assert not (tmp_path / "demo" / "sim_state").exists()  # refused before the sim started

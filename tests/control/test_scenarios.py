@@ -110,7 +110,8 @@ def test_metrics_of_a_record_match_the_run():
                        completed=m["completed"], voltage_v=m["voltage_v"],
                        reached=[(w["seq"], w["t_s"]) for w in m["waypoints_reached"]],
                        params=m["params"], wall_s=m["wall_s"])
-    assert again == m
+    run_only = {"stop_reason": "all 2 waypoints reached", "t_max_s": m["t_max_s"]}  # how the run ended
+    assert again == {k: v for k, v in m.items() if k not in run_only} and m.items() >= run_only.items()
     assert result.x.shape == (m["steps"], 13) and result.thrust_n.shape == (m["steps"], 8)
     assert np.array_equal(result.column("cross_track_m"), result.record[:, 1 + 13 + 5])
 

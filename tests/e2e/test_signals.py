@@ -107,3 +107,20 @@ def test_the_demo_warns_at_the_start_when_the_default_budget_is_capped(runner, t
     p.signal(signal.SIGTERM)
     assert p.wait() == 128 + signal.SIGTERM
     assert runner.leftovers() == []
+
+
+@pytest.mark.parametrize("sig", SIGNALS, ids=lambda s: s.name)
+def test_run_writes_what_was_flown_when_stopped(runner, tmp_path, sig):
+    out = tmp_path / "out"
+    p = runner.start("run", "--mission", far_mission(tmp_path / "far.plan"), "--out", out,
+                     "--t-max", "100000", "--no-plots")  # a day of simulated time: minutes of wall
+    p.wait_for("flying")
+    p.signal(sig)
+    assert p.wait() == 128 + sig, p.stderr
+    assert runner.leftovers() == []
+    import json
+
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["stop_reason"].startswith("interrupted after") and metrics["completed"] is False
+    rows = (out / "run.csv").read_text().splitlines()
+    assert len(rows) - 1 == metrics["steps"] >= 1000
