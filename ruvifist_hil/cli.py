@@ -53,19 +53,20 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    name = " ".join(filter(None, (args.command, getattr(args, "bench_command", None))))  # "bench log"
     previous = signals.install()
     try:
         code = int(args.func(args) or 0)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP reached a command without a loop to stop
         signum = getattr(exc, "signum", None) or signals.received() or signal.SIGINT
-        print(f"\nruvifist-hil {args.command}: interrupted by {signals.name(signum)}", file=sys.stderr)
+        print(f"\nruvifist-hil {name}: interrupted by {signals.name(signum)}", file=sys.stderr)
         return signals.exit_status(signum)
     except BrokenPipeError:  # `ruvifist-hil ... | head`: the reader is gone; end quietly, as `cat` does
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 128 + signal.SIGPIPE
     except OSError as exc:  # the machine said no (disk full, a path that is a file): words, not a traceback
         where = f": {exc.filename}" if exc.filename else ""
-        print(f"ruvifist-hil {args.command}: {exc.strerror or exc}{where}", file=sys.stderr)
+        print(f"ruvifist-hil {name}: {exc.strerror or exc}{where}", file=sys.stderr)
         return 1
     finally:
         signals.restore(previous)
