@@ -23,11 +23,12 @@ Force -> PWM is the inverse of the Blue Robotics T200 table at the supply voltag
 from __future__ import annotations
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 from numba import njit
+
+from sim.vehicle import DATA_DIR
 
 #: Row indices of tau (2.50).
 X, Y, Z, K, M, N = range(6)
@@ -168,12 +169,7 @@ class Allocator:
 
 def _default_csv() -> Path:
     """The table shipped with the plant package (``sim/data/t200_performance.csv``)."""
-    spec = importlib.util.find_spec("sim")
-    for location in (spec.submodule_search_locations or []) if spec else []:
-        candidate = Path(location) / "data" / "t200_performance.csv"
-        if candidate.is_file():
-            return candidate
-    raise FileNotFoundError("sim/data/t200_performance.csv not found; pass the table's path")
+    return DATA_DIR / "t200_performance.csv"
 
 
 def read_t200_csv(path: str | Path | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

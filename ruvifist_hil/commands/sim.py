@@ -76,7 +76,7 @@ def main(args) -> int:
     if not apply_cpu_option(args, "sim"):
         return 2
 
-    from sim.server import SimServer, print_ready
+    from ruvifist_hil.simulator.server import SimServer, print_ready
 
     from .outputs import writable_dir
 

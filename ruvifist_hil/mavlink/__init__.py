@@ -22,5 +22,5 @@
 ==============  ==================================================================
 
 Services are sans-IO: ``handle(msg, peer, now) -> list[Out]`` and ``poll(now) -> list[Out]``;
-``sim/server.py`` owns sockets and the clock. See ``docs/mavlink.md``.
+``ruvifist_hil/simulator/server.py`` owns sockets and the clock. See ``docs/mavlink.md``.
 """

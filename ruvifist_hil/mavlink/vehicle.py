@@ -10,7 +10,7 @@ target and signing policies, and decides the ESC outputs:
   SYS_STATUS motor-output health cleared) once they stop for FS_TIMEOUT.
 
 No sockets and no clock here: ``handle(msg, peer, now)`` and ``poll(now)`` return
-:class:`~ruvifist_hil.mavlink.message.Out` values; ``sim/server.py`` does the I/O.
+:class:`~ruvifist_hil.mavlink.message.Out` values; ``ruvifist_hil/simulator/server.py`` does the I/O.
 """
 from __future__ import annotations
 

@@ -72,7 +72,7 @@ class SimHandle:
 @pytest.fixture
 def make_sim(tmp_path):
     """Factory: ``make_sim(**SimServer kwargs)`` -> SimHandle; stopped at teardown."""
-    from sim.server import SimServer
+    from ruvifist_hil.simulator.server import SimServer
 
     handles = []
 

@@ -30,7 +30,7 @@ class Twin:
     from two sockets; the sim ``express`` has the express path, ``general`` does not."""
 
     def __init__(self, tmp_path) -> None:
-        from sim.server import SimServer
+        from ruvifist_hil.simulator.server import SimServer
 
         self.now = 100.0
         self.servers = [SimServer(gcs=["udpin:127.0.0.1:0"] * 2, state_dir=tmp_path / name, clock=lambda: self.now)
@@ -309,7 +309,7 @@ def test_a_failure_while_answering_sends_no_second_answer_and_the_retry_recovers
 
 
 def test_signed_sims_take_every_message_the_general_way(tmp_path):
-    from sim.server import SimServer
+    from ruvifist_hil.simulator.server import SimServer
 
     s = SimServer(gcs=["udpin:127.0.0.1:0"], state_dir=tmp_path, signing_key=bytes(range(32)))
     try:

@@ -282,7 +282,7 @@ def test_commands_with_impossible_numbers_are_denied_in_words_and_the_vehicle_go
 
 def test_a_message_that_cannot_be_packed_is_logged_and_the_loop_goes_on(tmp_path, caplog):
     from ruvifist_hil.mavlink.message import Out
-    from sim.server import SimServer
+    from ruvifist_hil.simulator.server import SimServer
 
     s = SimServer(gcs=["udpin:127.0.0.1:0"], state_dir=tmp_path)
     try:

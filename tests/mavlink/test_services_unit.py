@@ -102,7 +102,7 @@ def test_the_sim_tells_ground_stations_what_was_wrong_with_its_state_files(tmp_p
     import socket
 
     from ruvifist_hil.mavlink.transport import wait_readable
-    from sim.server import SimServer
+    from ruvifist_hil.simulator.server import SimServer
 
     (tmp_path / "params.json").write_text('{"format": 1, "par')
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

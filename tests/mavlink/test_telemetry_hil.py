@@ -364,7 +364,7 @@ def test_a_held_lockstep_step_does_not_starve_the_other_links():
     station must not keep the second one (or the controller) from being read."""
     import socket
 
-    from sim.server import SimServer
+    from ruvifist_hil.simulator.server import SimServer
 
     s = SimServer(gcs=["udpin:127.0.0.1:0", "udpin:127.0.0.1:0"], controller=["udpin:127.0.0.1:0"],
                   lockstep=True)

@@ -36,7 +36,7 @@ def _vehicle(items: int, rounds: int) -> None:
 
     from ruvifist_hil.geo import DEFAULT_HOME
     from ruvifist_hil.mission_items import waypoint_from_local
-    from sim.server import SimServer
+    from ruvifist_hil.simulator.server import SimServer
 
     enc = mavlink.MAVLink(None, 255, 190)
     its = [waypoint_from_local(i, 0.5 * i, (i % 7) * 0.3, 1.0 + (i % 5) * 0.1, DEFAULT_HOME) for i in range(items)]

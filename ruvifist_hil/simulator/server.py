@@ -30,7 +30,8 @@ from typing import Callable, Iterable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .integrator import SimulationDiverged
+import sim
+from sim import SimulationDiverged
 
 from ruvifist_hil.mavlink.heartbeat import CustomMode
 from ruvifist_hil.mavlink.link import Link
@@ -100,8 +101,6 @@ class SimServer:
                  mission_timeouts: MissionTimeouts = MissionTimeouts(),
                  udp_peer_timeout_s: float = UDP_PEER_TIMEOUT_S,
                  tlog_links: str = "gcs", tlog_clock: str = "wall") -> None:
-        import sim  # the plant (numba JIT on first use)
-
         urls = [(parse_url(u) if isinstance(u, str) else u, Role.GCS) for u in gcs]
         urls += [(parse_url(u) if isinstance(u, str) else u, Role.CONTROLLER) for u in controller]
         self.plant = plant if plant is not None else sim.Plant(dt=dt)
@@ -428,8 +427,6 @@ class SimServer:
 def _warm_up(plant) -> None:
     """Compile (or load from numba's cache) the plant kernels now, on a scratch plant: a first
     step that compiles for seconds would stall a lockstep controller mid-run."""
-    import sim
-
     scratch = sim.Plant(plant.vehicle, dt=plant.dt)
     scratch.set_pwm([1500.0] * 8)
     scratch.step()
