@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import missions
 from .options import simulated_seconds
 
 #: (start time s, label, eight ESC commands in µs); thrusters 3 and 4 push backwards.
@@ -27,14 +28,14 @@ SCRIPT = [
 DURATION_S = 70.0
 
 
-DEFAULT_MISSION = Path(__file__).resolve().parents[2] / "tools" / "missions" / "s_path.plan"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("demo", help="full HIL demo on loopback (sim + controller + ground station)",
                               description=__doc__.splitlines()[0])
-    p.add_argument("--mission", type=Path, default=DEFAULT_MISSION,
-                   help="QGC .plan or QGC WPL 110 file (default tools/missions/s_path.plan)")
+    p.add_argument("--mission", type=missions.resolve, default="s_path",
+                   help="QGC .plan or QGC WPL 110 file, or a packaged mission: "
+                        f"{', '.join(missions.NAMES)} (default s_path)")
     p.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     p.add_argument("--gcs", action="append", default=[], metavar="URL",

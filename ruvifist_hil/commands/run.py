@@ -6,7 +6,7 @@ import math
 import sys
 from pathlib import Path
 
-from .. import signals
+from .. import missions, signals
 from .options import simulated_seconds
 
 
@@ -35,7 +35,8 @@ def register(subparsers) -> None:
         "run", help="run a mission offline: plant + control in lockstep, CSV/plots/metrics",
         description="Run a mission file (.plan or QGC WPL 110) against the simulated vehicle in "
                     "one process and write run.csv, PNG plots and metrics.json into --out.")
-    p.add_argument("--mission", required=True, help="QGC .plan or QGC WPL 110 file")
+    p.add_argument("--mission", required=True, type=missions.resolve,
+                   help=f"QGC .plan or QGC WPL 110 file, or a packaged mission: {', '.join(missions.NAMES)}")
     p.add_argument("--out", required=True, help="output folder (created)")
     p.add_argument("--vehicle", help="vehicle YAML (default: the shipped RUVIFIST)")
     p.add_argument("--current", type=_triple, default=(0.0, 0.0, 0.0), metavar="N,E,D",

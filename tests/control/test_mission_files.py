@@ -15,7 +15,7 @@ from ruvifist_hil.mission_files import (MissionFileError, dumps_plan, dumps_wpl,
                                         save_mission)
 from ruvifist_hil.mission_items import MissionItem, waypoint_from_local
 
-MISSIONS = Path(__file__).resolve().parents[2] / "tools" / "missions"
+MISSIONS = Path(__file__).resolve().parents[2] / "ruvifist_hil" / "missions"
 HOME = Home(43.7680, 11.2531, 0.0)
 
 

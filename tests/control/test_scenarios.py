@@ -13,7 +13,7 @@ import pytest
 
 from ruvifist_hil.cli import main
 
-MISSIONS = Path(__file__).resolve().parents[2] / "tools" / "missions"
+MISSIONS = Path(__file__).resolve().parents[2] / "ruvifist_hil" / "missions"
 #: Depth band held around the mission depth (docs/control.md), m.
 DEPTH_BAND_M = 0.05
 #: Thesis §4.2: about 0.25 m at the L-shape's corner.

@@ -15,7 +15,7 @@ import pytest
 from pymavlink import mavutil
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSIONS = ROOT / "tools" / "missions"
+MISSIONS = ROOT / "ruvifist_hil" / "missions"
 START_S = 120.0  # a fresh machine compiles the numba kernels at the first start
 
 

@@ -12,7 +12,7 @@ from ruvifist_hil.hil_demo import run_demo
 from ruvifist_hil.mission_files import load_mission_with_home
 from ruvifist_hil.offline import run_offline
 
-MISSIONS = __import__("pathlib").Path(__file__).resolve().parents[2] / "tools" / "missions"
+MISSIONS = __import__("pathlib").Path(__file__).resolve().parents[2] / "ruvifist_hil" / "missions"
 
 COMPLETE = mavutil.mavlink.MISSION_STATE_COMPLETE
 

@@ -31,7 +31,7 @@ from ruvifist_hil.mission_files import load_mission_with_home
 from .conftest import GCS_COMPID, GCS_SYSID, command, recv, udp_client
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSION = ROOT / "tools" / "missions" / "straight.plan"
+MISSION = ROOT / "ruvifist_hil" / "missions" / "straight.plan"
 START_S = 120.0  # a fresh machine compiles the numba kernels at the first start
 FLIGHT_S = 240.0  # lockstep on 2 shared cores: seconds, with headroom
 OTHER_SYSID = 254  # the second ground station

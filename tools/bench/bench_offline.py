@@ -24,7 +24,7 @@ from ruvifist_hil.guidance import path_from_mission
 from ruvifist_hil.mission_files import load_mission_with_home
 from ruvifist_hil.offline import run_offline
 
-MISSION = Path(__file__).resolve().parents[2] / "tools" / "missions" / "s_path.plan"
+MISSION = Path(__file__).resolve().parents[2] / "ruvifist_hil" / "missions" / "s_path.plan"
 
 
 def breakdown(items, home, vehicle) -> dict[str, float]:

@@ -1,4 +1,5 @@
-"""Write the four thesis trajectories (ch. 4) as QGroundControl .plan files next to this script.
+"""Write the four thesis trajectories (ch. 4) as QGroundControl .plan files into the package
+(``ruvifist_hil/missions/``, shipped with it).
 
 The thesis gives the shapes, not the coordinates; these are the geometry used here (local NED
 around DEFAULT_HOME, all at 2 m depth, start at home facing north):
@@ -9,7 +10,7 @@ around DEFAULT_HOME, all at 2 m depth, start at home facing north):
                  every ~0.5 m (§4.3)
 * s_path.plan    cubic S: east = 5 m (3 s^2 - 2 s^3), s = north / 20 m, sampled every 1 m (§4.4)
 
-Run: ``python tools/missions/make_missions.py``.
+Run: ``python tools/make_missions.py``.
 """
 from __future__ import annotations
 
@@ -60,7 +61,7 @@ MISSIONS = {"straight": straight, "l_shape": l_shape, "curve": curve, "s_path": 
 
 
 def main() -> None:
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1] / "ruvifist_hil" / "missions"
     for name, make in MISSIONS.items():
         items = [waypoint_from_local(seq, n, e, DEPTH_M, DEFAULT_HOME, r,
                                      frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT)
