@@ -58,15 +58,19 @@ def test_demo_stops_its_sim_and_controller_and_keeps_what_was_flown(runner, tmp_
     mission = short_mission(tmp_path / "m.plan", north_m=40.0)  # ~2 min in real time: cut short
     out = tmp_path / "out"
     p = runner.start("demo", "--realtime", "--mission", mission, "--out", out)
-    p.wait_for("waypoint ")  # the mission is being flown
+    while sum("waypoint " in line for line in p.out) < 3:  # flown for a few s (a line every 2 s)
+        p.lines.get(timeout=60)  # the next line of output
     assert len(runner.leftovers(settle_s=0)) >= 3  # the demo, its sim and its controller
     p.signal(sig)
     assert p.wait() == 128 + sig, p.stderr
     assert runner.leftovers() == []
     assert "interrupted" in p.stderr and "Traceback" not in p.stderr
     assert (out / "run.csv").exists() and (out / "metrics.json").exists()  # the controller's record
-    kinds = {m.get_type() for m in tlog_messages(out / "demo.tlog")}
-    assert "HEARTBEAT" in kinds and "LOCAL_POSITION_NED" in kinds
+    messages = tlog_messages(out / "demo.tlog")
+    assert {"HEARTBEAT", "LOCAL_POSITION_NED"} <= {m.get_type() for m in messages}
+    # the demo is a ground station: HEARTBEAT every second, also while it only listens
+    beats = [m._timestamp for m in messages if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 255]
+    assert len(beats) >= 4 and max(b - a for a, b in zip(beats, beats[1:])) < 1.5, beats
 
 
 def test_a_killed_demo_takes_its_children_with_it(runner, tmp_path):
