@@ -94,13 +94,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"mission {'completed' if result.completed else 'NOT completed'}: {result.reason}")
     m = result.metrics
     reached = len(result.metrics.get("waypoints_reached", ())) or len(result.reached)
-    print(f"  {'waypoints reached':<20} {reached} of {m.get('waypoints', '?')}")
+    print(f"  {'waypoints reached':<24} {reached} of {m.get('waypoints', '?')}")
     for key in ("duration_s", "max_cross_track_m", "rms_cross_track_m", "max_depth_error_m",
                 "max_depth_error_steady_m", "energy_wh", "steps", "steps_per_s", "hil_wall_s"):
         value = m.get(key)
         if isinstance(value, bool) or value is None:
             continue
-        print(f"  {key:<20} {value:d}" if isinstance(value, int) else f"  {key:<20} {value:.4g}")
+        print(f"  {key:<24} {value:d}" if isinstance(value, int) else f"  {key:<24} {value:.4g}")
     print(f"outputs in {result.out_dir}: run.csv, *.png, metrics.json, demo.tlog")
     return 0 if result.completed else 1
 
