@@ -16,7 +16,9 @@ Lockstep (``lockstep=True``): the sim publishes the state of step k and integrat
 only once a HIL_ACTUATOR_CONTROLS with ``time_usec >= k * dt`` has arrived. Before the first
 command it waits (re-publishing the state every FS_TIMEOUT so a late controller gets it). If
 commands stop for FS_TIMEOUT it falls back to real time with the thrusters neutral, and
-resumes lockstep when they come back.
+resumes lockstep when they come back. These decisions (hold, publish again, step, real time,
+and why) are made by :class:`~ruvifist_hil.simulator.lockstep.Lockstep`, a sans-IO state
+machine; this module executes them.
 """
 from __future__ import annotations
 
@@ -44,6 +46,8 @@ from ruvifist_hil.mavlink.tlog import TLOG_CLOCKS, TlogWriter, sim_stamps, tlog_
 from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, UDP_PEER_TIMEOUT_S, Transport, wait_readable
 from ruvifist_hil.mavlink.url import LinkUrl, parse_url
 from ruvifist_hil.mavlink.vehicle import Autopilot
+from ruvifist_hil.simulator.lockstep import (  # noqa: F401 (the constants: also read from here)
+    LOCKSTEP_RESEND_S, PUBLISH_AGAIN, REAL_TIME, STALE_FALLBACK_S, STALE_REPEAT_S, STEP, Lockstep)
 from ruvifist_hil.waiting import WaitNotice
 
 log = logging.getLogger(__name__)
@@ -51,15 +55,6 @@ log = logging.getLogger(__name__)
 DEFAULT_GCS = "udpout:127.0.0.1:14550"
 #: Real time: if the loop falls further behind than this, drop the backlog instead of racing.
 MAX_LAG_S = 0.25
-#: Lockstep: a stale command (computed before an arm/mode/mission change reached the
-#: controller) is answered with the held state again, at most this often.
-STALE_REPEAT_S = 0.005
-#: Lockstep: no command for the published step after this long: publish it again (lost datagram).
-LOCKSTEP_RESEND_S = 0.05
-#: Lockstep: commands inconsistent with the vehicle's state for this long (at least FS_TIMEOUT)
-#: -> real time with a STATUSTEXT. A controller that joins late needs a moment to read the
-#: parameters and download the mission; one that cannot fly the mission must not freeze the sim.
-STALE_FALLBACK_S = 5.0
 
 
 class SimServer:
@@ -144,14 +139,8 @@ class SimServer:
         self.physics_error: str | None = None
         self.running = False
         self._next_step_s = None
-        self._lockstep_waiting_since = None
-        self._lockstep_active = lockstep
-        self._asked_for = -1  # hil.received when a held step was last re-published
-        self._held_since: float | None = None
-        self._consumed = 0  # hil.received of the command that released the last step
-        self._stale_since: float | None = None  # first stale command for the held step
+        self._lockstep = Lockstep(self.dt, active=lockstep)  # the decisions; the server executes them
         self._published_s = -1e9  # clock of the last state publication
-        self._known_controller_peers = 0
         self.autopilot.snapshot = PlantSnapshot.of(self.plant, 0)
 
     # ------------------------------------------------------------------ params -> plant
@@ -248,47 +237,27 @@ class SimServer:
         self._publish_state()
 
     def _physics(self, now: float) -> None:
-        hil = self.autopilot.hil
-        timeout = self.autopilot.params["FS_TIMEOUT"]
+        """Execute the lockstep decision (:class:`~ruvifist_hil.simulator.lockstep.Lockstep`),
+        or step in real time on the wall clock with the latest command."""
         if self.lockstep and self.has_controller:
-            if hil.last_rx_s is None:  # no controller yet: hold step 0, repeat its state
-                peers = self._controller_peers()
-                if (self._lockstep_waiting_since is None or now - self._lockstep_waiting_since >= timeout
-                        or peers > self._known_controller_peers):  # at once to a newcomer
-                    self._lockstep_waiting_since = now
-                    self._known_controller_peers = peers
+            ap = self.autopilot
+            hil, st = ap.hil, ap.state
+            mode, last_rx_s = st.mode, hil.last_rx_s
+            d = self._lockstep.decide(
+                now, ap.params["FS_TIMEOUT"], self._published_s, last_rx_s, hil.lockstep_requested,
+                hil.received, hil.last_time_usec, self.step_index, st.armed, mode is CustomMode.MANUAL,
+                mode is CustomMode.AUTO and ap.mission.mission_state == mavlink.MISSION_STATE_ACTIVE,
+                hil.last_mode, self._controller_peers() if last_rx_s is None else 0)
+            if d.say is not None:  # the mode changed: said before the step
+                self.send(statustext(d.say, d.severity))
+            kind = d.kind
+            if kind is not REAL_TIME:
+                if kind is STEP:
+                    self.step_physics(now)
+                elif kind is PUBLISH_AGAIN:
                     self._publish_state()
                 self._next_step_s = now + self.dt
                 return
-            stale_too_long = (self._stale_since is not None
-                              and now - self._stale_since > max(timeout, STALE_FALLBACK_S))
-            if hil.fresh(now, timeout) and hil.lockstep_requested and not stale_too_long:
-                if not self._lockstep_active:
-                    self._lockstep_active = True
-                    self.send(statustext("Lockstep resumed"))
-                if hil.received != self._consumed and hil.has_command_for(self.step_index):
-                    hold = self._lockstep_hold()
-                    if hold is None:  # exactly one step per command
-                        self._consumed = hil.received
-                        self._stale_since = None
-                        self.step_physics(now)
-                    else:
-                        if hold != "stale":
-                            self._stale_since = None
-                        elif self._stale_since is None:
-                            self._stale_since = now
-                        self._ask_again(now, hold, timeout)
-                elif now - self._published_s >= LOCKSTEP_RESEND_S:
-                    self._publish_state()  # the state or its answer was lost (UDP): say it again
-                self._next_step_s = now + self.dt
-                return
-            if self._lockstep_active:
-                self._lockstep_active = False
-                why = ("the controller's commands do not match the vehicle's state (is it flying the "
-                       "mission?)" if stale_too_long else "controller silent")
-                self.send(statustext(f"Lockstep: {why}, running in real time", severity=4))
-            if stale_too_long and self._lockstep_hold() is None:
-                self._stale_since = None  # consistent again: lockstep resumes at the next call
         if self._next_step_s is None:
             self._next_step_s = now
         if now - self._next_step_s > MAX_LAG_S:
@@ -296,38 +265,6 @@ class SimServer:
         while now >= self._next_step_s:
             self.step_physics(now)
             self._next_step_s += self.dt
-
-    def _lockstep_hold(self) -> str | None:
-        """Why the command for this step must not be applied yet (None: apply it).
-
-        Lockstep runs must not depend on how fast a ground station clicks: physics is held while
-        the vehicle is disarmed, and a command is applied only if it was computed for the state
-        the vehicle is in (HIL_ACTUATOR_CONTROLS.mode: SAFETY_ARMED, and AUTO_ENABLED exactly
-        while a mission is being executed). A command sent before the controller heard of an
-        arm, mode or mission change is answered with the same state again.
-        """
-        st = self.autopilot.state
-        if not st.armed:
-            return "disarmed"
-        if st.mode is CustomMode.MANUAL:
-            return None  # the joystick drives; the controller's answer only paces the steps
-        mode = self.autopilot.hil.last_mode
-        executing = (st.mode is CustomMode.AUTO
-                     and self.autopilot.mission.mission_state == mavlink.MISSION_STATE_ACTIVE)
-        if not mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED or bool(mode & mavlink.MAV_MODE_FLAG_AUTO_ENABLED) != executing:
-            return "stale"
-        return None
-
-    def _ask_again(self, now: float, hold: str, timeout: float) -> None:
-        """Re-publish the held step: at once for a stale command, every timeout/2 while disarmed."""
-        hil = self.autopilot.hil
-        if hold == "stale":  # once per command, and no faster than every STALE_REPEAT_S
-            if hil.received != self._asked_for and now - (self._held_since or -1.0) >= STALE_REPEAT_S:
-                self._asked_for, self._held_since = hil.received, now
-                self._publish_state()
-        elif self._held_since is None or now - self._held_since >= timeout / 2:
-            self._held_since = now
-            self._publish_state()
 
     # ------------------------------------------------------------------ loop
     def _open_tlogs(self, path: Path, links: str, clock: str, roles: list[Role]) -> dict[int, TlogWriter]:
@@ -379,7 +316,7 @@ class SimServer:
         if fds:
             # poll for the answer to what was just sent: the controller's to a lockstep state, a
             # ground station's next mission item or request during a transfer
-            since = max(self._published_s if self._lockstep_active and self.has_controller else -math.inf,
+            since = max(self._published_s if self._lockstep.active and self.has_controller else -math.inf,
                         self.autopilot.mission.last_transfer_s)
             spin = max(0.0, since + LOCKSTEP_SPIN_S - now)
             try:
