@@ -184,3 +184,27 @@ def processes():
         yield procs
     finally:
         procs.stop_all()
+
+
+@pytest.fixture
+def emulator_thread():
+    """A socketcand server in the test process playing the chapter 7 script in real time."""
+    from ruvifist_hil.bench.emulator import BenchEmulator
+    from ruvifist_hil.bench.script import load_script
+    from ruvifist_hil.bench.socketcand_server import SocketcandServer
+
+    stop = threading.Event()
+    server = SocketcandServer("127.0.0.1", 0, "can0")
+
+    def play():
+        if server.wait_for_clients(1, timeout_s=120):
+            BenchEmulator(server, load_script("thesis_ch7"), speed=1).run(stop)
+
+    thread = threading.Thread(target=play, daemon=True)
+    thread.start()
+    try:
+        yield server
+    finally:
+        stop.set()
+        server.shutdown()
+        thread.join(timeout=30)

@@ -107,27 +107,6 @@ def test_emulate_writes_the_truth_of_what_it_sent_and_closes_the_bus_on(processe
     assert f"sent {len(frames)} frames" in stderr.text()
 
 
-@pytest.fixture
-def bench_source():
-    """A socketcand server in the test process playing the chapter 7 script in real time."""
-    from ruvifist_hil.bench.emulator import BenchEmulator
-    from ruvifist_hil.bench.socketcand_server import SocketcandServer
-
-    stop = threading.Event()
-    server = SocketcandServer("127.0.0.1", 0, "can0")
-
-    def play():
-        if server.wait_for_clients(1, timeout_s=120):
-            BenchEmulator(server, load_script("thesis_ch7"), speed=1).run(stop)
-
-    thread = threading.Thread(target=play, daemon=True)
-    thread.start()
-    try:
-        yield server
-    finally:
-        stop.set()
-        server.shutdown()
-        thread.join(timeout=30)
 
 
 def _lines(path) -> int:
@@ -139,10 +118,10 @@ def _lines(path) -> int:
 
 
 @pytest.mark.parametrize("signum", SIGNALS)
-def test_log_converts_closes_the_session_and_ends_its_threads_on(processes, tmp_path, bench_source, signum):
+def test_log_converts_closes_the_session_and_ends_its_threads_on(processes, tmp_path, emulator_thread, signum):
     out = tmp_path / "session"
     logger = processes.bench("log", "--interface", "socketcand", "--channel", "can0", "--host", "127.0.0.1",
-                             "--port", str(bench_source.port), "--out", str(out), "--convert", "blf",
+                             "--port", str(emulator_thread.port), "--out", str(out), "--convert", "blf",
                              "--quiet", stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     stderr = processes.lines(logger.stderr)
     wait_until(lambda: _lines(out / RAW_LOG) >= 300, logger, "300 frames on disk")
@@ -162,14 +141,14 @@ def test_log_converts_closes_the_session_and_ends_its_threads_on(processes, tmp_
     assert health["running"] is False and health["reason"] == reason and health["frames"] == len(raw)
 
 
-def test_log_whose_terminal_closed_still_closes_the_session_on_sighup(processes, tmp_path, bench_source):
+def test_log_whose_terminal_closed_still_closes_the_session_on_sighup(processes, tmp_path, emulator_thread):
     """What closing the terminal window does: the status line's terminal is gone (writes fail),
     then SIGHUP: the session is closed all the same and the exit status says SIGHUP."""
     master, slave = pty.openpty()
     out = tmp_path / "session"
     try:
         logger = processes.bench("log", "--interface", "socketcand", "--channel", "can0", "--host", "127.0.0.1",
-                                 "--port", str(bench_source.port), "--out", str(out),
+                                 "--port", str(emulator_thread.port), "--out", str(out),
                                  stdout=subprocess.DEVNULL, stderr=slave)
     finally:
         os.close(slave)

@@ -202,27 +202,6 @@ def test_a_socketcand_server_that_closes_ends_the_session_one_that_falls_silent_
         assert "ruvifist-hil bench log: " in stderr and "adapter unplugged" in stderr
 
 
-@pytest.fixture
-def emulator_thread():
-    """A socketcand server playing the chapter 7 script in real time from a thread of the test."""
-    from ruvifist_hil.bench.emulator import BenchEmulator
-    from ruvifist_hil.bench.script import load_script
-
-    stop = threading.Event()
-    server = SocketcandServer("127.0.0.1", 0, "can0")
-
-    def play():
-        if server.wait_for_clients(1, timeout_s=120):
-            BenchEmulator(server, load_script("thesis_ch7"), speed=1).run(stop)
-
-    thread = threading.Thread(target=play, daemon=True)
-    thread.start()
-    try:
-        yield server
-    finally:
-        stop.set()
-        server.shutdown()
-        thread.join(timeout=30)
 
 
 def test_duration_reached_is_a_normal_end_and_the_status_fits_an_80_column_terminal(processes, tmp_path,
