@@ -9,14 +9,21 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil import mission_budget
-from ruvifist_hil.controller.node import NEUTRAL_US, ControllerNode
+from ruvifist_hil.controller.node import NEUTRAL_US
 from ruvifist_hil.controller.record import ROW, Record, StreamRecord, write_record
 from ruvifist_hil.guidance.path import path_from_points
 from ruvifist_hil.mavlink.heartbeat import CustomMode
 
 from tests.hil.test_controller_node import (  # the node's sans-IO harness
-    MISSION, command, connected, feed, from_vehicle, heartbeat, item_int, mission_current, odometry, vehicle,
+    MISSION, command, connected, feed, from_vehicle, heartbeat, item_int, mission_current, odometry,
 )
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    import sim
+
+    return sim.load_vehicle()
 
 
 def line_path(*points):
