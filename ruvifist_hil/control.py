@@ -39,65 +39,55 @@ import numpy as np
 from numba import njit
 
 from .allocation import Allocator, PwmMap, allocate_pinv, allocate_structured, pwm_from_forces
+# the tunables are one table (defaults - thesis table 3.1 gains -, MAVLink ids, ranges, units);
+# DEFAULT_PARAMS, PARAM_IDS and PARAM_NAMES are re-exported from here
+from .control_params import (BY_ID as _SPEC_BY_ID, BY_NAME as _SPEC, DEFAULT_PARAMS, KERNEL_SLOTS,
+                             PARAM_IDS, PARAM_NAMES)
 from .guidance.los import los, sideslip, wrap_angle
 from .guidance.path import (COL_CUM, COL_D, COL_E, COL_HOLD, COL_N, COL_RADIUS, COL_SEQ,
                             COL_SPEED, COL_TURN, Path)
 from .guidance.pid import pid_update
 
-#: Tunable parameters (SI units) and their defaults; surge and yaw gains are thesis table 3.1.
-DEFAULT_PARAMS: dict[str, float] = {
-    # Delta_h (3.22). The thesis uses 0.05 m; with the T200s' 0.1 s dead time and 0.15 s lag that
-    # makes heading oscillate and no mission completes (docs/control.md), so 1 m is the default.
-    "los_lookahead_m": 1.0,
-    "los_lookahead_time_s": 0.0,  # optional: + this x surge speed (0: constant Delta_h)
-    "crab_compensation": 1.0,  # 1: subtract beta in (3.25), 0: plain (3.22)
-    "beta_min_speed_mps": 0.2,  # u is floored at this in beta = atan2(v, u)
-    "beta_filter_s": 5.0,  # time constant of the low-pass on beta (turns make transient sway)
-    "surge_kp": 35.0, "surge_ki": 0.10, "surge_kd": 20.0,  # table 3.1, N/m, N/(m s), N s/m
-    "yaw_kp": 80.0, "yaw_ki": 0.15, "yaw_kd": 35.0,  # table 3.1, N m/rad, ...
-    "depth_kp": 1000.0, "depth_ki": 100.0, "depth_kd": 0.0,
-    "roll_kp": 50.0, "roll_ki": 2.0, "roll_kd": 0.0,
-    "pitch_kp": 300.0, "pitch_ki": 10.0, "pitch_kd": 0.0,
-    "heave_trim_n": 12.2,  # B - W (table 2.2): downward thrust that holds a level vehicle
-    "surge_max_n": math.nan,  # output limits; NaN: the allocator's capacity
-    "yaw_max_nm": math.nan,
-    "heave_max_n": math.nan,
-    "roll_max_nm": math.nan,
-    "pitch_max_nm": math.nan,
-    "gate_full_rad": math.radians(2.0),  # surge gate: full surge below this heading error
-    "gate_zero_rad": math.radians(10.0),  # ... no surge above this one
-    "stop_turn_rad": math.radians(30.0),  # waypoints turning more than this are stop points
-    "settle_speed_mps": 0.05,  # a stop point is reached below this horizontal speed
-    "capture_m": 1.0,  # closer than this to a stop point: steer at the point itself
-    "settle_time_s": 3.0,  # ... or inside its radius this long (a current may never let it rest)
-    "brake_kd": 100.0,  # N s/m: while the surge gate is closed, X = -(1 - gate) brake_kd u
-    "speed_kp": 300.0,  # N per m/s above a DO_CHANGE_SPEED cap
-}
-PARAM_NAMES = tuple(DEFAULT_PARAMS)
-#: MAVLink parameter ids (PARAM_SET/PARAM_VALUE carry at most 16 characters) of each parameter.
-PARAM_IDS: dict[str, str] = {
-    "los_lookahead_m": "LOS_LOOKAHEAD", "los_lookahead_time_s": "LOS_LA_TIME",
-    "crab_compensation": "LOS_CRAB", "beta_min_speed_mps": "LOS_BETA_UMIN",
-    "beta_filter_s": "LOS_BETA_TAU",
-    "surge_kp": "SURGE_KP", "surge_ki": "SURGE_KI", "surge_kd": "SURGE_KD",
-    "yaw_kp": "YAW_KP", "yaw_ki": "YAW_KI", "yaw_kd": "YAW_KD",
-    "depth_kp": "DEPTH_KP", "depth_ki": "DEPTH_KI", "depth_kd": "DEPTH_KD",
-    "roll_kp": "ROLL_KP", "roll_ki": "ROLL_KI", "roll_kd": "ROLL_KD",
-    "pitch_kp": "PITCH_KP", "pitch_ki": "PITCH_KI", "pitch_kd": "PITCH_KD",
-    "heave_trim_n": "HEAVE_TRIM",
-    "surge_max_n": "SURGE_MAX", "yaw_max_nm": "YAW_MAX", "heave_max_n": "HEAVE_MAX",
-    "roll_max_nm": "ROLL_MAX", "pitch_max_nm": "PITCH_MAX",
-    "gate_full_rad": "GATE_FULL", "gate_zero_rad": "GATE_ZERO",
-    "stop_turn_rad": "WP_STOP_TURN", "settle_speed_mps": "WP_SETTLE_V",
-    "capture_m": "WP_CAPTURE", "settle_time_s": "WP_SETTLE_T",
-    "brake_kd": "SURGE_BRAKE", "speed_kp": "SPEED_KP",
-}
-_P = {name: i for i, name in enumerate(PARAM_NAMES)}
-_BY_ID = {pid: name for name, pid in PARAM_IDS.items()}
-(P_LOOKAHEAD, P_LATIME, P_CRAB, P_BETA_MIN, P_BETA_TAU, P_SKP, P_SKI, P_SKD, P_YKP, P_YKI, P_YKD, P_DKP, P_DKI, P_DKD,
- P_RKP, P_RKI, P_RKD, P_PKP, P_PKI, P_PKD, P_TRIM, P_SMAX, P_YMAX, P_HMAX, P_RMAX, P_PMAX,
- P_GFULL, P_GZERO, P_STOPTURN, P_SETTLE, P_CAPTURE, P_SETTLE_T, P_BRAKE,
- P_SPEEDKP) = range(len(PARAM_NAMES))
+# Indices of the kernel's parameter vector, by name (KERNEL_SLOTS is in name order, so the table's
+# order does not move them; a test checks that every tunable has one and that each reads its own).
+P_LOOKAHEAD = KERNEL_SLOTS["los_lookahead_m"]
+P_LATIME = KERNEL_SLOTS["los_lookahead_time_s"]
+P_CRAB = KERNEL_SLOTS["crab_compensation"]
+P_BETA_MIN = KERNEL_SLOTS["beta_min_speed_mps"]
+P_BETA_TAU = KERNEL_SLOTS["beta_filter_s"]
+P_SKP = KERNEL_SLOTS["surge_kp"]
+P_SKI = KERNEL_SLOTS["surge_ki"]
+P_SKD = KERNEL_SLOTS["surge_kd"]
+P_YKP = KERNEL_SLOTS["yaw_kp"]
+P_YKI = KERNEL_SLOTS["yaw_ki"]
+P_YKD = KERNEL_SLOTS["yaw_kd"]
+P_DKP = KERNEL_SLOTS["depth_kp"]
+P_DKI = KERNEL_SLOTS["depth_ki"]
+P_DKD = KERNEL_SLOTS["depth_kd"]
+P_RKP = KERNEL_SLOTS["roll_kp"]
+P_RKI = KERNEL_SLOTS["roll_ki"]
+P_RKD = KERNEL_SLOTS["roll_kd"]
+P_PKP = KERNEL_SLOTS["pitch_kp"]
+P_PKI = KERNEL_SLOTS["pitch_ki"]
+P_PKD = KERNEL_SLOTS["pitch_kd"]
+P_TRIM = KERNEL_SLOTS["heave_trim_n"]
+P_SMAX = KERNEL_SLOTS["surge_max_n"]
+P_YMAX = KERNEL_SLOTS["yaw_max_nm"]
+P_HMAX = KERNEL_SLOTS["heave_max_n"]
+P_RMAX = KERNEL_SLOTS["roll_max_nm"]
+P_PMAX = KERNEL_SLOTS["pitch_max_nm"]
+P_GFULL = KERNEL_SLOTS["gate_full_rad"]
+P_GZERO = KERNEL_SLOTS["gate_zero_rad"]
+P_STOPTURN = KERNEL_SLOTS["stop_turn_rad"]
+P_SETTLE = KERNEL_SLOTS["settle_speed_mps"]
+P_CAPTURE = KERNEL_SLOTS["capture_m"]
+P_SETTLE_T = KERNEL_SLOTS["settle_time_s"]
+P_BRAKE = KERNEL_SLOTS["brake_kd"]
+P_SPEEDKP = KERNEL_SLOTS["speed_kp"]
+N_PARAMS = len(KERNEL_SLOTS)
+#: The defaults as the kernel's parameter vector.
+_KERNEL_DEFAULTS = np.array([DEFAULT_PARAMS[name]
+                             for name in sorted(KERNEL_SLOTS, key=KERNEL_SLOTS.get)])
 
 #: Diagnostics, one float each (``Controller.step`` returns them as an array in this order).
 DIAG_NAMES = (
@@ -122,7 +112,7 @@ ALLOC_STRUCTURED, ALLOC_PINV, ALLOC_EXTERNAL = 0, 1, 2
 # few arguments (numba's per-argument unboxing is most of the cost of a call):
 # [params | state | diagnostics | pwm (8) | arms (3) | limits (2) | mode, n_fwd, n_rev | T+ (48)]
 W_PRM = 0
-W_ST = W_PRM + len(PARAM_NAMES)
+W_ST = W_PRM + N_PARAMS
 W_DIAG = W_ST + N_STATE
 W_PWM = W_DIAG + len(DIAG_NAMES)
 W_ARMS = W_PWM + 8
@@ -357,7 +347,7 @@ class Controller:
         self._wp = path.table()
         self._work = np.zeros(W_SIZE)
         self._prm = self._work[W_PRM:W_ST]
-        self._prm[:] = [DEFAULT_PARAMS[name] for name in PARAM_NAMES]
+        self._prm[:] = _KERNEL_DEFAULTS
         span = pwm_map.f_max_n - pwm_map.f_min_n
         if self.allocator.arms is not None:
             l_n, l_k, l_m = self.allocator.arms
@@ -402,13 +392,13 @@ class Controller:
     # ------------------------------------------------------------------ parameters
     def _apply_capacity_defaults(self) -> None:
         for name, value in self._capacity.items():
-            if math.isnan(self._prm[_P[name]]):
-                self._prm[_P[name]] = value
+            if math.isnan(self._prm[KERNEL_SLOTS[name]]):
+                self._prm[KERNEL_SLOTS[name]] = value
 
     @property
     def params(self) -> dict[str, float]:
-        """Current parameter values (a copy)."""
-        return {name: float(self._prm[i]) for i, name in enumerate(PARAM_NAMES)}
+        """Current parameter values (a copy), in the order of :data:`PARAM_NAMES`."""
+        return {name: float(self._prm[KERNEL_SLOTS[name]]) for name in PARAM_NAMES}
 
     def set_path(self, path: Path) -> None:
         """Follow a new mission (for example after a new upload): gains are kept, progress,
@@ -420,22 +410,20 @@ class Controller:
     def set_param(self, name: str, value: float) -> None:
         """Change one parameter; takes effect at the next :meth:`step`.
 
-        ``name`` is a key of :data:`DEFAULT_PARAMS` or its MAVLink id in :data:`PARAM_IDS`.
+        ``name`` is a key of :data:`DEFAULT_PARAMS` or its MAVLink id in :data:`PARAM_IDS`; the
+        value must be inside the parameter's range (:mod:`~ruvifist_hil.control_params`, as on
+        the vehicle). NaN for a force/moment limit means the allocator's capacity.
         """
-        name = _BY_ID.get(name, name)
-        if name not in _P:
+        spec = _SPEC_BY_ID.get(name) or _SPEC.get(name)
+        if spec is None:
             raise KeyError(f"unknown controller parameter {name!r} (known: {', '.join(PARAM_NAMES)})")
         value = float(value)
-        if name.endswith("_max_n") or name.endswith("_max_nm"):
-            if math.isnan(value):
-                value = self._capacity[name]
-        if not math.isfinite(value):
-            raise ValueError(f"controller parameter {name} must be a finite number, got {value!r}")
-        if name == "los_lookahead_m" and value <= 0:
-            raise ValueError(f"los_lookahead_m must be > 0 m, got {value}")
-        if value < 0 and name != "heave_trim_n":
-            raise ValueError(f"controller parameter {name} must be >= 0, got {value}")
-        self._prm[_P[name]] = value
+        why = spec.check(value)
+        if why:
+            raise ValueError(why)
+        if spec.capacity and math.isnan(value):
+            value = self._capacity[spec.name]
+        self._prm[KERNEL_SLOTS[spec.name]] = value
         if self._prm[P_GZERO] <= self._prm[P_GFULL]:
             self._prm[P_GZERO] = self._prm[P_GFULL] + 1e-6
 

@@ -105,10 +105,13 @@ def test_gains_change_at_run_time(north):
     assert tau(d)[5] == pytest.approx(10.0 * 0.1 + 0.15 * 0.1 * 0.01)
     with pytest.raises(KeyError, match="unknown controller parameter 'yaw_kq'"):
         north.set_param("yaw_kq", 1.0)
-    with pytest.raises(ValueError, match="los_lookahead_m must be > 0"):
+    with pytest.raises(ValueError, match=r"los_lookahead_m \(LOS_LOOKAHEAD\) must be within 0.01 .. 100 m"):
         north.set_param("los_lookahead_m", 0.0)
     with pytest.raises(ValueError, match="finite"):
         north.set_param("surge_kp", math.inf)
+    with pytest.raises(ValueError, match=r"heave_trim_n \(HEAVE_TRIM\) must be within -200 .. 200 N, got -250"):
+        north.set_param("HEAVE_TRIM", -250.0)  # the vehicle's range, by id too
+    assert north.params["heave_trim_n"] == 12.2  # a refused value changes nothing
     north.set_param("surge_max_n", math.nan)  # NaN: back to the allocator's capacity
     assert north.params["surge_max_n"] == pytest.approx(2 * (5.245 + 4.069) * 9.80665, rel=1e-3)
 
