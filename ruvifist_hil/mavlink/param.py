@@ -89,8 +89,9 @@ PARAMS: tuple[ParamDef, ...] = (
        "(a companion computer downloads again when it changes)", read_only=True),
     _r("WP_ACCEPT_RAD", 0.5, 0.01, 100, "m", "acceptance radius for items whose param2 is 0"),
     _r("WP_SPEED", 0.3, 0.01, 3, "m/s", "cruise surge speed until a DO_CHANGE_SPEED"),
-    # the controller's tunables (thesis table 3.1 gains...), one table with the controller process
-    *(_r(p.param_id, p.default, p.lo, p.hi, p.unit, p.doc) for p in CONTROL_PARAMS),
+    # the controller's tunables (thesis table 3.1 gains...): ruvifist_hil/control_params.py, the
+    # one table of the sim and the controller process (a limit's NaN, "capacity", travels as 0)
+    *(_r(p.mavlink_id, p.wire_default, p.lo, p.hi, p.unit, p.doc) for p in CONTROL_PARAMS),
     _r("FS_TIMEOUT", 0.5, 0.02, 60, "s", "thrusters neutral when actuator commands stop this long"),
     _r("SIM_VOLTAGE", 16.0, 10, 20, "V", "thruster supply voltage (T200 table range)"),
     _r("SIM_CUR_N", 0.0, -3, 3, "m/s", "water current, north component"),
@@ -117,6 +118,21 @@ PARAMS: tuple[ParamDef, ...] = (
 )
 assert all(len(p.name) <= ID_LEN for p in PARAMS)
 assert len({p.name for p in PARAMS}) == len(PARAMS)
+
+
+def _num(value: float) -> str:
+    return str(int(value)) if value == int(value) else f"{value:g}"
+
+
+def markdown_table(defs: tuple[ParamDef, ...] = PARAMS) -> str:
+    """The parameter table of docs/mavlink.md (``python -m ruvifist_hil.mavlink.param`` prints it;
+    a test keeps the two equal)."""
+    rows = ["| id | type | default | range | unit | meaning |", "| --- | --- | --- | --- | --- | --- |"]
+    for p in defs:
+        kind = "REAL32, whole" if p.whole else "REAL32"  # read-only: its meaning says so
+        cells = (f"`{p.name}`", kind, _num(p.default), f"{_num(p.min)} .. {_num(p.max)}", p.unit, p.doc)
+        rows.append("| " + " | ".join(c.replace("|", r"\|") for c in cells) + " |")
+    return "\n".join(rows) + "\n"
 
 
 def param_id_str(raw) -> str:
@@ -248,3 +264,7 @@ class ParamService:
             return [Out(self.value_message(i), peer)] + statustext(
                 f"{name} not changed: {reason}", mavlink.MAV_SEVERITY_WARNING, peer)
         return [Out(self.value_message(i), None, Scope.ALL)]
+
+
+if __name__ == "__main__":
+    print(markdown_table(), end="")
