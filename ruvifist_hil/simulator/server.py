@@ -46,8 +46,7 @@ from ruvifist_hil.mavlink.tlog import TLOG_CLOCKS, TlogWriter, sim_stamps, tlog_
 from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, UDP_PEER_TIMEOUT_S, Transport, wait_readable
 from ruvifist_hil.mavlink.url import LinkUrl, parse_url
 from ruvifist_hil.mavlink.vehicle import Autopilot
-from ruvifist_hil.simulator.lockstep import (  # noqa: F401 (the constants: also read from here)
-    LOCKSTEP_RESEND_S, PUBLISH_AGAIN, REAL_TIME, STALE_FALLBACK_S, STALE_REPEAT_S, STEP, Lockstep)
+from ruvifist_hil.simulator.lockstep import PUBLISH_AGAIN, REAL_TIME, STEP, Lockstep
 from ruvifist_hil.waiting import WaitNotice
 
 log = logging.getLogger(__name__)
