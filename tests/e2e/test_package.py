@@ -3,6 +3,7 @@ directory: the missions, the vehicle, the T200 table, the DBC and the bench scri
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -16,7 +17,10 @@ def installed(tmp_path_factory):
     """The project built as a wheel and installed (without its dependencies, which this venv
     has) into a folder that PYTHONPATH puts before the source tree."""
     tmp = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", str(ROOT), "-w", str(tmp / "dist")],
+    source = tmp / "source"  # a copy: setuptools stages in ./build, whose leftovers would ship
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", ".venv", "build", "out", "*.egg-info",
+                                                                "__pycache__", ".pytest_cache", ".hypothesis"))
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", str(source), "-w", str(tmp / "dist")],
                    check=True, capture_output=True, timeout=600)
     (wheel,) = (tmp / "dist").glob("ruvifist_hil-*.whl")
     target = tmp / "site"
