@@ -7,12 +7,21 @@ CRC-16/MCRF4XX (``fastcrc``, which pymavlink itself uses), producing exactly the
 message objects pymavlink produces (tested against it, arrays and extension fields included).
 Anything else - signed frames, messages with strings, MAVLink 1 - goes the ordinary pymavlink
 way; without ``fastcrc`` the fast path is off.
+
+It is also the one place that reads MAVLink frame headers from bytes (:func:`header`): the link,
+the mission express path and the controller's transport use it rather than indexing bytes.
+
+pymavlink's message objects are filled in here the way its own ``decode`` fills them, private
+attributes included (``_header``, ``_msgbuf``, ``_payload``, ``_crc``, ``_signed``): pyproject.toml
+pins pymavlink to the tested range, and tests/mavlink/test_fastpath.py compares the objects
+attribute for attribute, so a pymavlink that changes them fails there first.
 """
 from __future__ import annotations
 
 import functools
 import operator
 import struct
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -21,9 +30,60 @@ try:
 except Exception:  # pragma: no cover - pymavlink falls back to its slow CRC too
     _crc = None
 
+#: MAVLink 2 header: magic, payload length, incompat flags, compat flags, seq, system, component,
+#: message id (low 16 bits, high 8 bits); MAVLink 1: magic, length, seq, system, component, id
 _HDR = struct.Struct("<BBBBBBBHB")
+_HDR_V1 = struct.Struct("<BBBBBB")
 _CRC = struct.Struct("<H")
-_Header = mavlink.MAVLink_header
+V2, V1 = mavlink.PROTOCOL_MARKER_V2, mavlink.PROTOCOL_MARKER_V1
+SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header and CRC: 12 bytes around the payload
+_V1_OVERHEAD = mavlink.HEADER_LEN_V1 + 2  # 8
+_SIGNED_OVERHEAD = _V2_OVERHEAD + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN  # 25
+
+
+class Header(NamedTuple):
+    """A frame's header as its bytes say (nothing checked beyond the magic byte and the length
+    of a header): ``size`` is the whole frame's length, header to CRC or signature."""
+
+    version: int  # 2 or 1
+    length: int  # payload bytes
+    incompat_flags: int  # (MAVLink 1: 0)
+    compat_flags: int
+    seq: int
+    sysid: int
+    compid: int
+    msgid: int
+    size: int
+
+
+_tuple = tuple.__new__  # a Header from a tuple: half the cost of Header(...) (once per frame received)
+
+
+def header(data: bytes, offset: int = 0) -> Header | None:
+    """The header of the frame starting at ``data[offset]``; None if none starts there (not a
+    MAVLink magic byte, or fewer bytes left than the smallest frame has)."""
+    n = len(data) - offset
+    if n >= _V2_OVERHEAD and data[offset] == V2:
+        _, plen, incompat, compat, seq, sysid, compid, lo, hi = _HDR.unpack_from(data, offset)
+        return _tuple(Header, (2, plen, incompat, compat, seq, sysid, compid, lo | hi << 16,
+                               plen + (_SIGNED_OVERHEAD if incompat & SIGNED else _V2_OVERHEAD)))
+    if n >= _V1_OVERHEAD and data[offset] == V1:
+        _, plen, seq, sysid, compid, mid = _HDR_V1.unpack_from(data, offset)
+        return _tuple(Header, (1, plen, 0, 0, seq, sysid, compid, mid, plen + _V1_OVERHEAD))
+    return None
+
+
+def plain_frame(data: bytes) -> Header | None:
+    """The header of ``data`` if it is exactly one unsigned MAVLink 2 frame without incompat
+    flags (what the fast codec and the mission express path take); else None."""
+    n = len(data)  # (header()'s V2 case, for the one kind of frame it is asked about most)
+    if n < _V2_OVERHEAD or data[0] != V2:
+        return None
+    _, plen, incompat, compat, seq, sysid, compid, lo, hi = _HDR.unpack_from(data)
+    if incompat or n != plen + _V2_OVERHEAD:
+        return None
+    return _tuple(Header, (2, plen, 0, compat, seq, sysid, compid, lo | hi << 16, n))
 
 
 def _supported(cls) -> bool:
@@ -107,25 +167,22 @@ class FastCodec:
         mavlink.MAVError
             Bad CRC (the frame is garbage).
         """
-        if len(data) < 12 or data[0] != 0xFD or data[2] != 0:
-            return None
-        mid = data[7] | data[8] << 8 | data[9] << 16
-        t = self.types.get(mid)
-        plen = data[1]
-        if t is None or len(data) != plen + 12:
+        h = plain_frame(data)
+        t = self.types.get(h.msgid) if h is not None else None
+        if t is None:
             return None
         payload = t.payload(data)
         if payload is None:
-            raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {mid}")
-        end = 10 + plen
+            raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {h.msgid}")
+        end = len(data) - 2
         vals = t.unpacker.unpack(payload)
         m = t.cls(*t.declared(vals)) if t.scalar else _message(t.cls, vals)
         m._signed = False
-        m._msgbuf = bytearray(data)
-        m._payload = data[10:end]
+        m._msgbuf = buf = bytearray(data)
+        m._payload = buf[6:end]  # as pymavlink's decode has it (from byte 6, MAVLink 1's header length)
         m._crc = data[end] | data[end + 1] << 8
-        h = m._header  # the constructor's MAVLink_header(mid): fill in the frame's fields
-        h.mlen, h.seq, h.srcSystem, h.srcComponent, h.compat_flags = plen, data[4], data[5], data[6], data[3]
+        mh = m._header  # the constructor's MAVLink_header(mid): fill in the frame's fields
+        mh.mlen, mh.seq, mh.srcSystem, mh.srcComponent, mh.compat_flags = h.length, h.seq, h.sysid, h.compid, h.compat_flags
         return m
 
     def pack(self, msg, mav: mavlink.MAVLink) -> bytes | None:
@@ -152,7 +209,7 @@ class FastCodec:
     def frame(mid: int, payload: bytes, seq: int, sysid: int, compid: int, extra: bytes) -> bytes:
         """An unsigned MAVLink 2 frame around a full-length ``payload`` (trailing zeros trimmed)."""
         payload = payload.rstrip(b"\0") or payload[:1]
-        body = _HDR.pack(0xFD, len(payload), 0, 0, seq, sysid, compid, mid & 0xFFFF, mid >> 16) + payload
+        body = _HDR.pack(V2, len(payload), 0, 0, seq, sysid, compid, mid & 0xFFFF, mid >> 16) + payload
         return body + _CRC.pack(_crc(body[1:] + extra, 0xFFFF))
 
 

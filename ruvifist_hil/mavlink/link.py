@@ -14,7 +14,7 @@ from typing import Callable, Hashable, Iterator
 from pymavlink.dialects.v20 import common as mavlink
 
 from .message import COMPONENT_ID, SYSTEM_ID, Peer, Role
-from .fastpath import HIL_MESSAGES, HOT_MESSAGES, FastCodec, Prepacked
+from .fastpath import HIL_MESSAGES, HOT_MESSAGES, SIGNED, FastCodec, Prepacked, header
 from .signing import signing_timestamp
 from .transport import Transport, open_transport
 from .url import LinkUrl
@@ -48,23 +48,13 @@ def _new_parser(configure: Callable[[mavlink.MAVLink], None] | None, system_id: 
     return mav
 
 
-_V2, _V1 = mavlink.PROTOCOL_MARKER_V2, mavlink.PROTOCOL_MARKER_V1
-_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
-_SIG_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-
-
 def single_frame(data: bytes) -> bool | None:
     """For a datagram: True if it is exactly one frame with known flags, None if it is one frame
     with unknown incompat flags (to be dropped), False if it needs the byte-wise parser."""
-    n = len(data)
-    if n >= 12 and data[0] == _V2:
-        flags = data[2]
-        if flags & ~_SIGNED:
-            return None if n == data[1] + 12 + (_SIG_LEN if flags & _SIGNED else 0) else False
-        return n == data[1] + 12 + (_SIG_LEN if flags & _SIGNED else 0)
-    if n >= 8 and data[0] == _V1:
-        return n == data[1] + 8
-    return False
+    h = header(data)
+    if h is None or h.size != len(data):
+        return False
+    return None if h.incompat_flags & ~SIGNED else True
 
 
 def _reset(mav: mavlink.MAVLink) -> None:
@@ -192,6 +182,12 @@ class Link:
                 self._peers.clear()
             peer = self._peers[pkey] = Peer(self.index, key, self.role, pkey[1], pkey[2])
         return peer
+
+    def set_source(self, system_id: int, component_id: int) -> None:
+        """Send as ``system_id`` / ``component_id`` from now on (a companion computer takes its
+        vehicle's system id once it has found it)."""
+        self.system_id, self.component_id = system_id, component_id
+        self._sender.srcSystem, self._sender.srcComponent = system_id, component_id
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         """Encode (and sign, if configured) with this link's sequence numbers."""

@@ -32,6 +32,12 @@ def _same(a, b):
         assert _bits(x) == _bits(y), name
     assert (a.get_srcSystem(), a.get_srcComponent(), a.get_seq()) == (b.get_srcSystem(), b.get_srcComponent(), b.get_seq())
     assert bytes(a.get_msgbuf()) == bytes(b.get_msgbuf())
+    # fastpath fills in pymavlink's private attributes itself (hence the pin in pyproject.toml):
+    # the same ones, with the same values, as pymavlink's own decode
+    assert sorted(vars(a)) == sorted(vars(b))
+    assert (a._signed, a._payload, a._crc, a._link_id) == (b._signed, b._payload, b._crc, b._link_id)
+    assert type(a._payload) is type(b._payload)
+    assert vars(a._header) == vars(b._header)
 
 
 @settings(max_examples=200, deadline=None)
