@@ -2,7 +2,9 @@
 
 Sans-IO: :meth:`MissionService.handle` takes a received message, :meth:`MissionService.poll`
 the time, and both return the messages to send. Time is injected, so the spec's timeouts and
-retries are tested without sleeping.
+retries are tested without sleeping. The per-item steps of a transfer are decided by
+:meth:`MissionService.take_next_item` and :meth:`MissionService.requested_item`, for
+:meth:`~MissionService.handle` and for the datagram-to-answer path of :mod:`.mission_express` alike.
 
 Behaviour (spec, and where it differs from ArduPilot / PX4 / MAVSDK):
 
@@ -35,7 +37,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -84,6 +86,10 @@ class _Upload:
     deadline: float
     retries: int = 0
     legacy: bool = False
+    endpoint: tuple = field(init=False, repr=False)  # of peer: compared once per item
+
+    def __post_init__(self) -> None:
+        self.endpoint = _endpoint(self.peer)
 
     @property
     def expected(self) -> int:
@@ -221,9 +227,9 @@ class MissionService:
             snap = self._snapshots[_endpoint(peer)] = self.items
             return [Out(mavlink.MAVLink_mission_count_message(peer.sysid, peer.compid, len(snap), _MISSION), peer)]
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT:
-            return self._on_request(msg.seq, peer, legacy=False)
+            return self._on_request(msg.seq, peer, now, legacy=False)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST:
-            return self._on_request(msg.seq, peer, legacy=True)
+            return self._on_request(msg.seq, peer, now, legacy=True)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL:
             return self._commit((), peer, "Mission cleared")
         return []
@@ -279,29 +285,57 @@ class MissionService:
             return [self._request(up)]
         try:
             item = item_from_legacy(msg) if legacy else item_from_int(msg)
+        except MissionItemError as err:
+            return self._reject(peer, msg.seq, err)
+        request = self.take_next_item(up.endpoint, item, now, legacy)
+        if request is not None:  # the usual case, decided as for the express path
+            return [Out(request, peer)]
+        try:  # not taken: invalid, or the last item
             check_item(item)
         except MissionItemError as err:
-            self.upload = None
-            self._last_result = (_endpoint(peer), msg.seq, err.result)
-            return [self._ack(peer, err.result)] + statustext(
-                f"Mission rejected, item {err.seq}: {err.reason}; previous mission kept",
-                mavlink.MAV_SEVERITY_ERROR, peer)
-        if self.take_item(up, item, now, legacy):
-            return [self._request(up)]
+            return self._reject(peer, msg.seq, err)
+        self._take(up, item, now, legacy)
         self.upload = None
         self._last_result = (_endpoint(peer), msg.seq, mavlink.MAV_MISSION_ACCEPTED)
         return self._commit(tuple(up.items), peer, None)
 
-    def take_item(self, up: _Upload, item: MissionItem, now: float, legacy: bool) -> bool:
-        """Add the next item (checked) to the upload; True if more are to be requested."""
+    def _reject(self, peer: Peer, seq: int, err: MissionItemError) -> list[Out]:
+        self.upload = None
+        self._last_result = (_endpoint(peer), seq, err.result)
+        return [self._ack(peer, err.result)] + statustext(
+            f"Mission rejected, item {err.seq}: {err.reason}; previous mission kept",
+            mavlink.MAV_SEVERITY_ERROR, peer)
+
+    def take_next_item(self, endpoint: tuple, item: MissionItem, now: float, legacy: bool):
+        """The per-item step of an upload, decided here for both paths (:meth:`handle` and
+        :mod:`.mission_express`): ``item`` from ``endpoint`` (link, key, sysid, compid) that is
+        the next item of the upload in progress from there, valid, and not its last is taken,
+        and the request for the item after it returned.
+
+        Anything else - no upload from ``endpoint``, another sequence number, an invalid item,
+        the last item (accepting it commits the mission), another mission type - returns None
+        and changes nothing: :meth:`handle` answers it.
+        """
+        up = self.upload
+        if (up is None or up.endpoint != endpoint or item.seq != up.expected
+                or item.seq >= up.count - 1 or item.mission_type != _MISSION):
+            return None
+        try:
+            check_item(item)
+        except MissionItemError:
+            return None
+        request = request_message(item.seq + 1, endpoint[2], endpoint[3], legacy)
+        self._take(up, item, now, legacy)
+        return request
+
+    def _take(self, up: _Upload, item: MissionItem, now: float, legacy: bool) -> None:
+        """Add the next item (checked) to the upload."""
         up.legacy = legacy
         up.items.append(item)
         up.retries = 0
         self.last_transfer_s = now
         if up.expected < up.count:
             up.deadline = now + self.timeouts.item_s
-            return True
-        return False
 
     def _on_ack(self, msg, peer: Peer) -> list[Out]:
         if getattr(msg, "mission_type", _MISSION) != _MISSION:
@@ -341,13 +375,25 @@ class MissionService:
         REQUEST_LIST took, else the stored mission."""
         return self._snapshots.get(endpoint, self.items)
 
-    def _on_request(self, seq: int, peer: Peer, legacy: bool) -> list[Out]:
-        items = self.download_items(_endpoint(peer))
-        if not 0 <= seq < len(items):
+    def requested_item(self, endpoint: tuple, seq: int, now: float, legacy: bool,
+                       mission_type: int = _MISSION):
+        """A download's request for item ``seq``, decided here for both paths (:meth:`handle`
+        and :mod:`.mission_express`): the item message for ``endpoint`` (link, key, sysid,
+        compid), from its snapshot; None, nothing done, if ``seq`` is out of range or it is not
+        about the mission (:meth:`handle` answers it)."""
+        items = self.download_items(endpoint)
+        if mission_type != _MISSION or not 0 <= seq < len(items):
+            return None
+        self.last_transfer_s = now
+        return item_message(items[seq], endpoint[2], endpoint[3], self.current, legacy)
+
+    def _on_request(self, seq: int, peer: Peer, now: float, legacy: bool) -> list[Out]:
+        answer = self.requested_item(_endpoint(peer), seq, now, legacy)
+        if answer is None:
+            n = len(self.download_items(_endpoint(peer)))
             return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE)] + statustext(
-                f"Mission item {seq} requested, the mission has {len(items)}",
-                mavlink.MAV_SEVERITY_WARNING, peer)
-        return [Out(item_message(items[seq], peer.sysid, peer.compid, self.current, legacy), peer)]
+                f"Mission item {seq} requested, the mission has {n}", mavlink.MAV_SEVERITY_WARNING, peer)
+        return [Out(answer, peer)]
 
     # ------------------------------------------------------------------ progress
     def set_current(self, seq: int, peer: Peer | None = None) -> tuple[int, list[Out]]:

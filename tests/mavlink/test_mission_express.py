@@ -16,7 +16,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.geo import DEFAULT_HOME
-from ruvifist_hil.mavlink.fastpath import _crc
+from ruvifist_hil.mavlink.fastpath import _crc, header
 from ruvifist_hil.mavlink.transport import wait_readable
 from ruvifist_hil.mission_items import item_bits, waypoint_from_local
 
@@ -58,7 +58,7 @@ class Twin:
         def counting(data, key):
             handled = inner(data, key)
             if handled:
-                self.hits["item" if data[7] == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT else "request"] += 1
+                self.hits["item" if header(data).msgid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT else "request"] += 1
             return handled
         return counting
 
@@ -133,8 +133,7 @@ def twin(tmp_path):
 def reframe(data: bytes, rng: random.Random) -> bytes:
     """The same message framed as other senders may: payload untrimmed or with bytes a newer
     dialect would add, compat flags set, or an unknown incompat flag (to be dropped)."""
-    mid = data[7] | data[8] << 8 | data[9] << 16
-    cls = mavlink.mavlink_map[mid]
+    cls = mavlink.mavlink_map[header(data).msgid]
     hdr, payload = bytearray(data[:10]), bytes(data[10:-2])
     r = rng.random()
     if r < 0.3:
@@ -257,10 +256,10 @@ def test_a_failure_while_deciding_leaves_the_datagram_to_the_general_path(twin, 
     the general path handles the datagram (and everything after it) - same answers as without it."""
     import ruvifist_hil.mavlink.mission_express as express
 
-    def broken(item):
+    def broken(vals):
         raise RuntimeError("simulated bug")
 
-    monkeypatch.setattr(express, "check_item", broken)
+    monkeypatch.setattr(express, "_item_fields", broken)  # (the express path's own plumbing)
     enc = mavlink.MAVLink(None, 255, 190)
     twin.datagrams([(0, 0, mavlink.MAVLink_mission_count_message(1, 1, 3, 0).pack(enc))])
     for m in _three_items():
@@ -273,21 +272,23 @@ def test_a_failure_while_deciding_leaves_the_datagram_to_the_general_path(twin, 
 
 
 def test_a_failure_while_answering_sends_no_second_answer_and_the_retry_recovers(twin, caplog):
-    """Once the express path has taken a datagram, a failure (here: the clock, after the answer
+    """Once the express path has taken a datagram, a failure (here: in the link, after the answer
     went out) must not hand it to the general path too - that would answer twice and count it
     twice. The ground station's next messages and the vehicle's retry complete the upload."""
     enc = mavlink.MAVLink(None, 255, 190)
     dec = mavlink.MAVLink(None, 1, 1)
     srv = twin.express
     items = _three_items()
-    clock = twin.inner.clock
+    link = srv.links[0]
+    send = link.send
 
-    def failing():
-        twin.inner.clock = clock
+    def failing(msg, peer=None):
+        link.send = send
+        send(msg, peer)
         raise RuntimeError("simulated bug")
 
     twin.datagrams([(0, 0, mavlink.MAVLink_mission_count_message(1, 1, 3, 0).pack(enc))])
-    twin.inner.clock = failing
+    link.send = failing
     got = twin.datagrams([(0, 0, items[0].pack(enc))])
     assert [dec.decode(bytearray(d)).get_type() for _, _, d in got[0]] == ["MISSION_REQUEST_INT"]
     assert srv.links[0].stats == twin.general.links[0].stats and srv.links[0].stats.received == 2
