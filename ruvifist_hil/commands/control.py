@@ -25,6 +25,9 @@ def register(subparsers) -> None:
     add_cpu_option(p)
     p.add_argument("--vehicle", type=Path, default=None, help="vehicle YAML (TCM, T200 table, voltage)")
     p.add_argument("--allocation", choices=("bounded", "pinv"), default="bounded")
+    p.add_argument("--target-system", type=_system_id, default=None, metavar="N",
+                   help="the vehicle's MAVLink system id (its MAV_SYS_ID): fly only that vehicle; "
+                        "default: the first autopilot whose HEARTBEAT arrives")
     p.add_argument("--hil-state", choices=("odometry", "all"), default="odometry",
                    help="HIL state messages wanted from the vehicle: ODOMETRY only (default; this "
                         "controller reads nothing else), or also HIL_STATE_QUATERNION and HIL_SENSOR")
@@ -36,6 +39,16 @@ def register(subparsers) -> None:
                         "completed after this many simulated s; default with --record: from the mission "
                         "and where the vehicle starts it (see docs/hil.md)")
     p.set_defaults(func=main)
+
+
+def _system_id(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 255:
+        raise argparse.ArgumentTypeError(f"a MAVLink system id is a whole number from 1 to 255, not {text!r}")
+    return value
 
 
 def main(args) -> int:
@@ -68,6 +81,7 @@ def main(args) -> int:
     t_max = args.t_max if args.t_max is not None else ("auto" if args.record is not None else None)
     node = ControllerNode(vehicle, lockstep=not args.realtime, allocation=args.allocation,
                           record=record, hil_state=args.hil_state, t_max_s=t_max,
+                          target_system=args.target_system,
                           on_event=lambda text: print(f"controller: {text}", file=sys.stderr, flush=True))
     try:
         proc = ControllerProcess(args.connect, node)

@@ -1,8 +1,12 @@
 """The controller process's logic, sans-IO: MAVLink messages in, MAVLink messages out.
 
-It behaves like a companion computer of vehicle 1 (component ``MAV_COMP_ID_ONBOARD_COMPUTER``):
+It behaves like a companion computer of the vehicle (component ``MAV_COMP_ID_ONBOARD_COMPUTER``,
+the vehicle's own system id):
 
-* waits for the autopilot's HEARTBEAT, reads its parameters (home position and the controller
+* waits for an autopilot's HEARTBEAT - the first one heard (a HEARTBEAT whose MAV_TYPE is not a
+  ground station or an onboard controller, and whose autopilot is not MAV_AUTOPILOT_INVALID), or
+  the one of system ``target_system`` - and from then on talks to that system and component only,
+  sending as that system id; reads its parameters (home position and the controller
   tunables of :mod:`ruvifist_hil.control_params`) and follows their PARAM_VALUE broadcasts, so a
   ground station's PARAM_SET takes effect at the next step;
 * downloads the mission with the mission protocol at connect, and again when MISSION_CURRENT
@@ -39,7 +43,11 @@ from ..mission_items import MissionItemError, same_mission
 from .mission_download import MissionDownload
 from .record import Record
 
-AUTOPILOT = (1, mavlink.MAV_COMP_ID_AUTOPILOT1)
+#: the node's own system id until it has found its vehicle (then: the vehicle's, as a companion
+#: computer's is); its HEARTBEAT goes out before, so that a vehicle waiting for it learns its address
+DEFAULT_SYSTEM_ID = 1
+#: HEARTBEAT types that are not a vehicle's autopilot: ground stations, companion computers
+NOT_A_VEHICLE = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER})
 NEUTRAL_US = 1500.0
 FULL_SCALE_US = 400.0
 HOME_IDS = ("HOME_LAT", "HOME_LON", "HOME_ALT")
@@ -99,15 +107,24 @@ class ControllerNode:
         them at every step (0), undoing an earlier controller's request.
     on_event : callable, optional
         ``on_event(text)`` for each event worth telling the operator (also kept in ``events``).
+    target_system : int, optional
+        The vehicle's system id (MAV_SYS_ID): only its autopilot is flown. None: the first
+        autopilot heard.
     """
 
     def __init__(self, vehicle, lockstep: bool = True, params: dict | None = None,
                  state_timeout_s: float = 0.5, allocation: str = "bounded",
                  record=False, on_event=None, hil_state: str = "odometry",
-                 t_max_s: float | str | None = None) -> None:
+                 t_max_s: float | str | None = None, target_system: int | None = None) -> None:
         if hil_state not in ("odometry", "all"):
             raise ValueError(f"hil_state must be 'odometry' or 'all', not {hil_state!r}")
+        if target_system is not None and not 1 <= target_system <= 255:
+            raise ValueError(f"target_system must be a MAVLink system id, 1 to 255, not {target_system!r}")
         self.vehicle = vehicle
+        self.target_system = target_system
+        #: (system, component) of the vehicle's autopilot once its HEARTBEAT was heard, else None
+        self.target: tuple[int, int] | None = None
+        self._ignored: set[int] = set()  # systems heard that are not target_system
         self.hil_state = hil_state
         self.lockstep = lockstep
         self.allocation = allocation
@@ -162,9 +179,16 @@ class ControllerNode:
         ctl.step(0.0, x)
 
     # ------------------------------------------------------------------ inputs
+    @property
+    def system_id(self) -> int:
+        """The system id this node sends as: its vehicle's (a companion computer shares it)."""
+        if self.target is not None:
+            return self.target[0]
+        return self.target_system if self.target_system is not None else DEFAULT_SYSTEM_ID
+
     def handle(self, msg, now: float) -> list:
         """One received message; returns the messages to send."""
-        if (msg.get_srcSystem(), msg.get_srcComponent()) != AUTOPILOT:
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != self.target and not self._adopt(msg):
             return []
         out = self.download.handle(msg, now) if self.download is not None else []
         mtype = msg.get_type()
@@ -173,7 +197,7 @@ class ControllerNode:
         if mtype == "HEARTBEAT":
             if not self.connected:
                 self.connected = True
-                self._note("vehicle found")
+                self._note(f"vehicle found: system {self.target[0]}, component {self.target[1]}")
                 out += self._request_params(now) + self._unsubscribe(now) + self.poll(now)
             self.armed = bool(msg.base_mode & ARMED_FLAG)
             self.custom_mode = msg.custom_mode
@@ -188,6 +212,21 @@ class ControllerNode:
         if self.download_wanted and self.download is None and self.home is not None:
             out += self._start_download(now)
         return out
+
+    def _adopt(self, msg) -> bool:
+        """Before a vehicle is found: True (and :attr:`target` set) for the HEARTBEAT of an
+        autopilot - the first heard, or target_system's; everything else is ignored."""
+        if (self.target is not None or msg.get_type() != "HEARTBEAT" or msg.type in NOT_A_VEHICLE
+                or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID):
+            return False
+        sysid = msg.get_srcSystem()
+        if self.target_system is not None and sysid != self.target_system:
+            if sysid not in self._ignored:
+                self._ignored.add(sysid)
+                self._note(f"vehicle {sysid} ignored: waiting for system {self.target_system} (--target-system)")
+            return False
+        self.target = (sysid, msg.get_srcComponent())
+        return True
 
     def poll(self, now: float) -> list:
         out = []
@@ -205,10 +244,10 @@ class ControllerNode:
             # it to ground stations only: ask for it, often until we know it, then every 2 s.
             self._next_current_request = now + (1.0 if self.mission_state is None else CURRENT_POLL_S)
             out.append(mavlink.MAVLink_command_long_message(
-                *AUTOPILOT, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                *self.target, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                 mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 0, 0, 0, 0, 0, 0))
             if self.mission_version is not None:  # (a vehicle from before MIS_VERSION has none)
-                out.append(mavlink.MAVLink_param_request_read_message(*AUTOPILOT, b"MIS_VERSION", -1))
+                out.append(mavlink.MAVLink_param_request_read_message(*self.target, b"MIS_VERSION", -1))
         if self.download is not None:
             out += self.download.poll(now)
             if self.download.error:
@@ -235,7 +274,7 @@ class ControllerNode:
         controller asked - the setting is the vehicle's, for all its controller links."""
         interval = 0 if self.hil_state == "all" else -1
         self._interval_retry_at = now + INTERVAL_RETRY_S  # until the vehicle answers (UDP, serial)
-        return [mavlink.MAVLink_command_long_message(*AUTOPILOT, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+        return [mavlink.MAVLink_command_long_message(*self.target, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                      msg_id, interval, 0, 0, 0, 0, 0)
                 for msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR)]
 
@@ -258,7 +297,7 @@ class ControllerNode:
 
     def _request_params(self, now: float) -> list:
         self._next_param_request = now + 1.0
-        return [mavlink.MAVLink_param_request_list_message(*AUTOPILOT)]
+        return [mavlink.MAVLink_param_request_list_message(*self.target)]
 
     def _on_param(self, param_id, value: float) -> None:
         name = param_id.decode() if isinstance(param_id, bytes) else str(param_id)
@@ -324,7 +363,7 @@ class ControllerNode:
 
     def _start_download(self, now: float) -> list:
         self.download_wanted = False
-        self.download = MissionDownload(AUTOPILOT)
+        self.download = MissionDownload(self.target)
         return self.download.start(now)
 
     def _finish_download(self) -> None:

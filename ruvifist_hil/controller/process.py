@@ -10,6 +10,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from ..mavlink.fastpath import SIGNED, header
 from ..mavlink.link import Link
 from ..mavlink.message import Role
 from ..mavlink.transport import LOCKSTEP_SPIN_S, Chunk, Transport, open_transport, wait_readable
@@ -17,9 +18,8 @@ from ..mavlink.url import Serial, TcpIn, TcpOut, UdpIn, UdpOut, parse_url
 from ..waiting import WaitNotice
 from .node import ControllerNode
 
-SYSTEM_ID = 1
-COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: a companion computer of vehicle 1
-#: Sent by the sim every step, not used by this controller (it reads ODOMETRY): decoding them
+COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER; the system id is the vehicle's (ControllerNode.system_id)
+#: Sent by the sim every step unless turned off, not used by this controller (it reads ODOMETRY): decoding them
 #: would cost ~50 µs per step in pymavlink, a third of the lockstep budget.
 UNUSED_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR})
 
@@ -27,7 +27,15 @@ UNUSED_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAV
 class SkipUnused(Transport):
     """A transport that drops unsigned MAVLink 2 frames of unused message ids from datagrams
     before they reach the parser (the sim sends a step's state messages in one datagram);
-    anything it does not recognise as whole frames passes untouched."""
+    anything it does not recognise as whole frames passes untouched.
+
+    The node turns these messages off at the vehicle (SET_MESSAGE_INTERVAL), so against our sim
+    this drops one datagram or so per run; it stays for when they come all the same: with
+    ``--hil-state all`` (this controller asks for them, for another reader, and still does not
+    read them), and from a vehicle that does not honour the request (refused, lost until the
+    retry, restarted). A datagram of both messages costs the link's pymavlink parser ~65 µs
+    per step, this ~2.5 µs. Streams (serial, TCP) pass untouched: there the parser gets them.
+    """
 
     def __init__(self, inner: Transport, skip_ids=UNUSED_IDS) -> None:
         self.inner = inner
@@ -48,12 +56,12 @@ class SkipUnused(Transport):
     def _strip(self, d: bytes) -> bytes:
         kept, i, n, dropped = [], 0, len(d), False
         while i < n:
-            if d[i] != 0xFD or i + 12 > n or d[i + 2] & 0x01:  # not a plain MAVLink 2 frame
+            h = header(d, i)
+            if h is None or h.version != 2 or h.incompat_flags & SIGNED or i + h.size > n:
+                # not a whole unsigned MAVLink 2 frame: leave the rest to the parser
                 return d if not dropped else b"".join(kept) + d[i:]
-            end = i + 12 + d[i + 1]
-            if end > n:
-                return d if not dropped else b"".join(kept) + d[i:]
-            if (d[i + 7] | d[i + 8] << 8 | d[i + 9] << 16) in self.skip_ids:
+            end = i + h.size
+            if h.msgid in self.skip_ids:
                 dropped = True
             else:
                 kept.append(d[i:end])
@@ -79,11 +87,6 @@ class SkipUnused(Transport):
         return self.inner.unreachable()
 
 
-def _identity(mav) -> None:
-    mav.srcSystem = SYSTEM_ID
-    mav.srcComponent = COMPONENT_ID
-
-
 class ControllerProcess:
     """A :class:`ControllerNode` on a link.
 
@@ -102,7 +105,7 @@ class ControllerProcess:
         self.clock = clock
         self.url = parse_url(url)
         transport = SkipUnused(open_transport(self.url))
-        self.link = Link(transport, 0, Role.CONTROLLER, url, configure_codec=_identity)
+        self.link = Link(transport, 0, Role.CONTROLLER, url, system_id=node.system_id, component_id=COMPONENT_ID)
         self.running = False
         self._state_gap = float("inf")  # between the last two states received, s
         self._wait = WaitNotice(node.on_event or (lambda text: None))
@@ -128,9 +131,12 @@ class ControllerProcess:
             hint = f"is the vehicle powered, on {url.device}, at {url.baud} baud?"
         else:  # pragma: no cover
             hint = "is the vehicle running?"
-        return f"waiting for a HEARTBEAT on {url} - {hint}"
+        which = "" if self.node.target_system is None else f" of system {self.node.target_system}"
+        return f"waiting for a HEARTBEAT{which} on {url} - {hint}"
 
     def send(self, msgs) -> None:
+        if msgs and self.node.system_id != self.link.system_id:  # the vehicle was found: its id
+            self.link.set_source(self.node.system_id, COMPONENT_ID)
         for m in msgs:
             self.link.send(m)
 

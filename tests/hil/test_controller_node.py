@@ -374,3 +374,151 @@ def test_downloading_the_same_mission_again_keeps_the_running_controller(vehicle
     assert types(feed(node, [_mis_version(6)], 1.2)) == ["MISSION_REQUEST_LIST"]
     _download(node, changed)
     assert node.mission_ctl is not ctl and node.events[-1] == "mission of 3 items downloaded"
+
+
+# ---------------------------------------------------------------------------- which vehicle
+def from_system(msg, sysid, comp=1):
+    """``msg`` (a message as received) as received from system ``sysid``, component ``comp``."""
+    return mavlink.MAVLink(None, 255, 0).parse_buffer(msg.pack(mavlink.MAVLink(None, sysid, comp)))[0]
+
+
+def addressed(out):
+    """The (target_system, target_component) pairs the messages are addressed to."""
+    return {(m.target_system, m.target_component) for m in out if hasattr(m, "target_system")}
+
+
+HOME_PARAMS = (("HOME_LAT", DEFAULT_HOME.lat_deg), ("HOME_LON", DEFAULT_HOME.lon_deg), ("HOME_ALT", DEFAULT_HOME.alt_m))
+
+
+def test_a_vehicle_with_another_system_id_is_found_and_flown(vehicle):
+    """MAV_SYS_ID 7: the node learns the vehicle from its HEARTBEAT, addresses everything to 7/1,
+    sends as system 7 (a companion computer shares its vehicle's id), downloads its mission and
+    flies on its states; system 1 is a stranger from then on."""
+    node = ControllerNode(vehicle)
+    assert node.target is None and node.system_id == 1  # (its HEARTBEAT goes out before it knows)
+    assert feed(node, [odometry(1, rest())]) == []  # states of no vehicle found yet
+    out = feed(node, [from_system(heartbeat(), 7)])
+    assert node.connected and node.target == (7, 1) and node.system_id == 7
+    assert "vehicle found: system 7, component 1" in node.events
+    assert {"PARAM_REQUEST_LIST", "COMMAND_LONG"} <= set(types(out)) and addressed(out) == {(7, 1)}
+    out = feed(node, [from_system(param(n, v), 7) for n, v in HOME_PARAMS])
+    assert types(out) == ["MISSION_REQUEST_LIST"] and addressed(out) == {(7, 1)}
+    assert node.download.target == (7, 1)
+    out = feed(node, [from_system(from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, len(MISSION), 0)), 7)])
+    for it in MISSION:
+        assert types(out) == ["MISSION_REQUEST_INT"] and addressed(out) == {(7, 1)}
+        assert feed(node, [item_int(it)]) == []  # the same item from system 1: not our vehicle's
+        out = feed(node, [from_system(item_int(it), 7)])
+    assert types(out) == ["MISSION_ACK"] and addressed(out) == {(7, 1)} and node.mission_ctl is not None
+    feed(node, [from_system(mission_current(0, state=mavlink.MISSION_STATE_ACTIVE), 7),
+                from_system(heartbeat(True, CustomMode.AUTO), 7)])
+    assert node.executing_mission
+    x = rest()
+    x[:3] = (0.5, 0.0, 1.0)
+    cmd = command(feed(node, [from_system(odometry(3, x), 7)]))
+    assert cmd.mode == mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+    assert feed(node, [odometry(4, x), heartbeat()]) == [] and node.armed  # vehicle 1: ignored
+    assert addressed(node.poll(10.0)) == {(7, 1)}
+
+
+def test_ground_stations_and_companion_computers_are_not_taken_for_the_vehicle(vehicle):
+    node = ControllerNode(vehicle)
+    strangers = [
+        from_system(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                                      0, 0, 0, 3), 255, 190),
+        from_system(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                      mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3), 1, 191),
+        # a vehicle's other component (a camera): no autopilot
+        from_system(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID,
+                                                      0, 0, 4, 3), 1, 100),
+        # a ground station that says it is a GCS but names an autopilot type (QGC-style)
+        from_system(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_GENERIC,
+                                                      0, 0, 4, 3), 254, 190),
+    ]
+    assert feed(node, strangers) == [] and node.target is None and not node.connected
+    feed(node, [heartbeat()])
+    assert node.target == (1, 1) and node.connected
+
+
+def test_target_system_flies_that_vehicle_only(vehicle):
+    """``--target-system 7``: vehicle 1 (heard first) is ignored and said once, 7 is flown."""
+    node = ControllerNode(vehicle, target_system=7)
+    assert node.system_id == 7  # already its own id before the vehicle is found
+    assert feed(node, [heartbeat(), heartbeat(), odometry(1, rest())]) == [] and node.target is None
+    assert [e for e in node.events if "ignored" in e] == [
+        "vehicle 1 ignored: waiting for system 7 (--target-system)"]
+    out = feed(node, [from_system(heartbeat(), 7, 1)])
+    assert node.target == (7, 1) and addressed(out) == {(7, 1)}
+    assert feed(node, [heartbeat(True, CustomMode.AUTO)]) == [] and not node.armed  # still a stranger
+    with pytest.raises(ValueError, match="target_system"):
+        ControllerNode(vehicle, target_system=0)
+
+
+def test_the_process_sends_as_its_vehicle_and_says_which_it_waits_for(vehicle):
+    """Frames leave with the node's system id: the placeholder (or --target-system) until the
+    vehicle is found, the vehicle's after; component 191 always."""
+    import socket
+
+    from ruvifist_hil.controller.process import ControllerProcess
+    from ruvifist_hil.mavlink.fastpath import header
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(5.0)
+    url = f"udpout:127.0.0.1:{rx.getsockname()[1]}"
+    procs = []
+    try:
+        named = ControllerNode(vehicle, target_system=7)
+        procs.append(ControllerProcess(url, named))
+        assert "waiting for a HEARTBEAT of system 7 on udpout:127.0.0.1:" in procs[0].waiting_for()
+        procs[0].send(named.poll(0.0))  # its HEARTBEAT
+        assert header(rx.recv(65535))[5:7] == (7, 191)
+        node = ControllerNode(vehicle)
+        procs.append(ControllerProcess(url, node))
+        assert procs[1].waiting_for().startswith("waiting for a HEARTBEAT on udpout:")
+        procs[1].send(node.poll(0.0))
+        assert header(rx.recv(65535))[5:7] == (1, 191)
+        procs[1].send(node.handle(from_system(heartbeat(), 42), 0.1))  # found: vehicle 42
+        h = header(rx.recv(65535))
+        assert (h.sysid, h.compid) == (42, 191) and procs[1].waiting_for() is None
+    finally:
+        for proc in procs:
+            proc.close()
+        rx.close()
+
+
+def test_a_sim_with_another_mav_sys_id_is_flown_end_to_end(vehicle, tmp_path):
+    """The sim with MAV_SYS_ID 7 and the controller process on loopback, in one thread: the
+    controller finds vehicle 7, downloads its mission and answers its states as 7/191."""
+    import time
+
+    from ruvifist_hil.controller.process import ControllerProcess
+    from ruvifist_hil.mavlink.param import ParamStore
+    from ruvifist_hil.mavlink.persist import save_mission
+    from ruvifist_hil.simulator.server import SimServer
+
+    tmp_path.mkdir(exist_ok=True)
+    assert ParamStore(tmp_path / "params.json").set("MAV_SYS_ID", 7) is None
+    save_mission(tmp_path / "mission.json", tuple(MISSION), 0)
+    server = SimServer(gcs=[], controller=["udpin:127.0.0.1:0"], state_dir=tmp_path)
+    texts = []
+    send = server.send
+    server.send = lambda outs: (texts.extend(o.msg.text for o in outs if o.msg.get_type() == "STATUSTEXT"),
+                                send(outs))[1]
+    proc = None
+    try:
+        assert server.autopilot.system_id == 7
+        node = ControllerNode(vehicle, lockstep=False)
+        proc = ControllerProcess(f"udpout:127.0.0.1:{server.links[0].local_address()[1]}", node)
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not (node.mission_items and node.steps > 20):
+            proc.run_once(0.002)
+            server.run_once(0.002)
+        assert node.target == (7, 1) and node.system_id == 7
+        assert [(i.seq, i.x, i.y, i.z) for i in node.mission_items] == [(i.seq, i.x, i.y, i.z) for i in MISSION]
+        assert node.steps > 20 and server.autopilot.hil.received > 0
+        assert any(t.startswith("Controller 7/191 connected") for t in texts), texts
+    finally:
+        if proc is not None:
+            proc.close()
+        server.close()
