@@ -24,12 +24,12 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from . import mission_budget
-from .cpu import usable_cpus
-from .guidance.path import path_from_mission
-from .mavlink.client import MissionClient
-from .mission_files import load_mission_with_home
-from .waiting import WaitNotice
+from ruvifist_hil.mission import budget as mission_budget
+from ruvifist_hil.cpu import usable_cpus
+from ruvifist_hil.control.guidance.path import path_from_mission
+from ruvifist_hil.mavlink.client import MissionClient
+from ruvifist_hil.mission.files import load_mission_with_home
+from ruvifist_hil.waiting import WaitNotice
 
 START_TIMEOUT_S = 120.0  # first start compiles the numba kernels (a minute on a slow machine)
 ACK_TIMEOUT_S = 5.0

@@ -1,6 +1,6 @@
 """Offline closed loop: plant and controller in lockstep in one process, plus its outputs.
 
-:func:`run_offline` steps ``sim.Plant`` and :class:`~ruvifist_hil.control.Controller` at the
+:func:`run_offline` steps ``sim.Plant`` and :class:`~ruvifist_hil.control.controller.Controller` at the
 plant's ``dt`` (100 Hz) until the mission completes or ``t_max_s`` passes, recording every step.
 :func:`write_outputs` writes the CSV time series, the PNG plots (like thesis figures 4.1-4.11, plus
 the tracking errors) and ``metrics.json``.
@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from . import mission_budget
-from .control import D, DIAG_NAMES, Controller
-from .geo import DEFAULT_HOME, Home
-from .guidance.path import Path as GuidancePath
-from .guidance.path import path_from_mission
-from .mission_items import MissionItem
+from ruvifist_hil.mission import budget as mission_budget
+from ruvifist_hil.control.controller import D, DIAG_NAMES, Controller
+from ruvifist_hil.mission.geo import DEFAULT_HOME, Home
+from ruvifist_hil.control.guidance.path import Path as GuidancePath
+from ruvifist_hil.control.guidance.path import path_from_mission
+from ruvifist_hil.mission.items import MissionItem
 
 # Columns of the record (``RunResult.record``): t | plant state (13) | controller diagnostics
 # (DIAG_NAMES) | thrust of each thruster (8) | PWM (8). The controller process (HIL) fills the same
@@ -111,7 +111,7 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     Parameters
     ----------
     items : sequence of MissionItem
-        The mission (as loaded by :mod:`~ruvifist_hil.mission_files`).
+        The mission (as loaded by :mod:`~ruvifist_hil.mission.files`).
     home : Home
         Origin of the local NED frame.
     vehicle : sim.Vehicle, optional
@@ -119,7 +119,7 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     current_ned : 3 floats
         Constant ocean current, NED m/s.
     params : dict, optional
-        Controller parameter overrides (:data:`~ruvifist_hil.control.DEFAULT_PARAMS`).
+        Controller parameter overrides (:data:`~ruvifist_hil.control.controller.DEFAULT_PARAMS`).
     allocation : {"bounded", "pinv"}
     t_max_s : float, optional
         Give up after this simulated time (default :func:`default_t_max`).

@@ -1,5 +1,5 @@
 """Write the four thesis trajectories (ch. 4) as QGroundControl .plan files into the package
-(``ruvifist_hil/missions/``, shipped with it).
+(``ruvifist_hil/mission/plans/``, shipped with it).
 
 The thesis gives the shapes, not the coordinates; these are the geometry used here (local NED
 around DEFAULT_HOME, all at 2 m depth, start at home facing north):
@@ -17,11 +17,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ruvifist_hil.geo import DEFAULT_HOME
-from ruvifist_hil.mission_files import save_mission
+from ruvifist_hil.mission.geo import DEFAULT_HOME
+from ruvifist_hil.mission.files import save_mission
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.mission_items import waypoint_from_local
+from ruvifist_hil.mission.items import waypoint_from_local
 
 DEPTH_M = 2.0
 STOP_RADIUS_M = 0.2  # corners and the end: reached within 0.2 m, at rest
@@ -61,7 +61,7 @@ MISSIONS = {"straight": straight, "l_shape": l_shape, "curve": curve, "s_path": 
 
 
 def main() -> None:
-    here = Path(__file__).resolve().parents[1] / "ruvifist_hil" / "missions"
+    here = Path(__file__).resolve().parents[1] / "ruvifist_hil" / "mission" / "plans"
     for name, make in MISSIONS.items():
         items = [waypoint_from_local(seq, n, e, DEPTH_M, DEFAULT_HOME, r,
                                      frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT)

@@ -247,7 +247,7 @@ def _startup_commands(logger, args, stop: StopFlag) -> None:
     """Run --tare/--zero/--rate once each node has been heard from (none once stopped)."""
     import time
 
-    from ruvifist_hil.bench.commands import Command, CommandError, Result, result_name
+    from ruvifist_hil.bench.host_commands import Command, CommandError, Result, result_name
 
     todo = [(n, Command.TARE, 0.0) for n in args.tare] + [(n, Command.ZERO_ENCODER, 0.0) for n in args.zero]
     for item in args.rate:

@@ -283,7 +283,7 @@ class BenchLogger:
             raise LoggerError(f"cannot write the session files in {self.out_dir}: {exc.strerror or exc}"
                               + (" (disk full)" if exc.errno == errno.ENOSPC else "")) from None
         self.notifier: can.Notifier | None = None
-        from ruvifist_hil.bench.commands import HostCommands
+        from ruvifist_hil.bench.host_commands import HostCommands
         self.commands = HostCommands(bus)
         self.recorder.ack_callback = self.commands.on_ack
         self.live_step = LiveStep()
@@ -304,9 +304,9 @@ class BenchLogger:
         """Send a host command (tare, zero encoder, set publish rate) and wait for its ack.
 
         The command and its result are recorded in events.jsonl. Returns the
-        :class:`~ruvifist_hil.bench.commands.Result`.
+        :class:`~ruvifist_hil.bench.host_commands.Result`.
         """
-        from ruvifist_hil.bench.commands import Command, CommandError
+        from ruvifist_hil.bench.host_commands import Command, CommandError
 
         command = Command(command)
         with self.recorder.lock:

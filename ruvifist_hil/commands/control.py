@@ -55,13 +55,13 @@ def main(args) -> int:
     from ruvifist_hil.mavlink.url import LinkUrlError
 
     import sim
-    from ruvifist_hil.controller.node import ControllerNode
-    from ruvifist_hil.controller.process import ControllerProcess
+    from ruvifist_hil.companion.node import CompanionNode
+    from ruvifist_hil.companion.process import CompanionProcess
 
     if not apply_cpu_option(args, "control"):
         return 2
     if args.record is not None:  # before the flight, not after it
-        from .outputs import writable_dir
+        from ruvifist_hil.commands.outputs import writable_dir
 
         why = writable_dir(args.record)
         if why:
@@ -74,17 +74,17 @@ def main(args) -> int:
         return 2
     record = False
     if args.record is not None:
-        from ruvifist_hil.controller.record import STREAM_FILE, StreamRecord
+        from ruvifist_hil.companion.record import STREAM_FILE, StreamRecord
 
         args.record.mkdir(parents=True, exist_ok=True)
         record = lambda: StreamRecord(args.record / STREAM_FILE)  # noqa: E731 (one per mission)
     t_max = args.t_max if args.t_max is not None else ("auto" if args.record is not None else None)
-    node = ControllerNode(vehicle, lockstep=not args.realtime, allocation=args.allocation,
+    node = CompanionNode(vehicle, lockstep=not args.realtime, allocation=args.allocation,
                           record=record, hil_state=args.hil_state, t_max_s=t_max,
                           target_system=args.target_system,
                           on_event=lambda text: print(f"controller: {text}", file=sys.stderr, flush=True))
     try:
-        proc = ControllerProcess(args.connect, node)
+        proc = CompanionProcess(args.connect, node)
     except (LinkUrlError, OSError) as exc:  # a wrong string is bad input; a busy port a failed run
         print(f"ruvifist-hil control: cannot open {args.connect}: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, LinkUrlError) else 1
@@ -94,7 +94,7 @@ def main(args) -> int:
     except KeyboardInterrupt:  # a second signal: write the record all the same
         pass
     if args.record is not None:
-        from ruvifist_hil.controller.record import write_record
+        from ruvifist_hil.companion.record import write_record
 
         try:
             if write_record(node, args.record) is None:

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import missions
-from .options import simulated_seconds
+from ruvifist_hil.mission import plans as missions
+from ruvifist_hil.commands.options import simulated_seconds
 
 #: (start time s, label, eight ESC commands in µs); thrusters 3 and 4 push backwards.
 SCRIPT = [
@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .outputs import writable_dir
+    from ruvifist_hil.commands.outputs import writable_dir
 
     why = writable_dir(args.out)
     if why:
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         return run_open_loop(args)
 
     from ruvifist_hil.hil_demo import DemoError, DemoInputError, run_demo
-    from ruvifist_hil.mission_files import MissionFileError
+    from ruvifist_hil.mission.files import MissionFileError
 
     live = sys.stdout.isatty()
     last = [0.0]

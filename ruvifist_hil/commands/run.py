@@ -6,8 +6,10 @@ import math
 import sys
 from pathlib import Path
 
-from .. import missions, signals
-from .options import simulated_seconds
+from ruvifist_hil import signals
+
+from ruvifist_hil.mission import plans as missions
+from ruvifist_hil.commands.options import simulated_seconds
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -57,13 +59,13 @@ def main(args: argparse.Namespace) -> int:
     # imported here, not at registration: the numba kernels load only when a run starts
     import sim
 
-    from ..control import PARAM_IDS, PARAM_NAMES
-    from ..geo import DEFAULT_HOME
-    from ..mission_files import MissionFileError, load_mission_with_home
-    from ..mission_items import MissionItemError
-    from ..offline import run_offline, write_outputs
+    from ruvifist_hil.control.controller import PARAM_IDS, PARAM_NAMES
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.files import MissionFileError, load_mission_with_home
+    from ruvifist_hil.mission.items import MissionItemError
+    from ruvifist_hil.offline import run_offline, write_outputs
 
-    from .outputs import writable_dir
+    from ruvifist_hil.commands.outputs import writable_dir
 
     why = writable_dir(Path(args.out))
     if why:

@@ -78,7 +78,7 @@ def main(args) -> int:
 
     from ruvifist_hil.simulator.server import SimServer, print_ready
 
-    from .outputs import writable_dir
+    from ruvifist_hil.commands.outputs import writable_dir
 
     checks = [("--state-dir", writable_dir(Path(args.state_dir)))] if args.state_dir is not None else []
     if args.tlog is not None:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mission_items import MissionItem, item_from_int
+from ruvifist_hil.mission.items import MissionItem, item_from_int
 
 
 class MissionTransferError(RuntimeError):
@@ -64,7 +64,7 @@ class MissionClient:
                 self.target_system, self.target_component, it.seq, it.frame, it.command, it.current,
                 it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
                 it.mission_type)
-        from ..mission_items import LOCAL_FRAMES
+        from ruvifist_hil.mission.items import LOCAL_FRAMES
         scale = 1e4 if it.frame in LOCAL_FRAMES else (1.0 if it.frame == mavlink.MAV_FRAME_MISSION else 1e7)
         return mavlink.MAVLink_mission_item_message(
             self.target_system, self.target_component, it.seq, it.frame, it.command, it.current,
@@ -131,7 +131,7 @@ class MissionClient:
             if m.get_type() == "MISSION_ACK":
                 raise MissionTransferError(f"mission download failed at item {seq}: result {m.type}", m.type)
             if self.legacy:
-                from .mission import item_from_legacy
+                from ruvifist_hil.mavlink.mission import item_from_legacy
                 items.append(item_from_legacy(m))
             else:
                 items.append(item_from_int(m))

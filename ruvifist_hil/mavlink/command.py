@@ -18,9 +18,9 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .heartbeat import MODE_HELP, CustomMode, HeartbeatService, mode_from_request
-from .message import Out, Peer, statustext
-from .mission import MissionService
+from ruvifist_hil.mavlink.heartbeat import MODE_HELP, CustomMode, HeartbeatService, mode_from_request
+from ruvifist_hil.mavlink.message import Out, Peer, statustext
+from ruvifist_hil.mavlink.mission import MissionService
 
 log = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .message import Out, Peer, Scope, statustext
+from ruvifist_hil.mavlink.message import Out, Peer, Scope, statustext
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_SET_MODE})
 

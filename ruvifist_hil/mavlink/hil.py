@@ -29,9 +29,9 @@ import struct
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from .fastpath import Prepacked
-from .message import Out, Peer, Role, statustext
-from .telemetry import (GRAVITY_M_S2, MAX_INTERVAL_US, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa,
+from ruvifist_hil.mavlink.fastpath import Prepacked
+from ruvifist_hil.mavlink.message import Out, Peer, Role, statustext
+from ruvifist_hil.mavlink.telemetry import (GRAVITY_M_S2, MAX_INTERVAL_US, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa,
                         rotation)
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS})

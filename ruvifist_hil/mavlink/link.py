@@ -13,11 +13,11 @@ from typing import Callable, Hashable, Iterator
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .message import COMPONENT_ID, SYSTEM_ID, Peer, Role
-from .fastpath import HIL_MESSAGES, HOT_MESSAGES, SIGNED, FastCodec, Prepacked, header
-from .signing import signing_timestamp
-from .transport import Transport, open_transport
-from .url import LinkUrl
+from ruvifist_hil.mavlink.message import COMPONENT_ID, SYSTEM_ID, Peer, Role
+from ruvifist_hil.mavlink.fastpath import HIL_MESSAGES, HOT_MESSAGES, SIGNED, FastCodec, Prepacked, header
+from ruvifist_hil.mavlink.signing import signing_timestamp
+from ruvifist_hil.mavlink.transport import Transport, open_transport
+from ruvifist_hil.mavlink.url import LinkUrl
 
 log = logging.getLogger(__name__)
 

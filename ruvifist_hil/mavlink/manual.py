@@ -3,7 +3,7 @@
 Axes follow ArduSub (what QGC's joystick sends to a submarine): ``x`` surge and ``r`` yaw in
 [-1000, 1000], ``z`` throttle in [0, 1000] with 500 = no heave (above 500 = up). The demand is a
 generalised force ``tau = [X, 0, Z, 0, 0, N]`` scaled by the full-scale values below, allocated
-to the eight thrusters with the controller's allocator (:mod:`ruvifist_hil.allocation`) and
+to the eight thrusters with the controller's allocator (:mod:`ruvifist_hil.control.allocation`) and
 mapped to PWM with the T200 table at the supply voltage. Without a new MANUAL_CONTROL for
 :data:`TIMEOUT_S` the output returns to neutral.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from .message import Out, Peer
+from ruvifist_hil.mavlink.message import Out, Peer
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL})
 
@@ -44,7 +44,7 @@ class ManualControlService:
         self.set_voltage(voltage_v)
 
     def set_voltage(self, voltage_v: float) -> None:
-        from ..allocation import Allocator, PwmMap  # the controller's own allocation
+        from ruvifist_hil.control.allocation import Allocator, PwmMap  # the controller's own allocation
 
         if voltage_v == self._voltage:
             return

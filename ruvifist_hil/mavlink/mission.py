@@ -43,11 +43,11 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mission_items import LOCAL_FRAMES, MissionItem, MissionItemError, check_item, item_from_int
-from . import persist
-from .fastpath import Prepacked
-from .heartbeat import CustomMode, VehicleState
-from .message import Out, Peer, Role, Scope, statustext
+from ruvifist_hil.mission.items import LOCAL_FRAMES, MissionItem, MissionItemError, check_item, item_from_int
+from ruvifist_hil.mavlink import persist
+from ruvifist_hil.mavlink.fastpath import Prepacked
+from ruvifist_hil.mavlink.heartbeat import CustomMode, VehicleState
+from ruvifist_hil.mavlink.message import Out, Peer, Role, Scope, statustext
 
 log = logging.getLogger(__name__)
 

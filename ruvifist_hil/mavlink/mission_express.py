@@ -32,10 +32,10 @@ from typing import Callable, Hashable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mission_items import MissionItem
-from .fastpath import AVAILABLE, WireType, plain_frame
-from .message import COMPONENT_ID, targets_us
-from .mission import MissionService
+from ruvifist_hil.mission.items import MissionItem
+from ruvifist_hil.mavlink.fastpath import AVAILABLE, WireType, plain_frame
+from ruvifist_hil.mavlink.message import COMPONENT_ID, targets_us
+from ruvifist_hil.mavlink.mission import MissionService
 
 _ITEM = WireType(mavlink.MAVLink_mission_item_int_message)
 _REQUEST = WireType(mavlink.MAVLink_mission_request_int_message)

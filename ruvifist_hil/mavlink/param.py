@@ -26,9 +26,9 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..control_params import CONTROL_PARAMS
-from . import persist
-from .message import Out, Peer, Scope, statustext
+from ruvifist_hil.control.params import CONTROL_PARAMS
+from ruvifist_hil.mavlink import persist
+from ruvifist_hil.mavlink.message import Out, Peer, Scope, statustext
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +89,7 @@ PARAMS: tuple[ParamDef, ...] = (
        "(a companion computer downloads again when it changes)", read_only=True),
     _r("WP_ACCEPT_RAD", 0.5, 0.01, 100, "m", "acceptance radius for items whose param2 is 0"),
     _r("WP_SPEED", 0.3, 0.01, 3, "m/s", "cruise surge speed until a DO_CHANGE_SPEED"),
-    # the controller's tunables (thesis table 3.1 gains...): ruvifist_hil/control_params.py, the
+    # the controller's tunables (thesis table 3.1 gains...): ruvifist_hil/control/params.py, the
     # one table of the sim and the controller process (a limit's NaN, "capacity", travels as 0)
     *(_r(p.mavlink_id, p.wire_default, p.lo, p.hi, p.unit, p.doc) for p in CONTROL_PARAMS),
     _r("FS_TIMEOUT", 0.5, 0.02, 60, "s", "thrusters neutral when actuator commands stop this long"),

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..mission_items import ITEM_LAYOUT, MissionItem, item_bits, item_from_bits
+from ruvifist_hil.mission.items import ITEM_LAYOUT, MissionItem, item_bits, item_from_bits
 
 FORMAT_VERSION = 2
 _FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "z")

@@ -12,8 +12,8 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..geo import Home
-from .message import Out, Scope
+from ruvifist_hil.mission.geo import Home
+from ruvifist_hil.mavlink.message import Out, Scope
 
 HANDLES: frozenset[int] = frozenset()  # produces messages only; rates are set by command.py
 

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Callable, Sequence
 
-from .message import Role
+from ruvifist_hil.mavlink.message import Role
 
 _TS = struct.Struct(">Q")
 log = logging.getLogger(__name__)

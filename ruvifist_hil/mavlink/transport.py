@@ -19,7 +19,7 @@ import time
 from abc import ABC, abstractmethod
 from typing import Callable, Hashable, Iterable, Iterator, NamedTuple
 
-from .url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
+from ruvifist_hil.mavlink.url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
 
 try:  # bytes waiting on a socket (Linux, macOS); without it a read ends at EAGAIN
     import fcntl

@@ -19,16 +19,16 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..geo import Home
-from . import signing
-from .command import CommandService, autopilot_version_message
-from .heartbeat import CustomMode, HeartbeatService, VehicleState, heartbeat_message
-from .hil import OPTIONAL_STATE, HilService
-from .manual import ManualControlService
-from .message import COMPONENT_ID, Out, Peer, Scope, addressed_to_us, statustext
-from .mission import MissionService, MissionTimeouts
-from .param import ParamService, ParamStore
-from .telemetry import PlantSnapshot, TelemetryService
+from ruvifist_hil.mission.geo import Home
+from ruvifist_hil.mavlink import signing
+from ruvifist_hil.mavlink.command import CommandService, autopilot_version_message
+from ruvifist_hil.mavlink.heartbeat import CustomMode, HeartbeatService, VehicleState, heartbeat_message
+from ruvifist_hil.mavlink.hil import OPTIONAL_STATE, HilService
+from ruvifist_hil.mavlink.manual import ManualControlService
+from ruvifist_hil.mavlink.message import COMPONENT_ID, Out, Peer, Scope, addressed_to_us, statustext
+from ruvifist_hil.mavlink.mission import MissionService, MissionTimeouts
+from ruvifist_hil.mavlink.param import ParamService, ParamStore
+from ruvifist_hil.mavlink.telemetry import PlantSnapshot, TelemetryService
 
 NEUTRAL = np.full(8, 1500.0)
 REFUSAL_TEXT_PERIOD_S = 5.0
@@ -155,7 +155,7 @@ class Autopilot:
             return text + [Out(mavlink.MAVLink_mission_ack_message(
                 peer.sysid, peer.compid, mavlink.MAV_MISSION_DENIED, getattr(msg, "mission_type", 0)), peer)]
         if mid == mavlink.MAVLINK_MSG_ID_PARAM_SET:
-            from .param import param_id_str
+            from ruvifist_hil.mavlink.param import param_id_str
             name = param_id_str(msg.param_id)
             if name in self.params.index:
                 return text + [Out(self.param.value_message(self.params.index[name]), peer)]

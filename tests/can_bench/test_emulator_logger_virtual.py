@@ -348,7 +348,7 @@ def test_loading_unloading_cycles_show_hysteresis_in_the_report(virtual_pair, tm
 def test_host_commands_from_the_logger_wait_for_the_nodes_acknowledgement(virtual_pair, tmp_path):
     import threading
 
-    from ruvifist_hil.bench.commands import Command, CommandError, Result
+    from ruvifist_hil.bench.host_commands import Command, CommandError, Result
     from ruvifist_hil.bench.emulator import BenchEmulator
     from firmware_protocol import SignalRangeError
 
@@ -449,7 +449,7 @@ def test_a_report_can_be_made_from_a_session_that_is_still_recording(virtual_pai
 def test_an_ack_with_a_result_code_this_host_does_not_know_is_logged_not_fatal(virtual_pair, tmp_path):
     """Newer firmware may answer with a code the host does not know: the session goes on, the
     ack is in events.jsonl, and a command waiting for it gets the raw code, named in words."""
-    from ruvifist_hil.bench.commands import HostCommands, result_name
+    from ruvifist_hil.bench.host_commands import HostCommands, result_name
 
     tx, rx = virtual_pair
     odd_ack = can.Message(arbitration_id=0x583, data=bytes([0xFF] * 5), is_extended_id=False, timestamp=100.0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ruvifist_hil.allocation import PwmMap
+from ruvifist_hil.control.allocation import PwmMap
 
 
 def thesis_tcm() -> np.ndarray:

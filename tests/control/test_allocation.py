@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-from ruvifist_hil.allocation import PRIORITY_WEIGHT, Allocator, PwmMap, read_t200_csv
+from ruvifist_hil.control.allocation import PRIORITY_WEIGHT, Allocator, PwmMap, read_t200_csv
 
 LO, HI = -4.069 * 9.80665, 5.245 * 9.80665  # 16 V limits of the table, N
 

@@ -6,7 +6,7 @@ import pytest
 
 from ruvifist_hil.cli import main
 
-MISSION = "ruvifist_hil/missions/straight.plan"
+MISSION = "ruvifist_hil/mission/plans/straight.plan"
 
 
 @pytest.fixture

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from ruvifist_hil.allocation import PwmMap
-from ruvifist_hil.control import D, DEFAULT_PARAMS, Controller
-from ruvifist_hil.guidance import path_from_points
+from ruvifist_hil.control.allocation import PwmMap
+from ruvifist_hil.control.controller import D, DEFAULT_PARAMS, Controller
+from ruvifist_hil.control.guidance import path_from_points
 
 
 def state(n=0.0, e=0.0, z=2.0, yaw=0.0, roll=0.0, u=0.0):
@@ -146,7 +146,7 @@ def test_pinv_and_general_allocators_plug_in(tcm, pwm_map_16v):
 
 
 def test_every_parameter_has_a_mavlink_id(north):
-    from ruvifist_hil.control import PARAM_IDS, PARAM_NAMES
+    from ruvifist_hil.control.controller import PARAM_IDS, PARAM_NAMES
 
     assert set(PARAM_IDS) == set(PARAM_NAMES)
     ids = list(PARAM_IDS.values())
@@ -177,8 +177,8 @@ def test_swept_past_the_end_it_heads_back_to_the_point(tcm, pwm_map_16v):
 
 
 def _mission_path(items):
-    from ruvifist_hil.geo import DEFAULT_HOME
-    from ruvifist_hil.guidance import path_from_mission
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.control.guidance import path_from_mission
 
     return path_from_mission(items, DEFAULT_HOME)
 
@@ -186,8 +186,8 @@ def _mission_path(items):
 def test_speed_cap_and_hold_time(tcm, pwm_map_16v):
     from pymavlink.dialects.v20 import common as mavlink
 
-    from ruvifist_hil.geo import DEFAULT_HOME
-    from ruvifist_hil.mission_items import MissionItem, waypoint_from_local
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.items import MissionItem, waypoint_from_local
 
     items = [
         waypoint_from_local(0, 0.0, 0.0, 2.0, DEFAULT_HOME, 0.2),

@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from ruvifist_hil.guidance import los, wrap_angle
-from ruvifist_hil.guidance.los import sideslip
+from ruvifist_hil.control.guidance import los, wrap_angle
+from ruvifist_hil.control.guidance.los import sideslip
 
 
 def test_errors_on_a_north_leg():

@@ -8,14 +8,14 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.geo import DEFAULT_HOME, Home
-from ruvifist_hil.guidance import path_from_mission
-from ruvifist_hil.mission_files import (MissionFileError, dumps_plan, dumps_wpl, load_mission,
+from ruvifist_hil.mission.geo import DEFAULT_HOME, Home
+from ruvifist_hil.control.guidance import path_from_mission
+from ruvifist_hil.mission.files import (MissionFileError, dumps_plan, dumps_wpl, load_mission,
                                         load_mission_with_home, loads_plan, loads_wpl,
                                         save_mission)
-from ruvifist_hil.mission_items import MissionItem, waypoint_from_local
+from ruvifist_hil.mission.items import MissionItem, waypoint_from_local
 
-MISSIONS = Path(__file__).resolve().parents[2] / "ruvifist_hil" / "missions"
+MISSIONS = Path(__file__).resolve().parents[2] / "ruvifist_hil" / "mission" / "plans"
 HOME = Home(43.7680, 11.2531, 0.0)
 
 

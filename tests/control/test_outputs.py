@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from ruvifist_hil.control import D
-from ruvifist_hil.guidance import path_from_points
+from ruvifist_hil.control.controller import D
+from ruvifist_hil.control.guidance import path_from_points
 from ruvifist_hil.offline import (COL_DIAG, COL_T, COL_X, DEPTH_REACHED_M, N_COLUMNS, PLOTS,
                                   RunResult, metrics_of, write_outputs)
 

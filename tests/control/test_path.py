@@ -6,10 +6,10 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.geo import DEFAULT_HOME
-from ruvifist_hil.guidance import path_from_mission, path_from_points
-from ruvifist_hil.guidance.path import DEFAULT_ACCEPTANCE_M
-from ruvifist_hil.mission_items import MissionItem, MissionItemError, waypoint_from_local
+from ruvifist_hil.mission.geo import DEFAULT_HOME
+from ruvifist_hil.control.guidance import path_from_mission, path_from_points
+from ruvifist_hil.control.guidance.path import DEFAULT_ACCEPTANCE_M
+from ruvifist_hil.mission.items import MissionItem, MissionItemError, waypoint_from_local
 
 
 def test_items_become_waypoints_with_their_properties():

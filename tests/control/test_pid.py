@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from ruvifist_hil.guidance import PID, wrap_angle
+from ruvifist_hil.control.guidance import PID, wrap_angle
 
 
 def test_terms_against_hand_values():

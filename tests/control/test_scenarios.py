@@ -13,7 +13,7 @@ import pytest
 
 from ruvifist_hil.cli import main
 
-MISSIONS = Path(__file__).resolve().parents[2] / "ruvifist_hil" / "missions"
+MISSIONS = Path(__file__).resolve().parents[2] / "ruvifist_hil" / "mission" / "plans"
 #: Depth band held around the mission depth (docs/control.md), m.
 DEPTH_BAND_M = 0.05
 #: Thesis §4.2: about 0.25 m at the L-shape's corner.
@@ -100,8 +100,8 @@ def test_outputs_of_a_run(runs):
 
 def test_metrics_of_a_record_match_the_run():
     # the controller process builds its metrics from its own record with metrics_of
-    from ruvifist_hil.geo import DEFAULT_HOME
-    from ruvifist_hil.mission_files import load_mission
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.files import load_mission
     from ruvifist_hil.offline import metrics_of, run_offline
 
     result = run_offline(load_mission(MISSIONS / "straight.plan"), DEFAULT_HOME)
@@ -122,8 +122,8 @@ def test_a_start_beside_the_first_waypoint_does_not_kick_the_yaw():
     # moment beyond what the S-path's bends need later.
     import sim
 
-    from ruvifist_hil.geo import DEFAULT_HOME
-    from ruvifist_hil.mission_files import load_mission
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.files import load_mission
     from ruvifist_hil.offline import run_offline
 
     x0 = sim.rest_state()
@@ -141,8 +141,8 @@ def test_from_the_surface_the_steady_depth_error_leaves_out_the_dive():
     # steady figures are what the depth loop holds once there
     import sim
 
-    from ruvifist_hil.geo import DEFAULT_HOME
-    from ruvifist_hil.mission_files import load_mission
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.files import load_mission
     from ruvifist_hil.offline import run_offline
 
     m = run_offline(load_mission(MISSIONS / "s_path.plan"), DEFAULT_HOME,

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSIONS = ROOT / "ruvifist_hil" / "missions"
+MISSIONS = ROOT / "ruvifist_hil" / "mission" / "plans"
 TAG = "RUVIFIST_TEST_TAG"
 START_S = 120.0  # a fresh machine compiles the numba kernels at the first start
 

@@ -7,9 +7,9 @@ import signal
 import pytest
 from pymavlink import mavutil
 
-from ruvifist_hil.geo import DEFAULT_HOME
-from ruvifist_hil.mission_files import save_mission
-from ruvifist_hil.mission_items import waypoint_from_local
+from ruvifist_hil.mission.geo import DEFAULT_HOME
+from ruvifist_hil.mission.files import save_mission
+from ruvifist_hil.mission.items import waypoint_from_local
 
 SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
 

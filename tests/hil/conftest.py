@@ -15,7 +15,7 @@ import pytest
 from pymavlink import mavutil
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSIONS = ROOT / "ruvifist_hil" / "missions"
+MISSIONS = ROOT / "ruvifist_hil" / "mission" / "plans"
 START_S = 120.0  # a fresh machine compiles the numba kernels at the first start
 
 
@@ -117,7 +117,7 @@ class Rig:
     def fly(self, mission: Path) -> list:
         """Upload ``mission``, start it, arm. Returns its items."""
         from ruvifist_hil.mavlink.client import MissionClient
-        from ruvifist_hil.mission_files import load_mission_with_home
+        from ruvifist_hil.mission.files import load_mission_with_home
 
         items, home = load_mission_with_home(mission)
         if home is not None:

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil import mission_budget
-from ruvifist_hil.controller.node import NEUTRAL_US
-from ruvifist_hil.controller.record import ROW, Record, StreamRecord, write_record
-from ruvifist_hil.guidance.path import path_from_points
+from ruvifist_hil.mission import budget as mission_budget
+from ruvifist_hil.companion.node import NEUTRAL_US
+from ruvifist_hil.companion.record import ROW, Record, StreamRecord, write_record
+from ruvifist_hil.control.guidance.path import path_from_points
 from ruvifist_hil.mavlink.heartbeat import CustomMode
 
 from tests.hil.test_controller_node import (  # the node's sans-IO harness

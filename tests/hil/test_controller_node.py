@@ -6,12 +6,12 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 import sim
-from ruvifist_hil.control import Controller
-from ruvifist_hil.controller.node import ControllerNode, controls_from_pwm
-from ruvifist_hil.geo import Home
-from ruvifist_hil.guidance.path import path_from_mission
+from ruvifist_hil.control.controller import Controller
+from ruvifist_hil.companion.node import CompanionNode, controls_from_pwm
+from ruvifist_hil.mission.geo import Home
+from ruvifist_hil.control.guidance.path import path_from_mission
 from ruvifist_hil.mavlink.heartbeat import CustomMode
-from ruvifist_hil.mission_items import waypoint_from_local
+from ruvifist_hil.mission.items import waypoint_from_local
 
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 # Home travels as float32 parameters (HOME_LAT/LON/ALT): pick one that float32 holds exactly.
@@ -77,7 +77,7 @@ def vehicle():
 
 def connected(vehicle, **kw):
     """A node that has found the vehicle, read home and downloaded MISSION."""
-    node = ControllerNode(vehicle, **kw)
+    node = CompanionNode(vehicle, **kw)
     out = feed(node, [heartbeat()])
     assert "PARAM_REQUEST_LIST" in types(out)
     out = feed(node, [param("HOME_LAT", DEFAULT_HOME.lat_deg), param("HOME_LON", DEFAULT_HOME.lon_deg),
@@ -97,20 +97,20 @@ def connected(vehicle, **kw):
 def test_the_controller_asks_the_vehicle_to_stop_the_hil_messages_it_does_not_read(vehicle):
     """It flies on ODOMETRY: HIL_STATE_QUATERNION and HIL_SENSOR off (SET_MESSAGE_INTERVAL -1)
     when the vehicle is found; told to keep them, it asks for them (0: every step)."""
-    asked = [(m.param1, m.param2) for m in feed(ControllerNode(vehicle), [heartbeat()])
+    asked = [(m.param1, m.param2) for m in feed(CompanionNode(vehicle), [heartbeat()])
              if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
     assert sorted(asked) == sorted([(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, -1),
                                     (mavlink.MAVLINK_MSG_ID_HIL_SENSOR, -1)])
-    kept = feed(ControllerNode(vehicle, hil_state="all"), [heartbeat()])  # undoes an earlier one's
+    kept = feed(CompanionNode(vehicle, hil_state="all"), [heartbeat()])  # undoes an earlier one's
     assert sorted((m.param1, m.param2) for m in kept if m.get_type() == "COMMAND_LONG"
                   and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == sorted(
         [(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 0), (mavlink.MAVLINK_MSG_ID_HIL_SENSOR, 0)])
     with pytest.raises(ValueError, match="hil_state"):
-        ControllerNode(vehicle, hil_state="some")
+        CompanionNode(vehicle, hil_state="some")
 
 
 def test_the_interval_request_is_repeated_until_the_vehicle_answers_it(vehicle):
-    node = ControllerNode(vehicle)
+    node = CompanionNode(vehicle)
 
     def asked(out):
         return [m for m in out if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
@@ -125,7 +125,7 @@ def test_the_interval_request_is_repeated_until_the_vehicle_answers_it(vehicle):
 
 def test_a_vehicle_that_restarted_is_asked_again_to_stop_the_unused_hil_messages(vehicle):
     """A restarted sim starts its step clock at 0 again and sends everything by default."""
-    node = ControllerNode(vehicle)
+    node = CompanionNode(vehicle)
     feed(node, [heartbeat()])
 
     def asked(out):
@@ -334,7 +334,6 @@ def test_a_new_mission_of_the_same_count_is_downloaded_when_mis_version_changes(
 def test_the_demo_notices_the_controller_even_while_waiting_for_other_messages():
     import socket
 
-    from pymavlink import mavutil
 
     from ruvifist_hil.hil_demo import GroundStation
 
@@ -394,7 +393,7 @@ def test_a_vehicle_with_another_system_id_is_found_and_flown(vehicle):
     """MAV_SYS_ID 7: the node learns the vehicle from its HEARTBEAT, addresses everything to 7/1,
     sends as system 7 (a companion computer shares its vehicle's id), downloads its mission and
     flies on its states; system 1 is a stranger from then on."""
-    node = ControllerNode(vehicle)
+    node = CompanionNode(vehicle)
     assert node.target is None and node.system_id == 1  # (its HEARTBEAT goes out before it knows)
     assert feed(node, [odometry(1, rest())]) == []  # states of no vehicle found yet
     out = feed(node, [from_system(heartbeat(), 7)])
@@ -422,7 +421,7 @@ def test_a_vehicle_with_another_system_id_is_found_and_flown(vehicle):
 
 
 def test_ground_stations_and_companion_computers_are_not_taken_for_the_vehicle(vehicle):
-    node = ControllerNode(vehicle)
+    node = CompanionNode(vehicle)
     strangers = [
         from_system(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
                                                       0, 0, 0, 3), 255, 190),
@@ -442,7 +441,7 @@ def test_ground_stations_and_companion_computers_are_not_taken_for_the_vehicle(v
 
 def test_target_system_flies_that_vehicle_only(vehicle):
     """``--target-system 7``: vehicle 1 (heard first) is ignored and said once, 7 is flown."""
-    node = ControllerNode(vehicle, target_system=7)
+    node = CompanionNode(vehicle, target_system=7)
     assert node.system_id == 7  # already its own id before the vehicle is found
     assert feed(node, [heartbeat(), heartbeat(), odometry(1, rest())]) == [] and node.target is None
     assert [e for e in node.events if "ignored" in e] == [
@@ -451,7 +450,7 @@ def test_target_system_flies_that_vehicle_only(vehicle):
     assert node.target == (7, 1) and addressed(out) == {(7, 1)}
     assert feed(node, [heartbeat(True, CustomMode.AUTO)]) == [] and not node.armed  # still a stranger
     with pytest.raises(ValueError, match="target_system"):
-        ControllerNode(vehicle, target_system=0)
+        CompanionNode(vehicle, target_system=0)
 
 
 def test_the_process_sends_as_its_vehicle_and_says_which_it_waits_for(vehicle):
@@ -459,7 +458,7 @@ def test_the_process_sends_as_its_vehicle_and_says_which_it_waits_for(vehicle):
     vehicle is found, the vehicle's after; component 191 always."""
     import socket
 
-    from ruvifist_hil.controller.process import ControllerProcess
+    from ruvifist_hil.companion.process import CompanionProcess
     from ruvifist_hil.mavlink.fastpath import header
 
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -468,13 +467,13 @@ def test_the_process_sends_as_its_vehicle_and_says_which_it_waits_for(vehicle):
     url = f"udpout:127.0.0.1:{rx.getsockname()[1]}"
     procs = []
     try:
-        named = ControllerNode(vehicle, target_system=7)
-        procs.append(ControllerProcess(url, named))
+        named = CompanionNode(vehicle, target_system=7)
+        procs.append(CompanionProcess(url, named))
         assert "waiting for a HEARTBEAT of system 7 on udpout:127.0.0.1:" in procs[0].waiting_for()
         procs[0].send(named.poll(0.0))  # its HEARTBEAT
         assert header(rx.recv(65535))[5:7] == (7, 191)
-        node = ControllerNode(vehicle)
-        procs.append(ControllerProcess(url, node))
+        node = CompanionNode(vehicle)
+        procs.append(CompanionProcess(url, node))
         assert procs[1].waiting_for().startswith("waiting for a HEARTBEAT on udpout:")
         procs[1].send(node.poll(0.0))
         assert header(rx.recv(65535))[5:7] == (1, 191)
@@ -492,7 +491,7 @@ def test_a_sim_with_another_mav_sys_id_is_flown_end_to_end(vehicle, tmp_path):
     controller finds vehicle 7, downloads its mission and answers its states as 7/191."""
     import time
 
-    from ruvifist_hil.controller.process import ControllerProcess
+    from ruvifist_hil.companion.process import CompanionProcess
     from ruvifist_hil.mavlink.param import ParamStore
     from ruvifist_hil.mavlink.persist import save_mission
     from ruvifist_hil.simulator.server import SimServer
@@ -508,8 +507,8 @@ def test_a_sim_with_another_mav_sys_id_is_flown_end_to_end(vehicle, tmp_path):
     proc = None
     try:
         assert server.autopilot.system_id == 7
-        node = ControllerNode(vehicle, lockstep=False)
-        proc = ControllerProcess(f"udpout:127.0.0.1:{server.links[0].local_address()[1]}", node)
+        node = CompanionNode(vehicle, lockstep=False)
+        proc = CompanionProcess(f"udpout:127.0.0.1:{server.links[0].local_address()[1]}", node)
         deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline and not (node.mission_items and node.steps > 20):
             proc.run_once(0.002)

@@ -7,12 +7,12 @@ import pytest
 from pymavlink import mavutil
 
 import sim
-from ruvifist_hil.geo import Home
+from ruvifist_hil.mission.geo import Home
 from ruvifist_hil.hil_demo import run_demo
-from ruvifist_hil.mission_files import load_mission_with_home
+from ruvifist_hil.mission.files import load_mission_with_home
 from ruvifist_hil.offline import run_offline
 
-MISSIONS = __import__("pathlib").Path(__file__).resolve().parents[2] / "ruvifist_hil" / "missions"
+MISSIONS = __import__("pathlib").Path(__file__).resolve().parents[2] / "ruvifist_hil" / "mission" / "plans"
 
 COMPLETE = mavutil.mavlink.MISSION_STATE_COMPLETE
 

@@ -7,7 +7,7 @@ from mavsdk.plugins.action import Action
 from mavsdk.plugins.mission_raw import MissionRaw
 from mavsdk.plugins.param import Param
 
-from ruvifist_hil.mission_files import load_mission_with_home
+from ruvifist_hil.mission.files import load_mission_with_home
 
 from .conftest import MISSIONS, START_S
 

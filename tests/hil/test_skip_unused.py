@@ -3,7 +3,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.controller.process import SkipUnused
+from ruvifist_hil.companion.process import SkipUnused
 from ruvifist_hil.mavlink.transport import Chunk, Transport
 
 NAN = [math.nan] * 21

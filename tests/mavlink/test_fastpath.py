@@ -116,7 +116,7 @@ def test_hil_actuator_controls_with_trailing_zeros_matches_pymavlink(tu, c, mode
 def test_prepacked_state_messages_frame_like_pymavlink_and_sign_where_the_link_signs():
     import numpy as np
 
-    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
     from ruvifist_hil.mavlink.hil import HilService
     from ruvifist_hil.mavlink.param import ParamStore
     from ruvifist_hil.mavlink.telemetry import PlantSnapshot

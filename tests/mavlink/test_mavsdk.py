@@ -10,8 +10,8 @@ from mavsdk.plugins.mission_raw import MissionItem, MissionRaw, MissionRawError
 from mavsdk.plugins.param import Param, ParamError
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.geo import DEFAULT_HOME
-from ruvifist_hil.mission_items import waypoint_from_local
+from ruvifist_hil.mission.geo import DEFAULT_HOME
+from ruvifist_hil.mission.items import waypoint_from_local
 
 
 @pytest.fixture

@@ -15,10 +15,10 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.geo import DEFAULT_HOME
+from ruvifist_hil.mission.geo import DEFAULT_HOME
 from ruvifist_hil.mavlink.fastpath import _crc, header
 from ruvifist_hil.mavlink.transport import wait_readable
-from ruvifist_hil.mission_items import item_bits, waypoint_from_local
+from ruvifist_hil.mission.items import item_bits, waypoint_from_local
 
 MARK = b"--mark--"
 #: ground stations (two on one socket, one on another), our own ids, a companion of ours

@@ -4,12 +4,12 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.geo import DEFAULT_HOME
+from ruvifist_hil.mission.geo import DEFAULT_HOME
 from ruvifist_hil.mavlink import persist
 from ruvifist_hil.mavlink.heartbeat import CustomMode, VehicleState
 from ruvifist_hil.mavlink.message import Role
 from ruvifist_hil.mavlink.mission import MissionService, MissionTimeouts
-from ruvifist_hil.mission_items import MissionItem, waypoint_from_local
+from ruvifist_hil.mission.items import MissionItem, waypoint_from_local
 
 from .conftest import gcs_peer, of_type, texts, wire
 

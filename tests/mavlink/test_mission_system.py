@@ -7,11 +7,11 @@ import threading
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.geo import DEFAULT_HOME
+from ruvifist_hil.mission.geo import DEFAULT_HOME
 from ruvifist_hil.mavlink import persist
 from ruvifist_hil.mavlink.client import MissionClient
 from ruvifist_hil.mavlink.mission import MissionTimeouts
-from ruvifist_hil.mission_items import MissionItem, waypoint_from_local
+from ruvifist_hil.mission.items import MissionItem, waypoint_from_local
 
 from .conftest import recv
 

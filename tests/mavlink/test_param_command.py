@@ -14,8 +14,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mavlink.client import MissionClient
 from ruvifist_hil.mavlink.heartbeat import CustomMode
 from ruvifist_hil.mavlink.param import PARAMS, ParamService, ParamStore
-from ruvifist_hil.geo import DEFAULT_HOME
-from ruvifist_hil.mission_items import waypoint_from_local
+from ruvifist_hil.mission.geo import DEFAULT_HOME
+from ruvifist_hil.mission.items import waypoint_from_local
 
 from .conftest import after, command, gcs_peer, of_type, recv, texts, wire
 
@@ -39,7 +39,7 @@ def test_param_read_by_index_and_by_id(sim, connect):
     assert recv(c, "PARAM_VALUE").param_id == PARAMS[4].name
     c.mav.param_request_read_send(1, 1, b"LOS_LOOKAHEAD", -1)
     m = recv(c, "PARAM_VALUE", condition=lambda m: m.param_id == "LOS_LOOKAHEAD")
-    from ruvifist_hil.control import DEFAULT_PARAMS  # the vehicle lists the controller's tunables
+    from ruvifist_hil.control.controller import DEFAULT_PARAMS  # the vehicle lists the controller's tunables
 
     assert m.param_value == pytest.approx(DEFAULT_PARAMS["los_lookahead_m"])
 

@@ -10,7 +10,7 @@ from ruvifist_hil.mavlink.heartbeat import CustomMode, HeartbeatService, Vehicle
 from ruvifist_hil.mavlink.mission import MissionService
 from ruvifist_hil.mavlink.param import ParamStore
 from ruvifist_hil.mavlink.vehicle import Autopilot
-from ruvifist_hil.mission_items import MissionItem
+from ruvifist_hil.mission.items import MissionItem
 
 from .conftest import gcs_peer, of_type, texts, wire
 
@@ -138,8 +138,8 @@ def test_home_position_on_request_follows_the_home_parameters():
 
 
 def test_leaving_auto_broadcasts_the_paused_mission_state():
-    from ruvifist_hil.geo import DEFAULT_HOME
-    from ruvifist_hil.mission_items import waypoint_from_local
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.items import waypoint_from_local
 
     a = Autopilot()
     a.mission.items = (waypoint_from_local(0, 1.0, 0.0, 1.0, DEFAULT_HOME),)
@@ -166,9 +166,9 @@ def _mis_version_broadcasts(outs):
 
 
 def test_every_accepted_upload_or_clear_bumps_mis_version_and_broadcasts_it(tmp_path):
-    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
     from ruvifist_hil.mavlink.message import Scope
-    from ruvifist_hil.mission_items import waypoint_from_local
+    from ruvifist_hil.mission.items import waypoint_from_local
 
     a = Autopilot(tmp_path)
     items = [waypoint_from_local(i, float(i), 0.0, 1.0, DEFAULT_HOME) for i in range(3)]
@@ -202,8 +202,8 @@ def test_a_new_peer_gets_a_heartbeat_at_once_a_known_one_at_the_1_hz_beat():
 
 
 def test_px4_auto_mission_and_loiter_from_mavsdk_start_and_hold_the_mission():
-    from ruvifist_hil.geo import DEFAULT_HOME
-    from ruvifist_hil.mission_items import waypoint_from_local
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.items import waypoint_from_local
 
     a = Autopilot()
     _upload(a, [waypoint_from_local(i, float(i), 0.0, 1.0, DEFAULT_HOME) for i in range(3)])

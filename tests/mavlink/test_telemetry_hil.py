@@ -10,11 +10,11 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.geo import DEFAULT_HOME
+from ruvifist_hil.mission.geo import DEFAULT_HOME
 from ruvifist_hil.mavlink.client import MissionClient
 from ruvifist_hil.mavlink.hil import pwm_from_controls, specific_force_body, time_usec_of_step
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot
-from ruvifist_hil.mission_items import waypoint_from_local
+from ruvifist_hil.mission.items import waypoint_from_local
 
 from .conftest import command, recv, udp_client
 
@@ -263,7 +263,7 @@ def test_specific_force_of_a_vehicle_pitched_up_90_degrees_points_along_body_x()
 
 
 def test_hil_sensor_and_state_of_a_moving_vehicle_follow_the_reference_formulas():
-    from ruvifist_hil.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
     from ruvifist_hil.mavlink.hil import EARTH_FIELD_NED_G, HilService
     from ruvifist_hil.mavlink.param import ParamStore
     from ruvifist_hil.mavlink.telemetry import rotation
@@ -336,7 +336,7 @@ def test_lockstep_falls_back_to_real_time_when_commands_never_match_the_vehicle(
     # the vehicle executes the mission, the controller keeps answering "not executing" (it cannot
     # use the mission, say): no silent freeze, the sim says why and runs on in real time
     from ruvifist_hil.mavlink.heartbeat import CustomMode
-    from ruvifist_hil.mission_items import waypoint_from_local
+    from ruvifist_hil.mission.items import waypoint_from_local
 
     h, ctl = _lockstep_controller(make_sim, fs_timeout=0.3)
     ap = h.server.autopilot

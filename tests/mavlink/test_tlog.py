@@ -26,12 +26,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mavlink.client import MissionClient
 from ruvifist_hil.mavlink.message import Role
 from ruvifist_hil.mavlink.tlog import TLOG_CLOCKS, TLOG_LINKS, TlogWriter, tlog_paths
-from ruvifist_hil.mission_files import load_mission_with_home
+from ruvifist_hil.mission.files import load_mission_with_home
 
 from .conftest import GCS_COMPID, GCS_SYSID, command, recv, udp_client
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSION = ROOT / "ruvifist_hil" / "missions" / "straight.plan"
+MISSION = ROOT / "ruvifist_hil" / "mission" / "plans" / "straight.plan"
 START_S = 120.0  # a fresh machine compiles the numba kernels at the first start
 FLIGHT_S = 240.0  # lockstep on 2 shared cores: seconds, with headroom
 OTHER_SYSID = 254  # the second ground station

@@ -7,8 +7,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mavlink.client import MissionClient
-from ruvifist_hil.geo import DEFAULT_HOME
-from ruvifist_hil.mission_items import waypoint_from_local
+from ruvifist_hil.mission.geo import DEFAULT_HOME
+from ruvifist_hil.mission.items import waypoint_from_local
 
 from .conftest import recv
 

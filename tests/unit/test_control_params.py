@@ -1,4 +1,4 @@
-"""The controller's tunables are one table (ruvifist_hil/control_params.py); the defaults, ids,
+"""The controller's tunables are one table (ruvifist_hil/control/params.py); the defaults, ids,
 kernel indices, the vehicle's parameter definitions, validation and the docs tables are derived
 from it and cannot drift from it."""
 from __future__ import annotations
@@ -12,16 +12,17 @@ from pathlib import Path
 import pytest
 
 import sim
-from ruvifist_hil import control, control_params
-from ruvifist_hil.control import Controller
-from ruvifist_hil.control_params import (BY_ID, BY_NAME, CONTROL_PARAMS, DEFAULT_PARAMS, KERNEL_SLOTS,
+from ruvifist_hil.control import controller as control
+from ruvifist_hil.control import params as control_params
+from ruvifist_hil.control.controller import Controller
+from ruvifist_hil.control.params import (BY_ID, BY_NAME, CONTROL_PARAMS, DEFAULT_PARAMS, KERNEL_SLOTS,
                                          PARAM_IDS, PARAM_NAMES, ControlParam, kernel_slots)
-from ruvifist_hil.guidance import path_from_points
+from ruvifist_hil.control.guidance import path_from_points
 from ruvifist_hil.mavlink import param as vehicle_param
 from ruvifist_hil.mavlink.param import PARAMS, ParamStore, f32
 
 ROOT = Path(__file__).resolve().parents[2]
-CONTROL_PY = ROOT / "ruvifist_hil" / "control.py"
+CONTROL_PY = ROOT / "ruvifist_hil" / "control" / "controller.py"
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +52,7 @@ def test_the_table_is_small_frozen_records_with_unique_names_and_ids():
 def test_the_dead_cruise_gate_entries_are_gone():
     for name in ("gate_full_cruise_rad", "gate_zero_cruise_rad", "gate_speed_mps"):
         assert name not in BY_NAME
-    assert "cruise" not in (ROOT / "ruvifist_hil" / "control_params.py").read_text()
+    assert "cruise" not in (ROOT / "ruvifist_hil" / "control" / "params.py").read_text()
 
 
 def test_thesis_table_3_1_defaults():
@@ -205,7 +206,7 @@ def _table_in(doc: Path, header: str) -> str:
 
 
 @pytest.mark.parametrize("doc, render, command", [
-    ("docs/control.md", control_params.markdown_table, "python -m ruvifist_hil.control_params"),
+    ("docs/control.md", control_params.markdown_table, "python -m ruvifist_hil.control.params"),
     ("docs/mavlink.md", vehicle_param.markdown_table, "python -m ruvifist_hil.mavlink.param"),
 ])
 def test_the_docs_contain_exactly_the_rendered_table(doc, render, command):

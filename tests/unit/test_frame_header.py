@@ -129,7 +129,7 @@ def test_every_reader_decides_as_its_own_byte_indexing_did(data):
 @given(st.lists(st.sampled_from(range(len(MESSAGES))), min_size=1, max_size=5), st.binary(max_size=6),
        st.booleans())
 def test_the_controller_transport_strips_as_before(which, tail, signed):
-    from ruvifist_hil.controller.process import SkipUnused
+    from ruvifist_hil.companion.process import SkipUnused
 
     skip = {mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_ODOMETRY}
     mav = _encoder(signed, 1, 1, 0)

@@ -114,7 +114,7 @@ def floor_steps_per_s(steps: int, fast: bool, parse_all: bool = True, extras: bo
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--mission", type=Path, default=ROOT / "ruvifist_hil" / "missions" / "s_path.plan")
+    parser.add_argument("--mission", type=Path, default=ROOT / "ruvifist_hil" / "mission" / "plans" / "s_path.plan")
     parser.add_argument("--floor-steps", type=int, default=20_000)
     parser.add_argument("--repeat", type=int, default=3, help="HIL runs (best and median reported)")
     args = parser.parse_args()

@@ -28,11 +28,11 @@ sys.path.insert(0, str(ROOT))
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from ruvifist_hil.geo import DEFAULT_HOME  # noqa: E402
+from ruvifist_hil.mission.geo import DEFAULT_HOME  # noqa: E402
 from ruvifist_hil.mavlink.fastpath import HOT_MESSAGES, FastCodec  # noqa: E402
 from ruvifist_hil.mavlink.link import single_frame  # noqa: E402
 from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, wait_readable  # noqa: E402
-from ruvifist_hil.mission_items import waypoint_from_local  # noqa: E402
+from ruvifist_hil.mission.items import waypoint_from_local  # noqa: E402
 
 ECHO = """
 import socket, sys

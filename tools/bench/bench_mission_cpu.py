@@ -34,8 +34,8 @@ def _vehicle(items: int, rounds: int) -> None:
     sys.path.insert(0, str(ROOT))
     from pymavlink.dialects.v20 import common as mavlink
 
-    from ruvifist_hil.geo import DEFAULT_HOME
-    from ruvifist_hil.mission_items import waypoint_from_local
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.items import waypoint_from_local
     from ruvifist_hil.simulator.server import SimServer
 
     enc = mavlink.MAVLink(None, 255, 190)

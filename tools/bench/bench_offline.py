@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 import sim
-from ruvifist_hil.control import Controller
-from ruvifist_hil.guidance import path_from_mission
-from ruvifist_hil.mission_files import load_mission_with_home
+from ruvifist_hil.control.controller import Controller
+from ruvifist_hil.control.guidance import path_from_mission
+from ruvifist_hil.mission.files import load_mission_with_home
 from ruvifist_hil.offline import run_offline
 
-MISSION = Path(__file__).resolve().parents[2] / "ruvifist_hil" / "missions" / "s_path.plan"
+MISSION = Path(__file__).resolve().parents[2] / "ruvifist_hil" / "mission" / "plans" / "s_path.plan"
 
 
 def breakdown(items, home, vehicle) -> dict[str, float]:

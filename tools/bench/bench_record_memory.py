@@ -33,20 +33,20 @@ sys.path.insert(0, str(ROOT))
 
 from pymavlink import mavutil  # noqa: E402
 
-from ruvifist_hil.geo import DEFAULT_HOME  # noqa: E402
+from ruvifist_hil.mission.geo import DEFAULT_HOME  # noqa: E402
 from ruvifist_hil.hil_demo import GroundStation, _cli, _read_line, _spawn, _stop  # noqa: E402
 from ruvifist_hil.mavlink.client import MissionClient  # noqa: E402
-from ruvifist_hil.mission_items import waypoint_from_local  # noqa: E402
+from ruvifist_hil.mission.items import waypoint_from_local  # noqa: E402
 from ruvifist_hil.waiting import WaitNotice  # noqa: E402
 
 IN_MEMORY = r"""
 import sys
 import sim
-from ruvifist_hil.controller.node import ControllerNode
-from ruvifist_hil.controller.process import ControllerProcess
+from ruvifist_hil.companion.node import CompanionNode
+from ruvifist_hil.companion.process import CompanionProcess
 url, t_max, realtime = sys.argv[1], float(sys.argv[2]), sys.argv[3] == "1"
-node = ControllerNode(sim.load_vehicle(), lockstep=not realtime, record=True, t_max_s=t_max)
-ControllerProcess(url, node).run(should_stop=lambda: node.finished is not None)
+node = CompanionNode(sim.load_vehicle(), lockstep=not realtime, record=True, t_max_s=t_max)
+CompanionProcess(url, node).run(should_stop=lambda: node.finished is not None)
 print(len(node.record), "rows in memory", file=sys.stderr)
 """
 

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .geo import Home
+from ruvifist_hil.mission.geo import Home
 
 #: Commands the vehicle executes (anything else is MAV_MISSION_UNSUPPORTED).
 SUPPORTED_COMMANDS = {

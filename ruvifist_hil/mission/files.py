@@ -1,8 +1,8 @@
 """Mission files: QGroundControl ``.plan`` (JSON) and ``QGC WPL 110`` (text), load and save.
 
-Both load into the list of :class:`~ruvifist_hil.mission_items.MissionItem` that the MAVLink
+Both load into the list of :class:`~ruvifist_hil.mission.items.MissionItem` that the MAVLink
 mission service stores, and every item is checked with
-:func:`~ruvifist_hil.mission_items.check_item`. Errors name the file, the item and what was
+:func:`~ruvifist_hil.mission.items.check_item`. Errors name the file, the item and what was
 expected (:class:`MissionFileError`).
 
 ``.plan`` keeps latitude/longitude as float degrees; items hold them as degE7 integers (the
@@ -20,8 +20,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .geo import Home
-from .mission_items import LOCAL_FRAMES, LOCAL_SCALE, MissionItem, MissionItemError, check_item
+from ruvifist_hil.mission.geo import Home
+from ruvifist_hil.mission.items import LOCAL_FRAMES, LOCAL_SCALE, MissionItem, MissionItemError, check_item
 
 WPL_HEADER = "QGC WPL 110"
 #: QGC's vehicleType for a submarine (MAV_TYPE_SUBMARINE) and firmwareType ArduPilot.

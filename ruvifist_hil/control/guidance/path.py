@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..geo import DEFAULT_HOME, Home
-from ..mission_items import MissionItem, check_item, to_local_ned
+from ruvifist_hil.mission.geo import DEFAULT_HOME, Home
+from ruvifist_hil.mission.items import MissionItem, check_item, to_local_ned
 
 #: Columns of :meth:`Path.table`.
 COL_N, COL_E, COL_D, COL_RADIUS, COL_HOLD, COL_SPEED, COL_TURN, COL_CUM, COL_SEQ = range(9)
@@ -97,7 +97,7 @@ def path_from_mission(items: Iterable[MissionItem], home: Home = DEFAULT_HOME,
     Raises
     ------
     MissionItemError
-        If an item is not accepted by :func:`~ruvifist_hil.mission_items.check_item`.
+        If an item is not accepted by :func:`~ruvifist_hil.mission.items.check_item`.
     """
     seq, ned, radius, hold, speed = [], [], [], [], []
     speed_cap = math.inf

@@ -7,14 +7,14 @@ the vehicle's own system id):
   ground station or an onboard controller, and whose autopilot is not MAV_AUTOPILOT_INVALID), or
   the one of system ``target_system`` - and from then on talks to that system and component only,
   sending as that system id; reads its parameters (home position and the controller
-  tunables of :mod:`ruvifist_hil.control_params`) and follows their PARAM_VALUE broadcasts, so a
+  tunables of :mod:`ruvifist_hil.control.params`) and follows their PARAM_VALUE broadcasts, so a
   ground station's PARAM_SET takes effect at the next step;
 * downloads the mission with the mission protocol at connect, and again when MISSION_CURRENT
   shows another item count, a reset to item 0 (a new upload), or a mission start, and when the
   vehicle's MIS_VERSION parameter changes (every accepted upload, also one of the same count);
 * on every state (ODOMETRY of step k, ``time_usec`` = k dt) answers one HIL_ACTUATOR_CONTROLS
   with the same ``time_usec``: neutral while disarmed or in MANUAL, the mission controller
-  (:class:`~ruvifist_hil.control.Controller`, unchanged from the offline run) in AUTO while the
+  (:class:`~ruvifist_hil.control.controller.Controller`, unchanged from the offline run) in AUTO while the
   mission is active, station keeping at the point where it stopped otherwise (HOLD, mission
   paused or complete). ``mode`` carries what the command was computed for (SAFETY_ARMED,
   AUTO_ENABLED): a lockstep sim steps only on a command that matches its own state, so a run does
@@ -32,16 +32,16 @@ import struct
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from .. import mission_budget
-from ..allocation import PwmMap
-from ..control import D, DEFAULT_PARAMS, Controller
-from ..control_params import BY_ID
-from ..geo import Home
-from ..guidance.path import Path, path_from_mission
-from ..mavlink.heartbeat import CustomMode
-from ..mission_items import MissionItemError, same_mission
-from .mission_download import MissionDownload
-from .record import Record
+from ruvifist_hil.mission import budget as mission_budget
+from ruvifist_hil.control.allocation import PwmMap
+from ruvifist_hil.control.controller import D, DEFAULT_PARAMS, Controller
+from ruvifist_hil.control.params import BY_ID
+from ruvifist_hil.mission.geo import Home
+from ruvifist_hil.control.guidance.path import Path, path_from_mission
+from ruvifist_hil.mavlink.heartbeat import CustomMode
+from ruvifist_hil.mission.items import MissionItemError, same_mission
+from ruvifist_hil.companion.mission_download import MissionDownload
+from ruvifist_hil.companion.record import Record
 
 #: the node's own system id until it has found its vehicle (then: the vehicle's, as a companion
 #: computer's is); its HEARTBEAT goes out before, so that a vehicle waiting for it learns its address
@@ -79,7 +79,7 @@ def _state_values(msg) -> list[float]:
     return [msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
 
 
-class ControllerNode:
+class CompanionNode:
     """Sans-IO controller process.
 
     Parameters
@@ -98,7 +98,7 @@ class ControllerNode:
         or a factory of records (``lambda: StreamRecord(path)``), called anew for each mission.
     t_max_s : float, optional
         Time budget of a mission, simulated s from its first step; None: no budget, "auto": the
-        default of :mod:`~ruvifist_hil.mission_budget` from where the vehicle starts it. Past it
+        default of :mod:`~ruvifist_hil.mission.budget` from where the vehicle starts it. Past it
         :attr:`finished` holds the reason (which waypoint, how far left) and the node commands
         neutral; the process then ends.
     hil_state : {"odometry", "all"}

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mission_items import MissionItem, item_from_int
+from ruvifist_hil.mission.items import MissionItem, item_from_int
 
 _MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 

@@ -4,14 +4,14 @@
 unit and meaning. From it come
 
 * :data:`DEFAULT_PARAMS`, :data:`PARAM_NAMES`, :data:`PARAM_IDS`, :data:`BY_ID`,
-  :data:`BY_NAME` (re-exported by :mod:`ruvifist_hil.control`);
+  :data:`BY_NAME` (re-exported by :mod:`ruvifist_hil.control.controller`);
 * the compiled kernel's parameter vector: :data:`KERNEL_SLOTS` (name -> index, in name order, so
-  that the table's order does not matter to the kernel; :mod:`ruvifist_hil.control` looks its
+  that the table's order does not matter to the kernel; :mod:`ruvifist_hil.control.controller` looks its
   indices up by name);
 * the vehicle's PARAM definitions (:data:`ruvifist_hil.mavlink.param.PARAMS`, in table order:
   this order is the PARAM_VALUE index order);
 * validation, :meth:`ControlParam.check`, on both sides (the vehicle's PARAM_SET and
-  :meth:`~ruvifist_hil.control.Controller.set_param` use the same range);
+  :meth:`~ruvifist_hil.control.controller.Controller.set_param` use the same range);
 * the parameter table of docs/control.md, :func:`markdown_table` (a test keeps the two equal).
 
 Values are the controller's SI values (angles in rad) on both sides. The one exception is a
@@ -148,7 +148,7 @@ BY_ID: dict[str, ControlParam] = {p.mavlink_id: p for p in CONTROL_PARAMS}
 
 def kernel_slots(params: tuple[ControlParam, ...]) -> dict[str, int]:
     """Name -> index in the compiled kernel's parameter vector: name order, not table order.
-    numba caches the kernel with these indices frozen in, and only an edit of control.py itself
+    numba caches the kernel with these indices frozen in, and only an edit of control/controller.py itself
     invalidates that cache, so reordering the table must not move a parameter."""
     return {name: i for i, name in enumerate(sorted(p.name for p in params))}
 
@@ -181,7 +181,7 @@ def _cell(text: str) -> str:
 
 def markdown_table(params: tuple[ControlParam, ...] = CONTROL_PARAMS) -> str:
     """The controller-parameter table of docs/control.md (``python -m
-    ruvifist_hil.control_params`` prints it)."""
+    ruvifist_hil.control.params`` prints it)."""
     rows = ["| name | MAVLink id | default | range | unit | meaning |",
             "| --- | --- | --- | --- | --- | --- |"]
     for p in params:

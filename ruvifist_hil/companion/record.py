@@ -18,11 +18,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import offline
-from ..control import D, DIAG_NAMES
+from ruvifist_hil import offline
+from ruvifist_hil.control.controller import D, DIAG_NAMES
 
 if TYPE_CHECKING:  # (the node imports this module)
-    from .node import ControllerNode
+    from ruvifist_hil.companion.node import CompanionNode
 
 _ND = len(DIAG_NAMES)
 ROW = 1 + 13 + _ND + 8  # t | x | diag | pwm
@@ -91,7 +91,7 @@ class StreamRecord(Record):
             self._f.close()
 
 
-def result_from_node(node: "ControllerNode", dt: float = 0.01) -> offline.RunResult | None:
+def result_from_node(node: "CompanionNode", dt: float = 0.01) -> offline.RunResult | None:
     """A RunResult of the mission steps the node recorded (None if it recorded none)."""
     rec = node.record
     if rec is None or not len(rec) or node.mission_path is None:
@@ -119,7 +119,7 @@ def result_from_node(node: "ControllerNode", dt: float = 0.01) -> offline.RunRes
     return offline.RunResult(metrics, rows, current, node.mission_path)
 
 
-def write_record(node: "ControllerNode", out_dir: Path, dt: float = 0.01) -> Path | None:
+def write_record(node: "CompanionNode", out_dir: Path, dt: float = 0.01) -> Path | None:
     """The outputs of what the node flew into ``out_dir``; the stream file is removed once they
     are written (None, and nothing written, if no mission step was flown)."""
     result = result_from_node(node, dt)

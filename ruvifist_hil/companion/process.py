@@ -10,15 +10,15 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mavlink.fastpath import SIGNED, header
-from ..mavlink.link import Link
-from ..mavlink.message import Role
-from ..mavlink.transport import LOCKSTEP_SPIN_S, Chunk, Transport, open_transport, wait_readable
-from ..mavlink.url import Serial, TcpIn, TcpOut, UdpIn, UdpOut, parse_url
-from ..waiting import WaitNotice
-from .node import ControllerNode
+from ruvifist_hil.mavlink.fastpath import SIGNED, header
+from ruvifist_hil.mavlink.link import Link
+from ruvifist_hil.mavlink.message import Role
+from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, Chunk, Transport, open_transport, wait_readable
+from ruvifist_hil.mavlink.url import Serial, TcpIn, TcpOut, UdpIn, UdpOut, parse_url
+from ruvifist_hil.waiting import WaitNotice
+from ruvifist_hil.companion.node import CompanionNode
 
-COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER; the system id is the vehicle's (ControllerNode.system_id)
+COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER; the system id is the vehicle's (CompanionNode.system_id)
 #: Sent by the sim every step unless turned off, not used by this controller (it reads ODOMETRY): decoding them
 #: would cost ~50 µs per step in pymavlink, a third of the lockstep budget.
 UNUSED_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR})
@@ -87,20 +87,20 @@ class SkipUnused(Transport):
         return self.inner.unreachable()
 
 
-class ControllerProcess:
-    """A :class:`ControllerNode` on a link.
+class CompanionProcess:
+    """A :class:`CompanionNode` on a link.
 
     Parameters
     ----------
     url : str
         pymavlink-style connection string of the vehicle (``udpout:``, ``udpin:``, ``tcp:``,
         ``tcpin:``, serial ``/dev/ttyUSB0,57600``).
-    node : ControllerNode
+    node : CompanionNode
     clock : callable
         Monotonic clock, s.
     """
 
-    def __init__(self, url: str, node: ControllerNode, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, url: str, node: CompanionNode, clock: Callable[[], float] = time.monotonic) -> None:
         self.node = node
         self.clock = clock
         self.url = parse_url(url)

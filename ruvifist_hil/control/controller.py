@@ -38,15 +38,15 @@ import math
 import numpy as np
 from numba import njit
 
-from .allocation import Allocator, PwmMap, allocate_pinv, allocate_structured, pwm_from_forces
+from ruvifist_hil.control.allocation import Allocator, PwmMap, allocate_pinv, allocate_structured, pwm_from_forces
 # the tunables are one table (defaults - thesis table 3.1 gains -, MAVLink ids, ranges, units);
 # DEFAULT_PARAMS, PARAM_IDS and PARAM_NAMES are re-exported from here
-from .control_params import (BY_ID as _SPEC_BY_ID, BY_NAME as _SPEC, DEFAULT_PARAMS, KERNEL_SLOTS,
+from ruvifist_hil.control.params import (BY_ID as _SPEC_BY_ID, BY_NAME as _SPEC, DEFAULT_PARAMS, KERNEL_SLOTS,
                              PARAM_IDS, PARAM_NAMES)
-from .guidance.los import los, sideslip, wrap_angle
-from .guidance.path import (COL_CUM, COL_D, COL_E, COL_HOLD, COL_N, COL_RADIUS, COL_SEQ,
+from ruvifist_hil.control.guidance.los import los, sideslip, wrap_angle
+from ruvifist_hil.control.guidance.path import (COL_CUM, COL_D, COL_E, COL_HOLD, COL_N, COL_RADIUS, COL_SEQ,
                             COL_SPEED, COL_TURN, Path)
-from .guidance.pid import pid_update
+from ruvifist_hil.control.guidance.pid import pid_update
 
 # Indices of the kernel's parameter vector, by name (KERNEL_SLOTS is in name order, so the table's
 # order does not move them; a test checks that every tunable has one and that each reads its own).
@@ -328,7 +328,7 @@ class Controller:
     Parameters
     ----------
     path : Path
-        The mission's waypoints (:func:`~ruvifist_hil.guidance.path_from_mission`).
+        The mission's waypoints (:func:`~ruvifist_hil.control.guidance.path_from_mission`).
     tcm : array_like (6, 8)
         Thrust configuration matrix (2.52).
     pwm_map : PwmMap
@@ -336,7 +336,7 @@ class Controller:
     params : dict, optional
         Overrides of :data:`DEFAULT_PARAMS`.
     allocation : {"bounded", "pinv"}
-        Allocator (see :mod:`ruvifist_hil.allocation`).
+        Allocator (see :mod:`ruvifist_hil.control.allocation`).
     """
 
     def __init__(self, path: Path, tcm, pwm_map: PwmMap, params: dict | None = None,
@@ -411,7 +411,7 @@ class Controller:
         """Change one parameter; takes effect at the next :meth:`step`.
 
         ``name`` is a key of :data:`DEFAULT_PARAMS` or its MAVLink id in :data:`PARAM_IDS`; the
-        value must be inside the parameter's range (:mod:`~ruvifist_hil.control_params`, as on
+        value must be inside the parameter's range (:mod:`~ruvifist_hil.control.params`, as on
         the vehicle). NaN for a force/moment limit means the allocator's capacity.
         """
         spec = _SPEC_BY_ID.get(name) or _SPEC.get(name)

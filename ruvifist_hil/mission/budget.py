@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .guidance.path import Path
+from ruvifist_hil.control.guidance.path import Path
 
 S_PER_M = 6.0
 MARGIN_S = 60.0
