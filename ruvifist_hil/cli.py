@@ -18,7 +18,7 @@ import os
 import signal
 import sys
 
-from . import signals
+from ruvifist_hil import signals
 
 #: subcommand name -> module providing ``register(subparsers)``
 SUBCOMMANDS: dict[str, str] = {
@@ -65,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     name = " ".join(filter(None, (args.command, getattr(args, "bench_command", None))))  # "bench log"
     previous = signals.install()
+    signals.die_with_parent()  # a child of the demo ends with it
     try:
         code = int(args.func(args) or 0)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP reached a command without a loop to stop

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
+from ruvifist_hil import signals
 from ruvifist_hil.mission import budget as mission_budget
 from ruvifist_hil.cpu import usable_cpus
 from ruvifist_hil.control.guidance.path import path_from_mission
@@ -61,18 +62,13 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "ruvifist_hil.cli", *args]
 
 
-def _die_with_parent() -> None:
-    """In the child before exec: SIGTERM when the demo dies, even by SIGKILL (Linux prctl)."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # not Linux: the demo's own cleanup is all there is
-        pass
-
-
 def _spawn(cmd: list[str], **kw) -> subprocess.Popen:
-    return subprocess.Popen(cmd, start_new_session=True, preexec_fn=_die_with_parent, **kw)
+    """A child in its own session (Ctrl-C at the terminal reaches the demo, which stops it) that
+    also ends if the demo dies, even by SIGKILL (:func:`~ruvifist_hil.signals.die_with_parent`;
+    not a ``preexec_fn``: Python code between fork and exec can run a signal handler meant for
+    the demo in the child, and the demo then misses its own SIGTERM)."""
+    env = dict(os.environ, **{signals.PARENT_ENV: str(os.getpid())})
+    return subprocess.Popen(cmd, start_new_session=True, env=env, **kw)
 
 
 def _read_line(proc: subprocess.Popen, timeout_s: float, notice: WaitNotice) -> str:

@@ -16,12 +16,15 @@ convention for "ended by signal N", whatever the command itself returned (:func:
 """
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from typing import Callable
 
 #: The signals that mean "stop now, cleanly".
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+#: Set by a parent (the demo) to its pid: the child ends when that parent dies (die_with_parent).
+PARENT_ENV = "RUVIFIST_PARENT_PID"
 
 
 class Interrupted(KeyboardInterrupt):
@@ -68,6 +71,23 @@ def restore(previous: dict) -> None:
         signal.signal(s, handler)
 
 
+def die_with_parent() -> None:
+    """If :data:`PARENT_ENV` names this process's parent: SIGTERM when it dies, even by SIGKILL
+    (Linux ``PR_SET_PDEATHSIG``); a parent already gone (the race before the call) ends this
+    process at once. The variable is removed, so it does not reach this process's own children."""
+    parent = os.environ.pop(PARENT_ENV, None)
+    if parent is None:
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the parent's own cleanup is all there is
+        return
+    if str(os.getppid()) != parent:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def on_stop(stop: Callable[[], None] | None) -> None:
     """The graceful stop the first stop signal calls (None: raise :class:`Interrupted`)."""
     _state.stop = stop
@@ -87,4 +107,4 @@ def exit_status(signum: int) -> int:
     return 128 + int(signum)
 
 
-__all__ = ["STOP_SIGNALS", "Interrupted", "install", "restore", "on_stop", "received", "name", "exit_status"]
+__all__ = ["STOP_SIGNALS", "PARENT_ENV", "Interrupted", "die_with_parent", "install", "restore", "on_stop", "received", "name", "exit_status"]
