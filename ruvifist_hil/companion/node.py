@@ -375,6 +375,7 @@ class CompanionNode:
         items = dl.items
         unchanged = (self.mission_ctl is not None  # (built from mission_items, with _path_home)
                      and self.home == self._path_home and same_mission(items, self.mission_items))
+        still_empty = not items and self.mission_items == []  # said once, not at every check
         self.mission_items = items
         if self.mission_total is None:
             self.mission_total = len(items)  # so the first MISSION_CURRENT does not re-download
@@ -385,7 +386,8 @@ class CompanionNode:
         self.mission_ctl = None
         self.mission_path = None
         if not items:
-            self._note("vehicle has no mission")
+            if not still_empty:
+                self._note("vehicle has no mission")
             return
         try:
             self.mission_path = path_from_mission(items, self.home)

@@ -134,3 +134,17 @@ def test_control_record_stops_at_its_budget_with_the_reason_and_exit_1(rig, tmp_
     assert metrics["completed"] is False and "m left" in metrics["stop_reason"]
     assert 4.9 <= metrics["duration_s"] <= 5.1  # what was flown, up to the budget
     assert not (tmp_path / "rec" / "record.f64").exists()
+
+
+def test_an_empty_mission_is_said_once_however_often_it_is_downloaded(vehicle):
+    from ruvifist_hil.companion.node import CompanionNode
+    from tests.hil.test_controller_node import param
+
+    node = CompanionNode(vehicle)
+    feed(node, [heartbeat()])
+    feed(node, [param("HOME_LAT", 43.75), param("HOME_LON", 11.25), param("HOME_ALT", 0.0)])
+    for now in (1.0, 2.0, 3.0):  # three downloads of an empty mission (connect, MIS_VERSION, a check)
+        node.download_wanted = True
+        node.poll(now)
+        feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, 0, 0))], now)
+    assert node.events.count("vehicle has no mission") == 1
