@@ -10,8 +10,6 @@ source to any file, however it was written.
 from __future__ import annotations
 
 import json
-import os
-import select
 import signal
 import subprocess
 import sys
@@ -28,11 +26,12 @@ from ruvifist_hil.mavlink.message import Role
 from ruvifist_hil.mavlink.tlog import TLOG_CLOCKS, TLOG_LINKS, TlogWriter, tlog_paths
 from ruvifist_hil.mission.files import load_mission_with_home
 
+from tests.hil.conftest import START_S, Rig, cli, kill
+
 from .conftest import GCS_COMPID, GCS_SYSID, command, recv, udp_client
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSION = ROOT / "ruvifist_hil" / "mission" / "plans" / "straight.plan"
-START_S = 120.0  # a fresh machine compiles the numba kernels at the first start
 FLIGHT_S = 240.0  # lockstep on 2 shared cores: seconds, with headroom
 OTHER_SYSID = 254  # the second ground station
 VEHICLE = (1, 1)
@@ -74,24 +73,6 @@ def assert_consecutive(seqs: list[int], what: str) -> None:
 
 
 # ---------------------------------------------------------------------- the flight
-def cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "ruvifist_hil.cli", *args]
-
-
-def kill(proc: subprocess.Popen, timeout: float = 20.0) -> None:
-    """SIGTERM the process group (the sim closes its .tlog files), SIGKILL if it does not go."""
-    if proc.poll() is not None:
-        return
-    try:
-        os.killpg(proc.pid, signal.SIGTERM)
-        proc.wait(timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-    except ProcessLookupError:
-        pass
-
-
 class Station:
     """A pymavlink ground station that keeps every frame it receives (in order)."""
 
@@ -181,19 +162,8 @@ class Flight:
                 return m
         raise AssertionError(f"no {type} from the vehicle within {timeout} s")
 
-    def _start(self, cmd, **kw) -> subprocess.Popen:
-        proc = subprocess.Popen(cmd, start_new_session=True, text=True, **kw)
-        self.procs.append(proc)
-        return proc
-
-    @staticmethod
-    def _ready_line(proc) -> str:
-        deadline = time.monotonic() + START_S
-        while time.monotonic() < deadline:
-            assert proc.poll() is None, "the sim exited at start"
-            if select.select([proc.stdout], [], [], 0.5)[0]:
-                return proc.stdout.readline()
-        raise AssertionError("the sim did not report ready")
+    _start = Rig._start  # the HIL rig's: a process group of its own, ended at close
+    _ready_line = staticmethod(Rig._ready_line)
 
     def close(self) -> None:
         for proc in reversed(self.procs):
