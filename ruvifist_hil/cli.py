@@ -65,8 +65,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     name = " ".join(filter(None, (args.command, getattr(args, "bench_command", None))))  # "bench log"
     previous = signals.install()
-    signals.die_with_parent()  # a child of the demo ends with it
     try:
+        signals.die_with_parent()  # a child of the demo ends with it
         code = int(args.func(args) or 0)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP reached a command without a loop to stop
         signum = getattr(exc, "signum", None) or signals.received() or signal.SIGINT

@@ -37,6 +37,8 @@ ACK_TIMEOUT_S = 5.0
 HEARTBEAT_S = 1.0  # a ground station's HEARTBEAT period (MAVLink heartbeat microservice)
 #: The simulated clock has not moved for this long (wall s) during the mission: something is wrong.
 STALL_S = 30.0
+#: How long the controller may take to write its record (CSV, plots) after SIGTERM, s.
+CONTROLLER_STOP_S = 60.0
 #: The controller's own --t-max is the demo's plus this: the demo ends the run, with its reason.
 CONTROLLER_SLACK_S = 60.0
 
@@ -301,12 +303,15 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
                 progress(f"t {gcs.t_sim - t0:7.1f} s  waypoint {k + 1:3d} of {len(path)}  "
                          f"cross-track {xte:5.2f} m  depth {m.z:5.2f} m")
         wall = time.monotonic() - wall0
-        gcs.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        try:
+            gcs.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        except DemoError:  # the flight is over either way: say it, keep the result
+            say("warning: the sim did not acknowledge the disarm")
         if complete:
             reason = f"all {len(path)} waypoints reached"
     finally:
         try:
-            _stop(ctl_proc)  # SIGTERM: the controller writes its record
+            _stop(ctl_proc, CONTROLLER_STOP_S)  # SIGTERM: the controller writes its record
         finally:  # a second Ctrl-C while the controller stops must not orphan the sim
             _stop(sim_proc)
             if gcs is not None:

@@ -107,6 +107,7 @@ class CompanionProcess:
         transport = SkipUnused(open_transport(self.url))
         self.link = Link(transport, 0, Role.CONTROLLER, url, system_id=node.system_id, component_id=COMPONENT_ID)
         self.running = False
+        self._stop_requested = False  # set by stop(), also before run() (a signal at start)
         self._state_gap = float("inf")  # between the last two states received, s
         self._wait = WaitNotice(node.on_event or (lambda text: None))
         self._next_wait_check = 0.0
@@ -168,7 +169,7 @@ class CompanionProcess:
                 self._state_gap = node.last_state_rx - last
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
-        self.running = True
+        self.running = not self._stop_requested
         try:
             while self.running and not should_stop():
                 self.run_once()
@@ -176,6 +177,7 @@ class CompanionProcess:
             self.close()
 
     def stop(self) -> None:
+        self._stop_requested = True
         self.running = False
 
     def close(self) -> None:

@@ -71,10 +71,12 @@ class StreamRecord(Record):
     def __init__(self, path: Path) -> None:
         super().__init__()
         self.path = Path(path)
-        self._f = open(self.path, "wb", buffering=1 << 20)  # a new mission's record starts anew
+        self._f = None  # opened at the first row: a run that flies nothing leaves no file
         self._n = 0
 
     def _write(self, row: np.ndarray) -> None:
+        if self._f is None:  # a new mission's record starts anew
+            self._f = open(self.path, "wb", buffering=1 << 20)
         self._f.write(row.astype(np.float64, copy=False).tobytes())
         self._n += 1
 
@@ -82,12 +84,14 @@ class StreamRecord(Record):
         return self._n
 
     def rows(self) -> np.ndarray:
+        if self._f is None:
+            return np.empty((0, ROW))
         if not self._f.closed:
             self._f.flush()
         return np.fromfile(self.path, dtype=np.float64).reshape(-1, ROW)
 
     def close(self) -> None:
-        if not self._f.closed:
+        if self._f is not None and not self._f.closed:
             self._f.close()
 
 

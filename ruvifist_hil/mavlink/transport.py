@@ -261,7 +261,11 @@ class UdpOutTransport(_UdpBase):
                  clock: Callable[[], float] = time.monotonic) -> None:
         target = (socket.gethostbyname(url.host), url.port)
         super().__init__(str(url), peer_timeout_s, clock, fixed=target)
-        self.sock.bind(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+        try:
+            self.sock.bind(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+        except OSError as exc:
+            self.sock.close()
+            raise _bind_error(exc, url) from None
         self.target = target
 
 

@@ -137,6 +137,7 @@ class SimServer:
         self.step_index = 0
         self.physics_error: str | None = None
         self.running = False
+        self._stop_requested = False  # set by stop(), also before run() (a signal at start)
         self._next_step_s = None
         self._lockstep = Lockstep(self.dt, active=lockstep)  # the decisions; the server executes them
         self._published_s = -1e9  # clock of the last state publication
@@ -338,7 +339,7 @@ class SimServer:
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
         """Loop until ``should_stop()`` or :meth:`stop`."""
-        self.running = True
+        self.running = not self._stop_requested
         self._publish_state()
         self.start_banner()
         try:
@@ -348,6 +349,7 @@ class SimServer:
             self.close()
 
     def stop(self) -> None:
+        self._stop_requested = True
         self.running = False
 
     def close(self) -> None:

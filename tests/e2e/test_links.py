@@ -79,3 +79,9 @@ def test_a_listener_that_sent_one_heartbeat_keeps_its_telemetry_past_the_peer_ti
     finally:
         listener.close()
         other.close()
+
+
+def test_a_controller_that_cannot_open_its_link_leaves_no_record_behind(runner, tmp_path):
+    p = runner.start("control", "--connect", "tcpin:192.0.2.1:5760", "--record", tmp_path / "rec")  # not ours
+    assert p.wait() == 1 and "cannot open" in p.stderr
+    assert not (tmp_path / "rec" / "record.f64").exists()

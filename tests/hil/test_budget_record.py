@@ -148,3 +148,23 @@ def test_an_empty_mission_is_said_once_however_often_it_is_downloaded(vehicle):
         node.poll(now)
         feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, 0, 0))], now)
     assert node.events.count("vehicle has no mission") == 1
+
+
+def test_a_stop_before_the_loop_starts_is_not_lost(vehicle):
+    """A SIGTERM between on_stop(proc.stop) and proc.run() (the process was starting) ends it."""
+    from ruvifist_hil.companion.node import CompanionNode
+    from ruvifist_hil.companion.process import CompanionProcess
+
+    proc = CompanionProcess("udpout:127.0.0.1:9", CompanionNode(vehicle))
+    iterations = []
+    proc.run_once = lambda *a: iterations.append(1)
+    proc.stop()
+    proc.run(should_stop=lambda: len(iterations) > 100)  # (a safety net: the bug looped)
+    assert iterations == []
+
+
+def test_a_stream_record_that_flew_nothing_leaves_no_file(tmp_path):
+    rec = StreamRecord(tmp_path / "record.f64")
+    assert len(rec) == 0 and rec.rows().shape == (0, ROW)
+    rec.close()
+    assert not (tmp_path / "record.f64").exists()
