@@ -80,7 +80,11 @@ def _read_line(proc: subprocess.Popen, timeout_s: float, notice: WaitNotice) -> 
             raise DemoError(f"the sim exited with code {proc.returncode} before it was ready")
         ready, _, _ = select.select([proc.stdout], [], [], 0.2)
         if ready:
-            return proc.stdout.readline()
+            line = proc.stdout.readline()
+            if line:
+                return line
+            proc.wait(10.0)  # end of file: the sim is exiting
+            raise DemoError(f"the sim exited with code {proc.returncode} before it was ready")
         notice.check(time.monotonic(), "waiting for the sim to start (its first start compiles the "
                                        "plant's kernels, up to a minute)")
     raise DemoError(f"the sim did not report ready within {timeout_s:.0f} s")

@@ -32,3 +32,17 @@ def test_the_demo_says_it_waits_for_a_slow_sim_to_start():
         child.kill()
         child.wait()
     assert len(said) == 1 and "waiting for the sim to start" in said[0] and "compiles" in said[0]
+
+
+def test_a_sim_that_exits_at_start_is_reported_with_its_exit_code():
+    import pytest
+
+    from ruvifist_hil.hil_demo import DemoError
+
+    child = subprocess.Popen([sys.executable, "-c", "import sys; sys.exit(3)"], stdout=subprocess.PIPE, text=True)
+    try:
+        with pytest.raises(DemoError, match="exited with code 3"):
+            _read_line(child, 60.0, WaitNotice(lambda text: None))
+    finally:
+        child.kill()
+        child.wait()
