@@ -97,11 +97,6 @@ def _record(rec, k, t, x, thrust, outputs):
         row[_C_PWM + i] = outputs[_ND + i]
 
 
-def default_t_max(path: GuidancePath, start_ned=None) -> float:
-    """Time budget of a mission flown from ``start_ned`` (:func:`.mission_budget.default_t_max`)."""
-    return mission_budget.default_t_max(path, start_ned)
-
-
 def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle=None,
                 current_ned=(0.0, 0.0, 0.0), params: dict | None = None,
                 allocation: str = "bounded", t_max_s: float | None = None, x0=None,
@@ -122,7 +117,7 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
         Controller parameter overrides (:data:`~ruvifist_hil.control.controller.DEFAULT_PARAMS`).
     allocation : {"bounded", "pinv"}
     t_max_s : float, optional
-        Give up after this simulated time (default :func:`default_t_max`).
+        Give up after this simulated time (default :func:`.mission.budget.default_t_max`).
     x0 : array (13), optional
         Initial state; default at home, at the first waypoint's depth, level, facing north.
     dt : float
@@ -146,7 +141,7 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     controller.step(0.0, plant.x)
     controller.reset()
     sim.Plant(vehicle, x0=x0, dt=dt).step()
-    t_max_s = default_t_max(path, x0[:3]) if t_max_s is None else float(t_max_s)
+    t_max_s = mission_budget.default_t_max(path, x0[:3]) if t_max_s is None else float(t_max_s)
     n_max = int(math.ceil(t_max_s / dt)) + 1
     rec = np.empty((n_max, _N_COLS))
     reached: list[tuple[int, float]] = []

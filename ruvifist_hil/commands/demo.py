@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import signal
 import sys
 from pathlib import Path
 
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP (ruvifist_hil.signals)
         print(f"\nruvifist-hil demo: interrupted ({exc or 'SIGINT'}): sim and controller stopped, "
               f"what was flown is in {args.out}", file=sys.stderr)
-        return 130
+        return 128 + getattr(exc, "signum", signal.SIGINT)  # (as cli.main returns from signals.received())
     if live:
         print()
     print(f"mission {'completed' if result.completed else 'NOT completed'}: {result.reason}")
