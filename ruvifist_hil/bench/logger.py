@@ -161,7 +161,7 @@ class SessionRecorder(can.Listener):
         fid = msg.arbitration_id
         base, node_id = fid & ~0x7F, fid & 0x7F
         if msg.is_extended_id or node_id not in NODES or base not in (DATA_BASE_ID, HEARTBEAT_BASE_ID, ACK_BASE_ID, 0x600):
-            self._unknown(fid, t)
+            self._unknown(fid, msg.is_extended_id, t)
             return
         data = bytes(msg.data)
         try:
@@ -188,8 +188,10 @@ class SessionRecorder(can.Listener):
             if self.ack_callback is not None:
                 self.ack_callback(node_id, frame.signals)
 
-    def _unknown(self, fid: int, t: float) -> None:
-        key = f"0x{fid:X}"
+    def _unknown(self, fid: int, extended: bool, t: float) -> None:
+        # candump notation: 3 hex digits for an 11-bit id, 8 for a 29-bit one, so the extended
+        # id 0x00000183 is not counted as (or mistaken for) node 3's standard data id 0x183
+        key = f"0x{fid:08X}" if extended else f"0x{fid:03X}"
         if key in self.unknown_ids or len(self.unknown_ids) < MAX_UNKNOWN_IDS:
             first = key not in self.unknown_ids
             self.unknown_ids[key] = self.unknown_ids.get(key, 0) + 1

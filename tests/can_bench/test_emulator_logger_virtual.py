@@ -568,3 +568,25 @@ def test_on_the_virtual_bus_the_end_of_the_emulators_script_ends_the_session(vir
         logger.stop()
     assert result.ok and result.reason == END_OF_SCRIPT and result.frames == summary.frames_sent
     assert json.loads((tmp_path / EVENTS_FILE).read_text().splitlines()[-1])["reason"] == END_OF_SCRIPT
+
+
+def test_an_extended_id_is_kept_apart_from_the_standard_id_with_the_same_number(virtual_pair, tmp_path):
+    """0x00000183 (29-bit) is not node 3's data frame 0x183 and is counted under its own key."""
+    tx, rx = virtual_pair
+    data = encode("LoadCellData_3", {"Force": 10.0, "RawAdc": 1, "TareState": 1, "Overload": 0}, counter=0)
+    frames = [can.Message(arbitration_id=0x183, data=data, is_extended_id=False, timestamp=100.0),
+              can.Message(arbitration_id=0x183, data=data, is_extended_id=True, timestamp=100.001),
+              can.Message(arbitration_id=0x183, data=data, is_extended_id=True, timestamp=100.002),
+              can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False, timestamp=100.003)]
+    logger = BenchLogger(rx, tmp_path)
+    try:
+        logger.start()
+        for m in frames:
+            tx.send(m)
+        logger.run(duration_s=30, until=lambda: logger.recorder.frames >= len(frames))
+    finally:
+        result = logger.stop()
+    assert result.unknown_ids == {"0x00000183": 2, "0x123": 1}
+    assert result.health["3"]["data_frames"] == 1
+    health = json.loads((tmp_path / HEALTH_FILE).read_text())
+    assert health["unknown_ids"] == {"0x00000183": 2, "0x123": 1}
