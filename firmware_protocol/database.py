@@ -88,6 +88,12 @@ def _node(node_id: int) -> Node:
         ) from None
 
 
+def cycle_time_s(frame_name: str) -> float | None:
+    """Nominal period of a periodic frame, from the DBC's ``GenMsgCycleTime`` (ms), in s."""
+    ms = load_database().get_message_by_name(frame_name).cycle_time
+    return ms / 1000.0 if ms else None
+
+
 @functools.cache
 def load_database() -> cantools.database.can.Database:
     """Load ``bench.dbc`` once (strict: overlapping signals or bad ranges are errors)."""

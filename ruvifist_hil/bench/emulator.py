@@ -134,8 +134,9 @@ class BenchEmulator:
             if f.node_id == nid and f.at_s <= t_s and not pending[key] and f.kind not in ("dropout", "babbling"):
                 pending[key] = 1
                 pending[f.kind] += f.frames
-        if self._active(nid, "dropout", t_s):
+        if self._dropped(nid, "data", t_s):
             node.next_counter()          # the node runs on; its frames just do not arrive
+            injected["dropped_data_frames"] += 1
             return
         if pending["counter_gap"]:
             skip = pending.pop("counter_gap")
@@ -154,8 +155,14 @@ class BenchEmulator:
         frame_id, data = node.data_frame(t_s, **kwargs)
         self._send(frame_id, data, t_s, nid)
 
+    def _dropped(self, node_id: int, stream: str, t_s: float) -> bool:
+        f = self._active(node_id, "dropout", t_s)
+        return f is not None and f.stream in ("all", stream)
+
     def _heartbeat(self, node: EmulatedNode, t_s: float) -> None:
-        if not self._active(node.node_id, "dropout", t_s):
+        if self._dropped(node.node_id, "heartbeat", t_s):
+            self.summary.injected[node.node_id]["dropped_heartbeats"] += 1
+        else:
             self._send(*node.heartbeat(t_s), t_s, node.node_id)
 
     def _serve_commands(self, t_s: float) -> None:
@@ -195,8 +202,10 @@ class BenchEmulator:
         stop = stop or threading.Event()
         end_s = self.script.duration_s
         for f in self.script.faults:
-            if f.kind in ("dropout", "babbling"):
-                self.summary.injected[f.node_id][{"dropout": "dropouts", "babbling": "babbling"}[f.kind]] += 1
+            if f.kind == "dropout":   # "dropouts" are whole-node losses (the logger's timeouts)
+                self.summary.injected[f.node_id]["dropouts" if f.stream == "all" else f"{f.stream}_dropouts"] += 1
+            elif f.kind == "babbling":
+                self.summary.injected[f.node_id]["babbling"] += 1
         queue: list[tuple[float, int, str, int]] = []
         seq = 0
         for nid, node in self.nodes.items():

@@ -11,6 +11,12 @@ Counting rules (what the emulator's fault injection is checked against):
   (the node did send a frame) but yields no samples;
 * *babbling*: more than ``babble_factor`` x the expected data frames in one
   ``babble_window_s`` window; one episode until a window is back under half that;
+* a *dropout* is a silence of a node's data frames, or of its heartbeats, longer than 3 of the
+  stream's nominal periods (from the DBC) in which frames were missed
+  (:mod:`~ruvifist_hil.bench.dropouts`): start, duration and estimated missing frames, per
+  stream. A loss long enough to be a dropout is counted as one, not also as a counter gap
+  (the counter wraps every 16 frames and cannot say how long it was). A node that reported
+  STOPPED, or was told a publish rate of 0, is not expected to send data;
 * *stopped*: every node heard from last reported the CANopen state STOPPED with no fault bit
   set (:meth:`HealthMonitor.all_stopped`), an orderly end: the emulator ends its script so.
 """
@@ -18,7 +24,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from firmware_protocol.database import cycle_time_s, data_frame_name, heartbeat_frame_name
 from firmware_protocol.e2e import counter_gap
+from ruvifist_hil.bench.dropouts import DATA, HEARTBEAT, Dropout, StreamClock
 
 DEFAULT_TIMEOUT_S = 0.35     # 3.5 heartbeat periods of 100 ms
 BABBLE_WINDOW_S = 0.1
@@ -73,10 +81,40 @@ class HealthMonitor:
     """Tracks every node; each ``observe_*`` call returns the events it caused."""
 
     def __init__(self, node_ids, timeout_s: float = DEFAULT_TIMEOUT_S,
-                 data_rate_hz: float = 100.0):
+                 data_rate_hz: float | None = None):
+        """``data_rate_hz`` None: each node's data and heartbeat periods from the DBC."""
         self.timeout_s = timeout_s
-        self.nodes = {n: NodeHealth(n, expected_rate_hz=data_rate_hz) for n in node_ids}
+        self.nodes, self.data_clock, self.heartbeat_clock = {}, {}, {}
+        for n in node_ids:
+            data_period = 1.0 / data_rate_hz if data_rate_hz else cycle_time_s(data_frame_name(n))
+            self.nodes[n] = NodeHealth(n, expected_rate_hz=1.0 / data_period)
+            self.data_clock[n] = StreamClock(n, DATA, data_period)
+            self.heartbeat_clock[n] = StreamClock(n, HEARTBEAT, cycle_time_s(heartbeat_frame_name(n)))
+        self._counter_any: dict[int, int | None] = dict.fromkeys(self.nodes)   # not reset by a loss
+        self._clocks = list(self.data_clock.values()) + list(self.heartbeat_clock.values())
         self._last_check_s = float("-inf")
+
+    @staticmethod
+    def _dropout_event(d: Dropout, kind: str = "dropout") -> HealthEvent:
+        detail = d.as_dict()
+        return HealthEvent(d.start_s, d.node_id, kind, detail)
+
+    def set_data_rate(self, node_id: int, rate_hz: float) -> None:
+        """The node acknowledged a new publish rate (SET_PUBLISH_RATE); 0 stops its data."""
+        self.data_clock[node_id].set_rate(rate_hz)
+        if rate_hz > 0:
+            self.nodes[node_id].expected_rate_hz = rate_hz
+
+    def close(self, end_s: float) -> list[HealthEvent]:
+        """End of session: a stream still silent (its node not STOPPED) is a dropout to ``end_s``."""
+        self._last_check_s = float("-inf")
+        events = self.check_timeouts(end_s)
+        for clock in self._clocks:
+            if self.nodes[clock.node_id].node_state != NODE_STOPPED:
+                d = clock.close(end_s)
+                if d is not None:
+                    events.append(self._dropout_event(d))
+        return events
 
     def _seen(self, node: NodeHealth, t_s: float, events: list) -> bool:
         """Mark the node as heard from; True if this frame is its return after a loss."""
@@ -100,6 +138,11 @@ class HealthMonitor:
             return []
         self._last_check_s = now_s
         events = []
+        for clock in self._clocks:
+            d = clock.silent(now_s)
+            if d is not None:   # announced live, counted when the stream resumes (or at the end)
+                events.append(HealthEvent(now_s, d.node_id, "dropout_start",
+                                          {"stream": d.stream, "start_s": d.start_s}))
         for node in self.nodes.values():
             if not node.lost and node.last_seen_s is not None and now_s - node.last_seen_s > self.timeout_s:
                 node.lost = True
@@ -142,8 +185,18 @@ class HealthMonitor:
                 events.append(HealthEvent(t_s, node_id, "checksum_failure", {}))
             if node.last_counter is not None:  # it took a slot in the sequence
                 node.last_counter = (node.last_counter + 1) % 16
+            if self._counter_any[node_id] is not None:
+                self._counter_any[node_id] = (self._counter_any[node_id] + 1) % 16
+            d = self.data_clock[node_id].observe(t_s)
+            if d is not None:
+                events.append(self._dropout_event(d))
             return events
-        if node.last_counter is not None and not returned:
+        previous = self._counter_any[node_id]
+        self._counter_any[node_id] = counter
+        d = self.data_clock[node_id].observe(t_s, None if previous is None else counter_gap(previous, counter))
+        if d is not None:   # the counter's gap, if any, is this dropout (counted once, from time)
+            events.append(self._dropout_event(d))
+        elif node.last_counter is not None and not returned:
             missing = counter_gap(node.last_counter, counter)
             if missing:
                 node.counter_gaps += 1
@@ -161,6 +214,11 @@ class HealthMonitor:
         node = self.nodes[node_id]
         self._seen(node, t_s, events)
         node.heartbeats += 1
+        d = self.heartbeat_clock[node_id].observe(t_s)
+        if d is not None:
+            events.append(self._dropout_event(d))
+        if node_state == NODE_STOPPED:   # a stopped node publishes no data: its silence is no dropout
+            self.data_clock[node_id].pause()
         if node.node_state != node_state or node.fault_bits != fault_bits:
             events.append(HealthEvent(t_s, node_id, "node_state",
                                       {"state": node_state, "fault_bits": fault_bits}))
@@ -179,4 +237,8 @@ class HealthMonitor:
         return bool(heard) and all(n.node_state == NODE_STOPPED and not n.fault_bits for n in heard)
 
     def summary(self) -> dict:
-        return {str(n): h.summary() for n, h in self.nodes.items()}
+        out = {}
+        for n, h in self.nodes.items():
+            out[str(n)] = d = h.summary()
+            d["dropouts"] = {DATA: self.data_clock[n].summary(), HEARTBEAT: self.heartbeat_clock[n].summary()}
+        return out

@@ -44,6 +44,7 @@ FILE_BUFFER_BYTES = 1 << 20
 FLUSH_EVERY_FRAMES = 4096
 CONVERTIBLE = ("asc", "blf", "csv", "mf4", "trc")
 MAX_UNKNOWN_IDS = 256
+SET_PUBLISH_RATE = 3      # bench.dbc CommandCodeTable
 END_OF_SCRIPT = "the bench emulator ended its script (every node reported STOPPED)"
 DURATION_REACHED = "--duration reached"
 
@@ -185,6 +186,9 @@ class SessionRecorder(can.Listener):
         elif base == ACK_BASE_ID:
             self._health_events(self.monitor.observe_other(node_id, t))
             self.event(t, "command_ack", node=node_id, **{k: v for k, v in frame.signals.items()})
+            s = frame.signals
+            if int(s["CommandCode"]) == SET_PUBLISH_RATE and int(s["Result"]) == 0:   # ACCEPTED
+                self.monitor.set_data_rate(node_id, float(s["PublishRate"]))
             if self.ack_callback is not None:
                 self.ack_callback(node_id, frame.signals)
 
@@ -414,8 +418,8 @@ class BenchLogger:
             if self.notifier is not None:
                 self.notifier.stop(timeout=2.0)
             with r.lock:
-                if r.last_frame_t_s is not None:
-                    self.recorder._health_events(self.monitor.check_timeouts(r.last_frame_t_s))
+                if r.last_frame_t_s is not None:   # losses still going on are dropouts to the end
+                    self.recorder._health_events(self.monitor.close(r.last_frame_t_s))
                 try:
                     r.event(time.time(), "session_end", reason=reason, frames=r.frames)
                 except OSError:

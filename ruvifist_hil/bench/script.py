@@ -14,7 +14,8 @@ Example (the packaged ``scripts/thesis_ch7.yaml`` reproduces tables 7.1-7.4)::
     faults:
       - {at_s: 3.0, node: 1, kind: dropout, duration_s: 1.0}
 
-Fault kinds: dropout (duration_s), counter_gap (frames skipped), bad_checksum, out_of_range,
+Fault kinds: dropout (duration_s; ``stream: data`` or ``heartbeat`` stops only that stream,
+the default ``all`` silences the node), counter_gap (frames skipped), bad_checksum, out_of_range,
 wrong_dlc (frames affected), babbling (duration_s, rate_hz).
 """
 from __future__ import annotations
@@ -30,6 +31,7 @@ from ruvifist_hil.bench.rig_model import BETA_PULLEY, FINAL_PULLEY, G, RigModelP
 
 PULLEYS = {"beta": BETA_PULLEY, "final": FINAL_PULLEY}
 FAULT_KINDS = ("dropout", "counter_gap", "bad_checksum", "out_of_range", "wrong_dlc", "babbling")
+DROPOUT_STREAMS = ("all", "data", "heartbeat")
 SCRIPTS_DIR = Path(__file__).with_name("scripts")
 
 
@@ -53,6 +55,7 @@ class Fault:
     frames: int = 1
     duration_s: float = 0.0
     rate_hz: float = 2000.0
+    stream: str = "all"      # dropout: "all" (the node goes silent), "data" or "heartbeat" only
 
 
 @dataclass(frozen=True)
@@ -158,8 +161,12 @@ def parse_script(tree: dict, name: str = "script") -> Script:
         if kind == "counter_gap" and frames > 14:
             raise ScriptError(f"{where}: a counter gap can skip at most 14 frames (4-bit counter)")
         duration = _number(f, "duration_s", where, 0.0 if kind not in ("dropout", "babbling") else None)
+        stream = f.get("stream", "all")
+        if stream not in DROPOUT_STREAMS or (stream != "all" and kind != "dropout"):
+            raise ScriptError(f"{where}: 'stream' is for dropouts only, one of {', '.join(DROPOUT_STREAMS)}; "
+                              f"got {stream!r}")
         faults.append(Fault(_number(f, "at_s", where), node, kind, frames, duration,
-                            _number(f, "rate_hz", where, 2000.0, minimum=1.0)))
+                            _number(f, "rate_hz", where, 2000.0, minimum=1.0), stream))
     return Script(
         tests=tuple(tests), faults=tuple(sorted(faults, key=lambda x: x.at_s)), params=PULLEYS[pulley],
         hold_s=_number(tree, "hold_s", name, 1.0), ramp_s=_number(tree, "ramp_s", name, 0.3),

@@ -590,3 +590,40 @@ def test_an_extended_id_is_kept_apart_from_the_standard_id_with_the_same_number(
     assert result.health["3"]["data_frames"] == 1
     health = json.loads((tmp_path / HEALTH_FILE).read_text())
     assert health["unknown_ids"] == {"0x00000183": 2, "0x123": 1}
+
+
+def test_dropouts_are_measured_in_time_per_stream_against_the_emulators_truth(virtual_pair, tmp_path,
+                                                                               session_runner):
+    """The emulator stops node 2's data for 0.5 s (its heartbeat goes on) and node 4's heartbeat
+    for 0.35 s: health.json has one dropout of each, with the exact number of frames the
+    emulator held back, and events.jsonl announces them. Before, this read as a counter gap
+    of 2 frames (the 4-bit counter wrapped) and nothing else."""
+    tx, rx = virtual_pair
+    script = parse_script({"hold_s": 0.5, "ramp_s": 0.1, "rest_s": 0.6,
+                           "tests": [{"preload_kg": 5, "loads_kg": [10]}],
+                           "faults": [{"at_s": 0.4, "node": 2, "kind": "dropout", "stream": "data", "duration_s": 0.5},
+                                      {"at_s": 0.6, "node": 4, "kind": "dropout", "stream": "heartbeat",
+                                       "duration_s": 0.35}]})
+    summary, result = session_runner(tx, rx, script, tmp_path)
+    assert result.ok, result.reason
+    truth = summary.as_dict()["injected"]
+    health = json.loads((tmp_path / HEALTH_FILE).read_text())["nodes"]
+    n2, n4 = health["2"], health["4"]
+    assert (n2["counter_gaps"], n2["timeouts"], n4["timeouts"]) == (0, 0, 0)
+    assert n2["dropouts"]["data"]["dropouts"] == 1 and n2["dropouts"]["heartbeat"]["dropouts"] == 0
+    assert n2["dropouts"]["data"]["missing_frames"] == truth["2"]["dropped_data_frames"] == 50
+    (d,) = n2["dropouts"]["data"]["list"]
+    assert d["duration_s"] == pytest.approx(0.5, abs=0.011)
+    assert d["start_s"] - summary_t0(tmp_path) == pytest.approx(0.4, abs=0.011)
+    assert n4["dropouts"]["heartbeat"]["missing_frames"] == truth["4"]["dropped_heartbeats"]
+    assert n4["dropouts"]["data"]["dropouts"] == 0
+    for n in ("1", "3"):
+        assert health[n]["dropouts"]["data"]["dropouts"] == health[n]["dropouts"]["heartbeat"]["dropouts"] == 0
+    events = [json.loads(line) for line in (tmp_path / EVENTS_FILE).read_text().splitlines()]
+    assert [(e["node"], e["stream"]) for e in events if e["type"] == "dropout_start"] == [(2, "data"), (4, "heartbeat")]
+
+
+def summary_t0(session_dir):
+    """Session start: the time of the first frame in the raw log."""
+    with can.LogReader(session_dir / RAW_LOG) as reader:
+        return next(iter(reader)).timestamp
