@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, str] = {
     "run": "ruvifist_hil.commands.run",
     "sim": "ruvifist_hil.commands.sim",
     "control": "ruvifist_hil.commands.control",
+    "sweep": "ruvifist_hil.commands.sweep",
     "bench": "ruvifist_hil.bench.cli",
 }
 

@@ -124,3 +124,18 @@ def setup_case(campaign: Campaign, case: Case) -> CaseSetup:
     t_max = campaign.t_max_s if campaign.t_max_s is not None else budget.default_t_max(path, x0[:3])
     return CaseSetup(case, mission.name, items, home, path, plant_vehicle, nominal,
                      current_ned(case.values), params, campaign.allocation, float(t_max), x0)
+
+
+def mission_steps(campaign: Campaign, mission: int, dt: float) -> int:
+    """Steps of the time budget of a mission (the same for all its cases)."""
+    import sim
+    from ruvifist_hil.control.guidance.path import path_from_mission
+    from ruvifist_hil.mission import budget
+
+    m = campaign.missions[mission]
+    items, home = _mission(m.text, m.name)
+    path = path_from_mission(items, home)
+    x0 = sim.rest_state()
+    x0[2] = path.ned[0, 2]
+    t_max = campaign.t_max_s if campaign.t_max_s is not None else budget.default_t_max(path, x0[:3])
+    return int(math.ceil(t_max / dt)) + 1

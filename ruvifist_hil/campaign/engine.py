@@ -1,0 +1,115 @@
+"""Dask runs the cases: a local cluster (one single-threaded worker process per core) by
+default, or an existing scheduler (``--scheduler tcp://host:8786``: a lab server, or a cluster
+of dask-jobqueue, docs/campaigns.md).
+
+The cases still to fly are cut into chunks of one mission (each chunk one call of the batch
+kernel on a worker, :func:`.worker.run_chunk`); each finished chunk goes to the store at once.
+Dask reschedules the chunks of a worker that dies (``distributed.scheduler.allowed-failures``
+times); a chunk that kills its workers every time, or raises, becomes rows with the reason.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import queue
+import threading
+from dataclasses import dataclass
+
+from . import cases as cases_mod
+from . import rows as rows_mod
+from .batch import batch_size
+from .setup import mission_steps
+from .single import DT
+from .spec import Campaign
+
+
+@dataclass
+class Outcome:
+    done: int  # cases finished in this run
+    failures: int
+    interrupted: bool
+
+
+def chunks(campaign: Campaign, todo: list[int], workers: int) -> list[list[int]]:
+    """Chunks of the cases ``todo``: one mission each, at most one kernel slab, and small enough
+    that every worker gets several (load balance, progress, little lost to a kill)."""
+    per_mission = campaign.n_cases // len(campaign.missions)
+    by_mission: dict[int, list[int]] = {}
+    for i in sorted(todo):
+        by_mission.setdefault(i // per_mission, []).append(i)
+    out = []
+    for mission, idx in by_mission.items():
+        size = min(batch_size(mission_steps(campaign, mission, DT)),
+                   max(4, math.ceil(len(idx) / (8 * max(workers, 1)))))
+        out += [idx[k:k + size] for k in range(0, len(idx), size)]
+    return out
+
+
+def local_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def client_for(workers: int | None, scheduler: str | None):
+    """(client, cluster or None): an existing scheduler, else a local cluster."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler, timeout="30s"), None
+    cluster = LocalCluster(n_workers=workers or local_workers(), threads_per_worker=1,
+                           processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Event,
+        workers: int | None = None, scheduler: str | None = None, engine: str = "batch",
+        on_client=None) -> Outcome:
+    """Fly the cases ``todo`` and store their rows as they finish."""
+    from .worker import run_chunk
+
+    if not todo:
+        return Outcome(0, 0, False)
+    client, cluster = client_for(workers, scheduler)
+    n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
+    done = failures = 0
+    try:
+        if on_client is not None:
+            on_client(client)
+        finished: queue.Queue = queue.Queue()
+        cj = campaign.to_json()
+        futures = {}
+        for chunk in chunks(campaign, todo, workers or n_workers):
+            fut = client.submit(run_chunk, cj, chunk, engine, pure=False,
+                                key=f"ruvifist-{campaign.digest}-{chunk[0]:06d}")
+            futures[fut.key] = (fut, chunk)
+            fut.add_done_callback(finished.put)
+        pending = set(futures)
+        while pending and not stop.is_set():
+            try:
+                fut = finished.get(timeout=0.25)
+            except queue.Empty:
+                continue
+            if fut.key not in pending:
+                continue
+            pending.discard(fut.key)
+            chunk = futures[fut.key][1]
+            try:
+                rows = fut.result()
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, a bug: rows with the reason
+                why = f"error: {type(exc).__name__}: {exc}".splitlines()[0]
+                rows = [rows_mod.row(campaign, cases_mod.case(campaign, i), None, why) for i in chunk]
+            store.add(campaign, rows)
+            n_fail = sum(1 for r in rows if not r["success"])
+            done += len(rows)
+            failures += n_fail
+            progress.update(len(rows), n_fail)
+        if pending:
+            client.cancel([futures[k][0] for k in pending])
+        return Outcome(done, failures, bool(pending))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,2 @@
+def write_report(store):
+    return store.dir / "report"

@@ -1,0 +1,116 @@
+"""The results directory of a campaign, written as cases finish and read back by --resume.
+
+Layout of ``DIR``:
+
+* ``campaign.yaml`` (the file as given) and ``campaign.json`` (the validated campaign, missions
+  and vehicle included: what ``--resume`` and ``--rerun`` fly);
+* ``parts/part-NNNNNN.parquet``, one per finished chunk, each written to a temporary name and
+  renamed, so a part either holds whole rows or does not exist (a kill loses only the chunks
+  being flown);
+* ``results.csv``, appended chunk by chunk, and at the end (or on an interruption)
+  ``results.csv`` and ``results.parquet`` rewritten whole, sorted by case id;
+* ``report/`` and ``cases/CASE_ID/`` (reruns).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .spec import Campaign
+
+
+class StoreError(ValueError):
+    """A results directory that cannot take this campaign (another campaign, not resumable)."""
+
+
+class Store:
+    def __init__(self, out_dir: str | Path) -> None:
+        self.dir = Path(out_dir)
+        self.parts = self.dir / "parts"
+        self.csv = self.dir / "results.csv"
+        self.parquet = self.dir / "results.parquet"
+
+    # ------------------------------------------------------------------ campaign
+    def campaign(self) -> Campaign:
+        try:
+            return Campaign.from_json((self.dir / "campaign.json").read_text())
+        except FileNotFoundError:
+            raise StoreError(f"{self.dir} holds no campaign (no campaign.json)") from None
+
+    def exists(self) -> bool:
+        return (self.dir / "campaign.json").exists()
+
+    def start(self, campaign: Campaign, source_text: str, resume: bool) -> set[int]:
+        """Prepare the directory; returns the indices of the cases already done."""
+        if self.exists():
+            stored = self.campaign()
+            if not resume:
+                done = len(self.done())
+                raise StoreError(f"{self.dir} already holds campaign {stored.name!r} ({done} of "
+                                 f"{stored.n_cases} cases done): --resume completes it, or give "
+                                 "another --out")
+            if stored.digest != campaign.digest:
+                raise StoreError(f"{self.dir} holds another campaign ({stored.name!r}, a different "
+                                 "file, mission or vehicle): --resume continues only the same campaign")
+            done = self.done()
+            self.write_csv()  # drops a row torn by a kill
+            return done
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.parts.mkdir(exist_ok=True)
+        (self.dir / "campaign.yaml").write_text(source_text)
+        _atomic_write(self.dir / "campaign.json", campaign.to_json() + "\n")
+        return set()
+
+    # ------------------------------------------------------------------ rows
+    def add(self, campaign: Campaign, rows: list[dict]) -> None:
+        """One finished chunk: a Parquet part (atomically) and its rows appended to the CSV."""
+        import pandas as pd
+
+        from .rows import columns
+
+        df = pd.DataFrame(rows, columns=columns(campaign))
+        first = min(int(r["case_id"][1:]) for r in rows)
+        part = self.parts / f"part-{first:06d}.parquet"
+        tmp = part.with_suffix(".tmp")
+        df.to_parquet(tmp, index=False)
+        os.replace(tmp, part)
+        new = not self.csv.exists()
+        df.to_csv(self.csv, mode="a", header=new, index=False)
+
+    def table(self):
+        """Every finished row, sorted by case id (pandas DataFrame; empty if none)."""
+        import pandas as pd
+
+        files = sorted(self.parts.glob("part-*.parquet"))
+        if not files:
+            return pd.DataFrame()
+        df = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+        return df.drop_duplicates("case_id", keep="last").sort_values("case_id", ignore_index=True)
+
+    def done(self) -> set[int]:
+        df = self.table()
+        return set() if df.empty else {int(c[1:]) for c in df["case_id"]}
+
+    def write_csv(self) -> None:
+        df = self.table()
+        if not df.empty:
+            tmp = self.csv.with_suffix(".tmp")
+            df.to_csv(tmp, index=False)
+            os.replace(tmp, self.csv)
+
+    def finish(self) -> int:
+        """results.csv and results.parquet whole and sorted; returns the number of rows."""
+        df = self.table()
+        if df.empty:
+            return 0
+        self.write_csv()
+        tmp = self.parquet.with_suffix(".tmp")
+        df.to_parquet(tmp, index=False)
+        os.replace(tmp, self.parquet)
+        return len(df)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
