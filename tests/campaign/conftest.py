@@ -1,0 +1,44 @@
+"""Shared campaign of the sweep tests: short missions, few cases (the tests must stay cheap)."""
+from __future__ import annotations
+
+import textwrap
+
+import pytest
+
+#: 3 current speeds x 16 Monte Carlo samples of the straight mission: 48 cases, ~0.5 s of
+#: kernel time, long enough that a kill lands while chunks are still being flown.
+CAMPAIGN = textwrap.dedent("""\
+    name: test_straight
+    missions: [straight]
+    samples: 16
+    seed: 3
+    factors:
+      current_speed_mps: [0.0, 0.1, 0.2]
+      current_direction_deg: {uniform: [0, 360]}
+      mass: {normal: [1.0, 0.05]}
+      damping_quadratic: {uniform: [0.8, 1.2]}
+      fault_thruster: {choice: [0, 0, 0, 1]}
+      fault_gain: 0.3
+      yaw_kp: {uniform: [60, 100]}
+    success:
+      completed: true
+      max_cross_track_m: 0.5
+    """)
+
+
+@pytest.fixture(scope="session")
+def campaign_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("campaign") / "straight.yaml"
+    path.write_text(CAMPAIGN)
+    return path
+
+
+@pytest.fixture(scope="session")
+def reference_run(campaign_file, tmp_path_factory):
+    """The campaign flown on a local cluster of 2 workers (the batch kernel): its folder."""
+    from ruvifist_hil import cli
+
+    out = tmp_path_factory.mktemp("ref") / "out"
+    assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--workers", "2",
+                     "--no-report"]) == 0
+    return out

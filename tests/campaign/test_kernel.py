@@ -1,0 +1,78 @@
+"""The batch kernel flies a case exactly as the offline runner does: the same floats, to the bit."""
+from __future__ import annotations
+
+import numpy as np
+
+from ruvifist_hil.campaign import batch, cases, single, worker
+from ruvifist_hil.campaign.setup import setup_case
+from ruvifist_hil.campaign.spec import loads_campaign
+from ruvifist_hil.mission import plans
+from ruvifist_hil.mission.files import load_mission_with_home
+from ruvifist_hil.offline import run_offline
+
+MIXED = """\
+missions: [straight]
+samples: 3
+seed: 11
+factors:
+  current_speed_mps: {uniform: [0.0, 0.25]}
+  current_direction_deg: {uniform: [0, 360]}
+  current_down_mps: {uniform: [-0.01, 0.01]}
+  inertia: {uniform: [0.9, 1.1]}
+  cg_z_m: {uniform: [0.0, 0.01]}
+  fault_thruster: {choice: [0, 2]}
+  fault_gain: 0.5
+  supply_voltage_v: {uniform: [12, 16]}
+  los_lookahead_m: {uniform: [0.8, 1.5]}
+"""
+
+
+def _comparable(metrics):
+    m = dict(metrics)
+    m["wall_s"] = m["real_time_factor"] = None  # the only machine-dependent values
+    return m
+
+
+def test_batch_equals_the_per_case_loop_for_perturbed_cases():
+    c = loads_campaign(MIXED)
+    setups = [setup_case(c, k) for k in cases.all_cases(c)]
+    flown = batch.fly_setups(setups, single.DT)
+    for s, (metrics, failure) in zip(setups, flown):
+        result, failure_ref = single.run_case(s)
+        assert failure == failure_ref
+        assert metrics == _comparable(result.metrics)
+
+
+def test_a_nominal_case_equals_run_offline_exactly():
+    """No factor: the campaign's numbers are those of `ruvifist-hil run --mission straight`."""
+    c = loads_campaign("missions: [straight]\nfactors: {current_speed_mps: 0.1, current_direction_deg: 90}\n")
+    s = setup_case(c, cases.case(c, 0))
+    (metrics, failure), = batch.fly_setups([s], single.DT)
+    items, home = load_mission_with_home(plans.packaged("straight"))
+    ref = run_offline(items, home, current_ned=s.current_ned)
+    assert failure is None and metrics["completed"]
+    assert metrics == _comparable(ref.metrics)
+    reference, _ = single.run_case(s)
+    assert np.array_equal(reference.record, ref.record)
+
+
+def test_a_diverging_case_is_a_row_with_its_reason_and_the_others_fly_on():
+    # 1000 x the weight on a 0.09 kg hull without added mass: no step size integrates that
+    c = loads_campaign("missions: [straight]\nfactors:\n  weight: [1.0, 1000.0, 1.0]\n"
+                       "  mass: 0.001\n  added_mass: 0.0\n")
+    rows = worker.run_chunk(c.to_json(), [0, 1, 2])
+    assert [r["case_id"] for r in rows] == ["c000000", "c000001", "c000002"]
+    assert rows[0]["success"] and rows[2]["success"]
+    assert not rows[1]["success"] and not rows[1]["completed"]
+    assert rows[1]["failure_reason"].startswith("diverged at t = ")
+    # the reference loop says the same
+    assert worker.run_chunk(c.to_json(), [0, 1, 2], engine="single") == rows
+
+
+def test_a_case_that_makes_no_vehicle_is_a_row_with_its_reason():
+    c = loads_campaign("missions: [straight]\nfactors:\n  mass: {normal: [1.0, 0.01]}\n  inertia: [1.0]\n")
+    bad = loads_campaign("missions: [straight]\nfactors:\n  cg_z_m: [0.0, 1.0]\n  mass: 0.001\n  inertia: 0.001\n")
+    rows = worker.run_chunk(bad.to_json(), [0, 1])
+    assert rows[0]["success"]
+    assert rows[1]["failure_reason"].startswith("invalid case: invalid vehicle: M_RB (2.19) is not positive definite")
+    assert worker.run_chunk(c.to_json(), [0])[0]["success"]

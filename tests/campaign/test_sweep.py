@@ -1,0 +1,76 @@
+"""`ruvifist-hil sweep` end to end on real local Dask clusters: worker counts, a kill and
+--resume, reruns."""
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+
+from ruvifist_hil import cli
+from ruvifist_hil.campaign.store import Store
+
+
+def _table(out):
+    return pd.read_parquet(out / "results.parquet")
+
+
+def test_the_reference_run_has_every_case_once_with_csv_and_parquet_equal(reference_run):
+    df = _table(reference_run)
+    assert list(df["case_id"]) == [f"c{i:06d}" for i in range(48)]
+    csv = pd.read_csv(reference_run / "results.csv", keep_default_na=False,
+                      na_values=[""]).fillna({"failure_reason": ""})
+    assert list(csv["case_id"]) == list(df["case_id"])
+    assert (csv["max_cross_track_m"] == df["max_cross_track_m"]).all()  # CSV floats round-trip
+    assert df["completed"].any() and df["success"].any()
+    failed = df[~df["success"]]
+    assert (failed["failure_reason"] != "").all()  # every failure says why
+
+
+def test_a_killed_sweep_resumed_on_one_worker_equals_the_two_worker_run(campaign_file, reference_run,
+                                                                       tmp_path):
+    """Kill (SIGKILL: sweep, scheduler, workers), --resume, and the table is the reference's to
+    the bit: finished cases were kept, the rest flown, and neither the worker count (1 here, 2
+    there), the order of completion nor the engine (per-case loop, then batch) changed a row."""
+    out = tmp_path / "killed"
+    # the per-case loop (6x slower than the batch) on one worker: the kill lands mid-campaign
+    cmd = [sys.executable, "-m", "ruvifist_hil.cli", "sweep", str(campaign_file), "--out", str(out),
+           "--workers", "1", "--engine", "single", "--no-report"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "parts").glob("part-*.parquet")):  # the first chunk is stored
+            assert proc.poll() is None, "the sweep ended before its first chunk"
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep, its scheduler and its workers
+        proc.wait(timeout=60)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=60)
+    kept = Store(out).done()
+    assert 0 < len(kept) < 48
+    assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--no-report"]) == 2  # not without --resume
+    assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--workers", "1", "--resume",
+                     "--no-report"]) == 0
+    assert _table(out).equals(_table(reference_run))
+    assert (out / "results.csv").read_bytes() == (reference_run / "results.csv").read_bytes()
+
+
+def test_three_random_cases_rerun_identical_with_the_outputs_of_run(reference_run, capsys):
+    ids = random.Random(7).sample([f"c{i:06d}" for i in range(48)], 3)
+    for k, case_id in enumerate(ids):
+        args = ["sweep", str(reference_run), "--rerun", case_id] + ([] if k == 0 else ["--no-plots"])
+        assert cli.main(args) == 0, capsys.readouterr()
+        assert "identical to the campaign's row" in capsys.readouterr().out
+        folder = reference_run / "cases" / case_id
+        assert (folder / "run.csv").exists() and (folder / "metrics.json").exists()
+    assert (reference_run / "cases" / ids[0] / "xy.png").exists()
