@@ -9,11 +9,11 @@ import numpy as np
 
 from . import fast, integrator
 from .integrator import SimulationDiverged
-from .plant import Plant, rest_state
+from .plant import Plant, floating_state, rest_state
 from .vehicle import Vehicle, VehicleConfigError, load_vehicle
 
 __all__ = ["Plant", "SimulationDiverged", "Vehicle", "VehicleConfigError", "load_vehicle",
-           "rest_state", "simulate"]
+           "floating_state", "rest_state", "simulate"]
 
 
 def simulate(x0, thrust_n, current_ned=(0.0, 0.0, 0.0), t_end: float = 20.0, sample_dt: float = 1.0,

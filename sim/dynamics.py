@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import surface
 from .kinematics import quat_rate_matrix, rotation, smtrx
 
 N_STATE = 13
@@ -50,8 +51,14 @@ def restoring(R: np.ndarray, W: float, B: float, r_g: np.ndarray, r_b: np.ndarra
     return -np.concatenate([f_g + f_b, np.cross(r_g, f_g) + np.cross(r_b, f_b)])
 
 
-def derivative(x: np.ndarray, tau: np.ndarray, vehicle, current_ned=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """ẋ for state ``x`` (13), generalised force ``tau`` (6, N and N m) and NED current (m/s)."""
+def derivative(x: np.ndarray, forces: np.ndarray, vehicle, current_ned=(0.0, 0.0, 0.0),
+               bottom_depth_m: float | None = None) -> np.ndarray:
+    """ẋ for state ``x`` (13), thruster forces ``forces`` (8, N) and NED current (m/s).
+
+    Fully submerged this is (2.39) with τ = T F (2.51). Near the surface (``sim/surface.py``)
+    buoyancy follows the wetted hull, M_A and D scale with the submerged fraction s, and each
+    thrust with its propeller's wetted fraction. ``bottom_depth_m`` adds the sea floor.
+    """
     q = x[3:7]
     nu = x[7:13]
     R = rotation(q)
@@ -61,13 +68,23 @@ def derivative(x: np.ndarray, tau: np.ndarray, vehicle, current_ned=(0.0, 0.0, 0
     nu_c_dot = np.concatenate([-np.cross(w, v_c), np.zeros(3)])
     nu_r = nu - nu_c
 
+    forces = np.asarray(forces, dtype=float)
+    if surface.submerged(x, vehicle):
+        s, M, tau = 1.0, vehicle.M, vehicle.tcm @ forces
+        g = restoring(R, vehicle.W, vehicle.B, vehicle.r_g, vehicle.r_b)
+    else:
+        s, buoyancy = surface.hydrostatics(x, vehicle)
+        M = vehicle.M_RB + s * vehicle.M_A
+        tau = vehicle.tcm @ (surface.thrust_factors(x, vehicle) * forces)
+        g = restoring(R, vehicle.W, 0.0, vehicle.r_g, vehicle.r_b) - buoyancy
     rhs = (tau
            - coriolis_rigid_body(nu, vehicle.m, vehicle.r_g, vehicle.I_o) @ nu
-           - coriolis_added_mass(nu_r, vehicle.M_A) @ nu_r
-           - damping(nu_r, vehicle.D_lin, vehicle.D_quad) @ nu_r
-           - restoring(R, vehicle.W, vehicle.B, vehicle.r_g, vehicle.r_b)
-           + vehicle.M_A @ nu_c_dot)
-    nu_dot = vehicle.M_inv @ rhs
+           - coriolis_added_mass(nu_r, s * vehicle.M_A) @ nu_r
+           - s * damping(nu_r, vehicle.D_lin, vehicle.D_quad) @ nu_r
+           - g
+           + s * vehicle.M_A @ nu_c_dot
+           + surface.bottom_contact(x, vehicle, bottom_depth_m))
+    nu_dot = vehicle.M_inv @ rhs if s == 1.0 else np.linalg.solve(M, rhs)
 
     xdot = np.empty(N_STATE)
     xdot[0:3] = R @ nu[:3]  # ṗ^n = R(q) v, (2.17)

@@ -13,7 +13,8 @@ import math
 import numba
 import numpy as np
 
-from . import integrator
+from . import integrator, surface
+from .vehicle import MAX_COLUMNS
 
 N_BODY = 13
 N_THR = 8
@@ -32,9 +33,22 @@ P_CUR = 151  # NED current, 3
 P_MDIAG = 154  # diag(M), 6
 P_MARGIN = 160  # integrator.STABILITY_MARGIN (passed as data: numba's cache freezes imported globals)
 P_MAXSUB = 161  # integrator.MAX_SUBSTEPS
-P_SIZE = 162
-# Scratch rows: k1..k4, trial state, ESC chain, backup; columns: state + 18 scratch numbers.
-WORK_ROWS, WORK_COLS = 7, N_FULL + 18
+# Free surface and sea floor (sim/surface.py); P_SURF = 0: an unbounded ocean.
+P_SURF, P_BETA, P_VHULL = 162, 163, 164  # flag, N of buoyancy per wet m³, hull volume
+P_RBOUND = 165  # no body point of hull or propellers is farther than this from CO
+P_ZTOP, P_ZBOT = 166, 167  # body z of the hull's top and bottom faces
+P_NCOL, P_PROPR = 168, 169  # hull columns, propeller radius
+P_BOTTOM = 170  # depth of the sea floor, m (<= 0: none)
+P_KC, P_CC, P_MU, P_VSLIP = 171, 172, 173, 174  # per-corner contact stiffness/damping, friction
+P_R2C = 175  # largest squared distance of a corner from CO
+P_MRB = 176  # M_RB, 36, row-major
+P_THRPOS = 212  # thruster positions, 8 x 3
+P_CORN = 236  # hull corners, 8 x 3
+P_COLS = 260  # hull columns: x, y, area
+P_SIZE = P_COLS + 3 * MAX_COLUMNS
+# Scratch rows: k1..k4, trial state, ESC chain, backup; columns: state + 18 scratch numbers
+# + a 6 x 7 augmented matrix (the mass matrix of a partly wet hull).
+WORK_ROWS, WORK_COLS = 7, N_FULL + 18 + 42
 
 #: Magnitudes below this are flushed to zero after each step (far below any physical meaning).
 TINY = 1e-150
@@ -59,12 +73,43 @@ def pack(vehicle, current_ned=(0.0, 0.0, 0.0), lag: bool = True) -> np.ndarray:
     p[P_MDIAG:P_MDIAG + 6] = np.diag(vehicle.M)
     p[P_MARGIN] = integrator.STABILITY_MARGIN
     p[P_MAXSUB] = integrator.MAX_SUBSTEPS
+    p[P_MRB:P_MRB + 36] = vehicle.M_RB.ravel()
+    hull = vehicle.hull
+    if hull is not None:
+        cols = hull.columns()
+        corners = hull.corners()
+        p[P_SURF], p[P_BETA], p[P_VHULL] = 1.0, vehicle.B / hull.volume_m3, hull.volume_m3
+        reach = np.concatenate([np.linalg.norm(corners, axis=1),
+                                np.linalg.norm(vehicle.thruster_positions_m, axis=1) + vehicle.propeller_radius_m])
+        p[P_RBOUND] = reach.max() * (1.0 + 1e-9) + 1e-9
+        p[P_ZTOP], p[P_ZBOT] = hull.center_m[2] - hull.height_m / 2, hull.center_m[2] + hull.height_m / 2
+        p[P_NCOL], p[P_PROPR] = len(cols), vehicle.propeller_radius_m
+        p[P_BOTTOM] = vehicle.bottom_depth_m if vehicle.bottom_depth_m is not None else 0.0
+        p[P_KC], p[P_CC] = surface.contact_gains(vehicle)
+        p[P_MU], p[P_VSLIP] = vehicle.contact.friction, vehicle.contact.slip_speed_m_s
+        p[P_R2C] = (corners ** 2).sum(axis=1).max()
+        p[P_THRPOS:P_THRPOS + 24] = vehicle.thruster_positions_m.ravel()
+        p[P_CORN:P_CORN + 24] = corners.ravel()
+        p[P_COLS:P_COLS + cols.size] = cols.ravel()
     return p
 
 
 @_jit
 def derivative(x, F_ss, p, out):
-    """ẋ of the 21-state plant into ``out``; see dynamics.derivative for the equations."""
+    """ẋ of the 21-state plant into ``out``; see dynamics.derivative for the equations.
+
+    Deeper than any hull point reaches and clear of the floor, the ch. 2 model alone (the common
+    case, kept as lean as before the surface existed); otherwise the surface-aware version.
+    """
+    if p[P_SURF] != 0.0 and (x[2] < p[P_RBOUND] or (p[P_BOTTOM] > 0.0 and x[2] + p[P_RBOUND] > p[P_BOTTOM])):
+        derivative_surface(x, F_ss, p, out)
+    else:
+        derivative_submerged(x, F_ss, p, out)
+
+
+@_jit
+def derivative_submerged(x, F_ss, p, out):
+    """ẋ of the fully submerged plant (thesis ch. 2, dynamics.derivative) into ``out``."""
     e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
     u, v, w, pr, qr, rr = x[7], x[8], x[9], x[10], x[11], x[12]
     # R(q), body -> NED (Fossen (2.72))
@@ -156,6 +201,269 @@ def derivative(x, F_ss, p, out):
 
 
 @_jit
+def derivative_surface(x, F_ss, p, out):
+    """ẋ near the surface or the floor (sim/surface.py); equal to derivative_submerged when wet."""
+    e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
+    u, v, w, pr, qr, rr = x[7], x[8], x[9], x[10], x[11], x[12]
+    # R(q), body -> NED (Fossen (2.72))
+    r00 = 1 - 2 * (e2 * e2 + e3 * e3); r01 = 2 * (e1 * e2 - e3 * e0); r02 = 2 * (e1 * e3 + e2 * e0)
+    r10 = 2 * (e1 * e2 + e3 * e0); r11 = 1 - 2 * (e1 * e1 + e3 * e3); r12 = 2 * (e2 * e3 - e1 * e0)
+    r20 = 2 * (e1 * e3 - e2 * e0); r21 = 2 * (e2 * e3 + e1 * e0); r22 = 1 - 2 * (e1 * e1 + e2 * e2)
+    # current in body axes, ν_r (2.35), and ν̇_c = [-ω × v_c; 0]
+    cn, ce, cd = p[P_CUR], p[P_CUR + 1], p[P_CUR + 2]
+    vcx = r00 * cn + r10 * ce + r20 * cd
+    vcy = r01 * cn + r11 * ce + r21 * cd
+    vcz = r02 * cn + r12 * ce + r22 * cd
+    ur, vr, wr = u - vcx, v - vcy, w - vcz
+    acx = -(qr * vcz - rr * vcy)
+    acy = -(rr * vcx - pr * vcz)
+    acz = -(pr * vcy - qr * vcx)
+    m = p[P_M]
+    gx, gy, gz = p[P_RG], p[P_RG + 1], p[P_RG + 2]
+    # τ = T F (2.51)
+    rhs = out[N_FULL:N_FULL + 6]  # scratch behind the derivative
+    # Near the surface (sim/surface.py): the wetted fraction sf scales M_A and D, each propeller
+    # gives its wetted share of thrust, buoyancy follows the wet part of the hull.
+    wet = True
+    if p[P_SURF] != 0.0 and x[2] < p[P_RBOUND]:
+        wet = all_wet(x[2], r20, r21, r22, p)
+    sf = 1.0
+    if wet:
+        for i in range(6):
+            s = 0.0
+            for j in range(N_THR):
+                s += p[P_TCM + 8 * i + j] * x[N_BODY + j]
+            rhs[i] = s
+    else:
+        vol, smx, smy, smz = wet_hull(x[2], r20, r21, r22, p)
+        sf = vol / p[P_VHULL]
+        r = p[P_PROPR]
+        for i in range(6):
+            rhs[i] = 0.0
+        for j in range(N_THR):
+            o = P_THRPOS + 3 * j
+            d = x[2] + r20 * p[o] + r21 * p[o + 1] + r22 * p[o + 2]
+            f = min(max((d + r) / (2.0 * r), 0.0), 1.0) * x[N_BODY + j]
+            for i in range(6):
+                rhs[i] += p[P_TCM + 8 * i + j] * f
+    # C_RB(ν)ν = [m ω×v + m ω×(ω×r_g); ω×(I_o ω) + m r_g×(ω×v)]   (2.20)
+    wxv_x = qr * w - rr * v; wxv_y = rr * u - pr * w; wxv_z = pr * v - qr * u
+    wxr_x = qr * gz - rr * gy; wxr_y = rr * gx - pr * gz; wxr_z = pr * gy - qr * gx
+    wwr_x = qr * wxr_z - rr * wxr_y; wwr_y = rr * wxr_x - pr * wxr_z; wwr_z = pr * wxr_y - qr * wxr_x
+    Iw_x = p[P_IO] * pr + p[P_IO + 1] * qr + p[P_IO + 2] * rr
+    Iw_y = p[P_IO + 3] * pr + p[P_IO + 4] * qr + p[P_IO + 5] * rr
+    Iw_z = p[P_IO + 6] * pr + p[P_IO + 7] * qr + p[P_IO + 8] * rr
+    rhs[0] -= m * (wxv_x + wwr_x)
+    rhs[1] -= m * (wxv_y + wwr_y)
+    rhs[2] -= m * (wxv_z + wwr_z)
+    rhs[3] -= (qr * Iw_z - rr * Iw_y) + m * (gy * wxv_z - gz * wxv_y)
+    rhs[4] -= (rr * Iw_x - pr * Iw_z) + m * (gz * wxv_x - gx * wxv_z)
+    rhs[5] -= (pr * Iw_y - qr * Iw_x) + m * (gx * wxv_y - gy * wxv_x)
+    # C_A(ν_r)ν_r = [ω×a; v_r×a + ω×b], a = A11 v_r + A12 ω, b = A21 v_r + A22 ω   (2.31)
+    a = out[N_FULL + 6:N_FULL + 12]  # scratch
+    nur = out[N_FULL + 12:N_FULL + 18]  # scratch: ν_r
+    nur[0], nur[1], nur[2], nur[3], nur[4], nur[5] = ur, vr, wr, pr, qr, rr
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += p[P_MA + 6 * i + j] * nur[j]
+        a[i] = sf * s
+    ax, ay, az, bx, by, bz = a[0], a[1], a[2], a[3], a[4], a[5]
+    rhs[0] -= qr * az - rr * ay
+    rhs[1] -= rr * ax - pr * az
+    rhs[2] -= pr * ay - qr * ax
+    rhs[3] -= (vr * az - wr * ay) + (qr * bz - rr * by)
+    rhs[4] -= (wr * ax - ur * az) + (rr * bx - pr * bz)
+    rhs[5] -= (ur * ay - vr * ax) + (pr * by - qr * bx)
+    # D(ν_r)ν_r (2.32)
+    for i in range(6):
+        rhs[i] -= sf * ((p[P_DL + i] + p[P_DQ + i] * abs(nur[i])) * nur[i])
+    # g(q) (2.25): f_g = W Rᵀe3, f_b = -B Rᵀe3;  g = -[f_g + f_b; r_g×f_g + r_b×f_b]
+    W, B = p[P_W], p[P_B]
+    fgx, fgy, fgz = W * r20, W * r21, W * r22
+    if wet:
+        fbx, fby, fbz = -B * r20, -B * r21, -B * r22
+        bx_, by_, bz_ = p[P_RB], p[P_RB + 1], p[P_RB + 2]
+        rhs[0] += fgx + fbx
+        rhs[1] += fgy + fby
+        rhs[2] += fgz + fbz
+        rhs[3] += (gy * fgz - gz * fgy) + (by_ * fbz - bz_ * fby)
+        rhs[4] += (gz * fgx - gx * fgz) + (bz_ * fbx - bx_ * fbz)
+        rhs[5] += (gx * fgy - gy * fgx) + (bx_ * fby - by_ * fbx)
+    else:  # buoyancy β V_sub at the wet part's centroid: f_b = -β V_sub Rᵀe3, m_b = S × (-β Rᵀe3)
+        beta = p[P_BETA]
+        ex, ey, ez = -beta * r20, -beta * r21, -beta * r22
+        rhs[0] += fgx + vol * ex
+        rhs[1] += fgy + vol * ey
+        rhs[2] += fgz + vol * ez
+        rhs[3] += (gy * fgz - gz * fgy) + (smy * ez - smz * ey)
+        rhs[4] += (gz * fgx - gx * fgz) + (smz * ex - smx * ez)
+        rhs[5] += (gx * fgy - gy * fgx) + (smx * ey - smy * ex)
+    # + M_A ν̇_c
+    for i in range(6):
+        rhs[i] += sf * (p[P_MA + 6 * i] * acx + p[P_MA + 6 * i + 1] * acy + p[P_MA + 6 * i + 2] * acz)
+    if p[P_BOTTOM] > 0.0 and x[2] + p[P_RBOUND] > p[P_BOTTOM]:
+        add_bottom_contact(x, r00, r01, r02, r10, r11, r12, r20, r21, r22, p, rhs)
+    if wet:  # ν̇ = M⁻¹ rhs
+        for i in range(6):
+            s = 0.0
+            for j in range(6):
+                s += p[P_MINV + 6 * i + j] * rhs[j]
+            out[7 + i] = s
+    else:  # (M_RB + sf M_A) ν̇ = rhs
+        solve_mass(p, sf, rhs, out[N_FULL + 18:N_FULL + 60].reshape((6, 7)), out[7:13])
+    # kinematics: ṗ = R v, q̇ = T_q(q) ω
+    out[0] = r00 * u + r01 * v + r02 * w
+    out[1] = r10 * u + r11 * v + r12 * w
+    out[2] = r20 * u + r21 * v + r22 * w
+    out[3] = 0.5 * (-e1 * pr - e2 * qr - e3 * rr)
+    out[4] = 0.5 * (e0 * pr - e3 * qr + e2 * rr)
+    out[5] = 0.5 * (e3 * pr + e0 * qr - e1 * rr)
+    out[6] = 0.5 * (-e2 * pr + e1 * qr + e0 * rr)
+    # thruster lag: Ḟ = (F_ss - F)/τ
+    k = p[P_INV_TAU]
+    for j in range(N_THR):
+        out[N_BODY + j] = k * (F_ss[j] - x[N_BODY + j])
+
+
+@_jit
+def all_wet(z, r20, r21, r22, p):
+    """Hull corners all below the surface and every propeller at least one radius under."""
+    for k in range(8):
+        o = P_CORN + 3 * k
+        if z + r20 * p[o] + r21 * p[o + 1] + r22 * p[o + 2] <= 0.0:
+            return False
+    for j in range(N_THR):
+        o = P_THRPOS + 3 * j
+        if z + r20 * p[o] + r21 * p[o + 1] + r22 * p[o + 2] < p[P_PROPR]:
+            return False
+    return True
+
+
+@_jit
+def wet_hull(z, r20, r21, r22, p):
+    """Wet volume and its first moment (body axes) by columns, see surface.column_segments."""
+    top, bot = p[P_ZTOP], p[P_ZBOT]
+    vol = 0.0
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for i in range(int(p[P_NCOL])):
+        o = P_COLS + 3 * i
+        cx, cy, area = p[o], p[o + 1], p[o + 2]
+        d0 = z + r20 * cx + r21 * cy
+        if abs(r22) < 1e-12:
+            if d0 > 0.0:
+                lo, hi = top, bot
+            else:
+                lo, hi = top, top
+        else:
+            zeta = min(max(-d0 / r22, top), bot)
+            if r22 > 0.0:
+                lo, hi = zeta, bot
+            else:
+                lo, hi = top, zeta
+        v = area * (hi - lo)
+        vol += v
+        sx += v * cx
+        sy += v * cy
+        sz += v * 0.5 * (lo + hi)
+    return vol, sx, sy, sz
+
+
+@_jit
+def add_bottom_contact(x, r00, r01, r02, r10, r11, r12, r20, r21, r22, p, rhs):
+    """Sea-floor force on the hull corners into rhs, see surface.bottom_contact."""
+    u, v, w, pr, qr, rr = x[7], x[8], x[9], x[10], x[11], x[12]
+    k, c, mu, vslip, bottom = p[P_KC], p[P_CC], p[P_MU], p[P_VSLIP], p[P_BOTTOM]
+    for n in range(8):
+        o = P_CORN + 3 * n
+        cx, cy, cz = p[o], p[o + 1], p[o + 2]
+        pen = x[2] + r20 * cx + r21 * cy + r22 * cz - bottom
+        if pen <= 0.0:
+            continue
+        # velocity of the corner, body then NED
+        bvx = u + (qr * cz - rr * cy)
+        bvy = v + (rr * cx - pr * cz)
+        bvz = w + (pr * cy - qr * cx)
+        vn = r00 * bvx + r01 * bvy + r02 * bvz
+        ve = r10 * bvx + r11 * bvy + r12 * bvz
+        vd = r20 * bvx + r21 * bvy + r22 * bvz
+        normal = k * pen + c * vd
+        if normal <= 0.0:
+            continue
+        slip = max(math.sqrt(vn * vn + ve * ve), vslip)
+        fn_ = -mu * normal * vn / slip
+        fe_ = -mu * normal * ve / slip
+        fd_ = -normal
+        fx = r00 * fn_ + r10 * fe_ + r20 * fd_  # Rᵀ f
+        fy = r01 * fn_ + r11 * fe_ + r21 * fd_
+        fz = r02 * fn_ + r12 * fe_ + r22 * fd_
+        rhs[0] += fx
+        rhs[1] += fy
+        rhs[2] += fz
+        rhs[3] += cy * fz - cz * fy
+        rhs[4] += cz * fx - cx * fz
+        rhs[5] += cx * fy - cy * fx
+
+
+@_jit
+def solve_mass(p, sf, rhs, a, out):
+    """out = (M_RB + sf M_A)⁻¹ rhs by Gaussian elimination with partial pivoting (6 x 6)."""
+    for i in range(6):
+        for j in range(6):
+            a[i, j] = p[P_MRB + 6 * i + j] + sf * p[P_MA + 6 * i + j]
+        a[i, 6] = rhs[i]
+    for col in range(6):
+        piv = col
+        for i in range(col + 1, 6):
+            if abs(a[i, col]) > abs(a[piv, col]):
+                piv = i
+        if piv != col:
+            for j in range(7):
+                t = a[col, j]
+                a[col, j] = a[piv, j]
+                a[piv, j] = t
+        for i in range(col + 1, 6):
+            f = a[i, col] / a[col, col]
+            for j in range(col, 7):
+                a[i, j] -= f * a[col, j]
+    for i in range(5, -1, -1):
+        s = a[i, 6]
+        for j in range(i + 1, 6):
+            s -= a[i, j] * out[j]
+        out[i] = s / a[i, i]
+
+
+@_jit
+def contact_rate(x, p):
+    """Fastest rate (1/s) of the bottom contact when a corner is within 5 cm of the floor, else 0."""
+    if p[P_BOTTOM] <= 0.0 or x[2] + p[P_RBOUND] <= p[P_BOTTOM] - 0.05:
+        return 0.0
+    e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
+    r20 = 2 * (e1 * e3 - e2 * e0); r21 = 2 * (e2 * e3 + e1 * e0); r22 = 1 - 2 * (e1 * e1 + e2 * e2)
+    near = False
+    spring = 0.0
+    for n in range(8):
+        o = P_CORN + 3 * n
+        pen = x[2] + r20 * p[o] + r21 * p[o + 1] + r22 * p[o + 2] - p[P_BOTTOM]
+        if pen > -0.05:
+            near = True
+        if pen > 0.0:
+            spring += p[P_KC] * pen
+    if not near:
+        return 0.0
+    m = min(p[P_MDIAG], min(p[P_MDIAG + 1], p[P_MDIAG + 2]))
+    inertia = min(p[P_MDIAG + 3], min(p[P_MDIAG + 4], p[P_MDIAG + 5]))
+    r2 = p[P_R2C]
+    c4, k4 = 4.0 * p[P_CC], 4.0 * p[P_KC]
+    friction = p[P_MU] * spring / p[P_VSLIP]
+    rate = max(c4 / m, c4 * r2 / inertia)
+    rate = max(rate, max(math.sqrt(k4 / m), math.sqrt(k4 * r2 / inertia)))
+    return max(rate, max(friction / m, friction * r2 / inertia))
+
+
+@_jit
 def n_substeps(x, p, dt):
     """Sub-steps that keep RK4 stable (integrator.fastest_rate / substeps, compiled)."""
     e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
@@ -175,6 +483,8 @@ def n_substeps(x, p, dt):
         lam = (p[P_DL + i] + 2.0 * p[P_DQ + i] * abs(nr)) / p[P_MDIAG + i]
         if lam > rate:
             rate = lam
+    if p[P_BOTTOM] > 0.0:
+        rate = max(rate, contact_rate(x, p))
     limit = dt * rate / p[P_MARGIN]
     if not limit <= p[P_MAXSUB]:  # also catches NaN
         return int(p[P_MAXSUB]) + 1

@@ -62,20 +62,22 @@ def check_finite(x: np.ndarray, t: float) -> None:
         raise SimulationDiverged(f"state is not finite at t = {t:.3f} s: {x.tolist()}")
 
 
-def reference_step(x: np.ndarray, tau: np.ndarray, vehicle, current_ned, dt: float) -> np.ndarray:
-    """One plant step of the 13-state rigid body under constant ``tau`` with the reference model.
+def reference_step(x: np.ndarray, forces: np.ndarray, vehicle, current_ned, dt: float,
+                   bottom_depth_m: float | None = None) -> np.ndarray:
+    """One plant step of the 13-state rigid body under constant thruster ``forces`` (8, N).
 
     Same rule as the compiled path: sub-steps from the damping rate, RK4, renormalised q.
     """
+    from . import surface
     from .dynamics import derivative  # local: integrator stays model-agnostic for rk4()
 
     current = np.asarray(current_ned, dtype=float)
     R_T_c = _body_current(x[3:7], current)
     nu_r = x[7:13] - np.concatenate([R_T_c, np.zeros(3)])
-    n = substeps(fastest_rate(nu_r, vehicle), dt)
+    n = substeps(max(fastest_rate(nu_r, vehicle), surface.contact_rate(x, vehicle, bottom_depth_m)), dt)
     h = dt / n
     for _ in range(n):
-        x = rk4(lambda s: derivative(s, tau, vehicle, current), x, h)
+        x = rk4(lambda s: derivative(s, forces, vehicle, current, bottom_depth_m), x, h)
     normalise_quaternion(x)
     return x
 

@@ -7,11 +7,12 @@ Stepping is done by the compiled kernels of ``sim/fast.py``.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from . import fast
+from . import fast, surface
 from .integrator import SimulationDiverged
 from .t200 import PWM_NEUTRAL_US
 from .vehicle import Vehicle, load_vehicle
@@ -26,6 +27,19 @@ def rest_state() -> np.ndarray:
     return x
 
 
+def floating_state(vehicle: Vehicle) -> np.ndarray:
+    """Level, facing north, at rest and afloat at its draft (:func:`rest_state` without a hull).
+
+    A vehicle that does not float (W >= B) starts awash: the top of its hull at the surface.
+    """
+    x = rest_state()
+    hull = vehicle.hull
+    if hull is not None:
+        x[2] = (surface.floating_draft(vehicle) if vehicle.W < vehicle.B
+                else -(hull.center_m[2] - hull.height_m / 2))
+    return x
+
+
 class Plant:
     """RUVIFIST in the water, stepped at a fixed ``dt``.
 
@@ -34,7 +48,7 @@ class Plant:
     vehicle : Vehicle, optional
         Validated vehicle description; default the shipped RUVIFIST YAML.
     x0 : array (13), optional
-        Initial ``[x, y, z, qη, qε1, qε2, qε3, u, v, w, p, q, r]``; default :func:`rest_state`.
+        Initial ``[x, y, z, qη, qε1, qε2, qε3, u, v, w, p, q, r]``; default :func:`floating_state`.
     current_ned : 3 floats
         Constant irrotational ocean current in NED, m/s.
     dt : float
@@ -63,7 +77,7 @@ class Plant:
     # ------------------------------------------------------------------ state
     def reset(self, x0=None) -> None:
         """Back to ``x0`` at t = 0 with thrusters stopped and the ESC queue at neutral."""
-        x0 = rest_state() if x0 is None else np.asarray(x0, dtype=float)
+        x0 = floating_state(self.vehicle) if x0 is None else np.asarray(x0, dtype=float)
         if x0.shape != (fast.N_BODY,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"initial state must be 13 finite numbers [x y z qη qε1 qε2 qε3 u v w p q r], got {x0!r}")
         norm = np.linalg.norm(x0[3:7])
@@ -108,6 +122,36 @@ class Plant:
         out = np.zeros(fast.WORK_COLS)
         fast.derivative(self._x, np.zeros(N_THRUSTERS), self._p, out)
         return out[7:13].copy()
+
+    @property
+    def bottom_depth_m(self) -> float | None:
+        """Depth of the sea floor, m, or None (no floor)."""
+        depth = self._p[fast.P_BOTTOM]
+        return float(depth) if depth > 0.0 else None
+
+    @bottom_depth_m.setter
+    def bottom_depth_m(self, value: float | None) -> None:
+        if value is not None and not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"sea-floor depth must be a positive number of metres (or none), got {value!r}")
+        if value is not None and self.vehicle.hull is None:
+            raise ValueError(f"{self.vehicle.name} has no 'hull' in its YAML: a sea floor needs the hull's corners")
+        self._p[fast.P_BOTTOM] = 0.0 if value is None else float(value)
+
+    @property
+    def on_bottom(self) -> bool:
+        """True while a hull corner touches the sea floor."""
+        bottom = self.bottom_depth_m
+        if bottom is None:
+            return False
+        return bool(surface.depth_of(self.x, self.vehicle.hull.corners()).max() > bottom)
+
+    @property
+    def altitude_m(self) -> float | None:
+        """Height of the hull's lowest corner above the sea floor, m (None without a floor)."""
+        bottom = self.bottom_depth_m
+        if bottom is None:
+            return None
+        return float(bottom - surface.depth_of(self.x, self.vehicle.hull.corners()).max())
 
     @property
     def current_ned(self) -> np.ndarray:

@@ -19,10 +19,57 @@ from .t200 import T200Table
 
 DEFAULT_VEHICLE = Path(__file__).with_name("vehicle.yaml")
 DATA_DIR = Path(__file__).with_name("data")
+#: Most hull columns the compiled kernel holds (sim/fast.py packs them into its parameter vector).
+MAX_COLUMNS = 128
 
 
 class VehicleConfigError(ValueError):
     """A vehicle YAML that cannot describe a vehicle; the message says where and why."""
+
+
+@dataclass(frozen=True)
+class Hull:
+    """The displacing hull as a box in body axes, for the free surface (``sim/surface.py``).
+
+    The box is split into ``strips`` (along x, along y) vertical columns; the hydrostatics
+    integrate each column's submerged length, so the waterplane area is ``length x beam`` and
+    its second moments those of the box (less a 1/n² discretisation term).
+    """
+
+    length_m: float
+    beam_m: float
+    height_m: float
+    center_m: np.ndarray
+    strips: tuple[int, int]
+
+    @property
+    def volume_m3(self) -> float:
+        return self.length_m * self.beam_m * self.height_m
+
+    def columns(self) -> np.ndarray:
+        """(n, 3): body x, body y and plan area (m²) of each column."""
+        nx, ny = self.strips
+        dx, dy = self.length_m / nx, self.beam_m / ny
+        xs = self.center_m[0] - self.length_m / 2 + dx * (np.arange(nx) + 0.5)
+        ys = self.center_m[1] - self.beam_m / 2 + dy * (np.arange(ny) + 0.5)
+        X, Y = np.meshgrid(xs, ys, indexing="ij")
+        return np.column_stack([X.ravel(), Y.ravel(), np.full(nx * ny, dx * dy)])
+
+    def corners(self) -> np.ndarray:
+        """(8, 3): the box's corners in body axes (the bottom-contact points)."""
+        half = np.array([self.length_m, self.beam_m, self.height_m]) / 2
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        return self.center_m + signs * half
+
+
+@dataclass(frozen=True)
+class BottomContact:
+    """Spring-damper-friction contact of the hull corners with a flat sea floor."""
+
+    stiffness_n_m: float
+    damping_ratio: float
+    friction: float
+    slip_speed_m_s: float
 
 
 @dataclass(frozen=True)
@@ -50,6 +97,14 @@ class Vehicle:
     dead_time_s: float
     time_constant_s: float
     source: str = ""
+    #: Free surface and sea floor (None: an unbounded ocean, the model of thesis ch. 2).
+    hull: Hull | None = None
+    thruster_positions_m: np.ndarray | None = None  # (8, 3) body axes, consistent with tcm
+    propeller_radius_m: float = 0.038
+    rho_kg_m3: float = 1000.0
+    bottom_depth_m: float | None = None
+    contact: BottomContact = BottomContact(4.0e4, 1.0, 0.5, 0.02)
+    gps_antenna_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     M_RB: np.ndarray = field(init=False, repr=False)
     M: np.ndarray = field(init=False, repr=False)
     M_inv: np.ndarray = field(init=False, repr=False)
@@ -61,6 +116,11 @@ class Vehicle:
         object.__setattr__(self, "M_RB", M_RB)
         object.__setattr__(self, "M", M)
         object.__setattr__(self, "M_inv", np.linalg.inv(M))
+
+    @property
+    def g(self) -> float:
+        """Gravity, m/s², as the YAML's weight and mass imply (W = m g, table 2.2: 9.81)."""
+        return self.W / self.m
 
     @property
     def n_thrusters(self) -> int:
@@ -125,6 +185,57 @@ def _positive_definite(path: str, matrix: np.ndarray) -> None:
             "check the inertia, the products of inertia and the centre of gravity")
 
 
+def _surface(tree: dict, *, W: float, B: float, m: float, r_b: np.ndarray, tcm: np.ndarray) -> dict:
+    """The free-surface and sea-floor part of the YAML: hull, thruster positions, water, bottom."""
+    hull = Hull(length_m=_number(tree, "hull.length_m", positive=True),
+                beam_m=_number(tree, "hull.beam_m", positive=True),
+                height_m=_number(tree, "hull.height_m", positive=True),
+                center_m=_array(tree, "hull.center_m", (3,)),
+                strips=_strips(tree))
+    rho = _number(tree, "water.density_kg_m3", positive=True)
+    g = W / m
+    displaced = rho * g * hull.volume_m3
+    if abs(displaced - B) > 0.02 * B:
+        raise VehicleConfigError(
+            f"the hull ({hull.length_m:g} x {hull.beam_m:g} x {hull.height_m:g} m = {hull.volume_m3:.4f} m³) "
+            f"displaces rho g V = {displaced:.1f} N, but 'rigid_body.buoyancy_n' is {B:g} N; "
+            f"make them agree within 2 % (height {B / (rho * g * hull.length_m * hull.beam_m):.4f} m would)")
+    if np.linalg.norm(hull.center_m - r_b) > 1e-3:
+        raise VehicleConfigError(
+            f"'hull.center_m' {hull.center_m.tolist()} is not 'rigid_body.center_of_buoyancy_m' "
+            f"{r_b.tolist()}: a fully submerged box has its centre of buoyancy at its centre")
+    pos = _array(tree, "thrusters.positions_m", (tcm.shape[1], 3))
+    for j in range(tcm.shape[1]):
+        force, moment = tcm[:3, j], tcm[3:, j]
+        if np.abs(np.cross(pos[j], force) - moment).max() > 1e-6:
+            raise VehicleConfigError(
+                f"thruster {j + 1} at {pos[j].tolist()} m with direction {force.tolist()} gives moment "
+                f"{np.cross(pos[j], force).round(6).tolist()} N m per N, but column {j + 1} of "
+                f"'thrust_configuration' has {moment.tolist()} (r x f, (2.50))")
+    bottom = tree.get("water", {}).get("bottom_depth_m")
+    if bottom is not None:
+        bottom = _number(tree, "water.bottom_depth_m", positive=True)
+    contact = BottomContact(stiffness_n_m=_number(tree, "water.bottom_contact.stiffness_n_m", positive=True),
+                            damping_ratio=_number(tree, "water.bottom_contact.damping_ratio", nonneg=True),
+                            friction=_number(tree, "water.bottom_contact.friction_coefficient", nonneg=True),
+                            slip_speed_m_s=_number(tree, "water.bottom_contact.slip_speed_m_s", positive=True))
+    return dict(hull=hull, thruster_positions_m=pos,
+                propeller_radius_m=_number(tree, "thrusters.propeller_radius_m", positive=True),
+                rho_kg_m3=rho, bottom_depth_m=bottom, contact=contact,
+                gps_antenna_m=_array(tree, "sensors.gps_antenna_m", (3,)))
+
+
+def _strips(tree: dict) -> tuple[int, int]:
+    value = _get(tree, "hull.strips")
+    if (not isinstance(value, list) or len(value) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 32 for v in value)
+            or value[0] * value[1] > MAX_COLUMNS):
+        raise VehicleConfigError(
+            f"'hull.strips' is {value!r}; expected [columns along x, columns along y], whole numbers "
+            f"1-32 with at most {MAX_COLUMNS} columns in all")
+    return value[0], value[1]
+
+
 def vehicle_from_dict(tree: dict, *, base_dir: Path = DATA_DIR, source: str = "<dict>") -> Vehicle:
     """Build a validated :class:`Vehicle` from the parsed YAML tree."""
     if not isinstance(tree, dict):
@@ -164,6 +275,7 @@ def vehicle_from_dict(tree: dict, *, base_dir: Path = DATA_DIR, source: str = "<
         voltage = _number(tree, "thrusters.supply_voltage_v", positive=True)
         dead = _number(tree, "thrusters.dead_time_s", nonneg=True)
         tau = _number(tree, "thrusters.time_constant_s", positive=True)
+        surface = _surface(tree, W=W, B=B, m=m, r_b=r_b, tcm=tcm) if "hull" in tree else {}
     except VehicleConfigError as exc:
         raise VehicleConfigError(f"{source}: {exc}") from None
 
@@ -182,7 +294,7 @@ def vehicle_from_dict(tree: dict, *, base_dir: Path = DATA_DIR, source: str = "<
     try:
         vehicle = Vehicle(name=str(tree.get("name", "vehicle")), m=m, W=W, B=B, I_o=I_o, r_g=r_g, r_b=r_b,
                           M_A=M_A, D_lin=D_lin, D_quad=D_quad, tcm=tcm, t200=t200, voltage_v=voltage,
-                          dead_time_s=dead, time_constant_s=tau, source=source)
+                          dead_time_s=dead, time_constant_s=tau, source=source, **surface)
     except np.linalg.LinAlgError:
         raise VehicleConfigError(f"{source}: M_RB + M_A (2.19) is singular; check the inertia, the "
                                  "centre of gravity and the added mass") from None

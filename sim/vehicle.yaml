@@ -40,6 +40,21 @@ thrust_configuration:
 
 thrusters:
   model: Blue Robotics T200 with Basic ESC
+  # Body positions of thrusters 1..8 (m), consistent with the moment rows of (2.52) (checked on
+  # load: column j = [f_j; r_j x f_j], (2.50)). (2.52) fixes y of 1-4, x and y of 5-8; it leaves
+  # x of 1-4 and z of all free (thrust along x at z = 0 has no pitch moment): x = +-0.3 m, z = 0
+  # are modelling choices. A thruster whose propeller leaves the water loses its thrust linearly
+  # over its propeller diameter (T200: 76 mm), see sim/surface.py.
+  positions_m:
+    - [ 0.3, -0.4, 0.0]
+    - [ 0.3,  0.4, 0.0]
+    - [-0.3,  0.4, 0.0]
+    - [-0.3, -0.4, 0.0]
+    - [ 0.0, -0.3, 0.0]
+    - [ 0.0,  0.3, 0.0]
+    - [ 0.8,  0.0, 0.0]
+    - [-0.8,  0.0, 0.0]
+  propeller_radius_m: 0.038
   # Relative to this file, or the name of a file shipped in sim/data/.
   performance_table: t200_performance.csv
   supply_voltage_v: 16.0
@@ -47,3 +62,27 @@ thrusters:
   # as used by other T200 sims (shared/data/t200_notes.md). Identify on the bench.
   dead_time_s: 0.10
   time_constant_s: 0.15
+
+# The free surface (z = 0 NED) and the sea floor, sim/surface.py and docs/plant.md.
+# The thesis gives no hull drawing. The box spans the pitch thrusters 7/8 (x = +-0.8 m in
+# (2.52)), takes a 0.40 m beam, and the height that makes rho g V = B (895.1 N at rho = 1000,
+# g = W/m = 9.81: V = 0.09124 m³). Its centre is the centre of buoyancy. These are modelling
+# choices to revise against the CAD; the submerged model does not depend on them.
+hull:
+  length_m: 1.60
+  beam_m: 0.40
+  height_m: 0.1426
+  center_m: [0.0, 0.0, 0.0]
+  strips: [16, 8]             # columns along x and y for the waterline integration
+
+water:
+  density_kg_m3: 1000.0
+  bottom_depth_m: null        # metres below the surface; null: no sea floor (SIM_BOTTOM_M too)
+  bottom_contact:             # at the eight hull corners
+    stiffness_n_m: 40000.0    # all four bottom corners together; 12 N of buoyancy: 0.3 mm
+    damping_ratio: 1.0        # critical: no bounce
+    friction_coefficient: 0.5
+    slip_speed_m_s: 0.02      # Coulomb friction regularised below this sliding speed
+
+sensors:
+  gps_antenna_m: [0.0, 0.0, -0.25]   # on a mast 0.18 m above the deck: a fix only when above water

@@ -9,7 +9,11 @@ from sim.kinematics import euler_from_quat, quat_from_euler, rotation
 
 
 
-def state(pos=(0, 0, 0), q=(1, 0, 0, 0), nu=(0, 0, 0, 0, 0, 0)):
+#: Deep enough that the free surface (tests/plant/test_surface.py) plays no part: the ch. 2 model.
+DEEP = 50.0
+
+
+def state(pos=(0, 0, DEEP), q=(1, 0, 0, 0), nu=(0, 0, 0, 0, 0, 0)):
     return np.array([*pos, *q, *nu], dtype=float)
 
 SURGE = np.array([20.0, 20.0, -20.0, -20.0, 0, 0, 0, 0])  # 80 N of X, no yaw moment
@@ -119,7 +123,7 @@ def test_rise_along_the_nose_when_pitched_up_vertical(ruvifist):
     x0 = state(q=quat_from_euler(0.0, np.pi / 2 - 1e-6, 0.0))
     rows = sim.simulate(x0, np.zeros(8), t_end=20.0)
     level = sim.simulate(state(), np.zeros(8), t_end=20.0)
-    assert rows[-1, 2] < 10 * level[-1, 2] < 0
+    assert rows[-1, 2] - DEEP < 10 * (level[-1, 2] - DEEP) < 0
 
 
 # ---------------------------------------------------------------- terms of the model

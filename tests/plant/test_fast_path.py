@@ -24,7 +24,7 @@ def general_vehicle(ruvifist):
 def test_compiled_derivative_equals_reference(ruvifist, q, nu, forces, current, pos):
     vehicle = general_vehicle(ruvifist)
     x = np.concatenate([pos, q / np.linalg.norm(q), nu])
-    expected = dynamics.derivative(x, vehicle.tcm @ forces, vehicle, current)
+    expected = dynamics.derivative(x, forces, vehicle, current)
     full = np.concatenate([x, forces])
     out = np.zeros(fast.WORK_COLS)
     fast.derivative(full, np.zeros(8), fast.pack(vehicle, current, lag=False), out)
@@ -36,7 +36,7 @@ def test_compiled_derivative_equals_reference(ruvifist, q, nu, forces, current, 
 def test_compiled_step_equals_reference_step_including_sub_steps(ruvifist, nu, forces, current):
     vehicle = general_vehicle(ruvifist)
     x = np.concatenate([[0, 0, 0, 1.0, 0, 0, 0], nu])
-    expected = integrator.reference_step(x.copy(), vehicle.tcm @ forces, vehicle, current, 0.01)
+    expected = integrator.reference_step(x.copy(), forces, vehicle, current, 0.01)
     full = np.concatenate([x, forces])
     assert fast.direct_steps(full, fast.pack(vehicle, current, lag=False), 0.01, 1, fast.new_work()) == 0
     assert np.allclose(full[:13], expected, rtol=1e-10, atol=1e-12)

@@ -8,7 +8,9 @@ from sim.t200 import G0
 
 @pytest.fixture
 def plant(ruvifist):
-    return sim.Plant(ruvifist, dt=0.01)
+    deep = sim.rest_state()
+    deep[2] = 50.0  # well under the surface (tests/plant/test_surface.py covers it)
+    return sim.Plant(ruvifist, x0=deep, dt=0.01)
 
 
 def test_thrust_starts_after_the_dead_time_and_follows_a_first_order_lag(plant, ruvifist):

@@ -77,8 +77,10 @@ def test_edited_file_changes_the_model(tmp_path):
     path = tmp_path / "heavy.yaml"
     path.write_text(yaml.safe_dump(edited("rigid_body.buoyancy_n", 882.9)))
     vehicle = sim.load_vehicle(path)
-    rows = sim.simulate(sim.rest_state(), np.zeros(8), t_end=5.0, vehicle=vehicle)
-    assert np.allclose(rows[-1], sim.rest_state(), atol=1e-12)  # neutral: stays put
+    deep = sim.rest_state()
+    deep[2] = 20.0  # under the surface
+    rows = sim.simulate(deep, np.zeros(8), t_end=5.0, vehicle=vehicle)
+    assert np.allclose(rows[-1], deep, atol=1e-12)  # neutral: stays put
 
 
 def test_a_missing_thruster_table_names_the_key(tmp_path):
