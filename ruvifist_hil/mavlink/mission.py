@@ -27,8 +27,13 @@ Behaviour (spec, and where it differs from ArduPilot / PX4 / MAVSDK):
 * Legacy ``MISSION_ITEM`` / ``MISSION_REQUEST`` (float lat/lon) are accepted and answered in
   kind, as the spec requires.
 * Item 0 is a normal item (not home, unlike ArduPilot).
-* ``mission_type`` fence and rally: answered ``MAV_MISSION_UNSUPPORTED`` (not declared in
-  AUTOPILOT_VERSION).
+* ``mission_type`` fence and rally (MAVLink 2) go through the same protocol, each a store of
+  its own, atomic and persisted like the mission (``fence.json``, ``rally.json`` next to
+  ``mission.json``): fence items are checked one by one (:func:`~ruvifist_hil.mission.items.check_fence_item`)
+  and as a whole at the last one (:func:`~ruvifist_hil.mission.fence.check_fence`: polygons
+  complete); rally points are ``NAV_RALLY_POINT``.
+* Sanity (:mod:`ruvifist_hil.mission.sanity`, with the vehicle's home and ``MIS_MAX_DIST_M``):
+  a waypoint or rally point above the surface or too far from home is refused at that item.
 * ``MISSION_COUNT(0)`` and ``MISSION_CLEAR_ALL`` clear; ``MISSION_SET_CURRENT`` and
   ``MAV_CMD_DO_SET_MISSION_CURRENT`` set the current item; MISSION_CURRENT is broadcast on
   every change; MISSION_ITEM_REACHED is broadcast when the controller reports an item reached.
@@ -43,7 +48,11 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.mission.items import LOCAL_FRAMES, MissionItem, MissionItemError, check_item, item_from_int
+from ruvifist_hil.mission.fence import check_fence
+from ruvifist_hil.mission.geo import Home
+from ruvifist_hil.mission.items import (FENCE, LOCAL_FRAMES, RALLY, TYPE_NAMES, MissionItem, MissionItemError,
+                                        check_item, item_from_int)
+from ruvifist_hil.mission.sanity import check_in_area
 from ruvifist_hil.mavlink import persist
 from ruvifist_hil.mavlink.fastpath import Prepacked
 from ruvifist_hil.mavlink.heartbeat import CustomMode, VehicleState
@@ -65,6 +74,9 @@ HANDLES = frozenset({
 })
 
 _MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+#: The stores, and the file each persists to (next to the mission's).
+_TYPES = (_MISSION, FENCE, RALLY)
+_FILES = {_MISSION: None, FENCE: "fence.json", RALLY: "rally.json"}
 _GLOBAL_FLOAT_SCALE = 1e7
 _LOCAL_SCALE = 1e4
 _INT32 = (-(2**31), 2**31 - 1)
@@ -86,6 +98,7 @@ class _Upload:
     deadline: float
     retries: int = 0
     legacy: bool = False
+    mission_type: int = _MISSION
     endpoint: tuple = field(init=False, repr=False)  # of peer: compared once per item
 
     def __post_init__(self) -> None:
@@ -98,6 +111,12 @@ class _Upload:
 
 def _endpoint(peer: Peer) -> tuple:
     return (peer.link, peer.key, peer.sysid, peer.compid)
+
+
+def _snapshot_key(endpoint: tuple, mission_type: int):
+    """Download snapshots: the mission's by endpoint (as the express path looks it up), the
+    others' by (endpoint, type)."""
+    return endpoint if mission_type == _MISSION else (endpoint, mission_type)
 
 
 def item_from_legacy(msg) -> MissionItem:
@@ -141,10 +160,14 @@ def item_message(item: MissionItem, sysid: int, compid: int, current: int, legac
         item.z, item.mission_type)
 
 
-def request_message(seq: int, sysid: int, compid: int, legacy: bool):
+def request_message(seq: int, sysid: int, compid: int, legacy: bool, mission_type: int = _MISSION):
     """MISSION_REQUEST_INT (legacy uploads: MISSION_REQUEST) for item ``seq``, to sysid/compid."""
     make = mavlink.MAVLink_mission_request_message if legacy else _request_int
-    return make(sysid, compid, seq, _MISSION)
+    return make(sysid, compid, seq, mission_type)
+
+
+def _title(mission_type: int) -> str:
+    return TYPE_NAMES[mission_type].capitalize()
 
 
 class MissionService:
@@ -160,20 +183,31 @@ class MissionService:
         Where the mission persists (atomic JSON); loaded at start.
     timeouts : MissionTimeouts
     on_change : callable, optional
-        Called with the new item tuple after every accepted upload or clear.
+        Called with the new item tuple after every accepted upload or clear of the mission.
+    area : callable, optional
+        Returns (home, max distance from home in m) for :func:`~ruvifist_hil.mission.sanity.check_in_area`;
+        None: no such check.
+    on_fence_change : callable, optional
+        Called with the new fence items after every accepted fence upload or clear.
     """
 
     handles = HANDLES
 
     def __init__(self, state: VehicleState, capacity: Callable[[], int] = lambda: 1000,
                  path: Path | None = None, timeouts: MissionTimeouts = MissionTimeouts(),
-                 on_change: Callable[[tuple], None] | None = None) -> None:
+                 on_change: Callable[[tuple], None] | None = None,
+                 area: Callable[[], tuple[Home, float]] | None = None,
+                 on_fence_change: Callable[[tuple], None] | None = None) -> None:
         self.state = state
         self.capacity = capacity
         self.path = Path(path) if path is not None else None
         self.timeouts = timeouts
         self.on_change = on_change
+        self.area = area
+        self.on_fence_change = on_fence_change
         self.items: tuple[MissionItem, ...] = ()
+        self.fence_items: tuple[MissionItem, ...] = ()
+        self.rally_items: tuple[MissionItem, ...] = ()
         self.current = 0
         self.started = False
         self.complete = False
@@ -193,6 +227,38 @@ class MissionService:
                 log.warning("%s", self.problems[-1])
             if loaded is not None:
                 self.items, self.current = loaded
+            for mtype in (FENCE, RALLY):
+                where = self._path(mtype)
+                try:
+                    loaded = persist.load_mission(where)
+                except persist.StateFileError as exc:
+                    loaded = None
+                    self.problems.append(persist.set_aside(where, f"Stored {TYPE_NAMES[mtype]} not loaded: {exc}"))
+                    log.warning("%s", self.problems[-1])
+                if loaded is not None:
+                    self._set_stored(mtype, loaded[0])
+
+    # ------------------------------------------------------------------ stores
+    def stored(self, mission_type: int = _MISSION) -> tuple[MissionItem, ...]:
+        """The accepted items of ``mission_type`` (mission, fence or rally)."""
+        if mission_type == FENCE:
+            return self.fence_items
+        if mission_type == RALLY:
+            return self.rally_items
+        return self.items
+
+    def _set_stored(self, mission_type: int, items: tuple) -> None:
+        if mission_type == FENCE:
+            self.fence_items = items
+        elif mission_type == RALLY:
+            self.rally_items = items
+        else:
+            self.items = items
+
+    def _path(self, mission_type: int) -> Path | None:
+        if self.path is None or _FILES[mission_type] is None:
+            return self.path
+        return self.path.with_name(_FILES[mission_type])
 
     # ------------------------------------------------------------------ dispatch
     def handle(self, msg, peer: Peer, now: float) -> list[Out]:
@@ -205,34 +271,45 @@ class MissionService:
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_ACK:
             return self._on_ack(msg, peer)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL and mtype == mavlink.MAV_MISSION_TYPE_ALL:
-            outs = self._commit((), peer, "Mission cleared")  # no fence or rally to clear
-            for i, o in enumerate(outs):  # the ACK names the type that was asked for
-                if o.msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ACK:
-                    outs[i] = self._ack(peer, o.msg.type, mtype)
-            return outs
-        if mtype != _MISSION:
+            return self._clear_all(peer)
+        if mtype not in _TYPES:
             if mid in (mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM):
                 return []
             return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mtype)] + statustext(
-                f"Mission type {mtype} (fence/rally) is not supported", mavlink.MAV_SEVERITY_WARNING, peer)
+                f"Mission type {mtype} is not supported (0 mission, 1 fence, 2 rally)",
+                mavlink.MAV_SEVERITY_WARNING, peer)
         if mid != mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL:
             self.last_transfer_s = now  # the next message of the transfer follows within ~0.1 ms
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_COUNT:
-            return self._on_count(msg.count, peer, now)
+            return self._on_count(msg.count, peer, now, mtype)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT:
             return self._on_item(msg, peer, now, legacy=False)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM:
             return self._on_item(msg, peer, now, legacy=True)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
-            snap = self._snapshots[_endpoint(peer)] = self.items
-            return [Out(mavlink.MAVLink_mission_count_message(peer.sysid, peer.compid, len(snap), _MISSION), peer)]
+            snap = self._snapshots[_snapshot_key(_endpoint(peer), mtype)] = self.stored(mtype)
+            return [Out(mavlink.MAVLink_mission_count_message(peer.sysid, peer.compid, len(snap), mtype), peer)]
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT:
-            return self._on_request(msg.seq, peer, now, legacy=False)
+            return self._on_request(msg.seq, peer, now, legacy=False, mission_type=mtype)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST:
-            return self._on_request(msg.seq, peer, now, legacy=True)
+            return self._on_request(msg.seq, peer, now, legacy=True, mission_type=mtype)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL:
-            return self._commit((), peer, "Mission cleared")
+            return self._commit((), peer, f"{_title(mtype)} cleared", mtype)
         return []
+
+    def _clear_all(self, peer: Peer) -> list[Out]:
+        """MISSION_CLEAR_ALL of MAV_MISSION_TYPE_ALL: mission, fence and rally; the ACK names ALL."""
+        outs = []
+        for mtype in (FENCE, RALLY, _MISSION):
+            if mtype != _MISSION and not self.stored(mtype):
+                continue
+            part = self._commit((), peer, None if mtype != _MISSION else "Mission, fence and rally cleared", mtype)
+            acks = [o for o in part if o.msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ACK]
+            if acks and acks[0].msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                return [self._ack(peer, acks[0].msg.type, mavlink.MAV_MISSION_TYPE_ALL)] + [
+                    o for o in part if o not in acks]
+            outs += [o for o in part if o not in acks]
+        return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_ALL)] + outs
 
     def poll(self, now: float) -> list[Out]:
         up = self.upload
@@ -242,9 +319,10 @@ class MissionService:
         if up.retries > self.timeouts.max_retries:
             self.upload = None
             self._last_result = None
-            return [self._ack(up.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED)] + statustext(
-                f"Mission upload stopped: no item {up.expected} after {self.timeouts.max_retries} "
-                "retries; previous mission kept", mavlink.MAV_SEVERITY_WARNING, up.peer)
+            name = TYPE_NAMES[up.mission_type]
+            return [self._ack(up.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)] + statustext(
+                f"{_title(up.mission_type)} upload stopped: no item {up.expected} after {self.timeouts.max_retries} "
+                f"retries; previous {name} kept", mavlink.MAV_SEVERITY_WARNING, up.peer)
         up.deadline = now + self.timeouts.item_s
         return [self._request(up)]
 
@@ -252,21 +330,21 @@ class MissionService:
         return self.upload.deadline if self.upload is not None else math.inf
 
     # ------------------------------------------------------------------ upload
-    def _on_count(self, count: int, peer: Peer, now: float) -> list[Out]:
+    def _on_count(self, count: int, peer: Peer, now: float, mtype: int = _MISSION) -> list[Out]:
         up = self.upload
         if up is not None and not up.peer.same_endpoint(peer):
-            return [self._ack(peer, mavlink.MAV_MISSION_DENIED)] + statustext(
-                f"Mission upload refused: {up.peer.where} is uploading now, retry later",
+            return [self._ack(peer, mavlink.MAV_MISSION_DENIED, mtype)] + statustext(
+                f"{_title(mtype)} upload refused: {up.peer.where} is uploading now, retry later",
                 mavlink.MAV_SEVERITY_WARNING, peer)
         self.upload = None
         if count == 0:
-            return self._commit((), peer, "Mission cleared")
+            return self._commit((), peer, f"{_title(mtype)} cleared", mtype)
         cap = int(self.capacity())
         if count > cap:
-            return [self._ack(peer, mavlink.MAV_MISSION_NO_SPACE)] + statustext(
-                f"Mission of {count} items refused: capacity is {cap} (MIS_CAPACITY)",
+            return [self._ack(peer, mavlink.MAV_MISSION_NO_SPACE, mtype)] + statustext(
+                f"{_title(mtype)} of {count} items refused: capacity is {cap} (MIS_CAPACITY)",
                 mavlink.MAV_SEVERITY_WARNING, peer)
-        self.upload = _Upload(peer, count, [], now + self.timeouts.item_s)
+        self.upload = _Upload(peer, count, [], now + self.timeouts.item_s, mission_type=mtype)
         self._last_result = None
         return [self._request(self.upload)]
 
@@ -278,6 +356,8 @@ class MissionService:
                 return [self._ack(peer, last[2])]  # our final ACK was lost; say it again
             return []
         up.legacy = legacy
+        if getattr(msg, "mission_type", _MISSION) != up.mission_type:
+            return []  # an item of another type than the upload's: not part of it
         if msg.seq != up.expected:
             if msg.seq == up.expected - 1:
                 return []  # duplicate of the item just taken; its successor is already requested
@@ -290,20 +370,32 @@ class MissionService:
         request = self.take_next_item(up.endpoint, item, now, legacy)
         if request is not None:  # the usual case, decided as for the express path
             return [Out(request, peer)]
-        try:  # not taken: invalid, or the last item
-            check_item(item)
+        try:  # not taken: invalid, the last item, or not a mission item
+            self.check(item)
+            if up.mission_type == FENCE and item.seq == up.count - 1:
+                check_fence(up.items + [item])
         except MissionItemError as err:
-            return self._reject(peer, msg.seq, err)
+            return self._reject(peer, msg.seq, err, up.mission_type)
         self._take(up, item, now, legacy)
+        if up.expected < up.count:  # a fence or rally item (take_next_item takes mission items only)
+            return [self._request(up)]
         self.upload = None
         self._last_result = (_endpoint(peer), msg.seq, mavlink.MAV_MISSION_ACCEPTED)
-        return self._commit(tuple(up.items), peer, None)
+        return self._commit(tuple(up.items), peer, None, up.mission_type)
 
-    def _reject(self, peer: Peer, seq: int, err: MissionItemError) -> list[Out]:
+    def check(self, item: MissionItem) -> None:
+        """The decision on one item of an upload: well formed (:func:`check_item`, by its type)
+        and, with ``area``, where the vehicle can go (:func:`check_in_area`)."""
+        check_item(item)
+        if self.area is not None and item.mission_type != FENCE:
+            home, max_dist_m = self.area()
+            check_in_area(item, home, max_dist_m)
+
+    def _reject(self, peer: Peer, seq: int, err: MissionItemError, mtype: int = _MISSION) -> list[Out]:
         self.upload = None
         self._last_result = (_endpoint(peer), seq, err.result)
-        return [self._ack(peer, err.result)] + statustext(
-            f"Mission rejected, item {err.seq}: {err.reason}; previous mission kept",
+        return [self._ack(peer, err.result, mtype)] + statustext(
+            f"{_title(mtype)} rejected, item {err.seq}: {err.reason}; previous {TYPE_NAMES[mtype]} kept",
             mavlink.MAV_SEVERITY_ERROR, peer)
 
     def take_next_item(self, endpoint: tuple, item: MissionItem, now: float, legacy: bool):
@@ -318,10 +410,11 @@ class MissionService:
         """
         up = self.upload
         if (up is None or up.endpoint != endpoint or item.seq != up.expected
-                or item.seq >= up.count - 1 or item.mission_type != _MISSION):
+                or item.seq >= up.count - 1 or item.mission_type != _MISSION
+                or up.mission_type != _MISSION):
             return None
         try:
-            check_item(item)
+            self.check(item)
         except MissionItemError:
             return None
         request = request_message(item.seq + 1, endpoint[2], endpoint[3], legacy)
@@ -338,25 +431,32 @@ class MissionService:
             up.deadline = now + self.timeouts.item_s
 
     def _on_ack(self, msg, peer: Peer) -> list[Out]:
-        if getattr(msg, "mission_type", _MISSION) != _MISSION:
-            return []  # e.g. the end of a (refused) fence download: not about our mission
+        mtype = getattr(msg, "mission_type", _MISSION)
         up = self.upload
-        if up is not None and up.peer.same_endpoint(peer):
+        if up is not None and up.peer.same_endpoint(peer) and up.mission_type == mtype:
             self.upload = None
-            return statustext(f"Mission upload cancelled by {peer.where}; previous mission kept",
+            return statustext(f"{_title(mtype)} upload cancelled by {peer.where}; previous {TYPE_NAMES[mtype]} kept",
                               mavlink.MAV_SEVERITY_INFO, peer)
-        self._snapshots.pop(_endpoint(peer), None)  # end of a download
+        self._snapshots.pop(_snapshot_key(_endpoint(peer), mtype), None)  # end of a download
         return []
 
-    def _commit(self, items: tuple, peer: Peer, text: str | None) -> list[Out]:
-        """Replace the stored mission (persist first, then ACK)."""
-        if self.path is not None:
+    def _commit(self, items: tuple, peer: Peer, text: str | None, mtype: int = _MISSION) -> list[Out]:
+        """Replace the stored items of ``mtype`` (persist first, then ACK)."""
+        path = self._path(mtype)
+        name = TYPE_NAMES[mtype]
+        if path is not None:
             try:
-                persist.save_mission(self.path, items, 0)
+                persist.save_mission(path, items, 0)
             except OSError as exc:
-                return [self._ack(peer, mavlink.MAV_MISSION_ERROR)] + statustext(
-                    f"Mission not stored ({exc.strerror}); previous mission kept",
+                return [self._ack(peer, mavlink.MAV_MISSION_ERROR, mtype)] + statustext(
+                    f"{_title(mtype)} not stored ({exc.strerror}); previous {name} kept",
                     mavlink.MAV_SEVERITY_ERROR, peer)
+        if mtype != _MISSION:
+            self._set_stored(mtype, items)
+            if mtype == FENCE and self.on_fence_change is not None:
+                self.on_fence_change(items)
+            return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mtype)] + statustext(
+                text or f"{_title(mtype)} of {len(items)} items accepted", peer=None)
         self.items = items
         self.current = 0
         self.complete = False
@@ -370,10 +470,10 @@ class MissionService:
         return outs
 
     # ------------------------------------------------------------------ download
-    def download_items(self, endpoint: tuple) -> tuple[MissionItem, ...]:
+    def download_items(self, endpoint: tuple, mission_type: int = _MISSION) -> tuple[MissionItem, ...]:
         """What a download by ``endpoint`` (link, key, sysid, compid) serves: the snapshot its
-        REQUEST_LIST took, else the stored mission."""
-        return self._snapshots.get(endpoint, self.items)
+        REQUEST_LIST took, else the stored items of ``mission_type``."""
+        return self._snapshots.get(_snapshot_key(endpoint, mission_type), self.stored(mission_type))
 
     def requested_item(self, endpoint: tuple, seq: int, now: float, legacy: bool,
                        mission_type: int = _MISSION):
@@ -381,18 +481,25 @@ class MissionService:
         and :mod:`.mission_express`): the item message for ``endpoint`` (link, key, sysid,
         compid), from its snapshot; None, nothing done, if ``seq`` is out of range or it is not
         about the mission (:meth:`handle` answers it)."""
+        if mission_type != _MISSION:
+            return None  # fence and rally: the general path (few items, no hot path)
         items = self.download_items(endpoint)
-        if mission_type != _MISSION or not 0 <= seq < len(items):
+        if not 0 <= seq < len(items):
             return None
         self.last_transfer_s = now
         return item_message(items[seq], endpoint[2], endpoint[3], self.current, legacy)
 
-    def _on_request(self, seq: int, peer: Peer, now: float, legacy: bool) -> list[Out]:
-        answer = self.requested_item(_endpoint(peer), seq, now, legacy)
+    def _on_request(self, seq: int, peer: Peer, now: float, legacy: bool, mission_type: int = _MISSION) -> list[Out]:
+        if mission_type == _MISSION:
+            answer = self.requested_item(_endpoint(peer), seq, now, legacy)
+        else:
+            items = self.download_items(_endpoint(peer), mission_type)
+            answer = item_message(items[seq], peer.sysid, peer.compid, 0, legacy) if 0 <= seq < len(items) else None
         if answer is None:
-            n = len(self.download_items(_endpoint(peer)))
-            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE)] + statustext(
-                f"Mission item {seq} requested, the mission has {n}", mavlink.MAV_SEVERITY_WARNING, peer)
+            n = len(self.download_items(_endpoint(peer), mission_type))
+            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type)] + statustext(
+                f"{_title(mission_type)} item {seq} requested, the {TYPE_NAMES[mission_type]} has {n}",
+                mavlink.MAV_SEVERITY_WARNING, peer)
         return [Out(answer, peer)]
 
     # ------------------------------------------------------------------ progress
@@ -411,7 +518,7 @@ class MissionService:
         if not self.items:
             return mavlink.MAV_RESULT_DENIED, statustext(
                 "Cannot start: no mission uploaded", mavlink.MAV_SEVERITY_WARNING)
-        if not any(it.has_position for it in self.items[first:]):
+        if not any(it.is_nav for it in self.items[first:]):
             return mavlink.MAV_RESULT_DENIED, statustext(
                 f"Cannot start at item {first}: no waypoint or loiter item from there on, nothing to fly to",
                 mavlink.MAV_SEVERITY_WARNING)
@@ -430,7 +537,8 @@ class MissionService:
         if not 0 <= seq < len(self.items):
             return []
         outs = [Out(mavlink.MAVLink_mission_item_reached_message(seq), None, Scope.ALL)]
-        if not any(it.has_position for it in self.items[seq + 1:]):  # nothing left to fly to
+        if self.items[seq].command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH or not any(
+                it.is_nav for it in self.items[seq + 1:]):  # home reached, or nothing left to fly to
             self.complete = True
             self.current = seq
             outs += [self.current_out()] + statustext(f"Mission complete ({len(self.items)} items)")
@@ -460,7 +568,7 @@ class MissionService:
     # ------------------------------------------------------------------ helpers
     @staticmethod
     def _request(up: _Upload) -> Out:
-        return Out(request_message(up.expected, up.peer.sysid, up.peer.compid, up.legacy), up.peer)
+        return Out(request_message(up.expected, up.peer.sysid, up.peer.compid, up.legacy, up.mission_type), up.peer)
 
     @staticmethod
     def _ack(peer: Peer, result: int, mission_type: int = _MISSION) -> Out:

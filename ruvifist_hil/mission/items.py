@@ -20,14 +20,45 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.geo import Home
 
-#: Commands the vehicle executes (anything else is MAV_MISSION_UNSUPPORTED).
+#: Camera commands QGC's survey, corridor scan and structure scan put between their waypoints.
+#: The sim has no camera: they are stored, downloaded as uploaded, and passed at once in flight
+#: (ArduSub forwards them to a camera if there is one, and flies on either way).
+CAMERA_COMMANDS = {
+    mavlink.MAV_CMD_DO_DIGICAM_CONTROL: "DO_DIGICAM_CONTROL",
+    mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST: "DO_SET_CAM_TRIGG_DIST",
+    mavlink.MAV_CMD_DO_SET_CAM_TRIGG_INTERVAL: "DO_SET_CAM_TRIGG_INTERVAL",
+    mavlink.MAV_CMD_SET_CAMERA_MODE: "SET_CAMERA_MODE",
+    mavlink.MAV_CMD_IMAGE_START_CAPTURE: "IMAGE_START_CAPTURE",
+    mavlink.MAV_CMD_IMAGE_STOP_CAPTURE: "IMAGE_STOP_CAPTURE",
+    mavlink.MAV_CMD_VIDEO_START_CAPTURE: "VIDEO_START_CAPTURE",
+    mavlink.MAV_CMD_VIDEO_STOP_CAPTURE: "VIDEO_STOP_CAPTURE",
+}
+#: Commands the vehicle executes in a mission (anything else is MAV_MISSION_UNSUPPORTED).
 SUPPORTED_COMMANDS = {
     mavlink.MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT",
     mavlink.MAV_CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME",
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH",
     mavlink.MAV_CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
+    **CAMERA_COMMANDS,
 }
 #: Commands that carry a position in x/y/z.
 POSITION_COMMANDS = {mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME}
+#: Commands that give the vehicle somewhere to go: a position, or home (NAV_RETURN_TO_LAUNCH,
+#: which ends the mission as in ArduPilot: items after it are not flown).
+NAV_COMMANDS = POSITION_COMMANDS | {mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH}
+
+#: Fence items (mission_type FENCE), MAVLink common.xml: param1 = vertex count / radius.
+POLYGON_COMMANDS = {mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION: "FENCE_POLYGON_VERTEX_INCLUSION",
+                    mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION: "FENCE_POLYGON_VERTEX_EXCLUSION"}
+CIRCLE_COMMANDS = {mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION: "FENCE_CIRCLE_INCLUSION",
+                   mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION: "FENCE_CIRCLE_EXCLUSION"}
+FENCE_COMMANDS = {**POLYGON_COMMANDS, **CIRCLE_COMMANDS}
+INCLUSION_COMMANDS = {mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION}
+RALLY_COMMANDS = {mavlink.MAV_CMD_NAV_RALLY_POINT: "NAV_RALLY_POINT"}
+MISSION, FENCE, RALLY = (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
+                         mavlink.MAV_MISSION_TYPE_RALLY)
+#: What each mission type is called in messages to the operator.
+TYPE_NAMES = {MISSION: "mission", FENCE: "fence", RALLY: "rally points"}
 
 GLOBAL_ABS_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT}
 GLOBAL_REL_FRAMES = {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
@@ -65,6 +96,11 @@ class MissionItem(NamedTuple):
     @property
     def has_position(self) -> bool:
         return self.command in POSITION_COMMANDS
+
+    @property
+    def is_nav(self) -> bool:
+        """A position to go to, or home (NAV_RETURN_TO_LAUNCH)."""
+        return self.command in NAV_COMMANDS
 
 
 #: An item's fields packed with MISSION_ITEM_INT's own types, in field order (the bits it has on
@@ -112,7 +148,16 @@ def check_item(item: MissionItem) -> None:
     """Raise :class:`MissionItemError` (with the spec's result code) if the item is unusable.
 
     Position checks apply to position commands only; param4 (yaw) may be NaN, as QGC sends it.
+    Fence and rally items (their ``mission_type``) are checked by :func:`check_fence_item` and
+    :func:`check_rally_item`.
     """
+    if item.mission_type == FENCE:
+        return check_fence_item(item)
+    if item.mission_type == RALLY:
+        return check_rally_item(item)
+    if item.mission_type != MISSION:
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED,
+                               f"mission_type {item.mission_type} is not one of 0 (mission), 1 (fence), 2 (rally)")
     name = SUPPORTED_COMMANDS.get(item.command)
     if name is None:
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED,
@@ -126,6 +171,17 @@ def check_item(item: MissionItem) -> None:
     if item.frame == mavlink.MAV_FRAME_MISSION:
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
                                f"{name} needs a position frame, got MAV_FRAME_MISSION")
+    _check_position(item, name)
+    if item.command == mavlink.MAV_CMD_NAV_WAYPOINT and not (
+            math.isfinite(item.param2) and item.param2 >= 0.0):
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM2,
+                               f"acceptance radius {item.param2!r} m must be a number >= 0")
+
+
+def _check_position(item: MissionItem, name: str, depth: bool = True) -> None:
+    """x/y in range for the frame, z a number, and (``depth``) not deeper than MAX_DEPTH_M in
+    home-relative frames. What is above the surface or too far from home is refused by
+    :mod:`.sanity`, which knows home and the limit."""
     if item.frame in LOCAL_FRAMES:
         limit = 1e5 * LOCAL_SCALE  # 100 km from home
         if not abs(item.x) <= limit:
@@ -144,14 +200,45 @@ def check_item(item: MissionItem) -> None:
     if not math.isfinite(item.z):
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM7,
                                f"altitude/depth {item.z!r} is not a number")
-    depth = item.z if item.frame in LOCAL_FRAMES else -item.z
-    if item.frame in _DEPTH_FRAMES and not -10.0 <= depth <= MAX_DEPTH_M:
+    d = item.z if item.frame in LOCAL_FRAMES else -item.z
+    if depth and item.frame in _DEPTH_FRAMES and not d <= MAX_DEPTH_M:
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM7,
-                               f"depth {depth} m is outside [-10, {MAX_DEPTH_M}] m")
-    if item.command == mavlink.MAV_CMD_NAV_WAYPOINT and not (
-            math.isfinite(item.param2) and item.param2 >= 0.0):
-        raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM2,
-                               f"acceptance radius {item.param2!r} m must be a number >= 0")
+                               f"depth {d} m is deeper than {MAX_DEPTH_M} m")
+
+
+def check_fence_item(item: MissionItem) -> None:
+    """One fence item on its own: a fence command, a global frame, a valid latitude/longitude,
+    param1 a vertex count >= 3 (polygons) or a radius > 0 m (circles). How vertices group into
+    polygons is checked over the whole fence by :func:`ruvifist_hil.mission.fence.check_fence`."""
+    name = FENCE_COMMANDS.get(item.command)
+    if name is None:
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED,
+                               f"command {item.command} is not a fence item "
+                               f"(supported: {', '.join(sorted(FENCE_COMMANDS.values()))})")
+    if item.frame not in GLOBAL_ABS_FRAMES | GLOBAL_REL_FRAMES:
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
+                               f"frame {item.frame} is not supported for {name} (a global frame: 0, 3, 5 or 6)")
+    _check_position(item._replace(z=0.0), name, depth=False)  # z is unused by fence items
+    p1 = item.param1
+    if item.command in POLYGON_COMMANDS:
+        if not (math.isfinite(p1) and p1 == int(p1) and p1 >= 3):
+            raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM1,
+                                   f"{name}: vertex count (param1) {p1!r} must be a whole number >= 3")
+    elif not (math.isfinite(p1) and p1 > 0):
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM1,
+                               f"{name}: radius (param1) {p1!r} m must be a number > 0")
+
+
+def check_rally_item(item: MissionItem) -> None:
+    """One rally point: NAV_RALLY_POINT in a position frame with a valid position."""
+    name = RALLY_COMMANDS.get(item.command)
+    if name is None:
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED,
+                               f"command {item.command} is not a rally item (supported: NAV_RALLY_POINT)")
+    if item.frame not in SUPPORTED_FRAMES - {mavlink.MAV_FRAME_MISSION}:
+        raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
+                               f"frame {item.frame} is not supported for {name}")
+    _check_position(item, name)
 
 
 def to_local_ned(item: MissionItem, home: Home) -> tuple[float, float, float]:

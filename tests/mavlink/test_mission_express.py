@@ -247,7 +247,7 @@ def test_a_whole_mission_goes_the_express_way_and_reads_back_bit_exact(twin):
 def _three_items():
     items = [_item(random.Random(100 + i), i) for i in range(3)]
     for m in items:
-        m.z, m.command = 2.0, mavlink.MAV_CMD_NAV_WAYPOINT
+        m.z, m.command = -2.0, mavlink.MAV_CMD_NAV_WAYPOINT  # 2 m deep
     return items
 
 

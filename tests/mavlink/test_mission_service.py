@@ -231,10 +231,9 @@ def test_legacy_item_with_nan_latitude_is_param5_error(svc):
     assert acks(svc.handle(bad, A, 0.0)) == [mavlink.MAV_MISSION_INVALID_PARAM5_X]
 
 
-@pytest.mark.parametrize("mtype", [mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY])
-def test_fence_and_rally_are_unsupported(svc, mtype):
-    assert acks(svc.handle(count(3, mtype), A, 0.0)) == [mavlink.MAV_MISSION_UNSUPPORTED]
-    outs = svc.handle(wire(mavlink.MAVLink_mission_request_list_message(1, 1, mtype)), A, 0.0)
+def test_an_unknown_mission_type_is_unsupported(svc):
+    assert acks(svc.handle(count(3, 7), A, 0.0)) == [mavlink.MAV_MISSION_UNSUPPORTED]
+    outs = svc.handle(wire(mavlink.MAVLink_mission_request_list_message(1, 1, 7)), A, 0.0)
     assert acks(outs) == [mavlink.MAV_MISSION_UNSUPPORTED]
 
 

@@ -1,0 +1,131 @@
+"""Geofence enforcement, vehicle side: FENCE_STATUS, STATUSTEXT and ``FENCE_ACTION`` (sans-IO).
+
+The fence items arrive through the mission protocol (``mission_type`` FENCE, see
+:mod:`.mission`); their geometry and the breach decision are
+:mod:`ruvifist_hil.mission.fence`. This service looks at the plant's position 10 times a
+second while a fence is stored and:
+
+* on a breach: STATUSTEXT (which zone, where), FENCE_STATUS at once, and the action of the
+  parameter ``FENCE_ACTION`` if the vehicle is armed - 0 report only, 1 hold (POSHOLD),
+  2 surface (SURFACE) - through the vehicle's own mode logic, as if a ground station had asked;
+* back inside: STATUSTEXT and FENCE_STATUS (the mode stays as the action left it, as in ArduPilot);
+* FENCE_STATUS at 1 Hz while a fence is stored (ArduPilot streams it with the fence enabled).
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from ruvifist_hil.mission.fence import ACTIONS, Fence, FenceAction, FenceMonitor
+from ruvifist_hil.mission.geo import Home
+from ruvifist_hil.mavlink.message import Out, Scope, statustext
+
+#: Position check period, s, and FENCE_STATUS period, s.
+CHECK_PERIOD_S = 0.1
+STATUS_PERIOD_S = 1.0
+#: ArduSub's custom modes the actions switch to (ArduPilot ``ArduSub/mode.h``).
+POSHOLD, SURFACE = 16, 9
+
+
+class FenceService:
+    """The fence monitor on the vehicle's clock.
+
+    Parameters
+    ----------
+    home : callable
+        The vehicle's home (origin of the plant's NED frame).
+    action : callable
+        The parameter FENCE_ACTION.
+    armed : callable
+        True if the vehicle is armed (actions apply only then).
+    request_mode : callable, optional
+        ``(base_mode, custom_mode, peer, now) -> (MAV_RESULT, outs)``: the vehicle's mode logic.
+    """
+
+    handles = frozenset()  # fence items travel by the mission service
+
+    def __init__(self, home: Callable[[], Home], action: Callable[[], float], armed: Callable[[], bool],
+                 request_mode: Callable | None = None) -> None:
+        self.home = home
+        self.action = action
+        self.armed = armed
+        self.request_mode = request_mode
+        self.monitor = FenceMonitor()
+        self.items: tuple = ()
+        self._home_used: Home | None = None
+        self._next_check_s = -math.inf
+        self._next_status_s = -math.inf
+        self._t0: float | None = None
+
+    @property
+    def present(self) -> bool:
+        """A fence is stored (SYS_STATUS MAV_SYS_STATUS_GEOFENCE present / enabled)."""
+        return bool(self.monitor.fence)
+
+    @property
+    def breached(self) -> bool:
+        return self.monitor.breached
+
+    def set_items(self, items: tuple) -> None:
+        """A fence was accepted (or cleared): checked at the next poll."""
+        self.items = tuple(items)
+        self._home_used = None
+        self._next_check_s = -math.inf
+
+    def _fence(self) -> Fence:
+        home = self.home()
+        if home != self._home_used:  # a new fence or a new home: the zones in the new frame
+            self._home_used = home
+            self.monitor.set_fence(Fence.from_items(self.items, home))
+        return self.monitor.fence
+
+    def status_message(self):
+        fields = self.monitor.status_fields(self._action())
+        return mavlink.MAVLink_fence_status_message(*fields)
+
+    def _action(self) -> FenceAction:
+        try:
+            return FenceAction(int(self.action()))
+        except ValueError:
+            return FenceAction.REPORT
+
+    def poll(self, now: float, north_m: float, east_m: float) -> list[Out]:
+        """Check the position (north, east of home, m) when due; returns what to send."""
+        if self._t0 is None:
+            self._t0 = now
+        if now < self._next_check_s or not (self.items or self.monitor.fence):
+            return []
+        self._next_check_s = now + CHECK_PERIOD_S
+        if not self._fence():
+            return []
+        outs: list[Out] = []
+        event = self.monitor.update(north_m, east_m, round((now - self._t0) * 1000))
+        if event is not None:
+            where = f"at {event.north:.1f} m N, {event.east:.1f} m E of home"
+            if event.breached:
+                outs += statustext(f"Fence breach {where}: {event.zone.describe()}",
+                                   mavlink.MAV_SEVERITY_CRITICAL)
+                outs += self._apply(now)
+            else:
+                outs += statustext(f"Fence: back inside {where}", mavlink.MAV_SEVERITY_NOTICE)
+        if event is not None or now >= self._next_status_s:
+            self._next_status_s = now + STATUS_PERIOD_S
+            outs.append(Out(self.status_message(), None, Scope.ALL))
+        return outs
+
+    def _apply(self, now: float) -> list[Out]:
+        action = self._action()
+        if action is FenceAction.REPORT:
+            return []
+        if not self.armed():
+            return statustext(f"Fence action {action.name.lower()} not taken: disarmed", mavlink.MAV_SEVERITY_INFO)
+        mode = POSHOLD if action is FenceAction.HOLD else SURFACE
+        result, outs = mavlink.MAV_RESULT_UNSUPPORTED, []
+        if self.request_mode is not None:
+            result, outs = self.request_mode(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, None, now)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            return statustext(f"Fence action {action.name.lower()} failed (mode {mode} refused): "
+                              f"reporting only; FENCE_ACTION: {ACTIONS}", mavlink.MAV_SEVERITY_WARNING)
+        return outs + statustext(f"Fence action: {action.name.lower()}", mavlink.MAV_SEVERITY_WARNING)
