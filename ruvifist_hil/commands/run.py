@@ -63,6 +63,7 @@ def main(args: argparse.Namespace) -> int:
     from ruvifist_hil.mission.geo import DEFAULT_HOME
     from ruvifist_hil.mission.files import MissionFileError, load_mission_with_home
     from ruvifist_hil.mission.items import MissionItemError
+    from ruvifist_hil.mission import sanity
     from ruvifist_hil.offline import run_offline, write_outputs
 
     from ruvifist_hil.commands.outputs import writable_dir
@@ -80,6 +81,10 @@ def main(args: argparse.Namespace) -> int:
     signals.on_stop(lambda: stop.append(True))  # Ctrl-C, SIGTERM, SIGHUP: what was flown is written
     try:
         items, home = load_mission_with_home(args.mission)
+        # the vehicle's own upload check (default MIS_MAX_DIST_M): refused there, not flown here
+        if (refused := sanity.first_problem(items, home or DEFAULT_HOME)) is not None:
+            print(f"ruvifist-hil run: {args.mission}: {sanity.refusal_text(refused)}", file=sys.stderr)
+            return 2
         vehicle = sim.load_vehicle(args.vehicle)
         print(f"{args.mission}: flying {len(items)} items offline...", flush=True)
         result = run_offline(items, home or DEFAULT_HOME, vehicle=vehicle,

@@ -1,0 +1,88 @@
+"""Mission sanity: a waypoint above the surface or too far from home is refused, by the vehicle at
+upload and by ``ruvifist-hil run`` / ``demo`` before flying, with the same words (one decision)."""
+from __future__ import annotations
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from ruvifist_hil.cli import main
+from ruvifist_hil.mavlink.heartbeat import VehicleState
+from ruvifist_hil.mavlink.message import Peer, Role
+from ruvifist_hil.mavlink.mission import MissionService
+from ruvifist_hil.mission import sanity
+from ruvifist_hil.mission.files import dumps_plan
+from ruvifist_hil.mission.geo import DEFAULT_HOME, Home
+from ruvifist_hil.mission.items import RALLY, MissionItem, MissionItemError, waypoint_from_local
+
+GCS = Peer(0, ("127.0.0.1", 40000), Role.GCS, 255, 190)
+
+
+def wp(seq, n, depth, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, home=DEFAULT_HOME):
+    return waypoint_from_local(seq, n, 0.0, depth, home, frame=frame)
+
+
+@pytest.mark.parametrize("item, code, words", [
+    (wp(3, 5.0, -0.5), mavlink.MAV_MISSION_INVALID_PARAM7, "waypoint 0.50 m above the water surface"),
+    (wp(3, 5.0, -2.0, mavlink.MAV_FRAME_LOCAL_NED), mavlink.MAV_MISSION_INVALID_PARAM7, "2.00 m above"),
+    (wp(3, 5.0, -1.0, mavlink.MAV_FRAME_GLOBAL_INT), mavlink.MAV_MISSION_INVALID_PARAM7, "1.00 m above"),
+    (wp(3, -1200.0, 1.0), mavlink.MAV_MISSION_INVALID_PARAM5_X, "1200 m from home, farther than MIS_MAX_DIST_M = 1000 m"),
+    (waypoint_from_local(3, 10.0, 1100.0, 1.0, DEFAULT_HOME), mavlink.MAV_MISSION_INVALID_PARAM6_Y, "1100 m from home"),
+    (MissionItem(3, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_NAV_RALLY_POINT,
+                 x=round(DEFAULT_HOME.lat_deg * 1e7), y=round(DEFAULT_HOME.lon_deg * 1e7), z=4.0, mission_type=RALLY),
+     mavlink.MAV_MISSION_INVALID_PARAM7, "rally point 4.00 m above the water surface"),
+])
+def test_what_is_refused_and_with_which_code(item, code, words):
+    with pytest.raises(MissionItemError) as info:
+        sanity.check_in_area(item, DEFAULT_HOME, 1000.0)
+    assert info.value.seq == 3 and info.value.result == code and words in info.value.reason
+
+
+@pytest.mark.parametrize("item", [
+    wp(0, 5.0, 0.0),  # at the surface
+    wp(0, 999.0, 250.0),  # deep and just inside the limit
+    wp(0, 5.0, 0.0, mavlink.MAV_FRAME_GLOBAL_INT, Home(DEFAULT_HOME.lat_deg, DEFAULT_HOME.lon_deg, 412.5)),
+    MissionItem(0, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0.0, 0.5),  # no position
+    MissionItem(0, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH),
+])
+def test_what_passes(item):
+    home = Home(DEFAULT_HOME.lat_deg, DEFAULT_HOME.lon_deg, 412.5) if item.frame == mavlink.MAV_FRAME_GLOBAL_INT else DEFAULT_HOME
+    sanity.check_in_area(item, home, 1000.0)
+
+
+def test_a_limit_of_a_few_metres_refuses_the_first_waypoint_beyond_it():
+    items = [wp(i, 4.0 * i, 1.0) for i in range(5)]
+    err = sanity.first_problem(items, DEFAULT_HOME, 10.0)
+    assert (err.seq, err.result) == (3, mavlink.MAV_MISSION_INVALID_PARAM5_X)
+    assert sanity.first_problem(items, DEFAULT_HOME, 20.0) is None
+
+
+def _vehicle_says(items) -> str:
+    """The STATUSTEXT of the mission service refusing ``items`` (default MIS_MAX_DIST_M)."""
+    svc = MissionService(VehicleState(), area=lambda: (DEFAULT_HOME, sanity.DEFAULT_MAX_DIST_M))
+    svc.handle(_wire(mavlink.MAVLink_mission_count_message(1, 1, len(items), 0)), GCS, 0.0)
+    outs = []
+    for it in items:
+        outs += svc.handle(_wire(mavlink.MAVLink_mission_item_int_message(
+            1, 1, it.seq, it.frame, it.command, 0, 1, it.param1, it.param2, it.param3, it.param4, it.x, it.y,
+            it.z, 0)), GCS, 0.0)
+    chunks = [o.msg.text for o in outs if o.msg.get_type() == "STATUSTEXT"]  # (50 characters each)
+    return "".join(c.decode() if isinstance(c, bytes) else c for c in chunks)
+
+
+def _wire(msg):
+    return mavlink.MAVLink(None, 1, 1).parse_buffer(msg.pack(mavlink.MAVLink(None, 255, 190)))[0]
+
+
+@pytest.mark.parametrize("command", ["run", "demo"])
+@pytest.mark.parametrize("bad", [wp(1, 5.0, -3.0), wp(1, 2000.0, 2.0)])
+def test_run_and_demo_refuse_before_flying_with_the_vehicles_words(tmp_path, capsys, command, bad):
+    items = [wp(0, 1.0, 1.0), bad, wp(2, 0.0, 1.0)]
+    plan = tmp_path / "bad.plan"
+    plan.write_text(dumps_plan(items, DEFAULT_HOME))
+    rc = main([command, "--mission", str(plan), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    said = _vehicle_says(items)  # "Mission rejected, item 1: ...; previous mission kept"
+    assert said.startswith("Mission rejected, item 1: ") and said.endswith("; previous mission kept")
+    assert rc == 2 and err == f"ruvifist-hil {command}: {plan}: {said.removesuffix('; previous mission kept')}\n"
+    assert "above the water surface" in err or "MIS_MAX_DIST_M = 1000 m" in err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())  # nothing flown
