@@ -143,3 +143,94 @@ def test_dumps_wpl_writes_all_digits():
     assert "QGC WPL 110" in text
     lat = float(text.splitlines()[1].split("\t")[8])
     assert round(lat * 1e7) == waypoint_from_local(0, 3.0, 4.0, 1.0, HOME, 0.2).x
+
+
+# ------------------------------------------------------------------ fence, rally, complex items
+from ruvifist_hil.mission.files import load_plan, loads_plan_file, save_plan  # noqa: E402
+from ruvifist_hil.mission.items import FENCE, RALLY, same_mission  # noqa: E402
+
+PLANS = Path(__file__).resolve().parent / "plans"
+
+
+def _geo_plan() -> dict:
+    doc = json.loads(dumps_plan(sample_items(), HOME))
+    doc["geoFence"] = {"version": 2, "polygons": [
+        {"inclusion": True, "version": 1, "polygon": [[43.7690, 11.2520], [43.7690, 11.2545], [43.7670, 11.2545],
+                                                      [43.7670, 11.2520]]},
+        {"inclusion": False, "version": 1, "polygon": [[43.7681, 11.2532], [43.7681, 11.2534], [43.7679, 11.2533]]}],
+        "circles": [{"inclusion": False, "version": 1, "circle": {"center": [43.7685, 11.2525], "radius": 7.5}}]}
+    doc["rallyPoints"] = {"version": 2, "points": [[43.7682, 11.2531, -2.0], [43.7678, 11.2535, 0.0]]}
+    return doc
+
+
+def test_a_plan_with_geofence_and_rally_points_loads_as_fence_and_rally_items_and_saves_back(tmp_path):
+    plan = loads_plan_file(json.dumps(_geo_plan()), "geo.plan")
+    assert [it.command for it in plan.fence] == [5001] * 4 + [5002] * 3 + [5004]
+    assert [it.param1 for it in plan.fence] == [4.0] * 4 + [3.0] * 3 + [7.5]
+    assert {it.mission_type for it in plan.fence} == {FENCE} and [it.seq for it in plan.fence] == list(range(8))
+    assert (plan.fence[0].x, plan.fence[0].y, plan.fence[0].frame) == (437690000, 112520000, mavlink.MAV_FRAME_GLOBAL)
+    assert [(it.command, it.frame, it.x, it.y, it.z, it.mission_type) for it in plan.rally] == [
+        (5100, 3, 437682000, 112531000, -2.0, RALLY), (5100, 3, 437678000, 112535000, 0.0, RALLY)]
+    save_plan(plan, tmp_path / "back.plan", HOME)
+    again = load_plan(tmp_path / "back.plan")
+    for a, b in ((plan.mission, again.mission), (plan.fence, again.fence), (plan.rally, again.rally)):
+        assert same_mission(a, b)
+    doc = json.loads((tmp_path / "back.plan").read_text())
+    assert doc["geoFence"]["polygons"][1] == {"inclusion": False, "version": 1, "polygon": [
+        [43.7681, 11.2532], [43.7681, 11.2534], [43.7679, 11.2533]]}
+    assert doc["rallyPoints"] == {"version": 2, "points": [[43.7682, 11.2531, -2.0], [43.7678, 11.2535, 0.0]]}
+
+
+def test_rally_version_3_objects_and_a_home_centred_circle_load():
+    doc = _geo_plan()
+    doc["rallyPoints"] = {"version": 3, "points": [{"coordinate": [43.7682, 11.2531, -3.0], "frame": 0}]}
+    doc["geoFence"]["circles"] = [{"version": 2, "homeCentered": True, "inclusion": True,
+                                   "circle": {"center": [0, 0], "radius": 40}}]
+    plan = loads_plan_file(json.dumps(doc))
+    assert [(it.frame, it.z) for it in plan.rally] == [(mavlink.MAV_FRAME_GLOBAL, -3.0)]
+    circle = plan.fence[-1]
+    assert (circle.command, circle.param1, circle.x, circle.y) == (5003, 40.0, round(HOME.lat_deg * 1e7),
+                                                                   round(HOME.lon_deg * 1e7))
+    doc["rallyPoints"]["points"][0]["frame"] = 10
+    with pytest.raises(MissionFileError, match="rally point 0: frame 10 is not supported"):
+        loads_plan_file(json.dumps(doc))
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d["geoFence"]["polygons"][0].update(polygon=[[43.7, 11.2], [43.8, 11.2]]),
+     "geoFence polygon 0: expected \"polygon\": \\[\\[lat, lon\\], ...\\] of 3 or more points"),
+    (lambda d: d["geoFence"]["circles"][0]["circle"].update(radius=-1), "geoFence circle 0: .*radius .* must be a number > 0"),
+    (lambda d: d["geoFence"].update(version=7), '"geoFence" must be an object with "version" 1 or 2'),
+    (lambda d: d["rallyPoints"]["points"].append([43.7, 11.2]), "rally point 2: expected \\[latitude, longitude"),
+])
+def test_bad_fence_and_rally_entries_are_named(change, message):
+    doc = _geo_plan()
+    change(doc)
+    with pytest.raises(MissionFileError, match=message):
+        loads_plan_file(json.dumps(doc), "geo.plan")
+
+
+def test_a_qgc_survey_is_expanded_into_the_items_qgc_stored_and_a_structure_scan_refused():
+    plan = load_plan(PLANS / "qgc_survey.plan")
+    raw = json.loads((PLANS / "qgc_survey.plan").read_text())["mission"]["items"]
+    stored = raw[1]["TransectStyleComplexItem"]["Items"]
+    assert len(plan.mission) == 1 + len(stored) == 13
+    assert [it.command for it in plan.mission[1:]] == [s["command"] for s in stored]
+    assert [it.seq for it in plan.mission] == list(range(13))
+    first = plan.mission[1]
+    assert (first.x, first.y, first.z) == (round(stored[0]["params"][4] * 1e7), round(stored[0]["params"][5] * 1e7), 50.0)
+    assert math.isnan(plan.mission[0].z) and plan.mission[0].x == 0  # SET_CAMERA_MODE's nulls, as MAVSDK reads them
+    with pytest.raises(MissionFileError, match="item 1: a StructureScan: QGC does not store its mission items"):
+        load_plan(PLANS / "qgc_structure_scan.plan")
+
+
+def test_return_to_launch_ends_the_path_at_home_at_the_depth_before_it():
+    rtl = MissionItem(2, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    items = [waypoint_from_local(0, 10.0, 5.0, 3.0, HOME), MissionItem(1, 2, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 0.4),
+             rtl, waypoint_from_local(3, 30.0, 5.0, 3.0, HOME)]
+    path = path_from_mission(items, HOME)
+    assert path.seq.tolist() == [0, 2]
+    assert path.ned[1].tolist() == [0.0, 0.0, pytest.approx(3.0)]
+    assert path.speed_max_mps.tolist() == [math.inf, pytest.approx(0.4)]
+    back, _ = loads_plan(dumps_plan(items, HOME))
+    assert same_mission(back, items)

@@ -94,6 +94,10 @@ def path_from_mission(items: Iterable[MissionItem], home: Home = DEFAULT_HOME,
                       default_radius_m: float = DEFAULT_ACCEPTANCE_M) -> Path:
     """The path of a mission: every position item in order, DO_CHANGE_SPEED applied onwards.
 
+    NAV_RETURN_TO_LAUNCH is a waypoint at home (north 0, east 0) at the depth of the waypoint
+    before it (0 if none), and the end of the path: items after it are not flown (ArduPilot's
+    RTL ends the mission).
+
     Raises
     ------
     MissionItemError
@@ -107,6 +111,13 @@ def path_from_mission(items: Iterable[MissionItem], home: Home = DEFAULT_HOME,
             if item.param2 > 0:  # param2 = speed, m/s (-1 or 0: no change)
                 speed_cap = float(item.param2)
             continue
+        if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            seq.append(item.seq)
+            ned.append((0.0, 0.0, ned[-1][2] if ned else 0.0))
+            radius.append(default_radius_m)
+            hold.append(0.0)
+            speed.append(speed_cap)
+            break
         if not item.has_position:
             continue
         seq.append(item.seq)
