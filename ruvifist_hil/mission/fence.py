@@ -44,7 +44,11 @@ ACTIONS = ", ".join(f"{a.value} {a.name.lower()}" for a in FenceAction)
 def check_fence(items: Sequence[MissionItem]) -> None:
     """The whole fence: vertices of each polygon consecutive, as many as its param1 says, of one
     kind (inclusion or exclusion). Raises :class:`MissionItemError` naming the first item of
-    the polygon at fault (``MAV_MISSION_INVALID_PARAM1``)."""
+    the polygon at fault (``MAV_MISSION_INVALID_PARAM1``); at most one return point."""
+    returns = [it for it in items if it.command == mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT]
+    if len(returns) > 1:
+        raise MissionItemError(returns[1].seq, mavlink.MAV_MISSION_DENIED,
+                               f"a second FENCE_RETURN_POINT (the first is item {returns[0].seq}); a fence has one")
     i = 0
     while i < len(items):
         first = items[i]

@@ -52,7 +52,10 @@ POLYGON_COMMANDS = {mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION: "FENCE_P
                     mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION: "FENCE_POLYGON_VERTEX_EXCLUSION"}
 CIRCLE_COMMANDS = {mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION: "FENCE_CIRCLE_INCLUSION",
                    mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION: "FENCE_CIRCLE_EXCLUSION"}
-FENCE_COMMANDS = {**POLYGON_COMMANDS, **CIRCLE_COMMANDS}
+#: ArduPilot's fence return point: stored and sent back (MAVProxy's fence files have one); this
+#: vehicle does not fly to it (``FENCE_ACTION`` decides what a breach does).
+RETURN_POINT = {mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT: "FENCE_RETURN_POINT"}
+FENCE_COMMANDS = {**POLYGON_COMMANDS, **CIRCLE_COMMANDS, **RETURN_POINT}
 INCLUSION_COMMANDS = {mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION}
 RALLY_COMMANDS = {mavlink.MAV_CMD_NAV_RALLY_POINT: "NAV_RALLY_POINT"}
 MISSION, FENCE, RALLY = (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
@@ -224,7 +227,7 @@ def check_fence_item(item: MissionItem) -> None:
         if not (math.isfinite(p1) and p1 == int(p1) and p1 >= 3):
             raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM1,
                                    f"{name}: vertex count (param1) {p1!r} must be a whole number >= 3")
-    elif not (math.isfinite(p1) and p1 > 0):
+    elif item.command in CIRCLE_COMMANDS and not (math.isfinite(p1) and p1 > 0):
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM1,
                                f"{name}: radius (param1) {p1!r} m must be a number > 0")
 
