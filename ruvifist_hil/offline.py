@@ -119,7 +119,8 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     t_max_s : float, optional
         Give up after this simulated time (default :func:`.mission.budget.default_t_max`).
     x0 : array (13), optional
-        Initial state; default at home, at the first waypoint's depth, level, facing north.
+        Initial state; default at home, at the first waypoint's depth (afloat if that is above
+        the vehicle's draft), level, facing north.
     dt : float
         Plant and control step, s.
     should_stop : callable, optional
@@ -133,9 +134,9 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     vehicle = vehicle if vehicle is not None else sim.load_vehicle()
     path = path_from_mission(items, home)
     controller = Controller.for_vehicle(path, vehicle, params=params, allocation=allocation)
-    if x0 is None:
-        x0 = sim.rest_state()
-        x0[2] = path.ned[0, 2]
+    if x0 is None:  # at the first waypoint's depth, or afloat if that is shallower
+        x0 = sim.floating_state(vehicle)
+        x0[2] = max(x0[2], path.ned[0, 2])
     plant = sim.Plant(vehicle, x0=x0, current_ned=current_ned, dt=dt)
     # warm up the compiled kernels (cache load, type dispatch) so that wall_s is the loop only
     controller.step(0.0, plant.x)
@@ -215,6 +216,9 @@ def metrics_of(record: np.ndarray, current_a: np.ndarray, path: GuidancePath, dt
         "max_cross_track_m": float(np.max(np.abs(cross))),
         "rms_cross_track_m": float(np.sqrt(np.mean(cross ** 2))),
         "max_depth_error_m": float(np.max(np.abs(depth_err))),
+        # of the body origin, m down: afloat it is the draft (0.069 m for RUVIFIST), never < 0 in water
+        "min_depth_m": float(np.min(record[:, _C_X + 2])),
+        "max_depth_m": float(np.max(record[:, _C_X + 2])),
         **steady_depth_metrics(record[:, 0], depth_err, depth_reached_m),
         "energy_wh": float(np.sum(current_a) * voltage_v * dt / 3600.0),
         "final_position_error_m": float(np.hypot(end[0] - final[0], end[1] - final[1])),
@@ -319,6 +323,10 @@ def figure_xy(result: RunResult, title: str = ""):
     return fig
 
 
+#: The depth plot shows the sea surface when the run comes this close to it, m.
+_SURFACE_SHOWN_M = 1.0
+
+
 def figure_xy_time(result: RunResult, title: str = ""):
     """North, east and depth against time with their references (figs 4.1, 4.3, 4.7, 4.9)."""
     t, x = result.t, result.x
@@ -335,6 +343,13 @@ def figure_xy_time(result: RunResult, title: str = ""):
     if hi - lo < _DEPTH_SPAN_M:
         mid = 0.5 * (lo + hi)
         axes[2].set_ylim(mid - 0.5 * _DEPTH_SPAN_M, mid + 0.5 * _DEPTH_SPAN_M)
+    if lo < _SURFACE_SHOWN_M:  # near the surface: show it, and the air above it
+        bottom_y, top_y = axes[2].get_ylim()
+        top_y = max(top_y, hi)
+        bottom_y = min(bottom_y, -0.1 * max(top_y, 0.5))
+        axes[2].axhspan(bottom_y, 0.0, color="lightskyblue", alpha=0.25, lw=0)
+        axes[2].axhline(0.0, color="darkcyan", lw=1.2, ls="-.", label="sea surface")
+        axes[2].set_ylim(bottom_y, top_y)
     axes[2].invert_yaxis()  # down is down
     axes[2].set_ylabel("depth Z (m)")
     for ax in axes:

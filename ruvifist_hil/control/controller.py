@@ -64,6 +64,7 @@ P_YKD = KERNEL_SLOTS["yaw_kd"]
 P_DKP = KERNEL_SLOTS["depth_kp"]
 P_DKI = KERNEL_SLOTS["depth_ki"]
 P_DKD = KERNEL_SLOTS["depth_kd"]
+P_SURFD = KERNEL_SLOTS["surface_depth_m"]
 P_RKP = KERNEL_SLOTS["roll_kp"]
 P_RKI = KERNEL_SLOTS["roll_ki"]
 P_RKD = KERNEL_SLOTS["roll_kd"]
@@ -278,10 +279,14 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
         tau_x = min(tau_x, prm[P_SPEEDKP] * (v_cap - u_along))
 
     # ---- vertical: depth (NED down) and level attitude with thrusters 5-8
-    z_ref = za + (zb - za) * frac
+    z_ref = max(za + (zb - za) * frac, prm[P_SURFD])  # no target above the surface
     e_z = z_ref - x[2]
-    f_down = prm[P_TRIM] + pid_update(st, I_DEPTH, prm[P_DKP], prm[P_DKI], prm[P_DKD], e_z, vd,
-                                      dt, -prm[P_HMAX], prm[P_HMAX])
+    if z_ref <= prm[P_SURFD] and x[2] <= prm[P_SURFD]:  # at the surface: float, like ArduSub
+        st[I_DEPTH] = 0.0
+        f_down = 0.0
+    else:
+        f_down = prm[P_TRIM] + pid_update(st, I_DEPTH, prm[P_DKP], prm[P_DKI], prm[P_DKD], e_z, vd,
+                                          dt, -prm[P_HMAX], prm[P_HMAX])
     tau_z = f_down / max(math.cos(phi) * math.cos(theta), 0.5)
     tau_k = pid_update(st, I_ROLL, prm[P_RKP], prm[P_RKI], prm[P_RKD], -phi, p, dt,
                        -prm[P_RMAX], prm[P_RMAX])

@@ -108,6 +108,11 @@ CONTROL_PARAMS: tuple[ControlParam, ...] = (
     # B - W (table 2.2): the downward thrust that holds a level vehicle
     _P("heave_trim_n", "HEAVE_TRIM", 12.2, -200, 200, "N",
        "heave feed-forward for net buoyancy B - W (table 2.2: 12.2 N)"),
+    # ArduSub's SURFACE_DEPTH: above it the vehicle is at the surface and floats (sim/surface.py:
+    # RUVIFIST floats with its origin 0.069 m down, its deck 2 mm out of the water)
+    _P("surface_depth_m", "SURFACE_DEPTH", 0.10, 0, 10, "m",
+       "at the surface above this depth: a depth target above it is this depth, reached from "
+       "below, and there the vertical thrust stops and the vehicle floats"),
     _P("surge_max_n", "SURGE_MAX", math.nan, 0, 1000, "N",
        "surge force limit (0: thruster capacity)", capacity=True),
     _P("yaw_max_nm", "YAW_MAX", math.nan, 0, 1000, "N m",
