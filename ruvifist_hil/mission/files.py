@@ -189,7 +189,7 @@ def _fence_items(doc: dict, source: str, home: Home | None) -> list[MissionItem]
     def add(command: int, p1: float, lat: float, lon: float, what: str) -> None:
         try:
             out.append(_make_item(source, None, len(out), mavlink.MAV_FRAME_GLOBAL, command, (p1, 0, 0, 0),
-                                  lat, lon, 0.0, 0, 1, FENCE))
+                                  lat, lon, 0.0, 0, 0, FENCE))  # (autocontinue 0, as MAVSDK)
         except MissionFileError as exc:
             raise MissionFileError(source, f"{what}: {exc.reason}") from None
 
@@ -244,7 +244,7 @@ def _rally_items(doc: dict, source: str) -> list[MissionItem]:
         lat, lon, alt = (_number(v, source, None, what) for v in pt)
         try:
             out.append(_make_item(source, None, k, frame, mavlink.MAV_CMD_NAV_RALLY_POINT, (0, 0, 0, 0),
-                                  lat, lon, alt, 0, 1, RALLY))
+                                  lat, lon, alt, 0, 0, RALLY))
         except MissionFileError as exc:
             raise MissionFileError(source, f"{what}: {exc.reason}") from None
     return out
