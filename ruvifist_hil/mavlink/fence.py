@@ -29,6 +29,11 @@ STATUS_PERIOD_S = 1.0
 POSHOLD, SURFACE = 16, 9
 
 
+def _m(value: float) -> str:
+    """Metres to 0.1 m, without a "-0.0" for a vehicle that drifted a few mm south."""
+    return f"{value:.1f}" if abs(value) >= 0.05 else "0.0"
+
+
 class FenceService:
     """The fence monitor on the vehicle's clock.
 
@@ -103,7 +108,7 @@ class FenceService:
         outs: list[Out] = []
         event = self.monitor.update(north_m, east_m, round((now - self._t0) * 1000))
         if event is not None:
-            where = f"at {event.north:.1f} m N, {event.east:.1f} m E of home"
+            where = f"at {_m(event.north)} m N, {_m(event.east)} m E of home"
             if event.breached:
                 outs += statustext(f"Fence breach {where}: {event.zone.describe()}",
                                    mavlink.MAV_SEVERITY_CRITICAL)
