@@ -24,7 +24,7 @@ from collections.abc import Iterable
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.geo import Home
-from ruvifist_hil.mission.items import RALLY, MissionItem, MissionItemError, to_local_ned
+from ruvifist_hil.mission.items import POSITION_COMMANDS, RALLY, MissionItem, MissionItemError, to_local_ned
 
 #: Default of MIS_MAX_DIST_M, m: a lake or harbour survey; the thesis missions stay within 50 m.
 DEFAULT_MAX_DIST_M = 1000.0
@@ -35,10 +35,12 @@ SURFACE_TOLERANCE_M = 1e-3
 def check_in_area(item: MissionItem, home: Home, max_dist_m: float = DEFAULT_MAX_DIST_M) -> None:
     """Raise :class:`MissionItemError` if the item's position is above the surface or farther
     than ``max_dist_m`` from ``home``; items without a position pass."""
-    if not (item.has_position or item.mission_type == RALLY):
+    if not (item.command in POSITION_COMMANDS or item.mission_type == RALLY):
         return
-    what = "rally point" if item.mission_type == RALLY else "waypoint"
     north, east, down = to_local_ned(item, home)
+    if down >= -SURFACE_TOLERANCE_M and north * north + east * east <= max_dist_m * max_dist_m:
+        return  # (the usual case, on the per-item path of an upload: no more work)
+    what = "rally point" if item.mission_type == RALLY else "waypoint"
     if down < -SURFACE_TOLERANCE_M:
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_INVALID_PARAM7,
                                f"{what} {-down:.2f} m above the water surface (z = {item.z:g} in frame "
