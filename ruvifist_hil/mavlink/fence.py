@@ -74,10 +74,12 @@ class FenceService:
         return self.monitor.breached
 
     def set_items(self, items: tuple) -> None:
-        """A fence was accepted (or cleared): checked at the next poll."""
+        """A fence was accepted (or cleared): its zones now (SYS_STATUS says so at once), the
+        position checked at the next poll."""
         self.items = tuple(items)
         self._home_used = None
         self._next_check_s = -math.inf
+        self._fence()
 
     def _fence(self) -> Fence:
         home = self.home()
