@@ -57,9 +57,9 @@ def check_fence(items: Sequence[MissionItem]) -> None:
             continue
         n = int(first.param1)
         group = items[i:i + n]
-        bad = next((it for it in group if it.command != first.command or it.param1 != first.param1), None)
-        if len(group) < n or bad is not None:
-            got = len(group) if bad is None else bad.seq - first.seq
+        got = next((k for k, it in enumerate(group) if it.command != first.command or it.param1 != first.param1),
+                   len(group))
+        if got < n:
             raise MissionItemError(first.seq, mavlink.MAV_MISSION_INVALID_PARAM1,
                                    f"polygon of {n} vertices (param1) starting here has {got} "
                                    "consecutive vertices of its kind")
