@@ -29,6 +29,7 @@ import struct
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from ruvifist_hil.mavlink import surface_sensors
 from ruvifist_hil.mavlink.fastpath import Prepacked
 from ruvifist_hil.mavlink.message import Out, Peer, Role, statustext
 from ruvifist_hil.mavlink.telemetry import (GRAVITY_M_S2, MAX_INTERVAL_US, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa,
@@ -36,11 +37,13 @@ from ruvifist_hil.mavlink.telemetry import (GRAVITY_M_S2, MAX_INTERVAL_US, WATER
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS})
 #: state messages a controller may turn off or down (ODOMETRY is always sent)
-OPTIONAL_STATE = (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR)
+OPTIONAL_STATE = (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR,
+                  mavlink.MAVLINK_MSG_ID_HIL_GPS)
 
 #: Earth magnetic field in NED at the default home (Florence, WMM 2025), gauss.
 EARTH_FIELD_NED_G = np.array([0.2290, 0.0123, 0.4020])
 N_ESC = 8
+GPS_PERIOD_S = 0.2
 NEUTRAL_US = 1500.0
 FULL_SCALE_US = 400.0
 HIL_SENSOR_FIELDS = 0x1FFF  # acc, gyro, mag (x, y, z), abs/diff pressure, pressure alt, temperature
@@ -137,19 +140,22 @@ class HilService:
         self.received = 0
         self._peer: Peer | None = None
         #: steps between two HIL_STATE_QUATERNION / HIL_SENSOR (0 = off)
-        self.every_steps = {msg_id: 1 for msg_id in OPTIONAL_STATE}
+        #: default steps between two messages: the state every step, the GPS receiver at 5 Hz
+        self.default_every = {msg_id: 1 for msg_id in OPTIONAL_STATE}
+        self.default_every[mavlink.MAVLINK_MSG_ID_HIL_GPS] = max(1, round(GPS_PERIOD_S / self.dt_s))
+        self.every_steps = dict(self.default_every)
 
     # ------------------------------------------------------------------ rates
     def set_interval(self, msg_id: int, interval_us: float) -> int:
-        """SET_MESSAGE_INTERVAL for an optional state message: -1 off, 0 every step (default),
-        else the period in µs, rounded to whole physics steps (at least one)."""
+        """SET_MESSAGE_INTERVAL for an optional state message: -1 off, 0 the default (every step;
+        HIL_GPS 5 Hz), else the period in µs, rounded to whole physics steps (at least one)."""
         if msg_id not in self.every_steps or not math.isfinite(interval_us) or (
                 interval_us < 0 and interval_us != -1) or interval_us > MAX_INTERVAL_US:
             return mavlink.MAV_RESULT_DENIED
         if interval_us == -1:
             steps = 0
         elif interval_us == 0:
-            steps = 1
+            steps = self.default_every[msg_id]
         else:  # half up (round() would take 2.5 steps to 2)
             steps = max(1, math.floor(interval_us / (self.dt_s * 1e6) + 0.5))
         self.every_steps[msg_id] = steps
@@ -204,9 +210,11 @@ class HilService:
         (scalars, packed straight into the payloads, whose wire order is the declared one)."""
         n_hsq = self.every_steps[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION]
         n_sensor = self.every_steps[mavlink.MAVLINK_MSG_ID_HIL_SENSOR]
+        n_gps = self.every_steps[mavlink.MAVLINK_MSG_ID_HIL_GPS]
         want_hsq = n_hsq > 0 and s.step % n_hsq == 0
         want_sensor = n_sensor > 0 and s.step % n_sensor == 0
-        if not (want_hsq or want_sensor):
+        want_gps = n_gps > 0 and s.step % n_gps == 0
+        if not (want_hsq or want_sensor or want_gps):
             return []
         tu = time_usec_of_step(s.step, self.dt_s)
         px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r = s.x.tolist()
@@ -228,6 +236,8 @@ class HilService:
             out.append(Prepacked(_HSQ, _HSQ.unpacker.pack(
                 tu, qw, qx, qy, qz, p, q, r, int(round(lat * 1e7)), int(round(lon * 1e7)),
                 int(round(alt * 1000)), *cms, spd_cms, spd_cms, *mg)))
+        if want_gps:
+            out.append(surface_sensors.hil_gps(s, self.home(), (vn, ve, vd), tu))
         if not want_sensor:
             return out
         sm = self.sensors

@@ -106,6 +106,9 @@ class SimServer:
         p = self.autopilot.params
         self.plant.set_voltage(p["SIM_VOLTAGE"])
         self.plant.current_ned = (p["SIM_CUR_N"], p["SIM_CUR_E"], p["SIM_CUR_D"])
+        self._yaml_bottom_m = self.plant.bottom_depth_m  # SIM_BOTTOM_M = 0 goes back to it
+        self._on_bottom = False
+        self._set_bottom(p["SIM_BOTTOM_M"])
         p.subscribe(self._on_param)
         self._notices: list[str] = []  # said as STATUSTEXT at the next loop iteration
         #: link index -> its recording; ``tlog`` is the first (the only one unless ``each``)
@@ -150,6 +153,14 @@ class SimServer:
             self.plant.set_voltage(value)
         elif name.startswith("SIM_CUR_"):
             self.plant.current_ned = (p["SIM_CUR_N"], p["SIM_CUR_E"], p["SIM_CUR_D"])
+        elif name == "SIM_BOTTOM_M":
+            self._set_bottom(value)
+
+    def _set_bottom(self, depth_m: float) -> None:
+        """SIM_BOTTOM_M: a flat sea floor this deep, m; 0: the vehicle YAML's (none if it has none)."""
+        if self.plant.vehicle.hull is None:
+            return  # a vehicle without a hull has no corners to touch a floor with
+        self.plant.bottom_depth_m = float(depth_m) if depth_m > 0 else self._yaml_bottom_m
 
     # ------------------------------------------------------------------ I/O
     def describe_links(self) -> list[dict]:
@@ -234,7 +245,17 @@ class SimServer:
                                  mavlink.MAV_SEVERITY_CRITICAL))
             return
         self.step_index += 1
+        if self.plant.bottom_depth_m is not None:
+            self._say_bottom_contact()
         self._publish_state()
+
+    def _say_bottom_contact(self) -> None:
+        """STATUSTEXT when the hull touches the sea floor or leaves it."""
+        on = self.plant.on_bottom
+        if on != self._on_bottom:
+            self._on_bottom = on
+            self.send(statustext(f"Bottom contact at {self.plant.bottom_depth_m:.2f} m" if on else
+                                 "Off the bottom", mavlink.MAV_SEVERITY_INFO))
 
     def _physics(self, now: float) -> None:
         """Execute the lockstep decision (:class:`~ruvifist_hil.simulator.lockstep.Lockstep`),

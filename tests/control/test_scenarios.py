@@ -137,7 +137,7 @@ def test_a_start_beside_the_first_waypoint_does_not_kick_the_yaw():
 
 
 def test_from_the_surface_the_steady_depth_error_leaves_out_the_dive():
-    # the HIL sim starts the vehicle at the surface: max_depth_error_m is the dive itself, the
+    # the HIL sim starts the vehicle afloat: max_depth_error_m is the dive itself, the
     # steady figures are what the depth loop holds once there
     import sim
 
@@ -146,9 +146,10 @@ def test_from_the_surface_the_steady_depth_error_leaves_out_the_dive():
     from ruvifist_hil.offline import run_offline
 
     m = run_offline(load_mission(MISSIONS / "s_path.plan"), DEFAULT_HOME,
-                    x0=sim.rest_state()).metrics
+                    x0=sim.floating_state(sim.load_vehicle())).metrics
     assert m["completed"] is True
-    assert m["max_depth_error_m"] >= 2.0  # the mission depth, at the first step
+    draft = sim.surface.floating_draft(sim.load_vehicle())
+    assert m["max_depth_error_m"] == pytest.approx(2.0 - draft, abs=1e-6)  # at the first step
     assert 0.0 < m["depth_reached_s"] < m["duration_s"]
     assert m["max_depth_error_steady_m"] <= DEPTH_BAND_M
     assert m["rms_depth_error_steady_m"] <= m["max_depth_error_steady_m"]

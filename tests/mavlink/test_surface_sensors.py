@@ -1,0 +1,75 @@
+"""Sensors that depend on the sea surface and floor, read by a pymavlink ground station and a
+raw controller link over real sockets: GPS fix only at the surface, atmospheric pressure out of
+the water, the downward altimeter over a SIM_BOTTOM_M floor, bottom contact said in words."""
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+import sim
+from ruvifist_hil.mavlink.telemetry import SURFACE_PRESSURE_PA
+from ruvifist_hil.mavlink.surface_sensors import ALTIMETER_MAX_M
+from sim import surface
+from tests.mavlink.conftest import recv, texts, udp_client
+
+
+def plant_at(depth_m: float, vehicle=None):
+    vehicle = vehicle or sim.load_vehicle()
+    x0 = sim.floating_state(vehicle)
+    x0[2] = depth_m
+    return sim.Plant(vehicle, x0=x0)
+
+
+def set_param(conn, name: str, value: float):
+    conn.mav.param_set_send(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+    return recv(conn, "PARAM_VALUE", condition=lambda m: m.param_id == name)
+
+
+def test_afloat_the_gps_has_a_fix_and_submerged_it_has_none(make_sim, connect):
+    afloat = make_sim()  # the plant starts afloat at its draft
+    deep = make_sim(plant=plant_at(3.0))
+    fix = recv(connect(afloat.port()), "GPS_RAW_INT")
+    assert fix.fix_type == mavlink.GPS_FIX_TYPE_3D_FIX and fix.satellites_visible >= 6
+    home = afloat.server.autopilot.home()
+    assert fix.lat == pytest.approx(home.lat_deg * 1e7, abs=2) and fix.lon == pytest.approx(home.lon_deg * 1e7, abs=2)
+    none = recv(connect(deep.port()), "GPS_RAW_INT")
+    assert none.fix_type == mavlink.GPS_FIX_TYPE_NO_FIX and none.satellites_visible == 0
+    assert none.lat == 0 and none.eph == 65535
+
+
+def test_pressure_is_atmospheric_out_of_the_water_and_hydrostatic_under_it(make_sim, connect):
+    air = make_sim(plant=plant_at(-0.5), lockstep=True)  # half a metre above the water, held: disarmed
+    m = recv(connect(air.port()), "SCALED_PRESSURE", timeout=10)
+    assert m.press_abs == pytest.approx(SURFACE_PRESSURE_PA / 100, abs=1e-3)
+    deep = make_sim(plant=plant_at(3.0), lockstep=True)
+    m = recv(connect(deep.port()), "SCALED_PRESSURE")
+    assert m.press_abs == pytest.approx((SURFACE_PRESSURE_PA + 1000 * 9.80665 * 3.0) / 100, abs=0.2)
+
+
+def test_altimeter_reads_the_sim_bottom_and_contact_is_said(make_sim, connect):
+    handle = make_sim(plant=plant_at(3.0))
+    gcs = connect(handle.port())
+    off = recv(gcs, "DISTANCE_SENSOR")
+    assert off.current_distance == ALTIMETER_MAX_M * 100 + 1  # no floor: out of range
+    assert off.orientation == mavlink.MAV_SENSOR_ROTATION_PITCH_270
+    set_param(gcs, "SIM_BOTTOM_M", 10.0)
+    hull_bottom = 3.0 + sim.load_vehicle().hull.height_m / 2
+    m = recv(gcs, "DISTANCE_SENSOR", condition=lambda m: m.current_distance < 5000)
+    assert m.current_distance == pytest.approx((10.0 - hull_bottom) * 100, abs=10)  # rising 1.6 cm/s
+    # a floor above the vehicle's keel: it is on the bottom (pushed up), and the sim says so
+    set_param(gcs, "SIM_BOTTOM_M", 3.05)
+    said = recv(gcs, "STATUSTEXT", condition=lambda m: "bottom" in m.text.lower())
+    assert "3.05" in said.text
+
+
+def test_the_controller_link_gets_hil_gps_at_5_hz(make_sim):
+    handle = make_sim()
+    ctl = udp_client(handle.port(2), sysid=1, compid=191)
+    try:
+        ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        first = recv(ctl, "HIL_GPS")
+        second = recv(ctl, "HIL_GPS")
+    finally:
+        ctl.close()
+    assert first.fix_type == mavlink.GPS_FIX_TYPE_3D_FIX
+    assert second.time_usec - first.time_usec == 200_000  # 20 physics steps
