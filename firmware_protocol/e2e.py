@@ -32,7 +32,7 @@ def _table() -> tuple[int, ...]:
     return tuple(table)
 
 
-_CRC8_AUTOSAR = _table()
+_CRC8_AUTOSAR = CRC8_TABLE = _table()
 
 
 def checksum(frame_id: int, payload: bytes) -> int:

@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 
 from firmware_protocol.database import cycle_time_s, data_frame_name, heartbeat_frame_name
 from firmware_protocol.e2e import counter_gap
-from ruvifist_hil.bench.dropouts import DATA, HEARTBEAT, Dropout, StreamClock
+from ruvifist_hil.bench.dropouts import DATA, DROPOUT_PERIODS, HEARTBEAT, Dropout, StreamClock
 
 DEFAULT_TIMEOUT_S = 0.35     # 3.5 heartbeat periods of 100 ms
 BABBLE_WINDOW_S = 0.1
@@ -170,12 +170,25 @@ class HealthMonitor:
 
     def observe_data(self, node_id: int, t_s: float, counter: int | None, checksum_ok: bool,
                      out_of_range: tuple[str, ...] = (), wrong_dlc: bool = False) -> list[HealthEvent]:
-        """A data frame (or one with the data frame's id but a wrong length) from ``node_id``."""
-        events = self.check_timeouts(t_s)
+        """A data frame (or one with the data frame's id but a wrong length) from ``node_id``.
+
+        The logger's hot path: the common case (node alive, on time, counter + 1) is inlined.
+        """
+        events = self.check_timeouts(t_s) if t_s - self._last_check_s >= TIMEOUT_CHECK_PERIOD_S else []
         node = self.nodes[node_id]
-        returned = self._seen(node, t_s, events)
+        if node.lost:
+            returned = self._seen(node, t_s, events)
+        else:
+            returned = False
+            node.frames += 1
+            node.last_seen_s = t_s
         node.data_frames += 1
-        self._count_rate(node, t_s, events)
+        window = node._window_start_s
+        if window is None or t_s - window >= BABBLE_WINDOW_S:
+            self._count_rate(node, t_s, events)
+        else:
+            node._window_count += 1
+        clock = self.data_clock[node_id]
         if wrong_dlc or not checksum_ok:
             if wrong_dlc:
                 node.wrong_dlc += 1
@@ -187,17 +200,23 @@ class HealthMonitor:
                 node.last_counter = (node.last_counter + 1) % 16
             if self._counter_any[node_id] is not None:
                 self._counter_any[node_id] = (self._counter_any[node_id] + 1) % 16
-            d = self.data_clock[node_id].observe(t_s)
+            d = clock.observe(t_s)
             if d is not None:
                 events.append(self._dropout_event(d))
             return events
         previous = self._counter_any[node_id]
         self._counter_any[node_id] = counter
-        d = self.data_clock[node_id].observe(t_s, None if previous is None else counter_gap(previous, counter))
+        last, period = clock.last_s, clock.period_s
+        if last is not None and period is not None and t_s - last <= DROPOUT_PERIODS * period:
+            clock.last_s = t_s   # on time: StreamClock.observe's fast path, inlined
+            clock._announced = False
+            d = None
+        else:
+            d = clock.observe(t_s, None if previous is None else counter_gap(previous, counter))
         if d is not None:   # the counter's gap, if any, is this dropout (counted once, from time)
             events.append(self._dropout_event(d))
         elif node.last_counter is not None and not returned:
-            missing = counter_gap(node.last_counter, counter)
+            missing = (counter - node.last_counter - 1) % 16   # e2e.counter_gap, inlined
             if missing:
                 node.counter_gaps += 1
                 node.missing_frames += missing

@@ -28,10 +28,11 @@ from pathlib import Path
 
 import can
 
-from firmware_protocol import codec
+from firmware_protocol import codec, e2e
 from firmware_protocol.database import (
-    ACK_BASE_ID, DATA_BASE_ID, HEARTBEAT_BASE_ID, NODES, NodeKind,
+    ACK_BASE_ID, COMMAND_BASE_ID, DATA_BASE_ID, HEARTBEAT_BASE_ID, NODES, NodeKind, load_database,
 )
+from firmware_protocol.unpack import can_leave_range, compile_unpacker
 from ruvifist_hil.bench.health import NODE_STOPPED, HealthEvent, HealthMonitor
 from ruvifist_hil.bench.sessions import EVENTS_FILE, SAMPLE_COLUMNS, SAMPLES_FILE
 from ruvifist_hil.bench.socketcand_client import ConnectionClosed
@@ -45,6 +46,8 @@ FLUSH_EVERY_FRAMES = 4096
 CONVERTIBLE = ("asc", "blf", "csv", "mf4", "trc")
 MAX_UNKNOWN_IDS = 256
 SET_PUBLISH_RATE = 3      # bench.dbc CommandCodeTable
+#: the data-frame signals written to samples.csv, in the order the recorder unpacks them
+SAMPLE_SIGNALS = {NodeKind.ENCODER: ("Angle", "AngularRate"), NodeKind.LOAD_CELL: ("Force", "RawAdc", "TareState")}
 END_OF_SCRIPT = "the bench emulator ended its script (every node reported STOPPED)"
 DURATION_REACHED = "--duration reached"
 
@@ -71,11 +74,11 @@ class SessionRecorder(can.Listener):
         self.monitor = monitor
         self.flush_interval_s = flush_interval_s
         self.lock = threading.Lock()
-        self._raw_file = open(out_dir / RAW_LOG, "w", buffering=FILE_BUFFER_BYTES, newline="")
+        self._raw_file = self._open(out_dir / RAW_LOG)
         self.raw_writer = can.CanutilsLogWriter(self._raw_file)
-        self._samples = open(out_dir / SAMPLES_FILE, "w", buffering=FILE_BUFFER_BYTES, newline="")
+        self._samples = self._open(out_dir / SAMPLES_FILE)
         self._samples.write(",".join(SAMPLE_COLUMNS) + "\n")
-        self._events = open(out_dir / EVENTS_FILE, "w", buffering=FILE_BUFFER_BYTES, newline="")
+        self._events = self._open(out_dir / EVENTS_FILE)
         self.frames = 0
         self.error_frames = 0
         self.unknown_ids: dict[str, int] = {}
@@ -84,13 +87,22 @@ class SessionRecorder(can.Listener):
         self.fatal: str | None = None      # why the session failed
         self.ended: str | None = None      # why its source ended it normally
         self.stop_requested = threading.Event()
+        self._routes = self._build_routes()
         self.last_frame_wall_s = time.monotonic()
         self.last_frame_t_s: float | None = None
+        self.first_frame_wall_s: float | None = None   # time.monotonic() of the first frame
+        self.lag_s: float | None = None       # wall clock minus the frame being recorded, at a flush
+        self.max_lag_s: float | None = None
         self._since_flush = 0
         self._last_flush_wall_s = time.monotonic()
         self.flush()
 
     # -- writing ------------------------------------------------------------------------
+    @staticmethod
+    def _open(path: Path):
+        """A session file: whole lines buffered in 1 MiB, flushed by :meth:`flush`."""
+        return open(path, "w", buffering=FILE_BUFFER_BYTES, newline="")
+
     def event(self, t_s: float | None, kind: str, **detail) -> None:
         self._events.write(json.dumps({"t": t_s, "type": kind, **detail}) + "\n")
 
@@ -99,7 +111,15 @@ class SessionRecorder(can.Listener):
             self.event(e.t_s, e.kind, node=e.node_id, **e.detail)
 
     def flush(self) -> None:
-        """Push whole lines to the OS (survives a process kill; not a power cut)."""
+        """Push whole lines to the OS (survives a process kill; not a power cut).
+
+        Also samples the receive lag: how far the frame being recorded is behind the wall clock
+        (meaningful when frames carry wall-clock stamps: socketcand's, SLCAN's arrival times).
+        """
+        if self._since_flush and self.last_frame_t_s is not None:
+            self.lag_s = lag = time.time() - self.last_frame_t_s
+            if self.max_lag_s is None or lag > self.max_lag_s:
+                self.max_lag_s = lag
         for f in (self._raw_file, self._samples, self._events):
             f.flush()
         self._since_flush = 0
@@ -112,14 +132,29 @@ class SessionRecorder(can.Listener):
 
     # -- python-can Listener -------------------------------------------------------------
     def on_message_received(self, msg: can.Message) -> None:
+        """The hot path (every frame): raw line, then one dict lookup routes the frame to its
+        handler; whole lines are flushed every ``flush_interval_s`` and every 4096 frames."""
         if self.fatal:
             return
         try:
             with self.lock:
-                self._record(msg)
+                now = time.monotonic()
+                self.frames += 1
+                self.raw_writer.on_message_received(msg)
+                if msg.is_error_frame:   # error frames do not count as a live bus for the watchdog
+                    self._error_frame(msg.timestamp)
+                else:
+                    self.last_frame_wall_s = now
+                    if self.first_frame_wall_s is None:
+                        self.first_frame_wall_s = now
+                    t = self.last_frame_t_s = msg.timestamp
+                    route = None if msg.is_extended_id else self._routes.get(msg.arbitration_id)
+                    if route is None:
+                        self._unknown(msg.arbitration_id, msg.is_extended_id, t)
+                    else:
+                        route(t, msg.data)
                 self._since_flush += 1
-                if (self._since_flush >= FLUSH_EVERY_FRAMES
-                        or time.monotonic() - self._last_flush_wall_s >= self.flush_interval_s):
+                if self._since_flush >= FLUSH_EVERY_FRAMES or now - self._last_flush_wall_s >= self.flush_interval_s:
                     self.flush()
         except OSError as exc:
             self.write_failed(exc)
@@ -147,50 +182,116 @@ class SessionRecorder(can.Listener):
             self.ended = reason
         self.stop_requested.set()
 
-    def _record(self, msg: can.Message) -> None:
-        t = msg.timestamp
-        self.frames += 1
-        self.raw_writer.on_message_received(msg)
-        if msg.is_error_frame:   # error frames do not count as a live bus for the watchdog
-            self.error_frames += 1
-            if self.error_frames in (1, 10, 100, 1000):
-                self.event(t, "error_frames", count=self.error_frames,
-                           hint="error frames on the bus: check the bitrate and the termination")
-            return
-        self.last_frame_wall_s = time.monotonic()
-        self.last_frame_t_s = t
-        fid = msg.arbitration_id
-        base, node_id = fid & ~0x7F, fid & 0x7F
-        if msg.is_extended_id or node_id not in NODES or base not in (DATA_BASE_ID, HEARTBEAT_BASE_ID, ACK_BASE_ID, 0x600):
-            self._unknown(fid, msg.is_extended_id, t)
-            return
-        data = bytes(msg.data)
-        try:
-            frame = codec.decode(fid, data)
-        except codec.FrameLengthError:
-            if base == DATA_BASE_ID:
-                self._health_events(self.monitor.observe_data(node_id, t, None, False, wrong_dlc=True))
-            else:
-                self.event(t, "wrong_dlc", node=node_id, frame_id=fid, dlc=len(data))
-            return
-        if base == DATA_BASE_ID:
-            self._health_events(self.monitor.observe_data(
-                node_id, t, frame.counter, frame.checksum_ok, frame.out_of_range))
-            if frame.checksum_ok and not frame.out_of_range:
-                self._samples_of(node_id, t, frame.signals)
-        elif base == HEARTBEAT_BASE_ID:
+    def _error_frame(self, t: float) -> None:
+        self.error_frames += 1
+        if self.error_frames in (1, 10, 100, 1000):
+            self.event(t, "error_frames", count=self.error_frames,
+                       hint="error frames on the bus: check the bitrate and the termination")
+
+    def _build_routes(self) -> dict:
+        """frame id -> handler(t, data) for every frame of the protocol a node sends."""
+        routes = {}
+        for nid, node in NODES.items():
+            routes[DATA_BASE_ID + nid] = self._data_handler(nid, node.kind is NodeKind.ENCODER)
+            routes[HEARTBEAT_BASE_ID + nid] = self._other_handler(nid, HEARTBEAT_BASE_ID + nid)
+            routes[ACK_BASE_ID + nid] = self._other_handler(nid, ACK_BASE_ID + nid)
+            routes[COMMAND_BASE_ID + nid] = self._other_handler(nid, COMMAND_BASE_ID + nid)
+        return routes
+
+    def _data_handler(self, nid: int, encoder: bool):
+        """A node's data frame: CRC, counter, DBC-compiled unpack, health, samples.
+
+        The per-frame budget is a few microseconds (docs/can_bench.md, Benchmark): only the
+        signals written or range-checked are unpacked, only those whose bit width can leave the
+        DBC range are checked, and each sample line's constant part is made once.
+        """
+        fid = DATA_BASE_ID + nid
+        message = load_database().get_message_by_frame_id(fid)
+        wanted = list(SAMPLE_SIGNALS[NodeKind.ENCODER if encoder else NodeKind.LOAD_CELL])
+        checked = [sig.name for sig in message.signals if can_leave_range(sig)]
+        names = wanted + [n for n in checked if n not in wanted]
+        unpack = compile_unpacker(message, names)
+        length = message.length
+        ranges = tuple((names.index(n), message.get_signal_by_name(n).minimum,
+                        message.get_signal_by_name(n).maximum, n) for n in checked)
+        crc_table, data_id = e2e.CRC8_TABLE, fid & 0xFF
+        observe, events_of = self.monitor.observe_data, self._health_events
+        latest, write = self.latest, self._samples.write
+        if encoder:
+            p_angle, p_rate = f",{nid},joint_angle,", f",{nid},angular_rate,"
+            key_angle, key_rate = (nid, "joint_angle"), (nid, "angular_rate")
+        else:
+            p_force, p_raw, p_tare = f",{nid},force,", f",{nid},raw_adc,", f",{nid},tare_state,"
+            key_force = (nid, "force")
+
+        def handle(t: float, data) -> None:
+            if len(data) != length:
+                events_of(observe(nid, t, None, False, wrong_dlc=True))
+                return
+            crc = 0xFF   # e2e.checksum inlined: CRC-8/AUTOSAR over bytes 1.. plus the data id
+            for byte in data[1:]:
+                crc = crc_table[crc ^ byte]
+            checksum_ok = data[0] == crc_table[crc ^ data_id] ^ 0xFF
+            v = unpack(data)
+            out = ()
+            for i, lo, hi, name in ranges:
+                if not lo <= v[i] <= hi:
+                    out += (name,)
+            events = observe(nid, t, data[1] & 0x0F, checksum_ok, out)
+            if events:
+                events_of(events)
+            if checksum_ok and not out:
+                # values at the protocol's resolution (0.0001 deg, 0.01 deg/s, 0.001 N): exact;
+                # RawAdc and TareState decode as int (scale 1, offset 0)
+                ts = f"{t:.6f}"
+                if encoder:
+                    angle, rate = v[0], v[1]
+                    write(f"{ts}{p_angle}{angle:.4f},deg\n{ts}{p_rate}{rate:.2f},deg/s\n")
+                    latest[key_angle] = angle
+                    latest[key_rate] = rate
+                else:
+                    force = v[0]
+                    write(f"{ts}{p_force}{force:.3f},N\n{ts}{p_raw}{v[1]},count\n{ts}{p_tare}{v[2]},\n")
+                    latest[key_force] = force
+        return handle
+
+    def _other_handler(self, nid: int, fid: int):
+        """Heartbeats (DBC-compiled unpack: a tenth of the traffic), acks and commands (from
+        another host; rare, decoded by cantools through the codec)."""
+        base = fid - nid
+        if base == HEARTBEAT_BASE_ID:
+            message = load_database().get_message_by_frame_id(fid)
+            unpack, length = compile_unpacker(message, ["NodeState", "FaultBits"]), message.length
+            observe, events_of, monitor = self.monitor.observe_heartbeat, self._health_events, self.monitor
+
+            def heartbeat(t: float, data) -> None:
+                if len(data) != length:
+                    self.event(t, "wrong_dlc", node=nid, frame_id=fid, dlc=len(data))
+                    return
+                state, faults = unpack(data)
+                events = observe(nid, t, state, faults)
+                if events:
+                    events_of(events)
+                if state == NODE_STOPPED and monitor.all_stopped():
+                    self._end(END_OF_SCRIPT)
+            return heartbeat
+
+        def handle(t: float, data) -> None:
+            data = bytes(data)
+            try:
+                frame = codec.decode(fid, data)
+            except codec.FrameLengthError:
+                self.event(t, "wrong_dlc", node=nid, frame_id=fid, dlc=len(data))
+                return
             s = frame.signals
-            self._health_events(self.monitor.observe_heartbeat(node_id, t, int(s["NodeState"]), int(s["FaultBits"])))
-            if int(s["NodeState"]) == NODE_STOPPED and self.monitor.all_stopped():
-                self._end(END_OF_SCRIPT)
-        elif base == ACK_BASE_ID:
-            self._health_events(self.monitor.observe_other(node_id, t))
-            self.event(t, "command_ack", node=node_id, **{k: v for k, v in frame.signals.items()})
-            s = frame.signals
-            if int(s["CommandCode"]) == SET_PUBLISH_RATE and int(s["Result"]) == 0:   # ACCEPTED
-                self.monitor.set_data_rate(node_id, float(s["PublishRate"]))
-            if self.ack_callback is not None:
-                self.ack_callback(node_id, frame.signals)
+            if base == ACK_BASE_ID:
+                self._health_events(self.monitor.observe_other(nid, t))
+                self.event(t, "command_ack", node=nid, **dict(s))
+                if int(s["CommandCode"]) == SET_PUBLISH_RATE and int(s["Result"]) == 0:   # ACCEPTED
+                    self.monitor.set_data_rate(nid, float(s["PublishRate"]))
+                if self.ack_callback is not None:
+                    self.ack_callback(nid, s)
+        return handle
 
     def _unknown(self, fid: int, extended: bool, t: float) -> None:
         # candump notation: 3 hex digits for an 11-bit id, 8 for a 29-bit one, so the extended
@@ -202,21 +303,13 @@ class SessionRecorder(can.Listener):
             if first:
                 self.event(t, "unknown_frame", frame_id=key)
 
-    def _samples_of(self, node_id: int, t: float, s: dict) -> None:
-        # values written at the protocol's resolution (0.0001 deg, 0.01 deg/s, 0.001 N): exact
-        latest = self.latest
-        if NODES[node_id].kind is NodeKind.ENCODER:
-            angle, rate = s["Angle"], s["AngularRate"]
-            self._samples.write(f"{t:.6f},{node_id},joint_angle,{angle:.4f},deg\n"
-                                f"{t:.6f},{node_id},angular_rate,{rate:.2f},deg/s\n")
-            latest[(node_id, "joint_angle")] = angle
-            latest[(node_id, "angular_rate")] = rate
-        else:
-            force = s["Force"]
-            self._samples.write(f"{t:.6f},{node_id},force,{force:.3f},N\n"
-                                f"{t:.6f},{node_id},raw_adc,{s['RawAdc']:.0f},count\n"
-                                f"{t:.6f},{node_id},tare_state,{s['TareState']:.0f},\n")
-            latest[(node_id, "force")] = force
+    def receive_stats(self) -> dict:
+        """For health.json: frames, the receive rate from the first to the latest frame, lag."""
+        span = (self.last_frame_wall_s - self.first_frame_wall_s) if self.first_frame_wall_s is not None else 0.0
+        return {"frames": self.frames, "first_frame_monotonic_s": self.first_frame_wall_s,
+                "last_frame_monotonic_s": self.last_frame_wall_s if self.first_frame_wall_s is not None else None,
+                "frames_per_s": (self.frames - 1) / span if span > 0 else None,
+                "lag_s": self.lag_s, "max_lag_s": self.max_lag_s}
 
     def close(self) -> None:
         with self.lock:
@@ -383,8 +476,10 @@ class BenchLogger:
                     next_health = now + 1.0
                     with self.recorder.lock:
                         health = self.monitor.summary()
+                        receive = self.recorder.receive_stats()
                     try:
-                        _write_json_atomically(self.out_dir / HEALTH_FILE, {"running": True, "nodes": health})
+                        _write_json_atomically(self.out_dir / HEALTH_FILE, {"running": True, "receive": receive,
+                                                                            "nodes": health})
                     except OSError as exc:
                         self.recorder.write_failed(exc)
         except KeyboardInterrupt:
@@ -428,7 +523,7 @@ class BenchLogger:
             try:
                 _write_json_atomically(self.out_dir / HEALTH_FILE, {
                     "running": False, "reason": reason, "frames": r.frames, "error_frames": r.error_frames,
-                    "unknown_ids": r.unknown_ids, "nodes": self.monitor.summary()})
+                    "unknown_ids": r.unknown_ids, "receive": r.receive_stats(), "nodes": self.monitor.summary()})
             except OSError:
                 pass
             for fmt in self.convert:

@@ -178,16 +178,31 @@ def test_a_failing_adapter_stops_the_logger_with_a_readable_log(tmp_path):
 
 def test_disk_full_stops_the_logger_and_names_the_problem(virtual_pair, tmp_path, monkeypatch, session_runner):
     tx, rx = virtual_pair
-    written = {"n": 0}
-    original = SessionRecorder._samples_of
+    original = SessionRecorder._open
 
-    def fill_disk(self, node_id, t, signals):
-        written["n"] += 1
-        if written["n"] > 50:
-            raise OSError(28, "No space left on device")
-        original(self, node_id, t, signals)
+    class FillingDisk:
+        """samples.csv on a disk that is full after 50 lines written."""
 
-    monkeypatch.setattr(SessionRecorder, "_samples_of", fill_disk)
+        def __init__(self, f):
+            self.f, self.n = f, 0
+
+        def write(self, text):
+            self.n += 1
+            if self.n > 50:
+                raise OSError(28, "No space left on device")
+            return self.f.write(text)
+
+        def flush(self):
+            self.f.flush()
+
+        def close(self):
+            self.f.close()
+
+    def open_session_file(path):
+        f = original(path)
+        return FillingDisk(f) if path.name == SAMPLES_FILE else f
+
+    monkeypatch.setattr(SessionRecorder, "_open", staticmethod(open_session_file))
     script = parse_script({"hold_s": 0.5, "ramp_s": 0.1, "rest_s": 0.4, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
     _, result = session_runner(tx, rx, script, tmp_path)
     assert not result.ok and "disk full" in result.reason

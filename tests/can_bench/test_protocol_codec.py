@@ -192,3 +192,34 @@ def test_enumerated_signals_accept_only_their_defined_codes():
     with pytest.raises(SignalRangeError, match="TareState = 4"):
         encode("LoadCellData_3", {"Force": 0, "RawAdc": 0, "TareState": 4, "Overload": 0}, counter=0)
     assert decode(0x603, encode("Command_3", {"CommandCode": 2, "Sequence": 0, "PublishRate": 0})).signals["CommandCode"] == 2
+
+
+@pytest.mark.parametrize("message", DB.messages, ids=lambda m: m.name)
+@settings(max_examples=60, deadline=None)
+@given(payload=st.binary(min_size=8, max_size=8))
+def test_the_dbc_compiled_unpacker_equals_cantools_decode_bit_for_bit(message, payload):
+    """The logger's fast decoding (firmware_protocol.unpack) gives cantools' values and types
+    for any payload, in range or not, for every frame of the protocol."""
+    from firmware_protocol.unpack import compile_unpacker
+
+    payload = payload[:message.length]
+    unpack = compile_unpacker(message)
+    got = dict(zip((s.name for s in message.signals), unpack(payload)))
+    want = message.decode(payload, decode_choices=False, scaling=True)
+    assert got == want
+    assert {k: type(v) for k, v in got.items()} == {k: type(v) for k, v in want.items()}
+    for names in LOGGER_SUBSETS.get(message.name[:-2], ()):   # what the logger unpacks
+        assert compile_unpacker(message, list(names))(payload) == tuple(want[n] for n in names)
+
+
+#: the signal subsets the logger's recorder unpacks (struct for the encoder, shifts for the cells)
+LOGGER_SUBSETS = {"EncoderData": [("Angle", "AngularRate")], "LoadCellData": [("Force", "RawAdc", "TareState")],
+                  "Heartbeat": [("NodeState", "FaultBits")]}
+
+
+def test_only_signals_whose_bit_width_exceeds_their_range_need_a_range_check():
+    from firmware_protocol.unpack import can_leave_range
+
+    needs = {m.name: [s.name for s in m.signals if can_leave_range(s)] for m in DB.messages[:4]}
+    assert needs == {"EncoderData_1": ["Angle", "AngularRate"], "EncoderData_2": ["Angle", "AngularRate"],
+                     "LoadCellData_3": ["Force"], "LoadCellData_4": ["Force"]}

@@ -1,0 +1,288 @@
+"""Benchmark: `ruvifist-hil bench log` over socketcand, cross-process, against python-can's own
+Notifier + can.Logger on the same transport, the same bytes and the same core, in the same run.
+
+A socketcand server in this process (its own core) serves pre-rendered bench traffic (the
+emulator's frames of the chapter 7 script, packed from bench.dbc) to one client process:
+
+* python-can baseline: ``can.Bus(interface="socketcand")`` + ``can.Notifier`` +
+  ``can.Logger("raw.log")`` (candump writer only), in a child process;
+* ours: the CLI, ``python -m ruvifist_hil.cli bench log --interface socketcand ...`` (raw log +
+  decode + CRC/counter + node health + dropouts + samples CSV + events).
+
+Both client processes are pinned to the same core. Figures:
+
+1. **saturated**: the server writes all ``--frames`` as fast as TCP takes them; each receiver
+   stamps its first and last frame (``time.monotonic``) and the rate is frames / span. Runs
+   alternate baseline, ours, ... ``--repeat`` times; the medians and the ratio of medians are
+   printed, with the ratio of each pair;
+2. **paced** at ``--rate`` frames/s for ``--paced-s`` s (frames stamped with the server's wall
+   clock when sent): the logger's lag (wall clock minus the frame being recorded, sampled at
+   each 50 ms flush) must stay under 100 ms, and every frame must be in raw.log;
+3. **kill -9** during a paced run: the time from the last frame in raw.log to the kill;
+4. the recorder's own CPU cost per frame, in this process (``time.thread_time``), against
+   python-can's candump writer alone on the same frames.
+
+Usage: python tools/bench/bench_can_throughput.py [--frames 200000] [--repeat 5]
+       [--rate 27000 --paced-s 60] [--kills 3 --kill-after-s 3]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_can_logger import bench_traffic  # noqa: E402  (the same traffic as the in-process benchmark)
+
+PYTHON = sys.executable
+SETTLE_S = 0.3   # python-can's client reads the handshake with one exact-match recv(256)
+
+BASELINE = r'''
+import json, sys, time, can, logging
+logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
+host, port, n, out = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+bus = can.Bus(interface="socketcand", host=host, port=port, channel="can0")
+writer = can.Logger(out + "/baseline.log")
+state = {"n": 0, "first": None, "last": None, "max_lag": 0.0}
+class Stamp(can.Listener):
+    def on_message_received(self, msg):
+        state["n"] += 1
+        now = time.monotonic()
+        if state["first"] is None:
+            state["first"] = now
+        state["last"] = now
+        if state["n"] % 64 == 0:
+            state["max_lag"] = max(state["max_lag"], time.time() - msg.timestamp)
+notifier = can.Notifier(bus, [writer, Stamp()], timeout=0.05)
+while state["n"] < n:
+    time.sleep(0.01)
+notifier.stop(); writer.stop(); bus.shutdown()
+json.dump(state, open(out + "/baseline.json", "w"))
+'''
+
+
+def running_traffic(n: int):
+    """``n`` frames of bench traffic without the STOPPED heartbeats that end each replayed script
+    (they would end the session: the stream ends here when the server closes the connection)."""
+    frames = [m for m in bench_traffic(n + n // 50) if not (m.arbitration_id >> 7 == 0x700 >> 7 and m.data[0] == 4)]
+    return frames[:n]
+
+
+def render(frames) -> list[tuple[bytes, bytes]]:
+    """Each frame as socketcand's ``< frame ID `` prefix and `` DATA >`` suffix (stamp between)."""
+    return [(f"< frame {m.arbitration_id:03X} ".encode(), f" {bytes(m.data).hex().upper()} >".encode())
+            for m in frames]
+
+
+class Server:
+    """socketcand server for one client: handshake, then saturated or paced frames, then FIN."""
+
+    def __init__(self, lines, rate_hz: float | None = None, duration_s: float | None = None):
+        self.lines = lines
+        self.rate_hz = rate_hz
+        self.duration_s = duration_s
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.sent = 0
+        self.kill_at_sent = None    # callback(sent) -> bool, paced runs: kill the client now?
+        self.killed_at_wall = None
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _handshake(self, conn) -> None:
+        conn.sendall(b"< hi >")
+        buf = b""
+        for reply in (b"< ok >", b"< ok >"):    # open can0, rawmode
+            while b">" not in buf:
+                buf += conn.recv(256)
+            buf = buf[buf.index(b">") + 1:]
+            conn.sendall(reply)
+        time.sleep(SETTLE_S)
+
+    def _serve(self) -> None:
+        conn, _ = self.sock.accept()
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        try:
+            self._handshake(conn)
+            if self.rate_hz is None:
+                stamp = f"{time.time():.6f}".encode()
+                blob = b"".join(p + stamp + s for p, s in self.lines)
+                conn.sendall(blob)
+                self.sent = len(self.lines)
+            else:
+                self._paced(conn)
+        except OSError:
+            pass   # the client was killed
+        finally:
+            try:
+                conn.shutdown(socket.SHUT_WR)
+            except OSError:
+                pass
+            conn.close()
+            self.sock.close()
+
+    def _paced(self, conn) -> None:
+        n_total = int(self.rate_hz * self.duration_s)
+        t0, i, lines, k = time.monotonic(), 0, self.lines, len(self.lines)
+        while i < n_total:
+            due = int((time.monotonic() - t0) * self.rate_hz) + 1
+            if due <= i:
+                time.sleep(0.0005)
+                continue
+            due = min(due, n_total)
+            stamp = f"{time.time():.6f}".encode()
+            conn.sendall(b"".join(lines[j % k][0] + stamp + lines[j % k][1] for j in range(i, due)))
+            i = self.sent = due
+            if self.kill_at_sent is not None and self.kill_at_sent(i):
+                self.killed_at_wall = time.time()
+                self.kill_at_sent = None
+                return
+
+
+def _pin(pid: int, core: int) -> None:
+    if hasattr(os, "sched_setaffinity"):
+        try:
+            os.sched_setaffinity(pid, {core})
+        except OSError:
+            pass
+
+
+def _start(cmd, core: int) -> subprocess.Popen:
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: _pin(0, core) if hasattr(os, "sched_setaffinity") else None)
+    return proc
+
+
+def _ours_cmd(port: int, out: Path) -> list[str]:
+    return [PYTHON, "-m", "ruvifist_hil.cli", "bench", "log", "--interface", "socketcand", "--channel", "can0",
+            "--host", "127.0.0.1", "--port", str(port), "--out", str(out), "--quiet", "--silence-timeout", "30"]
+
+
+def _count_lines(path: Path) -> int:
+    with open(path, "rb") as f:
+        return sum(1 for _ in f)
+
+
+def run_baseline(lines, out: Path, core: int) -> dict:
+    out.mkdir(parents=True)
+    server = Server(lines)
+    proc = _start([PYTHON, "-c", BASELINE, "127.0.0.1", str(server.port), str(len(lines)), str(out)], core)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    s = json.loads((out / "baseline.json").read_text())
+    return {"fps": (s["n"] - 1) / (s["last"] - s["first"]), "frames": _count_lines(out / "baseline.log")}
+
+
+def run_ours(lines, out: Path, core: int, rate_hz=None, duration_s=None) -> dict:
+    server = Server(lines, rate_hz, duration_s)
+    proc = _start(_ours_cmd(server.port, out), core)
+    _, err = proc.communicate(timeout=600 + (duration_s or 0))
+    assert proc.returncode == 0, err
+    health = json.loads((out / "health.json").read_text())
+    r = health["receive"]
+    return {"fps": r["frames_per_s"], "frames": _count_lines(out / "raw.log"), "sent": server.sent,
+            "max_lag_s": r["max_lag_s"], "reason": health["reason"]}
+
+
+def run_kill(lines, out: Path, core: int, rate_hz: float, after_s: float) -> float:
+    """kill -9 the logger ``after_s`` into a paced run; ms from the last frame on disk to the kill."""
+    server = Server(lines, rate_hz, after_s + 30)
+    proc = _start(_ours_cmd(server.port, out), core)
+    server.kill_at_sent = lambda sent: sent >= rate_hz * after_s and (proc.send_signal(signal.SIGKILL) or True)
+    proc.communicate(timeout=120)
+    server.thread.join(30)
+    last = None
+    with open(out / "raw.log") as f:
+        for line in f:
+            if line.startswith("("):
+                last = float(line[1:line.index(")")])
+    return (server.killed_at_wall - last) * 1000.0
+
+
+def recorder_cost(frames, repeat: int) -> tuple[list[float], list[float]]:
+    """CPU µs per frame (this thread's CPU time, so other processes' load counts less than in
+    wall time): python-can's candump writer alone, and the recorder (which includes it),
+    interleaved ``repeat`` times."""
+    import can
+
+    from firmware_protocol.database import NODES
+    from ruvifist_hil.bench.health import HealthMonitor
+    from ruvifist_hil.bench.logger import SessionRecorder
+    writer_us, rec_us = [], []
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as d:
+            writer = can.Logger(Path(d) / "w.log")
+            t0 = time.thread_time()
+            for m in frames:
+                writer.on_message_received(m)
+            writer_us.append((time.thread_time() - t0) / len(frames) * 1e6)
+            writer.stop()
+            rec = SessionRecorder(Path(d), HealthMonitor(NODES))
+            t0 = time.thread_time()
+            for m in frames:
+                rec.on_message_received(m)
+            rec_us.append((time.thread_time() - t0) / len(frames) * 1e6)
+            rec.close()
+    return writer_us, rec_us
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=200_000)
+    parser.add_argument("--repeat", type=int, default=5, help="saturated runs of each, medians reported")
+    parser.add_argument("--rate", type=float, default=27_000.0, help="paced rate, frames/s")
+    parser.add_argument("--paced-s", type=float, default=60.0, help="paced run length (0: none)")
+    parser.add_argument("--kills", type=int, default=3, help="kill -9 runs (0: none)")
+    parser.add_argument("--kill-after-s", type=float, default=3.0, help="kill -9 this long into a paced run")
+    args = parser.parse_args()
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
+    client_core, server_core = cores[0], cores[-1]
+    _pin(0, server_core)
+    frames = running_traffic(args.frames)
+    lines = render(frames)
+    print(f"{len(frames)} frames of bench traffic over socketcand (TCP, localhost); clients on core "
+          f"{client_core}, server on core {server_core}; load average {os.getloadavg()[0]:.2f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        base, ours = [], []
+        for i in range(args.repeat):
+            b = run_baseline(lines, tmp / f"base{i}", client_core)
+            o = run_ours(lines, tmp / f"ours{i}", client_core)
+            assert b["frames"] == len(frames), b
+            assert o["frames"] == len(frames), o   # zero loss
+            base.append(b["fps"])
+            ours.append(o["fps"])
+            print(f"  run {i + 1}: python-can {b['fps']:9.0f}  bench log {o['fps']:9.0f} frames/s  "
+                  f"ratio {o['fps'] / b['fps']:.2f}  (0 lost)")
+        mb, mo = statistics.median(base), statistics.median(ours)
+        print(f"saturated, median of {args.repeat}:")
+        print(f"  python-can socketcand + Notifier + Logger(.log) : {mb:9.0f} frames/s")
+        print(f"  ruvifist-hil bench log (CLI)                     : {mo:9.0f} frames/s")
+        print(f"  ratio bench log / python-can                     : {mo / mb:9.2f}   (goal >= 0.5)")
+        if args.paced_s > 0:
+            p = run_ours(lines, tmp / "paced", client_core, args.rate, args.paced_s)
+            lost = p["sent"] - p["frames"]
+            print(f"paced {args.rate:.0f} frames/s for {args.paced_s:.0f} s: sent {p['sent']}, logged {p['frames']}, "
+                  f"lost {lost}; max lag {p['max_lag_s'] * 1000:.1f} ms (goal < 100 ms)")
+        if args.kills > 0:
+            windows = [run_kill(lines, tmp / f"kill{i}", client_core, args.rate, args.kill_after_s) for i in range(args.kills)]
+            print(f"kill -9 at {args.rate:.0f} frames/s: last frame on disk "
+                  + ", ".join(f"{w:.0f}" for w in windows) + " ms before the kill (goal <= 100 ms)")
+    writer_us, rec_us = recorder_cost(frames[:100_000], args.repeat)
+    print(f"recorder's own CPU cost, in-process, median of {args.repeat}: {statistics.median(rec_us):.1f} us/frame "
+          f"(min {min(rec_us):.1f}; python-can's candump writer alone, included: {statistics.median(writer_us):.1f}, "
+          f"min {min(writer_us):.1f}); goal <= 10 us")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
