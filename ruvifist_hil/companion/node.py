@@ -15,10 +15,17 @@ the vehicle's own system id):
 * on every state (ODOMETRY of step k, ``time_usec`` = k dt) answers one HIL_ACTUATOR_CONTROLS
   with the same ``time_usec``: neutral while disarmed or in MANUAL, the mission controller
   (:class:`~ruvifist_hil.control.controller.Controller`, unchanged from the offline run) in AUTO while the
-  mission is active, station keeping at the point where it stopped otherwise (HOLD, mission
-  paused or complete). ``mode`` carries what the command was computed for (SAFETY_ARMED,
+  mission is active, and otherwise the same controller on a one-point path (ArduSub's modes, see
+  :mod:`ruvifist_hil.mavlink.modes`): to the vehicle's position target (POSITION_TARGET_LOCAL_NED,
+  broadcast on every change and asked for after a mode change) in GUIDED, SURFACE and ALT_HOLD
+  after SURFACE; to the surface above where SURFACE began until that target is heard; station
+  keeping at the point where it stopped otherwise (POSHOLD, ALT_HOLD, mission paused, or at the
+  last waypoint once complete). ``mode`` carries what the command was computed for (SAFETY_ARMED,
   AUTO_ENABLED): a lockstep sim steps only on a command that matches its own state, so a run does
   not depend on how fast the ground station clicks;
+* takes the frame origin from the HOME_* parameters, refined by GPS_GLOBAL_ORIGIN (degE7, asked
+  for at connect and broadcast on change) where the vehicle holds a value float32 cannot carry:
+  the vehicle keeps the origin at full precision;
 * reports each waypoint reached with MISSION_ITEM_REACHED (repeated until the vehicle's
   MISSION_CURRENT moves past it); the vehicle broadcasts it and MISSION_CURRENT to ground
   stations, and a restarted controller resumes from the vehicle's MISSION_CURRENT;
@@ -53,6 +60,12 @@ FULL_SCALE_US = 400.0
 HOME_IDS = ("HOME_LAT", "HOME_LON", "HOME_ALT")
 AUTO_MODE = int(CustomMode.AUTO)
 MANUAL_MODE = int(CustomMode.MANUAL)
+SURFACE_MODE = int(CustomMode.SURFACE)
+#: modes in which the vehicle may publish a position target to fly to
+TARGET_MODES = frozenset({int(CustomMode.GUIDED), SURFACE_MODE, int(CustomMode.ALT_HOLD), int(CustomMode.POSHOLD)})
+#: POSITION_TARGET_LOCAL_NED.type_mask bits x, y, z ignored: no position target
+_POS_IGNORE = 0x7
+TARGET_POLL_S = 1.0  # after a mode change, the target is asked for this often until it is heard
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 AUTO_FLAG = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 HOLD_RADIUS_M = 0.3
@@ -133,6 +146,13 @@ class CompanionNode:
         self.overrides = dict(params or {})
         self.tunables: dict[str, float] = {}  # controller param name -> value from the vehicle
         self.home_values: dict[str, float] = {}
+        self.origin: tuple[float, float, float] | None = None  # GPS_GLOBAL_ORIGIN (deg, deg, m), once heard
+        #: the vehicle's position target (north, east, down) for the current mode, None: none;
+        #: ``target_known`` False until the vehicle said it for the current mode
+        self.vehicle_target: tuple[float, float, float] | None = None
+        self.target_known = False
+        self._next_target_request = 0.0
+        self._hold_setpoint: tuple | None = None  # what hold_ctl was built for
         self.mission_version: int | None = None  # the vehicle's MIS_VERSION parameter
         self.connected = False
         self.armed = False
@@ -198,9 +218,19 @@ class CompanionNode:
             if not self.connected:
                 self.connected = True
                 self._note(f"vehicle found: system {self.target[0]}, component {self.target[1]}")
-                out += self._request_params(now) + self._unsubscribe(now) + self.poll(now)
+                out += ([self._request(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)] + self._request_params(now)
+                        + self._unsubscribe(now) + self.poll(now))
             self.armed = bool(msg.base_mode & ARMED_FLAG)
+            if msg.custom_mode != self.custom_mode:  # the target (if any) belongs to the old mode
+                self.vehicle_target, self.target_known = None, False
+                self._next_target_request = now
             self.custom_mode = msg.custom_mode
+        elif mtype == "POSITION_TARGET_LOCAL_NED":
+            self.target_known = True
+            self.vehicle_target = (None if msg.type_mask & _POS_IGNORE == _POS_IGNORE
+                                   else (float(msg.x), float(msg.y), float(msg.z)))
+        elif mtype == "GPS_GLOBAL_ORIGIN":
+            self._on_origin(msg)
         elif mtype == "MISSION_CURRENT":
             out += self._on_mission_current(msg, now)
         elif mtype == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -239,6 +269,10 @@ class CompanionNode:
             out += self._unsubscribe(now)
         if self.connected and now >= self._next_param_request and self._missing_params():
             out += self._request_params(now)
+        if (self.connected and not self.target_known and self.custom_mode in TARGET_MODES
+                and now >= self._next_target_request):
+            self._next_target_request = now + TARGET_POLL_S
+            out.append(self._request(mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED))
         if self.connected and now >= self._next_current_request:
             # The vehicle broadcasts MISSION_CURRENT on changes (which UDP may lose) and streams
             # it to ground stations only: ask for it, often until we know it, then every 2 s.
@@ -266,6 +300,10 @@ class CompanionNode:
             out.append(self._actuators(self.last_time_usec, np.full(8, NEUTRAL_US), 0))
         return out
 
+    def _request(self, msg_id: int):
+        return mavlink.MAVLink_command_long_message(*self.target, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                    msg_id, 0, 0, 0, 0, 0, 0)
+
     def _unsubscribe(self, now: float) -> list:
         """Ask the vehicle to stop the HIL messages this controller does not read (it saves the
         sim building and both sides parsing them every step; if the vehicle refuses or the
@@ -288,9 +326,30 @@ class CompanionNode:
     # ------------------------------------------------------------------ params
     @property
     def home(self) -> Home | None:
+        """The origin of the vehicle's local frame, exactly as the vehicle has it: the HOME_*
+        parameters (float32 on the wire), each replaced by GPS_GLOBAL_ORIGIN's value (degE7, mm)
+        where that is not the parameter's own rounding - the vehicle then holds a value the
+        float32 cannot carry (SET_GPS_GLOBAL_ORIGIN, or a default such as 43.768)."""
         if not all(k in self.home_values for k in HOME_IDS):
             return None
-        return Home(*(self.home_values[k] for k in HOME_IDS))
+        values = [self.home_values[k] for k in HOME_IDS]
+        if self.origin is not None:
+            for i, (exact, scale) in enumerate(zip(self.origin, (1e7, 1e7, 1e3))):
+                if round(values[i] * scale) != round(exact * scale):
+                    values[i] = exact
+        return Home(*values)
+
+    def _on_origin(self, msg) -> None:
+        old = self.home
+        lat, lon, alt = msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
+        try:
+            Home(lat, lon, alt)
+        except ValueError as exc:
+            self._note(f"vehicle origin ignored: {exc}")
+            return
+        self.origin = (lat, lon, alt)
+        if old is not None and self.home != old:
+            self.download_wanted = True  # global items move with the origin
 
     def _missing_params(self) -> bool:
         return self.home is None
@@ -415,7 +474,8 @@ class CompanionNode:
         self.last_state_rx = now
         # the vehicle's step clock went back: it restarted and forgot what we asked of it
         again = self._unsubscribe(now) if int(msg.time_usec) < self.last_time_usec else []
-        key = (int(msg.time_usec), self.armed, self.custom_mode, self.mission_state, self.executing_mission)
+        key = (int(msg.time_usec), self.armed, self.custom_mode, self.mission_state, self.executing_mission,
+               self.vehicle_target)
         if key == self._last_key:
             # the same state again (the sim re-sends a step whose answer it did not get): answer
             # it again, without stepping the PIDs a second time
@@ -459,13 +519,29 @@ class CompanionNode:
             if self.record is not None:
                 self.record.append(t, x, diag, pwm, now)
             return out
-        if self.hold_ctl is None:  # HOLD, paused, complete, or waiting for the mission
-            point = (x[0], x[1], x[2])
-            if self.mission_ctl is not None and self.mission_ctl.complete:
-                point = tuple(self.mission_path.ned[-1])
+        setpoint = self._setpoint()
+        if self.hold_ctl is None or setpoint != self._hold_setpoint:
+            if setpoint[0] == "target":  # GUIDED, SURFACE, ALT_HOLD at the surface
+                point = setpoint[1]
+            elif setpoint[0] == "surface":  # SURFACE before the vehicle's target is heard
+                point = (x[0], x[1], 0.0)
+            else:  # POSHOLD, ALT_HOLD, paused, complete, or waiting for the mission
+                point = (x[0], x[1], x[2])
+                if self.mission_ctl is not None and self.mission_ctl.complete:
+                    point = tuple(self.mission_path.ned[-1])
             self.hold_ctl = self._new_controller(self._hold_path(point))
+            self._hold_setpoint = setpoint
         pwm, _ = self.hold_ctl.step(t, x)
         return [self._actuators(msg.time_usec, pwm, ARMED_FLAG)]
+
+    def _setpoint(self) -> tuple:
+        """What the one-point controller flies to: ("target", point) the vehicle's target,
+        ("surface",) up from here, ("here",) station keeping where it stopped."""
+        if self.custom_mode in TARGET_MODES and self.vehicle_target is not None:
+            return ("target", self.vehicle_target)
+        if self.custom_mode == SURFACE_MODE:
+            return ("surface",)
+        return ("here",)
 
     def _out_of_time(self, t: float, x, ctl: Controller) -> bool:
         """Start the mission's clock at its first step; True (and :attr:`finished`) past the budget."""

@@ -4,23 +4,33 @@ Every COMMAND_LONG and COMMAND_INT addressed to the vehicle gets exactly one COM
 (resends with a higher ``confirmation`` are executed again, idempotently, and ACKed again).
 Handlers return a MAV_RESULT value; unknown commands get ``MAV_RESULT_UNSUPPORTED``.
 
-Supported: COMPONENT_ARM_DISARM, MISSION_START, DO_SET_MODE, DO_SET_MISSION_CURRENT,
-REQUEST_MESSAGE, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES,
-GET_HOME_POSITION. DO_SET_MODE also takes PX4's AUTO.MISSION (= MISSION_START from the current
-item) and AUTO.LOITER (= HOLD), which MAVSDK sends to any autopilot but ArduPilot.
+Supported: COMPONENT_ARM_DISARM, MISSION_START, DO_SET_MODE (ArduSub's modes, see
+:mod:`.modes`), DO_SET_MISSION_CURRENT, DO_PAUSE_CONTINUE, DO_REPOSITION, NAV_RETURN_TO_LAUNCH,
+DO_SET_HOME, PREFLIGHT_REBOOT_SHUTDOWN, REQUEST_MESSAGE, SET_MESSAGE_INTERVAL,
+GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION. DO_SET_MODE also takes
+PX4's AUTO.MISSION (= AUTO, start or resume) and AUTO.LOITER (= POSHOLD), which MAVSDK sends to
+any autopilot but ArduPilot.
+
+PREFLIGHT_REBOOT_SHUTDOWN param1 1 reboots the vehicle in the same process after the ACK (state
+reset, mission and parameters kept, links kept); refused while armed unless param6 is
+ArduPilot's force value 20190226.
 """
 from __future__ import annotations
 
 import logging
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.mavlink.heartbeat import MODE_HELP, CustomMode, HeartbeatService, mode_from_request
+from ruvifist_hil.mavlink.heartbeat import CustomMode, HeartbeatService
 from ruvifist_hil.mavlink.message import Out, Peer, statustext
 from ruvifist_hil.mavlink.mission import MissionService
+
+if TYPE_CHECKING:
+    from ruvifist_hil.mavlink.home import HomeService
+    from ruvifist_hil.mavlink.modes import Modes
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +44,9 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+
+#: PREFLIGHT_REBOOT_SHUTDOWN param6 that allows a reboot while armed (ArduPilot's value)
+FORCE_REBOOT = 20190226
 
 #: flight_sw_version 0.1.0, FIRMWARE_VERSION_TYPE_DEV (major << 24 | minor << 16 | patch << 8 | type)
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0
@@ -89,18 +102,25 @@ class CommandService:
         ``set_interval(msg_id, interval_us)`` -> MAV_RESULT (SET_MESSAGE_INTERVAL semantics).
     get_interval : callable
         ``get_interval(msg_id)`` -> interval in µs (-1 = disabled, 0 = not available).
+    modes : Modes
+        Mode changes, GUIDED targets, pause, RTL.
+    home : HomeService
     """
 
     handles = HANDLES
 
     def __init__(self, heartbeat: HeartbeatService, mission: MissionService,
                  produce: Callable[[int], object], set_interval: Callable[[int, float], int],
-                 get_interval: Callable[[int], int]) -> None:
+                 get_interval: Callable[[int], int], modes: "Modes", home: "HomeService") -> None:
         self.heartbeat = heartbeat
         self.mission = mission
         self.produce = produce
         self.set_interval = set_interval
         self.get_interval = get_interval
+        self.modes = modes
+        self.home = home
+        #: set by an accepted PREFLIGHT_REBOOT_SHUTDOWN: the vehicle reboots after sending the ACK
+        self.reboot_requested = False
         self._table: dict[int, Callable[[Command, Peer, float], tuple[int, list[Out]]]] = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm,
             mavlink.MAV_CMD_MISSION_START: self._mission_start,
@@ -111,6 +131,11 @@ class CommandService:
             mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._capabilities,
             mavlink.MAV_CMD_GET_HOME_POSITION: self._home_position,
+            mavlink.MAV_CMD_DO_SET_HOME: self._set_home,
+            mavlink.MAV_CMD_DO_REPOSITION: self._reposition,
+            mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._rtl,
+            mavlink.MAV_CMD_DO_PAUSE_CONTINUE: self._pause_continue,
+            mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self._reboot,
         }
 
     def execute(self, cmd: Command, peer: Peer, now: float) -> tuple[int, list[Out]]:
@@ -151,16 +176,7 @@ class CommandService:
         return self._start(first, now)
 
     def _start(self, first: int, now: float):
-        result, outs = self.mission.start(first)
-        if result == mavlink.MAV_RESULT_ACCEPTED:
-            # the MISSION_CURRENT built by start() predates the mode change; the Autopilot
-            # broadcasts the current one (ACTIVE) after any change of mode, arming or state
-            outs = self.heartbeat.set_mode(CustomMode.AUTO, now) + [
-                o for o in outs if o.msg.get_type() != "MISSION_CURRENT"]
-            if not self.heartbeat.state.armed:
-                outs += statustext("Mission started while disarmed: thrusters stay at 1500 us until armed",
-                                   mavlink.MAV_SEVERITY_NOTICE)
-        return result, outs
+        return self.modes.enter(CustomMode.AUTO, now, first)
 
     def _set_mode(self, cmd: Command, peer: Peer, now: float):
         base, custom, sub = whole(cmd.params[0], 0, 255), cmd.params[1], cmd.params[2]
@@ -168,20 +184,18 @@ class CommandService:
             return mavlink.MAV_RESULT_DENIED, statustext(
                 f"DO_SET_MODE base mode {cmd.params[0]:g} / custom mode {custom:g} are not mode numbers",
                 mavlink.MAV_SEVERITY_WARNING, peer)
-        if base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and custom == PX4_MAIN_AUTO:
+        if base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and custom == PX4_MAIN_AUTO and sub:
             # MAVSDK speaks PX4's modes to every autopilot but ArduPilot: its start_mission() is
-            # AUTO.MISSION (start or resume, as in PX4), its pause_mission() / hold() AUTO.LOITER
+            # AUTO.MISSION (start or resume, as in PX4), its pause_mission() / hold() AUTO.LOITER.
+            # PX4's main mode AUTO is ArduSub's GUIDED (4); a sub mode (param3) tells them apart.
             if sub == PX4_SUB_MISSION:
                 return self._start(0, now)
             if sub == PX4_SUB_LOITER:
-                return mavlink.MAV_RESULT_ACCEPTED, self.heartbeat.set_mode(CustomMode.HOLD, now)
-        mode = mode_from_request(base, custom)
-        if mode is None:
+                return self.modes.enter(CustomMode.POSHOLD, now)
             return mavlink.MAV_RESULT_DENIED, statustext(
-                f"Mode {cmd.params[1]:g} unknown (base_mode {cmd.params[0]:g}): use custom mode "
-                f"{MODE_HELP} with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED",
-                mavlink.MAV_SEVERITY_WARNING, peer)
-        return mavlink.MAV_RESULT_ACCEPTED, self.heartbeat.set_mode(mode, now)
+                f"DO_SET_MODE: PX4 AUTO sub mode {sub:g} is not flown here (4 MISSION, 3 LOITER); "
+                "ArduSub GUIDED is custom mode 4 with param3 0", mavlink.MAV_SEVERITY_WARNING, peer)
+        return self.modes.request(base, custom, peer, now)
 
     def _set_current(self, cmd: Command, peer: Peer, now: float):
         if cmd.params[0] == -1:  # the spec's "current item unchanged" (we have no mission reset)
@@ -219,6 +233,40 @@ class CommandService:
 
     def _home_position(self, cmd: Command, peer: Peer, now: float):  # deprecated; QGC still sends it
         return mavlink.MAV_RESULT_ACCEPTED, [Out(self.produce(mavlink.MAVLINK_MSG_ID_HOME_POSITION), peer)]
+
+    def _set_home(self, cmd: Command, peer: Peer, now: float):
+        """DO_SET_HOME: param1 1 = here; else params 5-7 (COMMAND_INT x/y degE7), full precision."""
+        p = cmd.params
+        if p[0] not in (0.0, 1.0):
+            return mavlink.MAV_RESULT_DENIED, statustext(
+                f"DO_SET_HOME param1 must be 1 (current position) or 0 (the position given), got {p[0]:g}",
+                mavlink.MAV_SEVERITY_WARNING, peer)
+        scale = 1e7 if cmd.is_int else 1.0
+        return self.home.set_home(p[0] == 1.0, p[4] / scale, p[5] / scale, p[6], peer)
+
+    def _reposition(self, cmd: Command, peer: Peer, now: float):
+        return self.modes.reposition(cmd.frame, cmd.is_int, cmd.params, peer, now)
+
+    def _rtl(self, cmd: Command, peer: Peer, now: float):
+        return self.modes.return_to_launch(peer, now)
+
+    def _pause_continue(self, cmd: Command, peer: Peer, now: float):
+        return self.modes.pause_continue(cmd.params[0], peer, now)
+
+    def _reboot(self, cmd: Command, peer: Peer, now: float):
+        action = cmd.params[0]
+        if action == 0.0:
+            return mavlink.MAV_RESULT_ACCEPTED, []  # "do nothing for the autopilot"
+        if action != 1.0:
+            return mavlink.MAV_RESULT_UNSUPPORTED, statustext(
+                f"PREFLIGHT_REBOOT_SHUTDOWN param1 {action:g}: only 1 (reboot) is supported; the sim "
+                "process is stopped with Ctrl-C", mavlink.MAV_SEVERITY_WARNING, peer)
+        if self.heartbeat.state.armed and cmd.params[5] != FORCE_REBOOT:
+            return mavlink.MAV_RESULT_DENIED, statustext(
+                "Reboot refused while armed: disarm first (or param6 20190226 to force)",
+                mavlink.MAV_SEVERITY_WARNING, peer)
+        self.reboot_requested = True
+        return mavlink.MAV_RESULT_ACCEPTED, []
 
     def _capabilities(self, cmd: Command, peer: Peer, now: float):
         return mavlink.MAV_RESULT_ACCEPTED, [Out(autopilot_version_message(), peer)]

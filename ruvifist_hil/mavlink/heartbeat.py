@@ -22,19 +22,30 @@ HEARTBEAT_PERIOD_S = 1.0
 class CustomMode(enum.IntEnum):
     """``HEARTBEAT.custom_mode`` / ``DO_SET_MODE`` param2 values of the RUVIFIST vehicle.
 
-    Numbered as ArduSub numbers the modes of the same meaning, so that tools which name modes by
-    vehicle type (MAVProxy shows MANUAL / POSHOLD / AUTO for a submarine) show the right names.
+    ArduSub's numbers and meanings (ArduPilot ``ArduSub/mode.h``), so that MAVProxy and QGC, which
+    name a submarine's modes the ArduSub way, show and send the right ones. What each mode does
+    here is in :mod:`ruvifist_hil.mavlink.modes`; ArduSub's other modes are :data:`OTHER_ARDUSUB_MODES`.
     """
 
-    #: follow the mission (entered by MAV_CMD_MISSION_START or DO_SET_MODE)
+    #: hold depth (and, with no pilot input, position, as POSHOLD)
+    ALT_HOLD = 2
+    #: fly the mission: entering it starts or resumes the mission (``mode_auto.cpp``)
     AUTO = 3
-    #: hold: the controller keeps the current position and depth (ArduSub POSHOLD)
-    HOLD = 16
+    #: fly to the target of SET_POSITION_TARGET_* / DO_REPOSITION, hold there
+    GUIDED = 4
+    #: rise to the surface, then ALT_HOLD there (``mode_surface.cpp``)
+    SURFACE = 9
+    #: hold position and depth
+    POSHOLD = 16
+    HOLD = 16  # (the name this vehicle used before it followed ArduSub: an alias of POSHOLD)
     #: thrusters follow MANUAL_CONTROL (a QGC joystick), neutral when it stops
     MANUAL = 19
 
 
-MODE_HELP = ", ".join(f"{m.value} {m.name}" for m in sorted(CustomMode, key=int))
+#: ArduSub modes this vehicle does not fly (refused with DENIED and a STATUSTEXT naming the others)
+OTHER_ARDUSUB_MODES = {0: "STABILIZE", 1: "ACRO", 7: "CIRCLE", 20: "MOTOR_DETECT"}
+
+MODE_HELP = ", ".join(f"{m.value} {m.name}" for m in sorted(set(CustomMode), key=int))
 
 
 @dataclass
@@ -45,6 +56,8 @@ class VehicleState:
     mode: CustomMode = CustomMode.HOLD
     failsafe: bool = False
     booted: bool = True
+    #: the mission is held by DO_PAUSE_CONTINUE (in AUTO: MISSION_CURRENT says PAUSED)
+    paused: bool = False
 
     @property
     def base_mode(self) -> int:
@@ -55,6 +68,8 @@ class VehicleState:
             bm |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         elif self.mode is CustomMode.AUTO:
             bm |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        elif self.mode is CustomMode.GUIDED:
+            bm |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         else:
             bm |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         return bm
@@ -84,6 +99,21 @@ def mode_from_request(base_mode: int, custom_mode: int) -> CustomMode | None:
         return None
 
 
+def unknown_mode_text(base_mode: float, custom_mode: float) -> str:
+    """Why a mode request is refused, and which modes exist."""
+    try:
+        name = OTHER_ARDUSUB_MODES.get(int(custom_mode))
+    except (ValueError, OverflowError):
+        name = None
+    if not int(base_mode) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        what = f"base_mode {base_mode:g} without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED"
+    elif name is not None:
+        what = f"ArduSub mode {name} ({custom_mode:g}) is not flown by this vehicle"
+    else:
+        what = f"mode {custom_mode:g} does not exist"
+    return f"Mode refused: {what}. Modes: {MODE_HELP}"
+
+
 class HeartbeatService:
     """Sends HEARTBEAT at 1 Hz; remembers peers' heartbeats; handles legacy SET_MODE."""
 
@@ -93,6 +123,9 @@ class HeartbeatService:
         self.state = state
         self._next_s = 0.0
         self.peers_seen: dict[tuple, float] = {}
+        #: ``(base_mode, custom_mode, peer, now) -> (MAV_RESULT, outs)`` for SET_MODE; the vehicle
+        #: installs its mode logic (:class:`~ruvifist_hil.mavlink.modes.Modes`) here
+        self.mode_request = self.request_mode
 
     def handle(self, msg, peer: Peer, now: float) -> list[Out]:
         if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
@@ -105,19 +138,21 @@ class HeartbeatService:
             # station) waiting for our HEARTBEAT before it starts would otherwise lose up to 1 s
             return [Out(heartbeat_message(self.state), peer)] if new else []
         # SET_MODE (deprecated but still sent by MAVProxy's `mode` and older GCS)
-        mode = mode_from_request(msg.base_mode, msg.custom_mode)
-        ack_result = mavlink.MAV_RESULT_ACCEPTED
-        outs: list[Out] = []
-        if mode is None:
-            ack_result = mavlink.MAV_RESULT_DENIED
-            outs += statustext(f"Mode {msg.custom_mode} unknown: use {MODE_HELP}",
-                               mavlink.MAV_SEVERITY_WARNING, peer)
-        else:
-            outs += self.set_mode(mode, now)
+        ack_result, outs = self.mode_request(msg.base_mode, msg.custom_mode, peer, now)
         # ArduPilot answers SET_MODE with a COMMAND_ACK for command id 11; do the same.
         outs.append(Out(mavlink.MAVLink_command_ack_message(
             mavlink.MAVLINK_MSG_ID_SET_MODE, ack_result, 0, 0, peer.sysid, peer.compid), peer))
         return outs
+
+    def request_mode(self, base_mode: float, custom_mode: float, peer: Peer | None,
+                     now: float) -> tuple[int, list[Out]]:
+        """A mode asked for by SET_MODE or DO_SET_MODE: (MAV_RESULT, messages). The vehicle
+        replaces this with its mode logic (:class:`~ruvifist_hil.mavlink.modes.Modes`)."""
+        mode = mode_from_request(base_mode, custom_mode)
+        if mode is None:
+            return mavlink.MAV_RESULT_DENIED, statustext(
+                unknown_mode_text(base_mode, custom_mode), mavlink.MAV_SEVERITY_WARNING, peer)
+        return mavlink.MAV_RESULT_ACCEPTED, self.set_mode(mode, now)
 
     def set_mode(self, mode: CustomMode, now: float) -> list[Out]:
         """Switch mode; the new HEARTBEAT goes out at once so every GCS sees it."""

@@ -13,7 +13,10 @@ same in all of them. AUTOPILOT_VERSION declares ``PARAM_ENCODE_C_CAST`` (the spe
 bit; with no integer types on the wire both encodings agree).
 
 Values persist to a JSON file with an atomic write (survive restart and ``kill -9``). REAL32
-values are stored rounded to float32, exactly what the wire carries.
+values are stored rounded to float32, exactly what the wire carries - except the frame origin
+(HOME_LAT / HOME_LON / HOME_ALT, ``exact``): float32 would move a latitude by up to ~0.2 m, so
+the vehicle keeps the value it was given (a PARAM_SET's float32, or SET_GPS_GLOBAL_ORIGIN's
+degE7) and PARAM_VALUE shows it rounded; GPS_GLOBAL_ORIGIN and HOME_POSITION carry it to 1 cm.
 """
 from __future__ import annotations
 
@@ -29,6 +32,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.control.params import CONTROL_PARAMS
 from ruvifist_hil.mavlink import persist
 from ruvifist_hil.mavlink.message import Out, Peer, Scope, statustext
+from ruvifist_hil.mission.sanity import DEFAULT_MAX_DIST_M
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +62,7 @@ class ParamDef:
     doc: str
     read_only: bool = False  # set by the vehicle itself; a PARAM_SET is refused
     whole: bool = False  # a whole number (still REAL32 on the wire, see the module docstring)
+    exact: bool = False  # kept at full precision (REAL32 on the wire, see the module docstring)
 
     def check(self, value: float) -> str | None:
         """None if ``value`` is acceptable, else the reason in words."""
@@ -74,6 +79,10 @@ def _r(name, default, lo, hi, unit, doc):
     return ParamDef(name, REAL32, f32(default), lo, hi, unit, doc)
 
 
+def _x(name, default, lo, hi, unit, doc):
+    return ParamDef(name, REAL32, float(default), lo, hi, unit, doc, exact=True)
+
+
 def _i(name, default, lo, hi, unit, doc, read_only=False):
     return ParamDef(name, REAL32, default, lo, hi, unit, doc, read_only, whole=True)
 
@@ -81,14 +90,19 @@ def _i(name, default, lo, hi, unit, doc, read_only=False):
 #: Every parameter of the vehicle, in PARAM_VALUE index order.
 PARAMS: tuple[ParamDef, ...] = (
     _i("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id (takes effect at the next start)"),
-    _r("HOME_LAT", 43.7680, -89.9, 89.9, "deg", "home latitude: origin of the local NED frame"),
-    _r("HOME_LON", 11.2531, -180, 180, "deg", "home longitude"),
-    _r("HOME_ALT", 0.0, -500, 9000, "m", "home altitude AMSL (water surface)"),
+    _x("HOME_LAT", 43.7680, -89.9, 89.9, "deg", "latitude of the origin of the local NED frame "
+       "(SET_GPS_GLOBAL_ORIGIN sets it; DO_SET_HOME moves home, not the frame)"),
+    _x("HOME_LON", 11.2531, -180, 180, "deg", "longitude of the frame origin"),
+    _x("HOME_ALT", 0.0, -500, 9000, "m", "altitude AMSL of the frame origin (the water surface)"),
     _i("MIS_CAPACITY", 5000, 1, 65535, "items", "largest mission accepted (else MAV_MISSION_NO_SPACE)"),
     _i("MIS_VERSION", 0, 0, 2**24 - 1, "", "read-only: +1 at every accepted mission upload or clear "
        "(a companion computer downloads again when it changes)", read_only=True),
     _r("WP_ACCEPT_RAD", 0.5, 0.01, 100, "m", "acceptance radius for items whose param2 is 0"),
     _r("WP_SPEED", 0.3, 0.01, 3, "m/s", "cruise surge speed until a DO_CHANGE_SPEED"),
+    _r("MIS_MAX_DIST_M", DEFAULT_MAX_DIST_M, 1, 100000, "m", "a waypoint or rally point farther than this "
+       "from home is refused at upload (MAV_MISSION_INVALID_PARAM5_X / 6_Y), docs/missions.md"),
+    _i("FENCE_ACTION", 1, 0, 2, "", "on a fence breach (armed): 0 report only, 1 hold (POSHOLD), "
+       "2 surface (SURFACE); FENCE_STATUS and STATUSTEXT always"),
     # the controller's tunables (thesis table 3.1 gains...): ruvifist_hil/control/params.py, the
     # one table of the sim and the controller process (a limit's NaN, "capacity", travels as 0)
     *(_r(p.mavlink_id, p.wire_default, p.lo, p.hi, p.unit, p.doc) for p in CONTROL_PARAMS),
@@ -97,6 +111,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _r("SIM_CUR_N", 0.0, -3, 3, "m/s", "water current, north component"),
     _r("SIM_CUR_E", 0.0, -3, 3, "m/s", "water current, east component"),
     _r("SIM_CUR_D", 0.0, -3, 3, "m/s", "water current, down component"),
+    _r("SIM_BOTTOM_M", 0.0, 0, 11000, "m", "depth of a flat sea floor (0: the vehicle YAML's, none if it has none)"),
     _r("SIM_ACC_NOISE", 0.0, 0, 10, "m/s2", "HIL_SENSOR accelerometer white noise, std"),
     _r("SIM_ACC_BIAS_X", 0.0, -5, 5, "m/s2", "HIL_SENSOR accelerometer bias, x"),
     _r("SIM_ACC_BIAS_Y", 0.0, -5, 5, "m/s2", "HIL_SENSOR accelerometer bias, y"),
@@ -129,7 +144,8 @@ def markdown_table(defs: tuple[ParamDef, ...] = PARAMS) -> str:
     a test keeps the two equal)."""
     rows = ["| id | type | default | range | unit | meaning |", "| --- | --- | --- | --- | --- | --- |"]
     for p in defs:
-        kind = "REAL32, whole" if p.whole else "REAL32"  # read-only: its meaning says so
+        # (read-only: its meaning says so)
+        kind = "REAL32, whole" if p.whole else "REAL32, kept exact" if p.exact else "REAL32"
         cells = (f"`{p.name}`", kind, _num(p.default), f"{_num(p.min)} .. {_num(p.max)}", p.unit, p.doc)
         rows.append("| " + " | ".join(c.replace("|", r"\|") for c in cells) + " |")
     return "\n".join(rows) + "\n"
@@ -195,7 +211,7 @@ class ParamStore:
 
     @staticmethod
     def _coerce(p: ParamDef, value: float) -> float:
-        return int(value) if p.whole else f32(value)
+        return int(value) if p.whole else float(value) if p.exact else f32(value)
 
     def set(self, name: str, value: float, *, by_vehicle: bool = False) -> str | None:
         """Set and persist; None on success, else why it was refused (value unchanged).

@@ -13,6 +13,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.geo import Home
+from ruvifist_hil.mavlink import surface_sensors
 from ruvifist_hil.mavlink.message import Out, Scope
 
 HANDLES: frozenset[int] = frozenset()  # produces messages only; rates are set by command.py
@@ -30,11 +31,14 @@ class PlantSnapshot:
     snapshot every physics step, the battery telemetry reads it a few times per second.
     """
 
-    __slots__ = ("t", "step", "x", "nu_dot", "pwm_us", "voltage_v", "_current_a", "_current_of")
+    __slots__ = ("t", "step", "x", "nu_dot", "pwm_us", "voltage_v", "_current_a", "_current_of",
+                 "vehicle", "bottom_m")
 
     def __init__(self, t: float = 0.0, step: int = 0, x=None, nu_dot=None, pwm_us=None, current_a=None,
-                 voltage_v: float = 16.0, current_of: Callable[[], np.ndarray] | None = None) -> None:
+                 voltage_v: float = 16.0, current_of: Callable[[], np.ndarray] | None = None,
+                 vehicle=None, bottom_m: float | None = None) -> None:
         self.t, self.step, self.voltage_v = t, step, voltage_v
+        self.vehicle, self.bottom_m = vehicle, bottom_m  # geometry for surface_sensors
         self.x = np.array([0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0], float) if x is None else x
         self.nu_dot = np.zeros(6) if nu_dot is None else nu_dot
         self.pwm_us = np.full(8, 1500.0) if pwm_us is None else pwm_us
@@ -55,7 +59,7 @@ class PlantSnapshot:
     def of(cls, plant, step: int) -> "PlantSnapshot":
         t200, thrust, volts = plant.vehicle.t200, plant.thrust_n.copy(), float(plant.voltage_v)
         return cls(plant.t, step, plant.x.copy(), plant.nu_dot, plant.pwm_us.copy(), None, volts,
-                   lambda: t200.current_for_thrust_a(thrust, volts))
+                   lambda: t200.current_for_thrust_a(thrust, volts), plant.vehicle, plant.bottom_depth_m)
 
 
 def rotation(q) -> np.ndarray:
@@ -104,11 +108,21 @@ class Telemetry:
         return rotation(s.x[3:7]) @ s.x[7:10]
 
     def sys_status(self, s, ctx):
+        """SYS_STATUS bits that are true: the simulated sensors present, enabled and healthy; motor
+        outputs enabled when armed, unhealthy in failsafe; the geofence present and enabled when
+        one is stored, and healthy unless breached (health 1 = no error: a vehicle without a fence
+        reports it healthy, else MAVProxy says "fence breach" on connect)."""
         sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
                    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY)
         health = sensors & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS if ctx.get("failsafe") else sensors
         enabled = sensors if ctx.get("armed") else sensors & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        fence = mavlink.MAV_SYS_STATUS_GEOFENCE
+        if ctx.get("fence_present"):
+            sensors |= fence
+            enabled |= fence
+        if not ctx.get("fence_breached"):
+            health |= fence
         current_ca = int(min(32767, round(float(np.sum(s.current_a)) * 100)))
         return mavlink.MAVLink_sys_status_message(
             sensors, enabled, health, 0, int(round(s.voltage_v * 1000)), current_ca, -1,
@@ -167,6 +181,12 @@ class Telemetry:
     def mission_current(self, s, ctx):
         return ctx["mission_current"]()
 
+    def gps_raw_int(self, s, ctx):
+        return surface_sensors.gps_raw_int(s, self.home(), self._ned_vel(s))
+
+    def distance_sensor(self, s, ctx):
+        return surface_sensors.distance_sensor(s)
+
 
 BUILDERS: dict[int, Callable] = {
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: Telemetry.sys_status,
@@ -180,6 +200,8 @@ BUILDERS: dict[int, Callable] = {
     mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: Telemetry.servo_output_raw,
     mavlink.MAVLINK_MSG_ID_RC_CHANNELS: Telemetry.rc_channels,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: Telemetry.mission_current,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: Telemetry.gps_raw_int,
+    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: Telemetry.distance_sensor,
 }
 
 #: stream message -> parameter holding its default rate, Hz
@@ -195,6 +217,8 @@ STREAM_RATE_PARAM: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: "SR_OUTPUTS",
     mavlink.MAVLINK_MSG_ID_RC_CHANNELS: "SR_OUTPUTS",
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "SR_MISSION",
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: "SR_SYS_STATUS",  # ArduPilot's EXT_STAT group
+    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: "SR_POSITION",
 }
 
 MAX_RATE_HZ = 100.0

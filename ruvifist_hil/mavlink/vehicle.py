@@ -6,8 +6,13 @@ target and signing policies, and decides the ESC outputs:
 
 * disarmed -> every ESC at 1500 µs;
 * MANUAL -> the joystick (MANUAL_CONTROL), neutral after its timeout;
-* HOLD / AUTO -> the controller's HIL_ACTUATOR_CONTROLS, neutral (failsafe, STATUSTEXT,
-  SYS_STATUS motor-output health cleared) once they stop for FS_TIMEOUT.
+* every other mode (ArduSub's AUTO, GUIDED, SURFACE, POSHOLD, ALT_HOLD: :mod:`.modes`) -> the
+  controller's HIL_ACTUATOR_CONTROLS, neutral (failsafe, STATUSTEXT, SYS_STATUS motor-output
+  health cleared) once they stop for FS_TIMEOUT.
+
+:meth:`Autopilot.reboot` (PREFLIGHT_REBOOT_SHUTDOWN) resets the vehicle's state in place: disarmed,
+POSHOLD, mission not started at item 0, home on the frame origin, no target, default telemetry
+rates; the mission, fence, rally, parameters, links and the controller's HIL settings are kept.
 
 No sockets and no clock here: ``handle(msg, peer, now)`` and ``poll(now)`` return
 :class:`~ruvifist_hil.mavlink.message.Out` values; ``ruvifist_hil/simulator/server.py`` does the I/O.
@@ -22,16 +27,35 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mission.geo import Home
 from ruvifist_hil.mavlink import signing
 from ruvifist_hil.mavlink.command import CommandService, autopilot_version_message
+from ruvifist_hil.mavlink.fence import FenceService
+from ruvifist_hil.mavlink.ftp import FtpService
 from ruvifist_hil.mavlink.heartbeat import CustomMode, HeartbeatService, VehicleState, heartbeat_message
 from ruvifist_hil.mavlink.hil import OPTIONAL_STATE, HilService
+from ruvifist_hil.mavlink.home import ORIGIN_IDS, HomeService
 from ruvifist_hil.mavlink.manual import ManualControlService
 from ruvifist_hil.mavlink.message import COMPONENT_ID, Out, Peer, Scope, addressed_to_us, statustext
 from ruvifist_hil.mavlink.mission import MissionService, MissionTimeouts
+from ruvifist_hil.mavlink.modes import Modes
 from ruvifist_hil.mavlink.param import ParamService, ParamStore
+from ruvifist_hil.mavlink.protocol_version import MSG_ID as PROTOCOL_VERSION_ID, protocol_version_message
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot, TelemetryService
 
 NEUTRAL = np.full(8, 1500.0)
 REFUSAL_TEXT_PERIOD_S = 5.0
+_MISSION_ITEMS = (mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM)
+GUIDED_ITEM = 2  # MISSION_ITEM(_INT).current of ArduPilot's "guided mode waypoint"
+
+
+class _VehicleMission(MissionService):
+    """The mission service, with DO_PAUSE_CONTINUE's pause (VehicleState.paused) reported as
+    MISSION_STATE_PAUSED while in AUTO."""
+
+    @property
+    def mission_state(self) -> int:
+        state = MissionService.mission_state.fget(self)
+        if state == mavlink.MISSION_STATE_ACTIVE and self.state.paused:
+            return mavlink.MISSION_STATE_PAUSED
+        return state
 
 
 class Autopilot:
@@ -59,40 +83,53 @@ class Autopilot:
         self.params = ParamStore(state_dir / "params.json" if state_dir else None)
         #: MAV_SYS_ID as it was at start (a change applies at the next start, like an autopilot)
         self.system_id = int(self.params["MAV_SYS_ID"])
-        self._home: Home | None = None
+        self.snapshot = PlantSnapshot()
+        self.homes = HomeService(self.params, lambda: tuple(map(float, self.snapshot.x[0:3])))
         self.params.subscribe(self._on_param)
         self.heartbeat = HeartbeatService(self.state)
-        self.mission = MissionService(self.state, lambda: self.params["MIS_CAPACITY"],
+        self.mission = _VehicleMission(self.state, lambda: self.params["MIS_CAPACITY"],
                                       state_dir / "mission.json" if state_dir else None,
-                                      mission_timeouts)
+                                      mission_timeouts, area=lambda: (self.home(), self.params["MIS_MAX_DIST_M"]),
+                                      on_fence_change=lambda items: self.fence.set_items(items))
+        # the fence (stored by the mission service) against the plant's position; FENCE_ACTION
+        # switches mode through the vehicle's own mode logic, as a ground station's request would
+        self.fence = FenceService(self.home, lambda: self.params["FENCE_ACTION"], lambda: self.state.armed,
+                                  self._fence_mode)
+        self.fence.set_items(self.mission.fence_items)
         self.param = ParamService(self.params)
         self.telemetry = TelemetryService(lambda name: self.params[name], self.home)
         self.hil = HilService(self.params, self.home, dt_s)
         self.manual = ManualControlService(tcm, self.params["SIM_VOLTAGE"]) if tcm is not None else None
+        self.modes = Modes(self.state, self.heartbeat, self.mission, self.homes,
+                           lambda: (self.snapshot.x[0:3], self.snapshot.x[3:7]))
         self.command = CommandService(self.heartbeat, self.mission, self.produce,
-                                      self._set_interval, self._get_interval)
+                                      self._set_interval, self._get_interval, self.modes, self.homes)
+        self.ftp = FtpService()
         self.services = [s for s in (self.heartbeat, self.mission, self.param, self.command,
-                                     self.telemetry, self.hil, self.manual) if s is not None]
+                                     self.telemetry, self.hil, self.manual, self.homes, self.modes,
+                                     self.ftp) if s is not None]
         self.routes: dict[int, object] = {}
         for svc in self.services:
             for mid in svc.handles:
                 if mid in self.routes:
                     raise RuntimeError(f"message {mid} claimed by two services")
                 self.routes[mid] = svc
-        self.snapshot = PlantSnapshot()
         self._refusal_text: dict[tuple, float] = {}
         self._pwm_source = "disarmed"
 
+    def _fence_mode(self, *request) -> tuple[int, list[Out]]:
+        """FENCE_ACTION's mode change: the heartbeat service's mode logic (MAV_RESULT, outs)."""
+        ask = getattr(self.heartbeat, "mode_request", None)
+        return ask(*request) if ask is not None else (mavlink.MAV_RESULT_UNSUPPORTED, [])
+
     # ------------------------------------------------------------------ params
     def home(self) -> Home:
-        if self._home is None:
-            p = self.params
-            self._home = Home(p["HOME_LAT"], p["HOME_LON"], p["HOME_ALT"])
-        return self._home
+        """The origin of the local frame (HOME_* parameters; see :mod:`.home` for home itself)."""
+        return self.homes.origin()
 
     def _on_param(self, name: str, value: float) -> None:
         if name.startswith("HOME_"):
-            self._home = None
+            self.homes.origin_changed()
         if name.startswith("SR_"):
             self.telemetry.rates_changed()
         if name == "SIM_VOLTAGE" and self.manual is not None:
@@ -107,9 +144,17 @@ class Autopilot:
             return []  # not ours, not for us, or our own frame looped back by a bridge
         if not signing.is_authorised(msg, self.signing_key is not None):
             return self._refuse(msg, peer, now)
-        before = self._progress_inputs()
+        before, home = self._progress_inputs(), self.homes.key()
         version = self.mission.version
-        outs = svc.handle(msg, peer, now)
+        if (msg.get_msgId() in _MISSION_ITEMS and getattr(msg, "current", 0) == GUIDED_ITEM
+                and getattr(msg, "mission_type", 0) == mavlink.MAV_MISSION_TYPE_MISSION):
+            outs = self.modes.guided_item(msg, peer, now)  # not a mission item: a GUIDED target
+        else:
+            outs = svc.handle(msg, peer, now)
+        if self.command.reboot_requested:  # after its ACK, which is in outs
+            outs += self.reboot(now)
+        if self.homes.key() != home:
+            outs += self._home_changed(home)
         if self._progress_inputs() != before and not any(
                 o.msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT for o in outs):
             # mission_state follows mode and arming, and the current item may have moved (a
@@ -119,11 +164,36 @@ class Autopilot:
             outs += self._bump_mission_version()
         return outs
 
+    def _home_changed(self, before: tuple) -> list[Out]:
+        """HOME_POSITION (and, if the frame moved, GPS_GLOBAL_ORIGIN and the HOME_* values) to all."""
+        moved = self.homes.key()[0] != before[0]
+        outs = [Out(self.param.value_message(self.params.index[n]), None, Scope.ALL)
+                for n in ORIGIN_IDS] if moved else []
+        return outs + self.homes.broadcast(origin_too=moved)
+
+    def reboot(self, now: float) -> list[Out]:
+        """PREFLIGHT_REBOOT_SHUTDOWN, in the same process (see the module docstring)."""
+        self.command.reboot_requested = False
+        st = self.state
+        st.armed, st.mode, st.failsafe, st.paused = False, CustomMode.POSHOLD, False, False
+        m = self.mission
+        m.current, m.started, m.complete, m.upload = 0, False, False, None
+        self.homes.reset()
+        self.modes.reset()
+        self.telemetry.override_us.clear()
+        self.telemetry.rates_changed()
+        self.heartbeat.peers_seen.clear()
+        self._refusal_text.clear()
+        return ([Out(heartbeat_message(st), None, Scope.ALL), self.mission.current_out()]
+                + self.homes.broadcast(origin_too=True) + [Out(self.modes.target_message(now), None, Scope.ALL)]
+                + statustext("Rebooted: disarmed, POSHOLD; mission, parameters and links kept",
+                             mavlink.MAV_SEVERITY_NOTICE))
+
     def _progress_inputs(self) -> tuple:
         """What MISSION_CURRENT (seq, mission_state) and HEARTBEAT depend on (cheaper to compare
         than the message itself, on the per-item path of a mission transfer)."""
         st, m = self.state, self.mission
-        return st.armed, st.mode, not m.items, m.started, m.complete, m.current
+        return st.armed, st.mode, st.paused, not m.items, m.started, m.complete, m.current
 
     def _bump_mission_version(self) -> list[Out]:
         """MIS_VERSION + 1 after an accepted upload or clear, broadcast as PARAM_VALUE.
@@ -182,23 +252,33 @@ class Autopilot:
             return self.mission.current_message()
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             return self.home_position_message()
+        if msg_id == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            return self.homes.origin_message()
+        if msg_id == PROTOCOL_VERSION_ID:
+            return protocol_version_message()
+        if msg_id == mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
+            return self.modes.target_message()
         return self.telemetry.builder.build(msg_id, self.snapshot, self._ctx())
 
     def home_position_message(self):
-        """HOME_POSITION: the origin of the local frame (the HOME_* parameters)."""
-        h = self.home()
-        return mavlink.MAVLink_home_position_message(
-            int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)), int(round(h.alt_m * 1000)),
-            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0)
+        """HOME_POSITION: home (DO_SET_HOME; until then the frame origin), see :mod:`.home`."""
+        return self.homes.home_position_message()
 
     def _ctx(self) -> dict:
         return {"armed": self.state.armed, "failsafe": self.state.failsafe,
+                "fence_present": self.fence.present, "fence_breached": self.fence.breached,
                 "mission_current": self.mission.current_message}
 
     def poll(self, now: float) -> list[Out]:
         """Timers: heartbeat, mission retries, telemetry streams, failsafe."""
         outs = self.heartbeat.poll(now) + self.mission.poll(now)
+        x = self.snapshot.x
+        before = self._progress_inputs()
+        outs += self.fence.poll(now, float(x[0]), float(x[1]))  # (nothing to do without a fence)
         outs += self._check_failsafe(now)
+        outs += self.modes.poll(now)  # SURFACE -> ALT_HOLD at the surface
+        if self._progress_inputs() != before:  # a mode changed by the vehicle itself
+            outs.append(self.mission.current_out())
         if now >= self.telemetry.next_deadline():  # (the context is built only when a stream is due)
             outs += self.telemetry.poll(now, self.snapshot, self._ctx())
         return outs

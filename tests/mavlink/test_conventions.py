@@ -14,7 +14,8 @@ from ruvifist_hil.mavlink.vehicle import Autopilot
 
 from .conftest import recv
 
-SERVICE_MODULES = ["heartbeat", "mission", "param", "command", "telemetry", "hil", "manual", "signing"]
+SERVICE_MODULES = ["heartbeat", "mission", "param", "command", "telemetry", "hil", "manual", "signing",
+                   "home", "modes", "ftp"]
 
 
 def test_every_service_module_declares_the_message_ids_it_handles_and_none_overlap():

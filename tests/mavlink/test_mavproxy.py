@@ -1,5 +1,7 @@
 """MAVProxy (a real ground station, as a subprocess) against the sim: wp load / wp save of a
-QGC WPL 110 file, param set, mode and arm. One MAVProxy session: its start-up is slow."""
+QGC WPL 110 file, param set, mode and arm; ArduSub's modes (AUTO starts the mission, guided),
+RTL, reboot, and a connect without FTP timeouts or fence alarms. One MAVProxy session per test:
+its start-up is slow."""
 import os
 import queue
 import re
@@ -23,11 +25,11 @@ WPL = """QGC WPL 110
 
 
 class MavProxy:
-    def __init__(self, port: int, workdir: Path) -> None:
+    def __init__(self, port: int, workdir: Path, modules: str = "wp,param,mode,arm") -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
             [sys.executable, str(MAVPROXY), f"--master=udpout:127.0.0.1:{port}", "--nowait",
-             f"--state-basedir={workdir}", "--default-modules=wp,param,mode,arm"],
+             f"--state-basedir={workdir}", f"--default-modules={modules}"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=workdir,
             env=env, start_new_session=True, text=True)
         self.lines: queue.Queue[str] = queue.Queue()
@@ -55,6 +57,14 @@ class MavProxy:
             if rx.search(line):
                 return line
         raise AssertionError(f"MAVProxy did not print {pattern!r}; output:\n" + "\n".join(self.log[-40:]))
+
+    def drain(self) -> list[str]:
+        """Everything printed so far (what expect() has read, and the rest)."""
+        while True:
+            try:
+                self.log.append(self.lines.get_nowait())
+            except queue.Empty:
+                return self.log
 
     def close(self) -> None:
         try:
@@ -86,8 +96,8 @@ class MavProxy:
 def mavproxy(tmp_path):
     procs = []
 
-    def start(port):
-        p = MavProxy(port, tmp_path)
+    def start(port, **kw):
+        p = MavProxy(port, tmp_path, **kw)
         procs.append(p)
         return p
 
@@ -131,3 +141,50 @@ def test_mavproxy_wp_load_wp_save_param_set_mode_and_arm(sim, mavproxy, tmp_path
     mp.expect(r"Mode AUTO")
     state = sim.server.autopilot.state
     assert state.armed and state.mode.name == "AUTO"
+
+
+def _until(condition, what: str, mp: MavProxy, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} did not happen; MAVProxy printed:\n" + "\n".join(mp.drain()[-40:]))
+        time.sleep(0.02)
+
+
+@pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy is a test extra: pip install -e '.[test]'")
+def test_mavproxy_mode_auto_starts_the_mission_guided_rtl_and_reboot(sim, mavproxy, tmp_path):
+    """The operator's console, with MAVProxy's ftp and fence modules loaded as by default: the
+    parameters arrive through the FTP fallback at once, nobody says "fence breach"; ``mode AUTO``
+    starts the mission; ``guided LAT LON ALT`` flies there; RTL (``long NAV_RETURN_TO_LAUNCH``,
+    ArduSub has no RTL mode) goes home; ``reboot`` reboots the vehicle, the session goes on."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+
+    src = tmp_path / "mission.txt"
+    src.write_text(WPL)
+    ap = sim.server.autopilot
+    mp = mavproxy(sim.port(0), modules="wp,param,mode,arm,ftp,fence,misc,cmdlong")
+    mp.expect(r"Received \d+ parameters", timeout=60)
+    mp.send(f"wp load {src}")
+    mp.expect(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED")
+    mp.send("mode AUTO")  # disarmed: ArduSub starts the mission all the same (thrusters neutral)
+    _until(lambda: ap.mission.mission_state == mavlink.MISSION_STATE_ACTIVE, "mission start", mp)
+    assert ap.state.mode.name == "AUTO" and ap.mission.current == 0
+    mp.send("guided 43.7681 11.2532 -2")  # DO_REPOSITION with CHANGE_MODE (MAVProxy's default)
+    _until(lambda: ap.state.mode.name == "GUIDED" and ap.modes.target is not None
+           and abs(ap.modes.target[2] - 2.0) < 1e-6, "guided", mp)
+    n, e, _ = DEFAULT_HOME.to_ned(43.7681, 11.2532, 0.0)
+    assert ap.modes.target[:2] == pytest.approx((n, e), abs=0.02)  # (MAVProxy sends degE7)
+    assert ap.mission.mission_state == mavlink.MISSION_STATE_PAUSED
+    mp.send("long NAV_RETURN_TO_LAUNCH")
+    _until(lambda: ap.modes.target is not None and ap.modes.target[:2] == pytest.approx((0.0, 0.0), abs=1e-6),
+           "RTL", mp)
+    mp.send("reboot")
+    mp.expect(r"Rebooted")
+    assert ap.state.mode.name == "POSHOLD" and ap.mission.mission_state == mavlink.MISSION_STATE_NOT_STARTED
+    assert len(ap.mission.items) == 4
+    mp.send("mode AUTO")  # the same session after the reboot
+    _until(lambda: ap.mission.mission_state == mavlink.MISSION_STATE_ACTIVE, "mission start after reboot", mp)
+    out = "\n".join(mp.drain())
+    assert "timed out" not in out and "fence breach" not in out, out
