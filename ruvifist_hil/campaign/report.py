@@ -80,13 +80,11 @@ def figure_envelope(df, title: str = ""):
     ok = df["success"].astype(float).to_numpy()
     s_vals = np.unique(speed)
     if len(s_vals) <= 12:  # a grid: a ring per speed
-        s_mid = s_vals
         step = np.min(np.diff(s_vals)) if len(s_vals) > 1 else max(s_vals[0], 0.1)
         s_edges = np.concatenate([[max(s_vals[0] - step / 2, 0.0)], (s_vals[1:] + s_vals[:-1]) / 2,
                                   [s_vals[-1] + step / 2]])
     else:
         s_edges = np.linspace(speed.min(), speed.max() + 1e-9, 9)
-        s_mid = 0.5 * (s_edges[1:] + s_edges[:-1])
     d_vals = np.unique(direction)
     if len(d_vals) <= 24:  # a grid: a sector centred on each direction
         width = 360.0 / len(d_vals) if len(d_vals) > 1 else 360.0

@@ -95,9 +95,18 @@ def _perturbed(vehicle, v: dict):
     return out
 
 
+def start_state(vehicle, path) -> np.ndarray:
+    """Where :func:`ruvifist_hil.offline.run_offline` starts: at the first waypoint's depth, or
+    afloat if that is shallower."""
+    import sim
+
+    x0 = sim.floating_state(vehicle)
+    x0[2] = max(x0[2], path.ned[0, 2])
+    return x0
+
+
 def setup_case(campaign: Campaign, case: Case) -> CaseSetup:
     """The concrete case; :class:`CaseError` if its values make no vehicle or controller."""
-    import sim
     from ruvifist_hil.control.guidance.path import path_from_mission
     from ruvifist_hil.mission import budget
 
@@ -119,23 +128,20 @@ def setup_case(campaign: Campaign, case: Case) -> CaseSetup:
         canonical, kind = factor_kind(name)
         if kind is None:
             params[canonical] = value
-    x0 = sim.rest_state()
-    x0[2] = path.ned[0, 2]
+    x0 = start_state(plant_vehicle, path)
     t_max = campaign.t_max_s if campaign.t_max_s is not None else budget.default_t_max(path, x0[:3])
     return CaseSetup(case, mission.name, items, home, path, plant_vehicle, nominal,
                      current_ned(case.values), params, campaign.allocation, float(t_max), x0)
 
 
 def mission_steps(campaign: Campaign, mission: int, dt: float) -> int:
-    """Steps of the time budget of a mission (the same for all its cases)."""
-    import sim
+    """Steps of the time budget of a mission (for the nominal vehicle; cut into chunks by it)."""
     from ruvifist_hil.control.guidance.path import path_from_mission
     from ruvifist_hil.mission import budget
 
     m = campaign.missions[mission]
     items, home = _mission(m.text, m.name)
     path = path_from_mission(items, home)
-    x0 = sim.rest_state()
-    x0[2] = path.ned[0, 2]
+    x0 = start_state(_base_vehicle(campaign.vehicle_text, campaign.vehicle_name), path)
     t_max = campaign.t_max_s if campaign.t_max_s is not None else budget.default_t_max(path, x0[:3])
     return int(math.ceil(t_max / dt)) + 1

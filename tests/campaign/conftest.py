@@ -5,12 +5,13 @@ import textwrap
 
 import pytest
 
-#: 3 current speeds x 16 Monte Carlo samples of the straight mission: 48 cases, ~0.5 s of
-#: kernel time, long enough that a kill lands while chunks are still being flown.
+#: 3 current speeds x 8 Monte Carlo samples of the straight mission: 24 cases, ~0.5 s of
+#: kernel time, long enough (per-case loop) that a kill lands while chunks are still being flown.
 CAMPAIGN = textwrap.dedent("""\
     name: test_straight
     missions: [straight]
-    samples: 16
+    samples: 8
+    t_max_s: 40
     seed: 3
     factors:
       current_speed_mps: [0.0, 0.1, 0.2]

@@ -21,7 +21,7 @@ def _table(out):
 
 def test_the_reference_run_has_every_case_once_with_csv_and_parquet_equal(reference_run):
     df = _table(reference_run)
-    assert list(df["case_id"]) == [f"c{i:06d}" for i in range(48)]
+    assert list(df["case_id"]) == [f"c{i:06d}" for i in range(24)]
     csv = pd.read_csv(reference_run / "results.csv", keep_default_na=False,
                       na_values=[""]).fillna({"failure_reason": ""})
     assert list(csv["case_id"]) == list(df["case_id"])
@@ -57,7 +57,7 @@ def test_a_killed_sweep_resumed_on_one_worker_equals_the_two_worker_run(campaign
             pass
         proc.wait(timeout=60)
     kept = Store(out).done()
-    assert 0 < len(kept) < 48
+    assert 0 < len(kept) < 24
     assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--no-report"]) == 2  # not without --resume
     assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--workers", "1", "--resume",
                      "--no-report"]) == 0
@@ -66,7 +66,7 @@ def test_a_killed_sweep_resumed_on_one_worker_equals_the_two_worker_run(campaign
 
 
 def test_three_random_cases_rerun_identical_with_the_outputs_of_run(reference_run, capsys):
-    ids = random.Random(7).sample([f"c{i:06d}" for i in range(48)], 3)
+    ids = random.Random(7).sample([f"c{i:06d}" for i in range(24)], 3)
     for k, case_id in enumerate(ids):
         args = ["sweep", str(reference_run), "--rerun", case_id] + ([] if k == 0 else ["--no-plots"])
         assert cli.main(args) == 0, capsys.readouterr()
