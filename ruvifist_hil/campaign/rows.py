@@ -14,10 +14,13 @@ from .spec import Campaign
 
 #: metrics.json keys kept as columns, in this order
 METRIC_COLUMNS = ("completed", "duration_s", "steps", "max_cross_track_m", "rms_cross_track_m",
-                  "max_depth_error_m", "depth_reached_s", "max_depth_error_steady_m",
+                  "max_depth_error_m", "min_depth_m", "max_depth_m", "depth_reached_s", "max_depth_error_steady_m",
                   "rms_depth_error_steady_m", "energy_wh", "final_position_error_m",
                   "max_roll_deg", "max_pitch_deg", "path_length_m", "waypoints",
                   "waypoints_reached", "voltage_v", "t_max_s", "stop_reason")
+#: metrics.json keys that are not columns: machine-dependent, or columns already (factors)
+NOT_COLUMNS = ("wall_s", "real_time_factor", "params", "current_ned_mps", "allocation",
+               "depth_reached_tolerance_m")
 #: The metrics columns that are floats (NaN where there is no value).
 FLOAT_METRICS = tuple(c for c in METRIC_COLUMNS if c not in ("completed", "steps", "waypoints",
                                                              "waypoints_reached", "stop_reason"))

@@ -76,3 +76,15 @@ def test_a_case_that_makes_no_vehicle_is_a_row_with_its_reason():
     assert rows[0]["success"]
     assert rows[1]["failure_reason"].startswith("invalid case: invalid vehicle: M_RB (2.19) is not positive definite")
     assert worker.run_chunk(c.to_json(), [0])[0]["success"]
+
+
+def test_every_metric_of_a_run_is_a_column_of_the_results_table():
+    """A metric added to metrics_of must be added to rows.METRIC_COLUMNS (or said to be none)."""
+    from ruvifist_hil.campaign import rows
+
+    c = loads_campaign("missions: [straight]\n")
+    s = setup_case(c, cases.case(c, 0))
+    (metrics, _), = batch.fly_setups([s], single.DT)
+    assert set(metrics) == set(rows.METRIC_COLUMNS) | set(rows.NOT_COLUMNS)
+    row = rows.row(c, s.case, metrics, None)
+    assert list(row) == rows.columns(c)
