@@ -308,7 +308,8 @@ class MissionService:
             if acks and acks[0].msg.type != mavlink.MAV_MISSION_ACCEPTED:
                 return [self._ack(peer, acks[0].msg.type, mavlink.MAV_MISSION_TYPE_ALL)] + [
                     o for o in part if o not in acks]
-            outs += [o for o in part if o not in acks]
+            outs += [o for o in part if o not in acks and (  # one STATUSTEXT says what was cleared
+                mtype == _MISSION or o.msg.get_msgId() != mavlink.MAVLINK_MSG_ID_STATUSTEXT)]
         return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_ALL)] + outs
 
     def poll(self, now: float) -> list[Out]:
