@@ -1,4 +1,7 @@
-"""Atomic persistence of the mission and the parameters (the vehicle's "EEPROM").
+"""Atomic persistence of the mission, fence, rally points and parameters (the vehicle's "EEPROM").
+
+The fence and the rally points are stored as the mission is (:func:`save_mission`), in
+``fence.json`` and ``rally.json`` next to ``mission.json``.
 
 Files are written to a temporary file in the same directory, fsynced, then renamed over the
 old one with :func:`os.replace`, and the directory is fsynced: after a crash or ``kill -9`` the
