@@ -1,0 +1,238 @@
+"""Fence and rally through the mission protocol, mission sanity at upload, the fence enforced:
+sans-IO with injected time (the vehicle's decisions; real clients are in test_mission_clients.py)."""
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from ruvifist_hil.mavlink import persist
+from ruvifist_hil.mavlink.heartbeat import CustomMode, VehicleState
+from ruvifist_hil.mavlink.mission import MissionService
+from ruvifist_hil.mavlink.vehicle import Autopilot
+from ruvifist_hil.mission.geo import DEFAULT_HOME
+from ruvifist_hil.mission.items import FENCE, RALLY, MissionItem, waypoint_from_local
+
+from .conftest import gcs_peer, of_type, texts, wire
+
+A = gcs_peer(0)
+INC, EXC = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+CIRCLE_EXC = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+
+
+def at(seq, n, e, command=INC, p1=4.0, mtype=FENCE, z=0.0, frame=mavlink.MAV_FRAME_GLOBAL_INT):
+    """A fence (or rally) item at north/east metres of the default home."""
+    lat, lon, _ = DEFAULT_HOME.to_geodetic(n, e, 0.0)
+    return MissionItem(seq, frame, command, p1, 0.0, 0.0, 0.0, round(lat * 1e7), round(lon * 1e7), z,
+                       mission_type=mtype)
+
+
+def square(half=20.0, first=0, command=INC):
+    return [at(first + i, n, e, command) for i, (n, e) in
+            enumerate(((half, half), (half, -half), (-half, -half), (-half, half)))]
+
+
+def rally(seq, n, e, alt=-1.0):
+    return at(seq, n, e, mavlink.MAV_CMD_NAV_RALLY_POINT, 0.0, RALLY, alt, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+
+def send(svc, items, mtype, peer=A, t=0.0):
+    """Upload ``items`` of ``mtype``; returns the messages of the last step."""
+    outs = svc.handle(wire(mavlink.MAVLink_mission_count_message(1, 1, len(items), mtype)), peer, t)
+    for it in items:
+        reqs = [m for m in of_type(outs, "MISSION_REQUEST_INT")]
+        if not reqs:
+            return outs
+        assert (reqs[0].seq, reqs[0].mission_type) == (it.seq, mtype)
+        outs = svc.handle(wire(mavlink.MAVLink_mission_item_int_message(
+            1, 1, it.seq, it.frame, it.command, 0, 1, it.param1, it.param2, it.param3, it.param4,
+            it.x, it.y, it.z, it.mission_type)), peer, t)
+    return outs
+
+
+def download(svc, mtype, peer=A):
+    outs = svc.handle(wire(mavlink.MAVLink_mission_request_list_message(1, 1, mtype)), peer, 0.0)
+    [count] = of_type(outs, "MISSION_COUNT")
+    assert count.mission_type == mtype
+    got = []
+    for seq in range(count.count):
+        [m] = of_type(svc.handle(wire(mavlink.MAVLink_mission_request_int_message(1, 1, seq, mtype)), peer, 0.0),
+                      "MISSION_ITEM_INT")
+        m = m.message()  # (a Prepacked: its fields as the ground station decodes them)
+        got.append(MissionItem(m.seq, m.frame, m.command, m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z,
+                               0, m.autocontinue, m.mission_type))
+    return got
+
+
+def acks(outs):
+    return [(m.type, m.mission_type) for m in of_type(outs, "MISSION_ACK")]
+
+
+def bits(items):
+    return [persist.item_to_json(i._replace(current=0)) for i in items]
+
+
+@pytest.fixture
+def svc(tmp_path):
+    return MissionService(VehicleState(), capacity=lambda: 100, path=tmp_path / "mission.json",
+                          area=lambda: (DEFAULT_HOME, 1000.0))
+
+
+def test_fence_and_rally_are_stores_of_their_own_persisted_and_downloaded_bit_exact(svc, tmp_path):
+    mission = [waypoint_from_local(0, 5.0, 0.0, 2.0, DEFAULT_HOME)]
+    fence = square() + [at(4, 0.0, 0.0, CIRCLE_EXC, 3.0)]
+    points = [rally(0, 10.0, 10.0), rally(1, -10.0, 5.0, 0.0)]
+    assert acks(send(svc, mission, 0)) == [(mavlink.MAV_MISSION_ACCEPTED, 0)]
+    assert acks(send(svc, fence, FENCE)) == [(mavlink.MAV_MISSION_ACCEPTED, FENCE)]
+    assert acks(send(svc, points, RALLY)) == [(mavlink.MAV_MISSION_ACCEPTED, RALLY)]
+    assert bits(download(svc, FENCE)) == bits(fence) and bits(download(svc, RALLY)) == bits(points)
+    assert bits(download(svc, 0)) == bits(mission)
+    again = MissionService(VehicleState(), path=tmp_path / "mission.json")  # a restart
+    assert (bits(again.fence_items), bits(again.rally_items), bits(again.items)) == (bits(fence), bits(points),
+                                                                                     bits(mission))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fence.json", "mission.json", "rally.json"]
+
+
+def test_a_half_finished_or_bad_fence_upload_keeps_the_old_fence(svc):
+    old = square()
+    send(svc, old, FENCE)
+    svc.handle(wire(mavlink.MAVLink_mission_count_message(1, 1, 4, FENCE)), A, 1.0)
+    for t in (1.3, 1.6, 1.9, 2.2, 2.5, 2.8):  # no item comes: the spec's 5 retries, then cancelled
+        outs = svc.poll(t)
+    assert acks(outs) == [(mavlink.MAV_MISSION_OPERATION_CANCELLED, FENCE)]
+    assert "previous fence kept" in texts(outs)[0]
+    # a polygon of 4 vertices with only 3 sent: refused at the last item, naming the polygon
+    outs = send(svc, square(10.0)[:3] + [at(3, 0.0, 0.0, CIRCLE_EXC, 2.0)], FENCE, t=3.0)
+    assert acks(outs) == [(mavlink.MAV_MISSION_INVALID_PARAM1, FENCE)]
+    assert texts(outs) == ["Fence rejected, item 0: polygon of 4 vertices (param1) starting here has 3 "
+                           "consecutive vertices of its kind; previous fence kept"]
+    # a circle with no radius, a vertex count < 3, a mission command in the fence
+    for bad, code in ((at(0, 0, 0, CIRCLE_EXC, 0.0), mavlink.MAV_MISSION_INVALID_PARAM1),
+                      (at(0, 0, 0, INC, 2.0), mavlink.MAV_MISSION_INVALID_PARAM1),
+                      (at(0, 0, 0, mavlink.MAV_CMD_NAV_WAYPOINT), mavlink.MAV_MISSION_UNSUPPORTED)):
+        assert acks(send(svc, [bad], FENCE, t=4.0)) == [(code, FENCE)]
+    assert bits(svc.fence_items) == bits(old)
+
+
+def test_clear_all_clears_mission_fence_and_rally_and_a_typed_clear_only_its_own(svc):
+    send(svc, [waypoint_from_local(0, 5.0, 0.0, 2.0, DEFAULT_HOME)], 0)
+    send(svc, square(), FENCE)
+    send(svc, [rally(0, 1.0, 1.0)], RALLY)
+    outs = svc.handle(wire(mavlink.MAVLink_mission_clear_all_message(1, 1, RALLY)), A, 0.0)
+    assert acks(outs) == [(mavlink.MAV_MISSION_ACCEPTED, RALLY)]
+    assert (len(svc.items), len(svc.fence_items), len(svc.rally_items)) == (1, 4, 0)
+    outs = svc.handle(wire(mavlink.MAVLink_mission_clear_all_message(1, 1, mavlink.MAV_MISSION_TYPE_ALL)), A, 0.0)
+    assert acks(outs) == [(mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_ALL)]
+    assert (svc.items, svc.fence_items, svc.rally_items) == ((), (), ())
+    assert texts(outs) == ["Mission, fence and rally cleared"]
+
+
+@pytest.mark.parametrize("depth, n, code, text", [
+    (-2.5, 10.0, mavlink.MAV_MISSION_INVALID_PARAM7,
+     "item 1: waypoint 2.50 m above the water surface (z = 2.5 in frame 6); depth must be >= 0 m"),
+    (2.0, 1500.0, mavlink.MAV_MISSION_INVALID_PARAM5_X,
+     "item 1: waypoint 1500 m from home, farther than MIS_MAX_DIST_M = 1000 m"),
+])
+def test_a_waypoint_above_the_surface_or_too_far_is_refused_naming_item_and_limit(svc, depth, n, code, text):
+    old = [waypoint_from_local(0, 1.0, 0.0, 1.0, DEFAULT_HOME)]
+    send(svc, old, 0)
+    new = [waypoint_from_local(0, 5.0, 0.0, 2.0, DEFAULT_HOME), waypoint_from_local(1, n, 0.0, depth, DEFAULT_HOME),
+           waypoint_from_local(2, 0.0, 0.0, 1.0, DEFAULT_HOME)]
+    outs = send(svc, new, 0)
+    assert acks(outs) == [(code, 0)]
+    assert text in texts(outs)[0] and texts(outs)[0].endswith("previous mission kept")
+    assert bits(svc.items) == bits(old)
+    assert acks(send(svc, [rally(0, 0.0, 0.0, 3.0)], RALLY)) == [(mavlink.MAV_MISSION_INVALID_PARAM7, RALLY)]
+
+
+def test_at_the_surface_is_not_above_it_and_absolute_altitudes_use_home(svc):
+    surface = waypoint_from_local(0, 5.0, 0.0, 0.0, DEFAULT_HOME)
+    amsl = waypoint_from_local(1, 5.0, 0.0, 3.0, DEFAULT_HOME, frame=mavlink.MAV_FRAME_GLOBAL_INT)
+    assert acks(send(svc, [surface, amsl], 0)) == [(mavlink.MAV_MISSION_ACCEPTED, 0)]
+    above = amsl._replace(seq=0, z=DEFAULT_HOME.alt_m + 0.5)
+    assert acks(send(svc, [above], 0)) == [(mavlink.MAV_MISSION_INVALID_PARAM7, 0)]
+
+
+def test_return_to_launch_is_a_mission_item_and_reaching_it_completes_the_mission(svc):
+    rtl = MissionItem(1, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    items = [waypoint_from_local(0, 5.0, 0.0, 2.0, DEFAULT_HOME), rtl,
+             waypoint_from_local(2, 9.0, 0.0, 2.0, DEFAULT_HOME)]  # after RTL: not flown (ArduPilot)
+    assert acks(send(svc, items, 0)) == [(mavlink.MAV_MISSION_ACCEPTED, 0)]
+    assert svc.start()[0] == mavlink.MAV_RESULT_ACCEPTED
+    ctl = gcs_peer(2)
+    svc.item_reached(0, ctl)
+    assert svc.current == 1 and not svc.complete
+    outs = svc.item_reached(1, ctl)
+    assert svc.complete and svc.mission_state == mavlink.MISSION_STATE_COMPLETE
+    assert "Mission complete" in texts(outs)[0]
+
+
+# ---------------------------------------------------------------------------- the fence enforced
+def _vehicle_with_fence(action):
+    a = Autopilot()
+    a.params.set("FENCE_ACTION", action)
+    outs = send(a, square(20.0) + square(5.0, first=4, command=EXC), FENCE)
+    assert acks(outs) == [(mavlink.MAV_MISSION_ACCEPTED, FENCE)]
+    return a
+
+
+def _at(a, n, e, now):
+    a.snapshot.x[0], a.snapshot.x[1] = n, e
+    return a.poll(now)
+
+
+def test_a_breach_is_said_once_counted_and_reported_in_fence_status_with_report_only():
+    a = _vehicle_with_fence(0)
+    assert of_type(_at(a, 10.0, 10.0, 1.0), "FENCE_STATUS")[0].breach_status == 0
+    outs = _at(a, 25.0, 0.0, 1.2)  # north of the inclusion square
+    [status] = of_type(outs, "FENCE_STATUS")
+    assert (status.breach_status, status.breach_count, status.breach_type) == (1, 1, mavlink.FENCE_BREACH_BOUNDARY)
+    assert texts(outs) == ["Fence breach at 25.0 m N, 0.0 m E of home: inclusion polygon of 4 (item 0)"]
+    assert of_type(_at(a, 26.0, 0.0, 1.4), "STATUSTEXT") == []  # still out: said once
+    outs = _at(a, 10.0, 10.0, 1.6)
+    assert texts(outs) == ["Fence: back inside at 10.0 m N, 10.0 m E of home"]
+    assert of_type(outs, "FENCE_STATUS")[0].breach_status == 0
+    outs = _at(a, 0.0, 0.0, 1.8)  # inside the exclusion square: a second breach
+    assert texts(outs) == ["Fence breach at 0.0 m N, 0.0 m E of home: exclusion polygon of 4 (item 4)"]
+    assert of_type(outs, "FENCE_STATUS")[0].breach_count == 2
+    assert of_type(_at(a, 0.0, 0.0, 1.9), "FENCE_STATUS") == []  # FENCE_STATUS at 1 Hz otherwise
+    assert len(of_type(_at(a, 0.0, 0.0, 2.9), "FENCE_STATUS")) == 1
+    assert a.state.armed is False
+
+
+def test_fence_action_hold_switches_an_armed_vehicle_to_poshold():
+    a = _vehicle_with_fence(1)
+    a.state.armed = True
+    a.state.mode = CustomMode.AUTO
+    outs = _at(a, 0.0, 30.0, 1.0)
+    assert int(a.state.mode) == 16, texts(outs)
+    assert "Fence action: hold" in texts(outs)
+
+
+def test_fence_action_surface_asks_for_surface_mode():
+    a = _vehicle_with_fence(2)
+    a.state.armed = True
+    a.snapshot.x[2] = 5.0  # 5 m deep
+    said = " | ".join(texts(_at(a, 0.0, 30.0, 1.0)))
+    if hasattr(CustomMode, "SURFACE"):
+        assert int(a.state.mode) == CustomMode.SURFACE and "Fence action: surface" in said
+    else:  # a vehicle without a SURFACE mode says so and reports only
+        assert "Fence action surface failed (mode 9 refused): reporting only" in said
+
+
+def test_a_fence_over_another_home_moves_with_it():
+    a = _vehicle_with_fence(0)
+    assert of_type(_at(a, 10.0, 10.0, 1.0), "FENCE_STATUS")[0].breach_status == 0
+    a.params.set("HOME_LAT", DEFAULT_HOME.lat_deg + 0.001)  # 111 m north: the fence is south of the vehicle now
+    assert of_type(_at(a, 10.0, 10.0, 2.0), "FENCE_STATUS")[0].breach_status == 1
+    assert math.isfinite(a.fence.monitor.breach_time_ms)
+
+
+def test_a_damaged_fence_file_is_set_aside_and_said_and_the_mission_still_loads(svc, tmp_path):
+    send(svc, [waypoint_from_local(0, 5.0, 0.0, 2.0, DEFAULT_HOME)], 0)
+    send(svc, square(), FENCE)
+    (tmp_path / "fence.json").write_text('{"format": 2, "items": [')  # a torn write by another tool
+    again = MissionService(VehicleState(), path=tmp_path / "mission.json")
+    assert len(again.items) == 1 and again.fence_items == ()
+    [problem] = again.problems
+    assert problem.startswith("Stored fence not loaded: ") and "kept as fence.json.bad-" in problem
+    assert any(p.name.startswith("fence.json.bad-") for p in tmp_path.iterdir())
