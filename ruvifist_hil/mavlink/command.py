@@ -8,8 +8,8 @@ Supported: COMPONENT_ARM_DISARM, MISSION_START, DO_SET_MODE (ArduSub's modes, se
 :mod:`.modes`), DO_SET_MISSION_CURRENT, DO_PAUSE_CONTINUE, DO_REPOSITION, NAV_RETURN_TO_LAUNCH,
 DO_SET_HOME, PREFLIGHT_REBOOT_SHUTDOWN, REQUEST_MESSAGE, SET_MESSAGE_INTERVAL,
 GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION. DO_SET_MODE also takes
-PX4's AUTO.MISSION (= AUTO, start or resume) and AUTO.LOITER (= POSHOLD), which MAVSDK sends to
-any autopilot but ArduPilot.
+PX4's AUTO.MISSION (= AUTO, start or resume), AUTO.LOITER (= POSHOLD) and AUTO.RTL (= RTL),
+which MAVSDK sends to any autopilot but ArduPilot.
 
 PREFLIGHT_REBOOT_SHUTDOWN param1 1 reboots the vehicle in the same process after the ACK (state
 reset, mission and parameters kept, links kept); refused while armed unless param6 is
@@ -38,7 +38,7 @@ HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID
 
 #: PX4's main mode AUTO and its sub modes MISSION and LOITER (px4_custom_mode.h), as MAVSDK
 #: sends them in DO_SET_MODE params 2 and 3 (4 is none of this vehicle's own custom modes)
-PX4_MAIN_AUTO, PX4_SUB_LOITER, PX4_SUB_MISSION = 4, 3, 4
+PX4_MAIN_AUTO, PX4_SUB_LOITER, PX4_SUB_MISSION, PX4_SUB_RTL = 4, 3, 4, 5
 
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -186,14 +186,17 @@ class CommandService:
                 mavlink.MAV_SEVERITY_WARNING, peer)
         if base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and custom == PX4_MAIN_AUTO and sub:
             # MAVSDK speaks PX4's modes to every autopilot but ArduPilot: its start_mission() is
-            # AUTO.MISSION (start or resume, as in PX4), its pause_mission() / hold() AUTO.LOITER.
-            # PX4's main mode AUTO is ArduSub's GUIDED (4); a sub mode (param3) tells them apart.
+            # AUTO.MISSION (start or resume, as in PX4), its pause_mission() / hold() AUTO.LOITER,
+            # its return_to_launch() AUTO.RTL. PX4's main mode AUTO is ArduSub's GUIDED (4); a
+            # sub mode (param3) tells them apart.
             if sub == PX4_SUB_MISSION:
                 return self._start(0, now)
             if sub == PX4_SUB_LOITER:
                 return self.modes.enter(CustomMode.POSHOLD, now)
+            if sub == PX4_SUB_RTL:
+                return self.modes.return_to_launch(peer, now)
             return mavlink.MAV_RESULT_DENIED, statustext(
-                f"DO_SET_MODE: PX4 AUTO sub mode {sub:g} is not flown here (4 MISSION, 3 LOITER); "
+                f"DO_SET_MODE: PX4 AUTO sub mode {sub:g} is not flown here (4 MISSION, 3 LOITER, 5 RTL); "
                 "ArduSub GUIDED is custom mode 4 with param3 0", mavlink.MAV_SEVERITY_WARNING, peer)
         return self.modes.request(base, custom, peer, now)
 

@@ -214,7 +214,7 @@ def test_px4_auto_mission_and_loiter_from_mavsdk_start_and_hold_the_mission():
     hold = a.handle(cmd(mavlink.MAV_CMD_DO_SET_MODE, custom, 4, 3), P, 0.1)  # PX4 AUTO.LOITER
     assert of_type(hold, "COMMAND_ACK")[0].result == mavlink.MAV_RESULT_ACCEPTED
     assert a.state.mode is CustomMode.HOLD and a.mission.mission_state == mavlink.MISSION_STATE_PAUSED
-    other = a.handle(cmd(mavlink.MAV_CMD_DO_SET_MODE, custom, 4, 5), P, 0.2)  # PX4 AUTO.RTL: not here
+    other = a.handle(cmd(mavlink.MAV_CMD_DO_SET_MODE, custom, 4, 2), P, 0.2)  # PX4 AUTO.TAKEOFF: not here
     assert of_type(other, "COMMAND_ACK")[0].result == mavlink.MAV_RESULT_DENIED
     assert a.state.mode is CustomMode.HOLD
 
