@@ -161,6 +161,18 @@ def batch_size(n_max: int, limit: int = 64) -> int:
     return max(1, min(limit, SLAB_BYTES // (n_max * _offline.N_COLUMNS * 8)))
 
 
+_SLAB: list[np.ndarray] = []
+
+
+def _slab(n: int, n_max: int) -> np.ndarray:
+    """A (n, n_max, N_COLUMNS) record slab, reused from call to call (a worker flies chunk after
+    chunk: its pages are faulted in once, not per chunk)."""
+    need = n * n_max * _offline.N_COLUMNS
+    if not _SLAB or _SLAB[0].size < need:
+        _SLAB[:] = [np.empty(need)]
+    return _SLAB[0][:need].reshape((n, n_max, _offline.N_COLUMNS))
+
+
 def fly_setups(setups, dt: float):
     """Fly case setups of one mission together; returns, per setup, ``(metrics, failure)`` as
     :func:`.single.run_case` would (``wall_s`` not measured: None)."""
@@ -169,7 +181,7 @@ def fly_setups(setups, dt: float):
         return out
     n_max = max(int(math.ceil(s.t_max_s / dt)) + 1 for s in setups)
     size = batch_size(n_max)
-    slab = np.empty((min(size, len(setups)), n_max, _offline.N_COLUMNS))
+    slab = _slab(min(size, len(setups)), n_max)
     for k in range(0, len(setups), size):
         out += _fly(setups[k:k + size], dt, slab)
     return out

@@ -18,9 +18,6 @@ from dataclasses import dataclass
 
 from . import cases as cases_mod
 from . import rows as rows_mod
-from .batch import batch_size
-from .setup import mission_steps
-from .single import DT
 from .spec import Campaign
 
 
@@ -31,6 +28,11 @@ class Outcome:
     interrupted: bool
 
 
+#: Cases per task at most: each finished task is one Parquet part and a CSV append in the sweep
+#: process (~10 ms); the worker cuts a task into kernel batches itself (batch.fly_setups).
+CHUNK_MAX = 64
+
+
 def chunks(campaign: Campaign, todo: list[int], workers: int) -> list[list[int]]:
     """Chunks of the cases ``todo``: one mission each, at most one kernel slab, and small enough
     that every worker gets several (load balance, progress, little lost to a kill)."""
@@ -39,9 +41,8 @@ def chunks(campaign: Campaign, todo: list[int], workers: int) -> list[list[int]]
     for i in sorted(todo):
         by_mission.setdefault(i // per_mission, []).append(i)
     out = []
-    for mission, idx in by_mission.items():
-        size = min(batch_size(mission_steps(campaign, mission, DT)),
-                   max(4, math.ceil(len(idx) / (8 * max(workers, 1)))))
+    for idx in by_mission.values():
+        size = min(CHUNK_MAX, max(4, math.ceil(len(idx) / (8 * max(workers, 1)))))
         out += [idx[k:k + size] for k in range(0, len(idx), size)]
     return out
 
@@ -58,7 +59,7 @@ def client_for(workers: int | None, scheduler: str | None):
     from distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler, timeout="30s"), None
+        return Client(scheduler, timeout="10s"), None
     cluster = LocalCluster(n_workers=workers or local_workers(), threads_per_worker=1,
                            processes=True, dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
@@ -101,6 +102,7 @@ def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Ev
             except Exception as exc:  # noqa: BLE001 - KilledWorker, a bug: rows with the reason
                 why = f"error: {type(exc).__name__}: {exc}".splitlines()[0]
                 rows = [rows_mod.row(campaign, cases_mod.case(campaign, i), None, why) for i in chunk]
+            fut.release()  # the cluster forgets the rows once they are stored
             store.add(campaign, rows)
             n_fail = sum(1 for r in rows if not r["success"])
             done += len(rows)

@@ -133,15 +133,3 @@ def setup_case(campaign: Campaign, case: Case) -> CaseSetup:
     return CaseSetup(case, mission.name, items, home, path, plant_vehicle, nominal,
                      current_ned(case.values), params, campaign.allocation, float(t_max), x0)
 
-
-def mission_steps(campaign: Campaign, mission: int, dt: float) -> int:
-    """Steps of the time budget of a mission (for the nominal vehicle; cut into chunks by it)."""
-    from ruvifist_hil.control.guidance.path import path_from_mission
-    from ruvifist_hil.mission import budget
-
-    m = campaign.missions[mission]
-    items, home = _mission(m.text, m.name)
-    path = path_from_mission(items, home)
-    x0 = start_state(_base_vehicle(campaign.vehicle_text, campaign.vehicle_name), path)
-    t_max = campaign.t_max_s if campaign.t_max_s is not None else budget.default_t_max(path, x0[:3])
-    return int(math.ceil(t_max / dt)) + 1

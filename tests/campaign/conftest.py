@@ -35,11 +35,26 @@ def campaign_file(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def reference_run(campaign_file, tmp_path_factory):
-    """The campaign flown on a local cluster of 2 workers (the batch kernel): its folder."""
+def cluster():
+    """A Dask cluster of 2 single-threaded worker processes, as a lab's scheduler would be."""
+    import logging
+
+    from distributed import LocalCluster
+
+    c = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                     silence_logs=logging.CRITICAL)
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+@pytest.fixture(scope="session")
+def reference_run(campaign_file, cluster, tmp_path_factory):
+    """The campaign flown by the batch kernel on 2 workers through --scheduler: its folder."""
     from ruvifist_hil import cli
 
     out = tmp_path_factory.mktemp("ref") / "out"
-    assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--workers", "2",
-                     "--no-report"]) == 0
+    assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--scheduler",
+                     cluster.scheduler_address, "--no-report"]) == 0
     return out

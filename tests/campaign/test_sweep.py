@@ -7,6 +7,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pandas as pd
@@ -74,3 +75,34 @@ def test_three_random_cases_rerun_identical_with_the_outputs_of_run(reference_ru
         folder = reference_run / "cases" / case_id
         assert (folder / "run.csv").exists() and (folder / "metrics.json").exists()
     assert (reference_run / "cases" / ids[0] / "xy.png").exists()
+
+
+def test_a_worker_killed_mid_chunk_has_its_cases_flown_again(campaign_file, cluster, reference_run,
+                                                             tmp_path):
+    from distributed import Client
+
+    out = tmp_path / "worker_killed"
+    killed = []
+    client = Client(cluster.scheduler_address)
+
+    def kill_a_busy_worker():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            busy = [w for w, keys in client.processing().items() if keys]
+            if busy and list((out / "parts").glob("part-*.parquet")):
+                pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                os.kill(pid, signal.SIGKILL)  # the nanny starts a new worker
+                killed.append(pid)
+            time.sleep(0.01)
+
+    killer = threading.Thread(target=kill_a_busy_worker)
+    killer.start()
+    try:  # the per-case loop: chunks long enough to be killed in the middle
+        assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--scheduler",
+                         cluster.scheduler_address, "--engine", "single", "--no-report"]) == 0
+    finally:
+        killed.append(None)  # ends the killer if it never fired
+        killer.join(timeout=60)
+        client.close()
+    assert killed[0] is not None, "no worker was busy after the first chunk"
+    assert _table(out).equals(_table(reference_run))
