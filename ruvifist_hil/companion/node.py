@@ -87,6 +87,10 @@ def controls_from_pwm(pwm_us) -> list[float]:
     return c + [0.0] * (16 - len(c))
 
 
+def _has_rtl(items) -> bool:
+    return any(it.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH for it in items)
+
+
 def _state_values(msg) -> list[float]:
     """Plant state ``[x y z, q, u v w, p q r]`` from ODOMETRY (LOCAL_NED position, BODY_FRD velocity)."""
     return [msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
@@ -161,7 +165,9 @@ class CompanionNode:
         self.mission_total: int | None = None
         self.mission_state: int | None = None
         self.mission_items: list | None = None
-        self._path_home: Home | None = None  # the home the mission's path was built with
+        self._path_home: tuple | None = None  # (origin, home) the mission's path was built with
+        #: home (HOME_POSITION x, y: north, east of the origin), where NAV_RETURN_TO_LAUNCH goes
+        self.home_ned: tuple[float, float] | None = None
         self.mission_path: Path | None = None
         self.mission_ctl: Controller | None = None
         self.hold_ctl: Controller | None = None
@@ -218,7 +224,8 @@ class CompanionNode:
             if not self.connected:
                 self.connected = True
                 self._note(f"vehicle found: system {self.target[0]}, component {self.target[1]}")
-                out += ([self._request(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)] + self._request_params(now)
+                out += ([self._request(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN),
+                         self._request(mavlink.MAVLINK_MSG_ID_HOME_POSITION)] + self._request_params(now)
                         + self._unsubscribe(now) + self.poll(now))
             self.armed = bool(msg.base_mode & ARMED_FLAG)
             if msg.custom_mode != self.custom_mode:  # the target (if any) belongs to the old mode
@@ -231,6 +238,12 @@ class CompanionNode:
                                    else (float(msg.x), float(msg.y), float(msg.z)))
         elif mtype == "GPS_GLOBAL_ORIGIN":
             self._on_origin(msg)
+        elif mtype == "HOME_POSITION":
+            home_ned = (float(msg.x), float(msg.y))
+            if home_ned != self.home_ned:
+                self.home_ned = home_ned
+                if _has_rtl(self.mission_items or ()):
+                    self.download_wanted = True  # the mission's RTL goes somewhere else now
         elif mtype == "MISSION_CURRENT":
             out += self._on_mission_current(msg, now)
         elif mtype == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -433,7 +446,7 @@ class CompanionNode:
             return
         items = dl.items
         unchanged = (self.mission_ctl is not None  # (built from mission_items, with _path_home)
-                     and self.home == self._path_home and same_mission(items, self.mission_items))
+                     and self._path_key(items) == self._path_home and same_mission(items, self.mission_items))
         still_empty = not items and self.mission_items == []  # said once, not at every check
         self.mission_items = items
         if self.mission_total is None:
@@ -449,12 +462,12 @@ class CompanionNode:
                 self._note("vehicle has no mission")
             return
         try:
-            self.mission_path = path_from_mission(items, self.home)
+            self.mission_path = self._rtl_to_home(path_from_mission(items, self.home), items)
         except (MissionItemError, ValueError) as exc:
             self._note(f"mission not usable: {exc}")
             return
         self.mission_ctl = self._new_controller(self.mission_path)
-        self._path_home = self.home
+        self._path_home = self._path_key(items)
         self._adopted_seq = None
         self._reported.clear()
         self._budget = None
@@ -462,6 +475,20 @@ class CompanionNode:
             self.record.close()
             self.record = self._new_record()  # what is recorded is the flight of this mission
         self._note(f"mission of {len(items)} items downloaded")
+
+    def _path_key(self, items) -> tuple:
+        """What the path of ``items`` depends on besides them: the origin, and home if it has an RTL."""
+        return self.home, (self.home_ned if _has_rtl(items) else None)
+
+    def _rtl_to_home(self, path: Path, items) -> Path:
+        """A NAV_RETURN_TO_LAUNCH of the mission goes to the vehicle's home (DO_SET_HOME moves it
+        off the frame origin, where the path puts it), at the depth the path gives it."""
+        rtl = [it.seq for it in items if it.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH]
+        if self.home_ned is None or not rtl or rtl[0] not in set(path.seq.tolist()):
+            return path
+        ned = path.ned.copy()
+        ned[path.index_of_seq(rtl[0]), 0:2] = self.home_ned
+        return Path(path.seq, ned, path.radius_m, path.hold_s, path.speed_max_mps)
 
     # ------------------------------------------------------------------ control
     @property
