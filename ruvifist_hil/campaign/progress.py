@@ -58,11 +58,12 @@ class Progress:
             self._stream.flush()
         elif now - self._last >= self._interval:
             self._last = now
-            print(self.line(), file=self._stream, flush=True)
+            self._printed = self.line()
+            print(self._printed, file=self._stream, flush=True)
 
     def close(self) -> None:
         if self._tty:
             self._stream.write("\r" + self.line() + "  \n")
-        else:
+        elif self.line() != getattr(self, "_printed", None):
             print(self.line(), file=self._stream)
         self._stream.flush()

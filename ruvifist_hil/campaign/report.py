@@ -116,6 +116,8 @@ def figure_envelope(df, title: str = ""):
             ax.bar(math.radians(centre), s_edges[j + 1] - s_edges[j], width=math.radians(width),
                    bottom=s_edges[j], color=cmap(rate[i, j]), edgecolor="white", linewidth=0.5)
     ax.set_rlim(0.0, s_edges[-1])
+    if len(s_vals) <= 12:
+        ax.set_rticks(s_vals[s_vals > 0], [f"{v:g}" for v in s_vals[s_vals > 0]], fontsize="small")
     ax.set_rlabel_position(202.5)
     ax.set_ylabel("current speed (m/s)", labelpad=28)
     ax.set_title(f"{title}\nsuccess rate against the current (direction it flows towards)".strip(),

@@ -3,11 +3,12 @@
 #
 #   ruvifist-hil sweep tools/campaigns/l_shape_envelope.yaml --out out/l_shape_envelope
 #
-# 7 current speeds x 12 directions x 4 vehicles drawn at random = 336 cases; the report
+# 7 current speeds x 12 directions x 3 vehicles drawn at random = 252 cases; the report
 # (out/l_shape_envelope/report/report.html) shows the envelope as a polar map.
 name: l_shape_envelope
 missions: [l_shape]
-samples: 4              # vehicles drawn per current
+samples: 3              # vehicles drawn per current
+t_max_s: 150            # the L-shape takes 47 s without current, 130 s against 0.2 m/s
 seed: 2026
 factors:
   # the current: speed, and the direction it flows towards (clockwise from north)
