@@ -282,6 +282,7 @@ def cmd_report(args) -> int:
     from ruvifist_hil.bench.results import from_printed
     from ruvifist_hil.bench.thesis_data import TESTS
 
+    series = None   # the session's samples, for the per-test plots against time
     try:
         if args.thesis:
             rig = load_rig(args.rig)
@@ -295,16 +296,19 @@ def cmd_report(args) -> int:
                 marks = sessions.read_marks(args.source / sessions.EVENTS_FILE)
                 if not marks:
                     return _error("report", f"{args.source} has no operator marks (log with --marks)")
-                tests = sessions.tests_from_marks(
-                    sessions.read_samples(args.source / sessions.SAMPLES_FILE, sessions.REPORT_SERIES), marks)
+                series = sessions.read_samples(args.source / sessions.SAMPLES_FILE, sessions.REPORT_SERIES)
+                tests = sessions.tests_from_marks(series, marks)
             else:
                 tests = sessions.tests_from_session(args.source, rest_force_n=args.rest_force_kg * rig.g_m_s2,
                                                     g_m_s2=rig.g_m_s2,
                                                     min_plateau_s=args.min_plateau_s)
+                if tests and not args.no_plot:
+                    series = sessions.read_samples(args.source / sessions.SAMPLES_FILE, sessions.REPORT_SERIES)
             source, out = str(args.source), args.out or args.source
         elif args.source.exists():
             rig = load_rig(args.rig)
-            tests = sessions.tests_from_series(sessions.series_from_raw_log(args.source),
+            series = sessions.series_from_raw_log(args.source)
+            tests = sessions.tests_from_series(series,
                                                rest_force_n=args.rest_force_kg * rig.g_m_s2, g_m_s2=rig.g_m_s2,
                                                min_plateau_s=args.min_plateau_s)
             source, out = str(args.source), args.out or args.source.parent
@@ -316,13 +320,13 @@ def cmd_report(args) -> int:
         return _error("report", "no test found: the log needs a rest period, load steps held for "
                       f"{args.min_plateau_s:g} s or more, and the load removed again")
     try:
-        data = report.write_report(tests, rig, out, source, plot=not args.no_plot)
+        data = report.write_report(tests, rig, out, source, plot=not args.no_plot, series=series)
     except OSError as exc:
         return _error("report", f"cannot write the report to {out}: {exc.strerror or exc}")
     print(json.dumps(data, indent=2) if args.json else report.format_report(data), end="" if not args.json else "\n")
     if not args.json:
         print(f"written: {out / report.REPORT_JSON}, {out / report.REPORT_TEXT}"
-              + ("" if args.no_plot else f", {out / report.FIGURE_PNG}"))
+              + "".join(f", {out / name}" for name in data["figures"]))
     return EXIT_OK
 
 

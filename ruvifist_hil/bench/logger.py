@@ -36,7 +36,9 @@ from firmware_protocol.unpack import can_leave_range, compile_unpacker
 from ruvifist_hil.bench.health import NODE_STOPPED, HealthEvent, HealthMonitor
 from ruvifist_hil.bench.sessions import EVENTS_FILE, SAMPLE_COLUMNS, SAMPLES_FILE
 from ruvifist_hil.bench.socketcand_client import ConnectionClosed
-from ruvifist_hil.bench.status import LiveStep, NodeStatus, format_status, terminal_width
+from ruvifist_hil.bench.status import (
+    LIVE_VIEW_WIDTH, LiveStep, NodeLive, NodeStatus, format_live_view, format_status, redraw, terminal_width,
+)
 
 RAW_LOG = "raw.log"
 HEALTH_FILE = "health.json"
@@ -324,6 +326,19 @@ class SessionRecorder(can.Listener):
                     pass
 
 
+#: what each node's row in the live view says it measures
+VIEW_LABELS = {"held_joint": "held joint", "free_joint": "free joint", "disturbance": "Fd",
+               "rope_tension": "tension"}
+
+
+def _is_terminal(stream) -> bool:
+    """A terminal that understands cursor movement (not a pipe, a file or TERM=dumb)."""
+    try:
+        return stream.isatty() and os.environ.get("TERM", "") != "dumb"
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
 def _write_json_atomically(path: Path, data: dict) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(data, indent=2))
@@ -387,6 +402,10 @@ class BenchLogger:
         self.recorder.ack_callback = self.commands.on_ack
         self.live_step = LiveStep()
         self._progress = "no load cell data yet"
+        self._started_wall_s = time.monotonic()
+        self._view_counts: dict[int, tuple[int, float]] = {}
+        self._view_frames: tuple[int, float] | None = None
+        self._view_lines = 0
         self._stopped = False
         # python-can's socketcand driver warns on every TCP segment boundary
         logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
@@ -425,7 +444,7 @@ class BenchLogger:
     def start(self) -> None:
         with self.recorder.lock:
             self.recorder.event(time.time(), "session_start", channel=str(getattr(self.bus, "channel_info", "")))
-        self.recorder.last_frame_wall_s = time.monotonic()
+        self.recorder.last_frame_wall_s = self._started_wall_s = time.monotonic()
         self.notifier = can.Notifier(self.bus, [self.recorder], timeout=0.05)
 
     def run(self, duration_s: float | None = None, stop=None, until=None) -> LoggerResult:
@@ -487,21 +506,43 @@ class BenchLogger:
         return self.stop(reason)
 
     def _status(self) -> None:
+        """Once a second: the live view on a terminal that fits it, else the status line."""
         if self.status_stream is None:
             return
         r = self.recorder
+        width = terminal_width(self.status_stream)
+        live = width > LIVE_VIEW_WIDTH and _is_terminal(self.status_stream)
+        now = time.monotonic()
         with r.lock:
-            nodes = []
+            nodes, rows = [], []
             for nid, h in self.monitor.nodes.items():
                 encoder = NODES[nid].kind is NodeKind.ENCODER
-                nodes.append(NodeStatus(nid, NODES[nid].role, "LOST" if h.lost else ("BABBLING" if h.babbling else "ok"),
-                                        r.latest.get((nid, "joint_angle" if encoder else "force")),
-                                        "deg" if encoder else "N",
-                                        h.counter_gaps + h.checksum_failures + h.out_of_range + h.wrong_dlc))
-            frames, progress = r.frames, self._progress
-        line = format_status(frames, nodes, progress, terminal_width(self.status_stream))
+                value = r.latest.get((nid, "joint_angle" if encoder else "force"))
+                faults = h.counter_gaps + h.checksum_failures + h.out_of_range + h.wrong_dlc
+                state = "LOST" if h.lost else ("BABBLING" if h.babbling else "ok")
+                nodes.append(NodeStatus(nid, NODES[nid].role, state, value, "deg" if encoder else "N", faults))
+                if live:
+                    before = self._view_counts.get(nid)
+                    rate = (h.data_frames - before[0]) / (now - before[1]) if before and now > before[1] else None
+                    self._view_counts[nid] = (h.data_frames, now)
+                    if state == "ok":
+                        state = {None: "-" if not h.frames else "ok", NODE_STOPPED: "STOPPED"}.get(h.node_state, "ok")
+                    drops = self.monitor.data_clock[nid].dropouts + self.monitor.heartbeat_clock[nid].dropouts
+                    rows.append(NodeLive(nid, VIEW_LABELS.get(NODES[nid].role, NODES[nid].role), state, rate,
+                                         value, "deg" if encoder else "N", faults, drops))
+            frames, progress, lag = r.frames, self._progress, r.lag_s
         try:
-            print(line, file=self.status_stream, flush=True)
+            if live:
+                rate = None
+                if self._view_frames is not None and now > self._view_frames[1]:
+                    rate = (frames - self._view_frames[0]) / (now - self._view_frames[1])
+                self._view_frames = (frames, now)
+                lines = format_live_view(now - self._started_wall_s, rate, lag, rows, progress)
+                self.status_stream.write(redraw(self._view_lines, lines))
+                self.status_stream.flush()
+                self._view_lines = len(lines)
+            else:
+                print(format_status(frames, nodes, progress, width), file=self.status_stream, flush=True)
         except OSError:   # the terminal went away (SIGHUP): record on without a status line
             self.status_stream = None
 

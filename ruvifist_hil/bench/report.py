@@ -129,16 +129,75 @@ def plot_opening_vs_torque(report: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+#: how much of the rest after a test its time plot shows (the preload after is read there)
+AFTER_TEST_S = 1.5
+
+
+def time_figure_name(index: int) -> str:
+    """``test_1_vs_time.png``: test ``index`` (1-based) against time."""
+    return f"test_{index}_vs_time.png"
+
+
+def plot_test_vs_time(test: BenchTest, series, rig: RigGeometry, path: Path) -> bool:
+    """One test against time, three panels: the applied load Fd [kg], the free joint's opening
+    [deg] and the rope tension [kg]; the load steps the tables average are shaded, with each
+    step's mean opening marked. False (nothing written) if the series do not cover the test."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from ruvifist_hil.bench.sessions import DISTURBANCE_NODE, FREE_JOINT_NODE, TENSION_NODE
+
+    timed = [st for st in test.steps if st.start_s is not None and st.end_s is not None]
+    if not timed:
+        return False
+    t0, t1 = timed[0].start_s, timed[-1].end_s + AFTER_TEST_S
+    panels = [((DISTURBANCE_NODE, "force"), "load Fd [kg]", rig.n_to_kg),
+              ((FREE_JOINT_NODE, "joint_angle"), f"opening, node {FREE_JOINT_NODE} [deg]", np.degrees),
+              ((TENSION_NODE, "force"), f"rope tension, node {TENSION_NODE} [kg]", rig.n_to_kg)]
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    for ax, (key, label, convert) in zip(axes, panels):
+        s = series.get(key)
+        if s is not None:
+            i, j = np.searchsorted(s.t_s, [t0, t1])
+            ax.plot(s.t_s[i:j] - t0, convert(np.asarray(s.value[i:j])), lw=0.8)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        for st in timed:
+            ax.axvspan(st.start_s - t0, st.end_s - t0, color="tab:orange" if st.direction != "rest" else "tab:green",
+                       alpha=0.12, lw=0)
+    axes[1].plot([0.5 * (st.start_s + st.end_s) - t0 for st in timed], [math.degrees(st.opening_rad) for st in timed],
+                 "o", color="tab:red", ms=4, label="step mean (tables)")
+    axes[1].legend(loc="upper left", fontsize=8)
+    axes[-1].set_xlabel("time since the test's rest period began [s]")
+    axes[0].set_title(f"{test.name}: load, joint opening and rope tension (shaded: the averaged steps)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
 def write_report(tests: list[BenchTest], rig: RigGeometry, out_dir: str | Path, source: str,
-                 plot: bool = True) -> dict[str, Any]:
-    """Write ``report.json``, ``report.txt`` and the PNG into ``out_dir``; return the report."""
+                 plot: bool = True, series=None) -> dict[str, Any]:
+    """Write ``report.json``, ``report.txt`` and the PNGs into ``out_dir``; return the report.
+
+    With ``series`` (the session's samples, :mod:`~ruvifist_hil.bench.sessions`), each test
+    also gets a plot against time (:func:`plot_test_vs_time`) next to figure 7.4.
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     report = build_report(tests, rig, source)
-    (out_dir / REPORT_JSON).write_text(json.dumps(report, indent=2))
-    (out_dir / REPORT_TEXT).write_text(format_report(report))
+    report["figures"] = []
     if plot and report["tests"]:
         plot_opening_vs_torque(report, out_dir / FIGURE_PNG)
+        report["figures"].append(FIGURE_PNG)
+        if series is not None:
+            for i, test in enumerate(tests, 1):
+                if plot_test_vs_time(test, series, rig, out_dir / time_figure_name(i)):
+                    report["figures"].append(time_figure_name(i))
+    (out_dir / REPORT_JSON).write_text(json.dumps(report, indent=2))
+    (out_dir / REPORT_TEXT).write_text(format_report(report))
     return report
 
 

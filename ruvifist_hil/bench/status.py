@@ -95,3 +95,58 @@ class LiveStep:
                 self.counted = True
             return f"plateau {self.steps}: {force_n / 9.81:.2f} kg for {t_s - self.since_s:.1f} s"
         return "settling"
+
+
+# -- the live view: a block of lines redrawn in place on a terminal --------------------------
+#: the view's widest line (visible characters); a terminal narrower than this + 1 gets the line
+LIVE_VIEW_WIDTH = 72
+KG_PER_N = 1 / 9.80665
+
+
+@dataclass(frozen=True)
+class NodeLive:
+    """One node's row of the live view."""
+
+    node_id: int
+    label: str               # what it measures: "held joint", "free joint", "Fd", "tension"
+    state: str               # "ok", "LOST", "BABBLING", "STOPPED", "-" (never heard)
+    rate_hz: float | None    # data frames per second over the last refresh
+    value: float | None      # latest reading (deg or N)
+    unit: str                # "deg" or "N"
+    faults: int              # counter gaps + checksum failures + out of range + wrong DLC
+    dropouts: int            # data + heartbeat dropouts
+
+
+def _reading(n: NodeLive) -> str:
+    if n.value is None:
+        return "-"
+    if n.unit == "deg":
+        return f"{n.value:9.3f} deg"
+    return f"{n.value:8.1f} N {n.value * KG_PER_N:7.2f} kg"
+
+
+def format_live_view(elapsed_s: float, frames_per_s: float | None, lag_s: float | None,
+                     nodes: list[NodeLive], step: str) -> list[str]:
+    """The live view's lines, each at most ``LIVE_VIEW_WIDTH`` characters (fits 80 columns):
+    a header (time, receive rate, lag), one row per node (state, data rate, latest reading
+    - joint opening in deg, Fd and rope tension in N and kg -, faults, dropouts), the test step.
+
+    ``lag_s`` is shown only when it is plausible (frames stamped with the wall clock).
+    """
+    rate = "-" if frames_per_s is None else f"{frames_per_s:,.0f}"
+    lag = f"  lag {lag_s * 1000:,.0f} ms" if lag_s is not None and 0 <= lag_s < 60 else ""
+    lines = [f"bench log {elapsed_s:7.1f} s  {rate} frames/s{lag}",
+             f"{'node':<4} {'measures':<10} {'state':<8} {'rate Hz':>7}  {'latest reading':<22} {'faults':>6} {'drops':>5}"]
+    for n in nodes:
+        hz = "-" if n.rate_hz is None else f"{n.rate_hz:.0f}"
+        lines.append(f"n{n.node_id:<3} {n.label[:10]:<10} {n.state[:8]:<8} {hz:>7}  {_reading(n):<22} "
+                     f"{min(n.faults, 999999):>6} {min(n.dropouts, 99999):>5}")
+    lines.append(f"step: {step}"[:LIVE_VIEW_WIDTH])
+    return [line[:LIVE_VIEW_WIDTH] for line in lines]
+
+
+def redraw(previous_lines: int, lines: list[str]) -> str:
+    """Text that replaces the block of ``previous_lines`` lines last drawn with ``lines``
+    (ANSI: cursor up to its first line, erase to the end of the screen)."""
+    up = f"\x1b[{previous_lines}F\x1b[J" if previous_lines else ""
+    return up + "\n".join(lines) + "\n"

@@ -206,7 +206,7 @@ def test_a_socketcand_server_that_closes_ends_the_session_one_that_falls_silent_
 
 def test_duration_reached_is_a_normal_end_and_the_status_fits_an_80_column_terminal(processes, tmp_path,
                                                                                     emulator_thread):
-    """The logger's stderr is an 80-column pseudo-terminal (no COLUMNS): the status line must
+    """The logger's stderr is an 80-column pseudo-terminal (no COLUMNS): the live view must
     not wrap; --duration ends the session with exit 0."""
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
@@ -239,7 +239,12 @@ def test_duration_reached_is_a_normal_end_and_the_status_fits_an_80_column_termi
     lines = b"".join(chunks).decode().replace("\r\n", "\n").split("\n")
     status = [line for line in lines if "n3" in line]
     assert len(status) >= 2, lines
-    assert all(len(line) < 80 for line in status), [line for line in status if len(line) >= 80]
-    assert any("n2 " in line and "deg" in line for line in status), status   # readings arrived
+    view = [line for line in lines if not line.startswith("stopped: ")]   # the end line is a path
+    assert all(len(line) < 80 for line in view), [line for line in view if len(line) >= 80]
+    assert any(line.startswith("n2 ") and "deg" in line for line in lines), lines   # readings arrived
+    # the live view, redrawn in place: per node its rate and reading, Fd and tension in kg
+    assert "\x1b[7F\x1b[J" in b"".join(chunks).decode()
+    assert any(line.startswith("n4   tension") and " kg " in line for line in lines), lines
+    assert any("frames/s" in line for line in lines) and any(line.startswith("step: ") for line in lines)
     assert any(line.startswith("stopped: --duration reached") for line in lines), lines
     assert session_end(out)["reason"].startswith("--duration reached")

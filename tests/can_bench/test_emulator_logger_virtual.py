@@ -56,6 +56,20 @@ def test_scripted_chapter_7_session_reproduces_tables_7_1_to_7_4(thesis_session)
     assert (out / bench_report.FIGURE_PNG).stat().st_size > 0
 
 
+
+def test_the_cli_report_plots_each_test_against_time_next_to_figure_7_4(thesis_session, tmp_path, capsys):
+    """`bench report SESSION`: one PNG per test (load, opening, tension against time)."""
+    from ruvifist_hil.cli import main
+
+    out_dir, _, _ = thesis_session
+    assert main(["bench", "report", str(out_dir), "--out", str(tmp_path), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    names = ["opening_vs_torque.png", "test_1_vs_time.png", "test_2_vs_time.png", "test_3_vs_time.png"]
+    assert data["figures"] == names
+    for name in names:
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_every_sent_frame_is_in_the_raw_log_and_decoded_samples(thesis_session):
     out, summary, result = thesis_session
     assert result.frames == summary.frames_sent

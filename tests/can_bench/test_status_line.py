@@ -65,3 +65,36 @@ def test_the_width_comes_from_columns_then_the_terminal_else_80(monkeypatch):
     assert terminal_width(io.StringIO()) == 80     # not a terminal
     monkeypatch.setenv("COLUMNS", "40")
     assert terminal_width(io.StringIO()) == 40      # narrower than 80: still no wrapping
+
+
+# -- the live view (a terminal at least 73 columns wide) -----------------------------------
+from ruvifist_hil.bench.status import LIVE_VIEW_WIDTH, NodeLive, format_live_view, redraw  # noqa: E402
+
+LIVE = [NodeLive(1, "held joint", "ok", 100.0, 0.2712, "deg", 0, 0),
+        NodeLive(2, "free joint", "LOST", 0.0, -359.9999, "deg", 999_999_999, 2),
+        NodeLive(3, "Fd", "BABBLING", 2000.4, -1999.999, "N", 12, 99_999_999),
+        NodeLive(4, "tension", "-", None, None, "N", 0, 0)]
+
+
+def test_the_live_view_fits_80_columns_and_shows_every_nodes_rate_reading_and_faults():
+    lines = format_live_view(98_765.4, 27_012.3, 0.0042, LIVE, "plateau 12: 203.94 kg for 1234.5 s")
+    assert all(len(line) <= LIVE_VIEW_WIDTH < 80 for line in lines), [len(x) for x in lines]
+    header, _, n1, n2, n3, n4, step = lines
+    assert "27,012 frames/s" in header and "lag 4 ms" in header
+    assert n1.split()[:5] == ["n1", "held", "joint", "ok", "100"] and "0.271 deg" in n1
+    assert "LOST" in n2 and "-360.000 deg" in n2
+    assert "BABBLING" in n3 and "2000" in n3 and "-2000.0 N" in n3 and "-203.94 kg" in n3   # Fd in N and kg
+    assert n4.split()[:5] == ["n4", "tension", "-", "-", "-"]                  # never heard from
+    assert step == "step: plateau 12: 203.94 kg for 1234.5 s"
+
+
+def test_the_live_view_hides_a_lag_that_is_not_wall_clock():
+    """Frames stamped with simulated time (the emulator at --speed 0) give no lag figure."""
+    assert "lag" not in format_live_view(1.0, 10.0, -1e6, LIVE, "ramping")[0]
+    assert "lag" not in format_live_view(1.0, None, None, LIVE, "ramping")[0]
+
+
+def test_the_live_view_is_redrawn_in_place():
+    first = redraw(0, ["a", "b", "c"])
+    assert first == "a\nb\nc\n"                         # nothing to move over yet
+    assert redraw(3, ["x", "y"]) == "\x1b[3F\x1b[Jx\ny\n"   # up 3 lines, erase, draw
