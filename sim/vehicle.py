@@ -210,7 +210,7 @@ def _surface(tree: dict, *, W: float, B: float, m: float, r_b: np.ndarray, tcm: 
         if np.abs(np.cross(pos[j], force) - moment).max() > 1e-6:
             raise VehicleConfigError(
                 f"thruster {j + 1} at {pos[j].tolist()} m with direction {force.tolist()} gives moment "
-                f"{np.cross(pos[j], force).round(6).tolist()} N m per N, but column {j + 1} of "
+                f"{(np.cross(pos[j], force).round(6) + 0.0).tolist()} N m per N, but column {j + 1} of "
                 f"'thrust_configuration' has {moment.tolist()} (r x f, (2.50))")
     bottom = tree.get("water", {}).get("bottom_depth_m")
     if bottom is not None:

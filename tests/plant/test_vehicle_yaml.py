@@ -48,6 +48,17 @@ def test_shipped_vehicle_is_table_2_2(ruvifist):
     ("thrusters.supply_voltage_v", 48.0, r"covers 10-20 V"),
     ("thrusters.time_constant_s", True, r"\(bool\); expected a number"),
     ("added_mass", [0.5, 0.5, float("nan"), 0.5, 0.5, 0.5], r"expected finite numbers"),
+    # the free surface (sim/surface.py)
+    ("hull.height_m", 0.30, r"displaces rho g V = 1883.5 N, but 'rigid_body.buoyancy_n' is 895.1 N;"
+                            r" make them agree within 2 % \(height 0.1426 m would\)"),
+    ("hull.center_m", [0.0, 0.0, 0.05], r"'hull.center_m' \[0.0, 0.0, 0.05\] is not 'rigid_body.center_of_buoyancy_m'"),
+    ("hull.strips", [16, 0], r"'hull.strips' is \[16, 0\]; expected \[columns along x, columns along y\]"),
+    ("hull.length_m", DELETE, r"missing key 'hull.length_m'"),
+    ("thrusters.positions_m", [[0.3, -0.4, 0.0]] * 8, r"thruster 2 at \[0.3, -0.4, 0.0\] m with direction "
+                                                       r"\[1.0, 0.0, 0.0\] gives moment \[0.0, 0.0, 0.4\]"),
+    ("water.bottom_depth_m", -5.0, r"'water.bottom_depth_m' is -5.0; expected a positive number"),
+    ("water.bottom_contact.damping_ratio", -1.0, r"expected a number >= 0"),
+    ("sensors.gps_antenna_m", [0, 0], r"'sensors.gps_antenna_m' has shape 2; expected 3"),
 ])
 def test_wrong_files_name_key_value_and_expectation(path, value, message):
     with pytest.raises(VehicleConfigError, match=message):
@@ -87,3 +98,10 @@ def test_a_missing_thruster_table_names_the_key(tmp_path):
     with pytest.raises(VehicleConfigError, match=r"'thrusters.performance_table': cannot read the T200 table"):
         vehicle_from_dict(edited("thrusters.performance_table", "no_such_table.csv"), base_dir=tmp_path,
                           source="test.yaml")
+
+
+def test_a_vehicle_without_hull_has_no_surface():
+    tree = edited("hull", DELETE)
+    vehicle = vehicle_from_dict(tree, source="test.yaml")
+    assert vehicle.hull is None
+    assert sim.floating_state(vehicle)[2] == 0.0  # the unbounded ocean of ch. 2

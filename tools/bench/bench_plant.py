@@ -96,9 +96,14 @@ def main() -> None:
         ("compiled RK4 step, 1000 steps per call", many, ref / many),
         ("  the same afloat at the surface (partly wet hull)", surfaced, ref / surfaced),
     ]
-    if args.before:
+    if args.before:  # interleaved rounds, best of each: a busy machine slows both alike
         before = kernel_at(args.before)
-        old_many = advance_time(before, x13, 1000, int(300 * k))
+        now_best = old_best = float("inf")
+        for _ in range(7):
+            now_best = min(now_best, advance_time(fast, x13, 1000, int(100 * k) + 1))
+            old_best = min(old_best, advance_time(before, x13, 1000, int(100 * k) + 1))
+        many, old_many = min(many, now_best), old_best
+        rows[2] = ("compiled RK4 step, 1000 steps per call", many, ref / many)
         rows.append((f"  the same with sim/fast.py of {args.before} (no surface)", old_many, ref / old_many))
     rows.append(("Plant.step(1): ESC dead time + T200 map + lag + RK4", plant_one, ref / plant_one))
 
