@@ -2,8 +2,9 @@
 
 The fence items arrive through the mission protocol (``mission_type`` FENCE, see
 :mod:`.mission`); their geometry and the breach decision are
-:mod:`ruvifist_hil.mission.fence`. This service looks at the plant's position 10 times a
-second while a fence is stored and:
+:mod:`ruvifist_hil.mission.fence`. This service looks at the plant's position every 0.1 s of
+simulated time while a fence is stored (a lockstep run faster than real time is checked as
+often per simulated metre; a plant that stands still is not re-checked) and:
 
 * on a breach: STATUSTEXT (which zone, where), FENCE_STATUS at once, and the action of the
   parameter ``FENCE_ACTION`` if the vehicle is armed - 0 report only, 1 hold (POSHOLD),
@@ -98,17 +99,24 @@ class FenceService:
         except ValueError:
             return FenceAction.REPORT
 
-    def poll(self, now: float, north_m: float, east_m: float) -> list[Out]:
-        """Check the position (north, east of home, m) when due; returns what to send."""
+    def poll(self, now: float, north_m: float, east_m: float, sim_t: float | None = None) -> list[Out]:
+        """Check the position (north, east of home, m) at simulated time ``sim_t`` (s; None: the
+        wall clock ``now``) when due; returns what to send. FENCE_STATUS's period is wall time."""
+        if not (self.items or self.monitor.fence):
+            return []
+        t = now if sim_t is None else sim_t
         if self._t0 is None:
-            self._t0 = now
-        if now < self._next_check_s or not (self.items or self.monitor.fence):
+            self._t0 = t
+        moved_home = self.home() != self._home_used  # (the frame moved under a plant standing still)
+        if t < self._next_check_s and now < self._next_status_s and not moved_home:
             return []
-        self._next_check_s = now + CHECK_PERIOD_S
-        if not self._fence():
-            return []
+        event = None
+        if t >= self._next_check_s or moved_home:
+            self._next_check_s = t + CHECK_PERIOD_S
+            if not self._fence():
+                return []
+            event = self.monitor.update(north_m, east_m, round((t - self._t0) * 1000))
         outs: list[Out] = []
-        event = self.monitor.update(north_m, east_m, round((now - self._t0) * 1000))
         if event is not None:
             where = f"at {_m(event.north)} m N, {_m(event.east)} m E of home"
             if event.breached:

@@ -272,9 +272,10 @@ class Autopilot:
     def poll(self, now: float) -> list[Out]:
         """Timers: heartbeat, mission retries, telemetry streams, failsafe."""
         outs = self.heartbeat.poll(now) + self.mission.poll(now)
-        x = self.snapshot.x
+        snap = self.snapshot
         before = self._progress_inputs()
-        outs += self.fence.poll(now, float(x[0]), float(x[1]))  # (nothing to do without a fence)
+        # (checked every 0.1 s of simulated time; nothing to do without a fence)
+        outs += self.fence.poll(now, float(snap.x[0]), float(snap.x[1]), snap.t)
         outs += self._check_failsafe(now)
         outs += self.modes.poll(now)  # SURFACE -> ALT_HOLD at the surface
         if self._progress_inputs() != before:  # a mode changed by the vehicle itself

@@ -176,7 +176,9 @@ def _vehicle_with_fence(action):
 
 
 def _at(a, n, e, now):
+    """The plant at north/east at ``now`` (simulated time running with the wall clock here)."""
     a.snapshot.x[0], a.snapshot.x[1] = n, e
+    a.snapshot.t = now
     return a.poll(now)
 
 
@@ -196,6 +198,8 @@ def test_a_breach_is_said_once_counted_and_reported_in_fence_status_with_report_
     assert of_type(outs, "FENCE_STATUS")[0].breach_count == 2
     assert of_type(_at(a, 0.0, 0.0, 1.9), "FENCE_STATUS") == []  # FENCE_STATUS at 1 Hz otherwise
     assert len(of_type(_at(a, 0.0, 0.0, 2.9), "FENCE_STATUS")) == 1
+    a.snapshot.x[0] = 10.0  # moved without simulated time passing (a lockstep plant holding): not checked
+    assert of_type(a.poll(3.0), "STATUSTEXT") == []
     assert a.state.armed is False
 
 
