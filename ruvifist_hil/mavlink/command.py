@@ -27,6 +27,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mavlink.heartbeat import CustomMode, HeartbeatService
 from ruvifist_hil.mavlink.message import Out, Peer, statustext
 from ruvifist_hil.mavlink.mission import MissionService
+from ruvifist_hil.mavlink.modes import MODES, available_modes
+from ruvifist_hil.mavlink.spec_messages import AVAILABLE_MODES_ID
 
 if TYPE_CHECKING:
     from ruvifist_hil.mavlink.home import HomeService
@@ -212,6 +214,14 @@ class CommandService:
 
     def _request_message(self, cmd: Command, peer: Peer, now: float):
         msg_id = whole(cmd.params[0], 0, _MSG_ID_MAX)
+        if msg_id == AVAILABLE_MODES_ID:  # param2: the mode's index (1..n), 0 = all
+            index = whole(cmd.params[1], 0, 255)
+            msgs = available_modes(index) if index is not None else []
+            if not msgs:
+                return mavlink.MAV_RESULT_DENIED, statustext(
+                    f"AVAILABLE_MODES: no mode with index {cmd.params[1]:g} (1 to {len(MODES)}, 0 = all)",
+                    mavlink.MAV_SEVERITY_WARNING, peer)
+            return mavlink.MAV_RESULT_ACCEPTED, [Out(m, peer) for m in msgs]
         msg = self.produce(msg_id) if msg_id is not None else None
         if msg is None:
             return mavlink.MAV_RESULT_DENIED, statustext(

@@ -22,6 +22,8 @@ each mode does follows ArduPilot's ``ArduSub/mode_*.cpp`` and ``commands_logic.c
 * NAV_RETURN_TO_LAUNCH (a command; ArduSub has no RTL mode): GUIDED to home's north/east at the
   current depth.
 
+The modes are listed for the standard modes protocol (AVAILABLE_MODES, :func:`available_modes`).
+
 The vehicle's position target is broadcast as POSITION_TARGET_LOCAL_NED whenever it changes (a
 "no position" type_mask when the mode has none) and sent on REQUEST_MESSAGE; the controller
 process flies it with the same control code as the mission.
@@ -37,6 +39,7 @@ from ruvifist_hil.mavlink.heartbeat import CustomMode, HeartbeatService, Vehicle
 from ruvifist_hil.mavlink.home import HomeService
 from ruvifist_hil.mavlink.message import Out, Peer, Scope, statustext
 from ruvifist_hil.mavlink.mission import MissionService
+from ruvifist_hil.mavlink.spec_messages import MAVLink_available_modes_message
 from ruvifist_hil.mavlink.telemetry import euler
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
@@ -57,6 +60,21 @@ _ABS_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT}
 _BODY_FRAMES = {mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED}
 
 Ned = tuple[float, float, float]
+
+#: the standard mode (MAV_STANDARD_MODE) each of ours is; the others are custom only
+STANDARD = {CustomMode.POSHOLD: mavlink.MAV_STANDARD_MODE_POSITION_HOLD,
+            CustomMode.ALT_HOLD: mavlink.MAV_STANDARD_MODE_ALTITUDE_HOLD,
+            CustomMode.AUTO: mavlink.MAV_STANDARD_MODE_MISSION}
+MODES = sorted(set(CustomMode), key=int)
+
+
+def available_modes(index: int) -> list:
+    """AVAILABLE_MODES for mode ``index`` (1..n), or for every mode (0); [] if there is no such index."""
+    if not 0 <= index <= len(MODES):
+        return []
+    chosen = range(1, len(MODES) + 1) if index == 0 else [index]
+    return [MAVLink_available_modes_message(len(MODES), i, STANDARD.get(MODES[i - 1], 0), int(MODES[i - 1]),
+                                            0, MODES[i - 1].name) for i in chosen]
 
 
 class Modes:

@@ -37,7 +37,7 @@ from ruvifist_hil.mavlink.message import COMPONENT_ID, Out, Peer, Scope, address
 from ruvifist_hil.mavlink.mission import MissionService, MissionTimeouts
 from ruvifist_hil.mavlink.modes import Modes
 from ruvifist_hil.mavlink.param import ParamService, ParamStore
-from ruvifist_hil.mavlink.protocol_version import MSG_ID as PROTOCOL_VERSION_ID, protocol_version_message
+from ruvifist_hil.mavlink.spec_messages import PROTOCOL_VERSION_ID, protocol_version_message
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot, TelemetryService
 
 NEUTRAL = np.full(8, 1500.0)

@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mavlink.ftp import OP_NAK, ERR_UNKNOWN_COMMAND
 from ruvifist_hil.mavlink.heartbeat import CustomMode
 from ruvifist_hil.mavlink.modes import NO_TARGET, SURFACE_DEPTH_M
-from ruvifist_hil.mavlink.protocol_version import register
+from ruvifist_hil.mavlink.spec_messages import register
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot
 from ruvifist_hil.mavlink.vehicle import Autopilot
 from ruvifist_hil.mission.geo import DEFAULT_HOME
@@ -281,6 +281,19 @@ def test_protocol_version_on_request():
     assert ack_of(outs) == mavlink.MAV_RESULT_ACCEPTED
     pv = wire(of_type(outs, "PROTOCOL_VERSION")[0])  # packed and parsed back from the wire
     assert (pv.version, pv.min_version, pv.max_version) == (200, 100, 200)
+
+
+def test_available_modes_list_the_modes_one_by_one_or_all():
+    register(mavlink)
+    a = Autopilot()
+    every = [wire(m.msg) for m in a.handle(cmd(mavlink.MAV_CMD_REQUEST_MESSAGE, 435, 0), P, 0.0)
+             if m.msg.get_type() == "AVAILABLE_MODES"]
+    assert [(m.mode_index, m.custom_mode, m.mode_name) for m in every] == [
+        (i + 1, int(mode), mode.name) for i, mode in enumerate(sorted(set(CustomMode), key=int))]
+    assert all(m.number_modes == len(every) for m in every)
+    one = a.handle(cmd(mavlink.MAV_CMD_REQUEST_MESSAGE, 435, 5), P, 0.1)
+    assert [m.mode_name for m in of_type(one, "AVAILABLE_MODES")] == ["POSHOLD"]
+    assert ack_of(a.handle(cmd(mavlink.MAV_CMD_REQUEST_MESSAGE, 435, 7), P, 0.2)) == mavlink.MAV_RESULT_DENIED
 
 
 def test_ftp_requests_get_a_nak_so_clients_fall_back_at_once():

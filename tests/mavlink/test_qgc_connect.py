@@ -7,9 +7,11 @@ state, each waiting for what QGC waits for:
 1. REQUEST_MESSAGE(AUTOPILOT_VERSION) -> capabilities;
 2. REQUEST_MESSAGE(PROTOCOL_VERSION, 300) - skipped by QGC for ArduPilot firmware only, which this
    vehicle does not claim; a failure here makes QGC cap the link at MAVLink 1 (no signing);
-3. component information (REQUEST_MESSAGE COMPONENT_METADATA, then COMPONENT_INFORMATION) and
-   standard modes (REQUEST_MESSAGE AVAILABLE_MODES): each must be answered, here by a refusal,
-   so that QGC moves on instead of waiting for its timeouts;
+3. component information (REQUEST_MESSAGE COMPONENT_METADATA, then COMPONENT_INFORMATION): must
+   be answered, here by a refusal, so that QGC moves on instead of waiting for its timeouts;
+   standard modes (``StandardModes::request``, daily builds): REQUEST_MESSAGE(AVAILABLE_MODES,
+   index) for index 1, 2, ... until ``mode_index`` reaches ``number_modes``; QGC then lists the
+   vehicle's modes by those names;
 4. parameters (PARAM_REQUEST_LIST), 5. the mission (MISSION_REQUEST_LIST), 6./7. fence and rally
    only if AUTOPILOT_VERSION declares MISSION_FENCE / MISSION_RALLY.
 
@@ -21,7 +23,7 @@ import hashlib
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.mavlink.protocol_version import register
+from ruvifist_hil.mavlink.spec_messages import register
 
 from .conftest import GCS_COMPID, GCS_SYSID, recv, udp_client
 
@@ -29,10 +31,10 @@ KEY = hashlib.sha256(b"ruvifist qgc key").digest()
 COMPONENT_METADATA, COMPONENT_INFORMATION, AVAILABLE_MODES = 397, 395, 435
 
 
-def request_message(c, msg_id: int, want: str | None):
+def request_message(c, msg_id: int, want: str | None, param2: float = 0):
     """Vehicle::requestMessage: COMMAND_LONG REQUEST_MESSAGE -> (ACK result, the message or None)."""
     c.mav.command_long_send(1, mavlink.MAV_COMP_ID_AUTOPILOT1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                            msg_id, 0, 0, 0, 0, 0, 0)
+                            msg_id, param2, 0, 0, 0, 0, 0)
     got, ack = None, None
     types = ["COMMAND_ACK"] + ([want] if want else [])
     while ack is None or (want and got is None and ack.result == mavlink.MAV_RESULT_ACCEPTED):
@@ -48,7 +50,7 @@ def request_message(c, msg_id: int, want: str | None):
 @pytest.fixture
 def qgc(make_sim):
     """A signed sim and a pymavlink 'QGC' holding the key (QGC's own signing setup)."""
-    register(mavlink)  # pymavlink 2.4.50's dialect has no PROTOCOL_VERSION: decode it like QGC
+    register(mavlink)  # pymavlink 2.4.50's dialect has no PROTOCOL_VERSION, AVAILABLE_MODES: decode them like QGC
     sim = make_sim(signing_key=KEY)
     c = udp_client(sim.port(0), GCS_SYSID, GCS_COMPID)
     c.setup_signing(KEY, sign_outgoing=True)
@@ -82,9 +84,20 @@ def test_qgc_initial_connect_keeps_mavlink2_and_signing(qgc):
     assert result == mavlink.MAV_RESULT_ACCEPTED and proto is not None
     assert proto.max_version >= 200  # QGC keeps MAVLink 2 (_setMaxProtoVersionFromBothSources)
 
-    for msg_id in (COMPONENT_METADATA, COMPONENT_INFORMATION, AVAILABLE_MODES):  # answered, not left to time out
+    for msg_id in (COMPONENT_METADATA, COMPONENT_INFORMATION):  # answered, not left to time out
         result, _ = request_message(c, msg_id, None)
         assert result in (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED)
+    modes, index = {}, 1
+    while True:
+        result, mode = request_message(c, AVAILABLE_MODES, "AVAILABLE_MODES", index)
+        assert result == mavlink.MAV_RESULT_ACCEPTED and mode.mode_index == index
+        modes[mode.custom_mode] = (mode.mode_name, mode.standard_mode)
+        if mode.mode_index >= mode.number_modes:
+            break
+        index += 1
+    assert modes == {2: ("ALT_HOLD", mavlink.MAV_STANDARD_MODE_ALTITUDE_HOLD),
+                     3: ("AUTO", mavlink.MAV_STANDARD_MODE_MISSION), 4: ("GUIDED", 0), 9: ("SURFACE", 0),
+                     16: ("POSHOLD", mavlink.MAV_STANDARD_MODE_POSITION_HOLD), 19: ("MANUAL", 0)}
 
     c.mav.param_request_list_send(1, mavlink.MAV_COMP_ID_AUTOPILOT1)
     first = recv(c, "PARAM_VALUE")
