@@ -95,6 +95,7 @@ class SessionRecorder(can.Listener):
         self.first_frame_wall_s: float | None = None   # time.monotonic() of the first frame
         self.lag_s: float | None = None       # wall clock minus the frame being recorded, at a flush
         self.max_lag_s: float | None = None
+        self.lag_samples = self.lag_samples_over_100ms = 0
         self._since_flush = 0
         self._last_flush_wall_s = time.monotonic()
         self.flush()
@@ -122,6 +123,8 @@ class SessionRecorder(can.Listener):
             self.lag_s = lag = time.time() - self.last_frame_t_s
             if self.max_lag_s is None or lag > self.max_lag_s:
                 self.max_lag_s = lag
+            self.lag_samples += 1
+            self.lag_samples_over_100ms += lag > 0.1
         for f in (self._raw_file, self._samples, self._events):
             f.flush()
         self._since_flush = 0
@@ -311,7 +314,8 @@ class SessionRecorder(can.Listener):
         return {"frames": self.frames, "first_frame_monotonic_s": self.first_frame_wall_s,
                 "last_frame_monotonic_s": self.last_frame_wall_s if self.first_frame_wall_s is not None else None,
                 "frames_per_s": (self.frames - 1) / span if span > 0 else None,
-                "lag_s": self.lag_s, "max_lag_s": self.max_lag_s}
+                "lag_s": self.lag_s, "max_lag_s": self.max_lag_s, "lag_samples": self.lag_samples,
+                "lag_samples_over_100ms": self.lag_samples_over_100ms}
 
     def close(self) -> None:
         with self.lock:

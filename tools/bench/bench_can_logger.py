@@ -5,8 +5,11 @@ heartbeats) from a python-can virtual bus on one core; the figure is frames per 
 Notifier start until the last frame is recorded, and the ratio ours / python-can.
 
 * python-can baseline: ``can.Notifier(bus, [can.Logger("raw.log")])`` (candump writer only)
-* ours: ``BenchLogger`` = the same candump writer + cantools decode + CRC/counter check +
-  node health + decoded-samples CSV + events, flushed every 50 ms
+* ours: ``BenchLogger`` = the same candump writer + DBC-compiled decode + CRC/counter check +
+  node health + dropouts + decoded-samples CSV + events, flushed every 50 ms
+
+The cross-process figures (the CLI over socketcand, paced lag, kill -9) are
+``bench_can_throughput.py``'s.
 
 ``--soak S`` then feeds paced traffic at ``--rate`` frames/s for S seconds (600 for the
 10-minute figure) and samples the resident memory every 10 s to show it stays flat, and that
@@ -53,10 +56,11 @@ class _Collect:
 
 
 def bench_traffic(n: int) -> list[can.Message]:
-    """n frames of realistic bench traffic (the chapter 7 script, faults_demo mixed in)."""
+    """n frames of realistic bench traffic: the chapter 7 script replayed, without the STOPPED
+    heartbeats that end each play (they would end the logger's session: the emulator's end)."""
     sink = _Collect()
     BenchEmulator(sink, load_script("thesis_ch7"), speed=0, t0_epoch_s=1.7e9).run()
-    base = sink.frames
+    base = [m for m in sink.frames if not (m.arbitration_id >> 7 == 0x700 >> 7 and m.data[0] == 4)]
     out = []
     dt = base[-1].timestamp - base[0].timestamp + 0.01
     k = 0
@@ -177,7 +181,7 @@ def soak(duration_s: float, rate_hz: float, out_dir: Path) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200_000)
-    parser.add_argument("--repeat", type=int, default=3, help="best of N runs each")
+    parser.add_argument("--repeat", type=int, default=3, help="N runs each; best and median reported")
     parser.add_argument("--soak", type=float, default=0.0, help="paced soak test duration (s); 600 = 10 min")
     parser.add_argument("--rate", type=float, default=9000.0, help="soak rate, frames/s")
     args = parser.parse_args()
@@ -187,11 +191,16 @@ def main() -> int:
     print(f"{len(frames)} frames of bench traffic, pinned to one core, best of {args.repeat}")
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        baseline = max(run_python_can(frames, out) for _ in range(args.repeat))
-        ours = max(run_ours(frames, out) for _ in range(args.repeat))
-        print(f"python-can Logger(.log) + Notifier : {baseline:10.0f} frames/s  (raw log only)")
-        print(f"ruvifist bench logger              : {ours:10.0f} frames/s  (raw log + decode + health + CSV)")
-        print(f"ratio ours / python-can            : {ours / baseline:10.2f}")
+        import statistics
+        base_runs = [run_python_can(frames, out) for _ in range(args.repeat)]
+        our_runs = [run_ours(frames, out) for _ in range(args.repeat)]
+        baseline, ours = max(base_runs), max(our_runs)
+        print(f"python-can Logger(.log) + Notifier : {baseline:10.0f} frames/s  (raw log only; "
+              f"median {statistics.median(base_runs):.0f})")
+        print(f"ruvifist bench logger              : {ours:10.0f} frames/s  (raw log + decode + health + CSV; "
+              f"median {statistics.median(our_runs):.0f})")
+        print(f"ratio ours / python-can            : {ours / baseline:10.2f}  "
+              f"(medians: {statistics.median(our_runs) / statistics.median(base_runs):.2f})")
         print(f"goal 27 000 frames/s (3x a saturated 1 Mbit/s bus): {'met' if ours >= 27_000 else 'NOT met'}")
         print(f"peak RSS so far: {rss_mib():.1f} MiB")
         if args.soak:

@@ -71,10 +71,9 @@ json.dump(state, open(out + "/baseline.json", "w"))
 
 
 def running_traffic(n: int):
-    """``n`` frames of bench traffic without the STOPPED heartbeats that end each replayed script
-    (they would end the session: the stream ends here when the server closes the connection)."""
-    frames = [m for m in bench_traffic(n + n // 50) if not (m.arbitration_id >> 7 == 0x700 >> 7 and m.data[0] == 4)]
-    return frames[:n]
+    """``n`` frames of bench traffic (no STOPPED heartbeats: here the session ends when the
+    server closes the connection)."""
+    return bench_traffic(n)
 
 
 def render(frames) -> list[tuple[bytes, bytes]]:
@@ -190,7 +189,8 @@ def run_ours(lines, out: Path, core: int, rate_hz=None, duration_s=None) -> dict
     health = json.loads((out / "health.json").read_text())
     r = health["receive"]
     return {"fps": r["frames_per_s"], "frames": _count_lines(out / "raw.log"), "sent": server.sent,
-            "max_lag_s": r["max_lag_s"], "reason": health["reason"]}
+            "max_lag_s": r["max_lag_s"], "reason": health["reason"],
+            "over_100ms": r["lag_samples_over_100ms"] / max(1, r["lag_samples"])}
 
 
 def run_kill(lines, out: Path, core: int, rate_hz: float, after_s: float) -> float:
@@ -238,7 +238,7 @@ def recorder_cost(frames, repeat: int) -> tuple[list[float], list[float]]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200_000)
-    parser.add_argument("--repeat", type=int, default=5, help="saturated runs of each, medians reported")
+    parser.add_argument("--repeat", type=int, default=5, help="saturated runs of each, medians reported (0: paced and kill runs only)")
     parser.add_argument("--rate", type=float, default=27_000.0, help="paced rate, frames/s")
     parser.add_argument("--paced-s", type=float, default=60.0, help="paced run length (0: none)")
     parser.add_argument("--kills", type=int, default=3, help="kill -9 runs (0: none)")
@@ -263,20 +263,24 @@ def main() -> int:
             ours.append(o["fps"])
             print(f"  run {i + 1}: python-can {b['fps']:9.0f}  bench log {o['fps']:9.0f} frames/s  "
                   f"ratio {o['fps'] / b['fps']:.2f}  (0 lost)")
-        mb, mo = statistics.median(base), statistics.median(ours)
-        print(f"saturated, median of {args.repeat}:")
-        print(f"  python-can socketcand + Notifier + Logger(.log) : {mb:9.0f} frames/s")
-        print(f"  ruvifist-hil bench log (CLI)                     : {mo:9.0f} frames/s")
-        print(f"  ratio bench log / python-can                     : {mo / mb:9.2f}   (goal >= 0.5)")
+        if args.repeat:
+            mb, mo = statistics.median(base), statistics.median(ours)
+            print(f"saturated, median of {args.repeat}:")
+            print(f"  python-can socketcand + Notifier + Logger(.log) : {mb:9.0f} frames/s")
+            print(f"  ruvifist-hil bench log (CLI)                     : {mo:9.0f} frames/s")
+            print(f"  ratio bench log / python-can                     : {mo / mb:9.2f}   (goal >= 0.5)")
         if args.paced_s > 0:
             p = run_ours(lines, tmp / "paced", client_core, args.rate, args.paced_s)
             lost = p["sent"] - p["frames"]
             print(f"paced {args.rate:.0f} frames/s for {args.paced_s:.0f} s: sent {p['sent']}, logged {p['frames']}, "
-                  f"lost {lost}; max lag {p['max_lag_s'] * 1000:.1f} ms (goal < 100 ms)")
+                  f"lost {lost}; max lag {p['max_lag_s'] * 1000:.1f} ms (goal < 100 ms), over 100 ms in "
+                  f"{100 * p['over_100ms']:.1f} % of the 50 ms flushes")
         if args.kills > 0:
             windows = [run_kill(lines, tmp / f"kill{i}", client_core, args.rate, args.kill_after_s) for i in range(args.kills)]
             print(f"kill -9 at {args.rate:.0f} frames/s: last frame on disk "
                   + ", ".join(f"{w:.0f}" for w in windows) + " ms before the kill (goal <= 100 ms)")
+    if not args.repeat:
+        return 0
     writer_us, rec_us = recorder_cost(frames[:100_000], args.repeat)
     print(f"recorder's own CPU cost, in-process, median of {args.repeat}: {statistics.median(rec_us):.1f} us/frame "
           f"(min {min(rec_us):.1f}; python-can's candump writer alone, included: {statistics.median(writer_us):.1f}, "
