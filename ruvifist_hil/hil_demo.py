@@ -229,6 +229,7 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
     notice = WaitNotice(say)
     sim_proc = ctl_proc = gcs = None
     reason, wall, reached, complete = "", 0.0, [], False
+    budget, wall0, t0 = t_max_s, None, None
     try:
         sim_proc = _spawn(sim_cmd, stdout=subprocess.PIPE, text=True)
         line = _read_line(sim_proc, START_TIMEOUT_S, notice)
@@ -313,13 +314,30 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
             say("warning: the sim did not acknowledge the disarm")
         if complete:
             reason = f"all {len(path)} waypoints reached"
+    except KeyboardInterrupt:  # Ctrl-C, SIGTERM, SIGHUP: the metrics still say what was flown
+        if wall0 is not None:
+            wall = time.monotonic() - wall0
+            reason = f"interrupted after {gcs.t_sim - t0:.1f} s simulated"
+            _stop_and_close(ctl_proc, sim_proc, gcs)
+            _write_metrics(out_dir, complete, realtime, budget, reason, reached, wall)
+        raise
     finally:
-        try:
-            _stop(ctl_proc, CONTROLLER_STOP_S)  # SIGTERM: the controller writes its record
-        finally:  # a second Ctrl-C while the controller stops must not orphan the sim
-            _stop(sim_proc)
-            if gcs is not None:
-                gcs.close()
+        _stop_and_close(ctl_proc, sim_proc, gcs)
+    metrics = _write_metrics(out_dir, complete, realtime, budget, reason, reached, wall)
+    return DemoResult(metrics["completed"], reached, metrics, out_dir, reason)
+
+
+def _stop_and_close(ctl_proc, sim_proc, gcs) -> None:
+    try:
+        _stop(ctl_proc, CONTROLLER_STOP_S)  # SIGTERM: the controller writes its record
+    finally:  # a second Ctrl-C while the controller stops must not orphan the sim
+        _stop(sim_proc)
+        if gcs is not None:
+            gcs.close()
+
+
+def _write_metrics(out_dir: Path, complete: bool, realtime: bool, budget, reason: str, reached, wall: float) -> dict:
+    """The controller's metrics.json of what it flew, completed with what the demo saw."""
     metrics_path = out_dir / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
     metrics.update({"completed": complete and metrics.get("completed", False),
@@ -328,4 +346,4 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
     if "steps" in metrics:
         metrics["steps_per_s"] = metrics["steps"] / wall if wall > 0 else math.inf
     metrics_path.write_text(json.dumps(metrics, indent=2))
-    return DemoResult(metrics["completed"], reached, metrics, out_dir, reason)
+    return metrics

@@ -2,6 +2,8 @@
 exit status 128 + N, no process of the command left behind."""
 from __future__ import annotations
 
+import json
+import re
 import signal
 
 import pytest
@@ -66,6 +68,9 @@ def test_demo_stops_its_sim_and_controller_and_keeps_what_was_flown(runner, tmp_
     assert runner.leftovers() == []
     assert "interrupted" in p.stderr and "Traceback" not in p.stderr
     assert (out / "run.csv").exists() and (out / "metrics.json").exists()  # the controller's record
+    metrics = json.loads((out / "metrics.json").read_text())  # completed by the demo itself
+    assert metrics["stop_reason"].startswith("interrupted after") and metrics["mode"] == "realtime"
+    assert metrics["completed"] is False and metrics["hil_wall_s"] > 0
     messages = tlog_messages(out / "demo.tlog")
     assert {"HEARTBEAT", "LOCAL_POSITION_NED"} <= {m.get_type() for m in messages}
     # the demo is a ground station: HEARTBEAT every second, also while it only listens
@@ -84,9 +89,10 @@ def test_a_killed_demo_takes_its_children_with_it(runner, tmp_path):
 
 
 def far_mission(path):
-    """The first waypoint 55 km from home (the run that once wrote 2 GB in 18 minutes)."""
-    items = [waypoint_from_local(0, 55_000.0, 0.0, 1.0, DEFAULT_HOME, 0.3),
-             waypoint_from_local(1, 55_010.0, 0.0, 1.0, DEFAULT_HOME, 0.3)]
+    """The first waypoint 950 m from home: ~1.5 h at cruise speed, so the default budget is
+    capped (a 55 km mission once wrote 2 GB in 18 minutes; now MIS_MAX_DIST_M refuses it)."""
+    items = [waypoint_from_local(0, 950.0, 0.0, 1.0, DEFAULT_HOME, 0.3),
+             waypoint_from_local(1, 960.0, 0.0, 1.0, DEFAULT_HOME, 0.3)]
     save_mission(items, path, DEFAULT_HOME)
     return path
 
@@ -96,18 +102,16 @@ def test_the_demo_stops_at_its_budget_with_the_waypoint_and_the_distance_left(ru
     p = runner.start("demo", "--mission", far_mission(tmp_path / "far.plan"), "--out", out, "--t-max", "15")
     assert p.wait(300) == 1, p.stderr
     assert "NOT completed: mission not completed within --t-max 15 s: flying to waypoint 1 of 2" in p.stdout
-    assert "55.0 km left" in p.stdout
+    assert re.search(r"9[0-4]\d\.\d m left", p.stdout)
     assert runner.leftovers() == []
-    import json
-
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["completed"] is False and metrics["t_max_s"] == 15 and "55.0 km left" in metrics["stop_reason"]
+    assert metrics["completed"] is False and metrics["t_max_s"] == 15 and " m left" in metrics["stop_reason"]
 
 
 def test_the_demo_warns_at_the_start_when_the_default_budget_is_capped(runner, tmp_path):
     p = runner.start("demo", "--mission", far_mission(tmp_path / "far.plan"), "--out", tmp_path / "out")
     line = p.wait_for("warning: the mission needs about")
-    assert "55.0 km to the first waypoint" in line and "stops after 3600 s" in line
+    assert "950.0 m to the first waypoint" in line and "stops after 3600 s" in line
     p.signal(signal.SIGTERM)
     assert p.wait() == 128 + signal.SIGTERM
     assert runner.leftovers() == []
@@ -122,8 +126,6 @@ def test_run_writes_what_was_flown_when_stopped(runner, tmp_path, sig):
     p.signal(sig)
     assert p.wait() == 128 + sig, p.stderr
     assert runner.leftovers() == []
-    import json
-
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["stop_reason"].startswith("interrupted after") and metrics["completed"] is False
     rows = (out / "run.csv").read_text().splitlines()

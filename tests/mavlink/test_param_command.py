@@ -162,7 +162,7 @@ def test_set_message_interval_changes_a_stream_rate(sim, connect):
     assert sim.server.autopilot.telemetry.interval_s(vfr) is None
     assert command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, vfr, 0).result == mavlink.MAV_RESULT_ACCEPTED
     assert sim.server.autopilot.telemetry.interval_s(vfr) == pytest.approx(0.25)
-    assert command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIL_GPS, 1e5).result == \
+    assert command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIL_OPTICAL_FLOW, 1e5).result == \
         mavlink.MAV_RESULT_DENIED
 
 
