@@ -238,7 +238,8 @@ def test_hil_state_intervals_round_to_whole_steps_and_refuse_what_they_cannot_do
     assert ap._set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, -1) == denied
     assert ap._set_interval(sensor, -1) == ok and ap._get_interval(sensor) == -1
     assert ap._set_interval(hsq, 30_000) == ok  # every 3rd step
-    sent = {k: [p.get_type() for p in ap.hil.truth_and_sensors(PlantSnapshot(step=k))] for k in range(7)}
+    sent = {k: [p.get_type() for p in ap.hil.truth_and_sensors(PlantSnapshot(step=k))
+                if p.get_type() != "HIL_GPS"] for k in range(7)}  # (HIL_GPS: 5 Hz, its own schedule)
     assert sent == {0: ["HIL_STATE_QUATERNION"], 1: [], 2: [], 3: ["HIL_STATE_QUATERNION"], 4: [], 5: [],
                     6: ["HIL_STATE_QUATERNION"]}
     assert ap._set_interval(sensor, 0) == ok and ap._set_interval(hsq, 0) == ok
