@@ -29,7 +29,7 @@ from ruvifist_hil.mission import budget as mission_budget
 from ruvifist_hil.cpu import usable_cpus
 from ruvifist_hil.control.guidance.path import path_from_mission
 from ruvifist_hil.mavlink.client import MissionClient
-from ruvifist_hil.mission.files import load_mission_with_home
+from ruvifist_hil.mission.files import load_plan
 from ruvifist_hil.waiting import WaitNotice
 
 START_TIMEOUT_S = 120.0  # first start compiles the numba kernels (a minute on a slow machine)
@@ -206,7 +206,8 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
     """Run the HIL demo; see the module docstring. ``progress(text)`` receives the live line,
     ``say(text)`` what the operator should read (waits, warnings, the budget). ``t_max_s``:
     simulated time budget from the mission start (default :mod:`~.mission_budget`'s)."""
-    items, home = load_mission_with_home(mission)
+    plan = load_plan(mission)
+    items, home = plan.mission, plan.home
     try:
         path = path_from_mission(items, home) if home is not None else path_from_mission(items)
     except ValueError as exc:  # MissionItemError included
@@ -258,9 +259,17 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
             for name, value in (("HOME_LAT", home.lat_deg), ("HOME_LON", home.lon_deg), ("HOME_ALT", home.alt_m)):
                 gcs.conn.mav.param_set_send(1, 1, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
                 gcs.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=ACK_TIMEOUT_S)
-        result = MissionClient(gcs.conn).upload(items)
+        client = MissionClient(gcs.conn)
+        result = client.upload(items)
         if result != mavutil.mavlink.MAV_MISSION_ACCEPTED:
             raise DemoError(f"mission upload refused: MAV_MISSION_RESULT {result}")
+        for kind, points, mission_type in (("geofence", plan.fence, mavutil.mavlink.MAV_MISSION_TYPE_FENCE),
+                                           ("rally points", plan.rally, mavutil.mavlink.MAV_MISSION_TYPE_RALLY)):
+            if points:  # the plan's fence and rally points go up too, as QGC sends them
+                result = client.upload(points, mission_type)
+                if result != mavutil.mavlink.MAV_MISSION_ACCEPTED:
+                    raise DemoError(f"{kind} upload refused: MAV_MISSION_RESULT {result}")
+                say(f"{kind} uploaded: {len(points)} item{'s' if len(points) != 1 else ''}")
         # The controller is a process of its own that may still be loading (numba kernels): wait
         # for the sim to report it, so the wall time measured below is the mission's.
         _wait_for_controller(gcs, sim_proc, ctl_proc, WaitNotice(say))
