@@ -273,12 +273,13 @@ class Autopilot:
         """Timers: heartbeat, mission retries, telemetry streams, failsafe."""
         outs = self.heartbeat.poll(now) + self.mission.poll(now)
         snap = self.snapshot
-        before = self._progress_inputs()
+        mode = self.state.mode
         # (checked every 0.1 s of simulated time; nothing to do without a fence)
         outs += self.fence.poll(now, float(snap.x[0]), float(snap.x[1]), snap.t)
         outs += self._check_failsafe(now)
-        outs += self.modes.poll(now)  # SURFACE -> ALT_HOLD at the surface
-        if self._progress_inputs() != before:  # a mode changed by the vehicle itself
+        if mode is CustomMode.SURFACE:
+            outs += self.modes.poll(now)  # SURFACE -> ALT_HOLD at the surface
+        if self.state.mode is not mode:  # the vehicle changed mode itself (fence action, surfaced)
             outs.append(self.mission.current_out())
         if now >= self.telemetry.next_deadline():  # (the context is built only when a stream is due)
             outs += self.telemetry.poll(now, self.snapshot, self._ctx())
