@@ -9,6 +9,7 @@ times); a chunk that kills its workers every time, or raises, becomes rows with 
 """
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import os
@@ -83,8 +84,10 @@ def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Ev
         cj = campaign.to_json()
         futures = {}
         for chunk in chunks(campaign, todo, workers or n_workers):
+            # the key names the cases (a scheduler that still holds a key answers with its result)
+            which = hashlib.sha256(repr((engine, chunk)).encode()).hexdigest()[:12]
             fut = client.submit(run_chunk, cj, chunk, engine, pure=False,
-                                key=f"ruvifist-{campaign.digest}-{chunk[0]:06d}")
+                                key=f"ruvifist-{campaign.digest}-{chunk[0]:06d}-{which}")
             futures[fut.key] = (fut, chunk)
             fut.add_done_callback(finished.put)
         pending = set(futures)

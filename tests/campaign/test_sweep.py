@@ -32,15 +32,17 @@ def test_the_reference_run_has_every_case_once_with_csv_and_parquet_equal(refere
     assert (failed["failure_reason"] != "").all()  # every failure says why
 
 
-def test_a_killed_sweep_resumed_on_one_worker_equals_the_two_worker_run(campaign_file, reference_run,
-                                                                       tmp_path):
-    """Kill (SIGKILL: sweep, scheduler, workers), --resume, and the table is the reference's to
-    the bit: finished cases were kept, the rest flown, and neither the worker count (1 here, 2
-    there), the order of completion nor the engine (per-case loop, then batch) changed a row."""
+def test_a_killed_sweep_resumed_on_one_worker_equals_the_two_worker_run(campaign_file, cluster,
+                                                                       reference_run, tmp_path):
+    """The sweep process SIGKILLed mid-campaign (its chunks in flight lost), --resume on a local
+    cluster of 1 worker, and the table is the reference's to the bit: finished cases were kept,
+    the rest flown, and neither the worker count (1 here, 2 there), the order of completion nor
+    the engine (per-case loop, then batch kernel) changed a row."""
     out = tmp_path / "killed"
-    # the per-case loop (6x slower than the batch) on one worker: the kill lands mid-campaign
+    # on the session's cluster (no start-up to wait for), with the per-case loop: 6x slower
+    # than the batch kernel, so that the kill lands while chunks are still being flown
     cmd = [sys.executable, "-m", "ruvifist_hil.cli", "sweep", str(campaign_file), "--out", str(out),
-           "--workers", "1", "--engine", "single", "--no-report"]
+           "--scheduler", cluster.scheduler_address, "--engine", "single", "--no-report"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     try:
@@ -48,8 +50,8 @@ def test_a_killed_sweep_resumed_on_one_worker_equals_the_two_worker_run(campaign
         while not list((out / "parts").glob("part-*.parquet")):  # the first chunk is stored
             assert proc.poll() is None, "the sweep ended before its first chunk"
             assert time.monotonic() < deadline
-            time.sleep(0.01)
-        os.killpg(proc.pid, signal.SIGKILL)  # the sweep, its scheduler and its workers
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=60)
     finally:
         try:

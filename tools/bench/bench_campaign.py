@@ -10,7 +10,10 @@ local Dask cluster) against a sequential loop of the offline runner, measured in
   imports, kernels loaded from numba's cache, results written, no report), wall time.
 
 Prints both, the ratio (goal >= 6) and the campaign's wall time (goal <= 60 s for 10,000 cases
-on the 2-core machine).
+on the 2-core machine). The machine is shared, so the wall figures move with its load: half of
+the baseline sample is flown before the campaign and half after, and the CPU times (the
+baseline's process time; the sweep's, its workers' included, from getrusage of the child)
+are printed too, with the ratio of CPU time per case, which the load hardly moves.
 
 Usage: python tools/bench/bench_campaign.py [--cases 10000] [--sample 40] [--workers N]
 """
@@ -19,6 +22,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -70,21 +74,34 @@ def main() -> int:
         sample = list(range(0, args.cases, step))[:args.sample]
         setups = [setup_case(campaign, cases.case(campaign, i)) for i in sample]
         run_offline(setups[0].items, setups[0].home, t_max_s=1.0)  # kernels loaded, not timed
-        t0 = time.perf_counter()
         baseline = []
-        for s in setups:
-            baseline.append(run_offline(s.items, s.home, vehicle=s.plant_vehicle,
-                                        current_ned=s.current_ned, params=s.params,
-                                        t_max_s=s.t_max_s).metrics)
-        seq_s = time.perf_counter() - t0
-        per_case = seq_s / len(setups)
+        seq_s = seq_cpu = 0.0
+
+        def fly_baseline(part):
+            nonlocal seq_s, seq_cpu
+            t0, c0 = time.perf_counter(), time.process_time()
+            for s in part:
+                baseline.append(run_offline(s.items, s.home, vehicle=s.plant_vehicle,
+                                            current_ned=s.current_ned, params=s.params,
+                                            t_max_s=s.t_max_s).metrics)
+            seq_s += time.perf_counter() - t0
+            seq_cpu += time.process_time() - c0
+
+        half = len(setups) // 2
+        fly_baseline(setups[:half])
         # ---- the campaign, as a user runs it
         out = tmp / "out"
         cmd = [sys.executable, "-m", "ruvifist_hil.cli", "sweep", str(spec), "--out", str(out),
                "--no-report"] + (["--workers", str(args.workers)] if args.workers else [])
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         sweep_s = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        sweep_cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        fly_baseline(setups[half:])
+        per_case = seq_s / len(setups)
+        per_case_cpu = seq_cpu / len(setups)
         df = pd.read_parquet(out / "results.parquet")
         assert len(df) == args.cases, len(df)
         rows = df.set_index("case_id")
@@ -103,6 +120,10 @@ def main() -> int:
           f"{sweep_s / steps * 1e6 * workers:.2f} us per step per worker)")
     print(f"  ratio: {extrapolated / sweep_s:.1f}x (goal >= 6x); 10,000 cases in "
           f"{sweep_s * 10_000 / args.cases:.0f} s (goal <= 60 s)")
+    print(f"  CPU time per case: offline runner {per_case_cpu * 1e3:.1f} ms, sweep "
+          f"{sweep_cpu / args.cases * 1e3:.1f} ms (start-up, Dask and results included): "
+          f"{per_case_cpu * args.cases / sweep_cpu:.1f}x; on {workers} idle cores the sweep would "
+          f"take ~{sweep_cpu / workers:.0f} s")
     print(f"  sampled cases whose campaign row equals run_offline's metrics: {same}/{len(sample)}")
     return 0 if same == len(sample) and math.isfinite(sweep_s) else 1
 

@@ -1,0 +1,45 @@
+"""The report: the sensitivity measure, the progress line, and the page of a real campaign."""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from ruvifist_hil import cli
+from ruvifist_hil.campaign.progress import Progress, format_line
+from ruvifist_hil.campaign.report import correlation_ratio
+
+
+def test_eta2_is_one_for_a_factor_that_decides_and_near_chance_for_one_that_does_not():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0, 1, 2000)
+    noise = rng.uniform(0, 1, 2000)
+    success = (np.abs(x - 0.5) < 0.25).astype(float)  # not monotone: a rank correlation misses it
+    eta2, bins = correlation_ratio(x, success)  # 10 equal-count bins
+    assert eta2 > 0.6 and bins == 10
+    eta2_grid, bins = correlation_ratio(np.round(x * 4) / 4, success)  # a 5-value grid: own bins
+    assert bins == 5 and eta2_grid > 0.3
+    eta2_noise, bins = correlation_ratio(noise, success)
+    assert eta2_noise < 3 * (bins - 1) / (len(x) - 1)
+
+
+def test_the_progress_line_says_done_total_rate_eta_and_failures():
+    assert format_line(50, 200, 3, 10.0) == "50/200 cases (25%), 10.0 cases/s, ETA 15 s, 3 failed"
+    assert format_line(0, 200, 0, None) == "0/200 cases (0%), rate -, ETA -, 0 failed"
+    t = [0.0]
+    out = io.StringIO()
+    p = Progress(100, done=20, failures=1, stream=out, interval_s=0.0, clock=lambda: t[0])
+    t[0] = 4.0
+    p.update(40, 2)  # 40 new cases in 4 s: 10/s, 40 to go
+    p.close()
+    assert out.getvalue().splitlines() == ["60/100 cases (60%), 10.0 cases/s, ETA 4 s, 3 failed"]
+
+
+def test_the_report_of_a_campaign_is_one_page_with_its_plots_and_rerun_commands(reference_run):
+    assert cli.main(["sweep", str(reference_run), "--report"]) == 0
+    page = (reference_run / "report" / "report.html").read_text()
+    for png in ("envelope.png", "distributions.png", "sensitivity.png"):
+        assert (reference_run / "report" / png).stat().st_size > 10_000
+    assert page.count("data:image/png;base64,") == 3  # self-contained
+    assert f"ruvifist-hil sweep {reference_run} --rerun c0000" in page
+    assert "current_speed_mps" in page and "Sensitivity of success" in page
