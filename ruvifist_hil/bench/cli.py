@@ -62,6 +62,9 @@ def register(subparsers) -> None:
     em.add_argument("--wait-clients", type=int, default=1,
                     help="with --serve-socketcand: start once this many clients connected")
     em.add_argument("--truth", type=Path, help="write what was sent and injected as JSON here")
+    em.add_argument("--protocol", choices=("bench", "canopen"), default="bench",
+                    help="the bench's own protocol (bench.dbc), or CANopen: CiA 406 encoders and CiA 404 "
+                         "load cells per the EDS files in firmware_protocol/canopen (they wait for NMT start)")
     em.set_defaults(func=cmd_emulate)
 
     lg = sub.add_parser("log", help="record a bench session from any python-can interface")
@@ -77,6 +80,12 @@ def register(subparsers) -> None:
     lg.add_argument("--silence-timeout", type=float, default=2.0,
                     help="stop with an explanation when no frame arrives for this long (s)")
     lg.add_argument("--quiet", action="store_true", help="no live status line")
+    lg.add_argument("--protocol", choices=("bench", "canopen"), default="bench",
+                    help="the nodes speak the bench protocol (bench.dbc) or CANopen (CiA 406 encoders, "
+                         "CiA 404 load cells; the logger sends NMT start and supervises their heartbeats)")
+    lg.add_argument("--eds", action="append", default=[], metavar="NODE=FILE",
+                    help="with --protocol canopen: the vendor's EDS file of a node (default: "
+                         "firmware_protocol/canopen's); repeatable")
     lg.add_argument("--tare", type=int, action="append", default=[], metavar="NODE",
                     help="tare this load cell (3 or 4) at the start; repeatable")
     lg.add_argument("--zero", type=int, action="append", default=[], metavar="NODE",
@@ -127,6 +136,13 @@ def cmd_emulate(args) -> int:
         script = load_script(args.script)
     except ScriptError as exc:
         return _error("emulate", str(exc))
+    from ruvifist_hil.bench.emulator import CANOPEN_UNPLAYABLE
+    unplayable = {f.kind for f in script.faults} & (CANOPEN_UNPLAYABLE if args.protocol == "canopen" else {"nmt_stop"})
+    if unplayable:
+        return _error("emulate", f"script {args.script}: the {args.protocol} protocol cannot play "
+                      f"{', '.join(sorted(unplayable))}" + (" (CANopen PDOs carry no counter or checksum)"
+                                                            if args.protocol == "canopen" else
+                                                            " (nmt_stop is for --protocol canopen)"))
     if args.truth:  # checked before playing, not after
         from ruvifist_hil.commands.outputs import writable_dir
 
@@ -179,7 +195,7 @@ def _emulate(args, script, stop: StopFlag) -> int:
         if not stop.is_set():   # not stopped while waiting for clients
             print(f"playing '{script.name}' ({script.duration_s:.1f} s simulated) at speed {args.speed:g}",
                   file=sys.stderr, flush=True)
-            emulator = BenchEmulator(bus, script, speed=args.speed)
+            emulator = BenchEmulator(bus, script, speed=args.speed, protocol=args.protocol)
             try:
                 summary = emulator.run(stop)
             except KeyboardInterrupt:   # a second signal: stop now, the truth is written all the same
@@ -207,13 +223,25 @@ def cmd_log(args) -> int:
             return _error("log", "the socketcand interface needs --host and --port of the socketcand server")
         options = {"host": args.host, "port": args.port}
     convert = tuple(c.strip().lstrip(".") for c in args.convert.split(",") if c.strip())
+    eds = {}
+    for item in args.eds:
+        node, sep, path = item.partition("=")
+        if not sep or not node.isdigit():
+            return _error("log", f"--eds expects NODE=FILE (e.g. 3=loadcell.eds), got {item!r}")
+        eds[int(node)] = Path(path)
+    if eds and args.protocol != "canopen":
+        return _error("log", "--eds is for --protocol canopen")
+    if args.protocol == "canopen" and (args.tare or args.zero or args.rate):
+        return _error("log", "--tare, --zero and --rate are bench-protocol commands; a CANopen sensor is "
+                      "set up with its vendor's tool (SDO)")
     try:
         bus = open_bus(args.interface, args.channel, args.bitrate, **options)
     except LoggerError as exc:
         return _error("log", str(exc))
     try:
         logger = BenchLogger(bus, args.out, rig_path=args.rig, silence_timeout_s=args.silence_timeout,
-                             status_stream=None if args.quiet else sys.stderr, convert=convert)
+                             status_stream=None if args.quiet else sys.stderr, convert=convert,
+                             protocol=args.protocol, eds=eds or None)
     except (LoggerError, RigConfigError) as exc:
         bus.shutdown()
         return _error("log", str(exc))

@@ -29,6 +29,10 @@ HELD_JOINT, FREE_JOINT, DISTURBANCE, TENSION = 1, 2, 3, 4
 HEARTBEAT_PERIOD_S = 0.1
 WRONG_DLC_LENGTH = 6
 STOP_POLL_S = 0.05
+#: faults of the bench protocol's counter and checksum, which CANopen PDOs do not have
+CANOPEN_UNPLAYABLE = {"counter_gap", "bad_checksum", "wrong_dlc"}
+#: CANopen mode: how long the nodes wait, pre-operational, for the NMT master's start
+NMT_WAIT_S = 10.0
 
 
 @dataclass
@@ -78,9 +82,25 @@ class BenchEmulator:
         Simulated seconds per wall-clock second; 0 for as fast as possible.
     """
 
-    def __init__(self, bus, script: Script, speed: float = 1.0, t0_epoch_s: float | None = None):
+    def __init__(self, bus, script: Script, speed: float = 1.0, t0_epoch_s: float | None = None,
+                 protocol: str = "bench"):
         if speed < 0:
             raise ValueError(f"speed must be >= 0 (0 = as fast as possible), got {speed}")
+        if protocol not in ("bench", "canopen"):
+            raise ValueError(f"protocol must be bench or canopen, got {protocol!r}")
+        #: CANopen mode: the nodes are a CiA 406 encoder / CiA 404 load cell each, per the EDS
+        #: files in firmware_protocol/canopen; they boot pre-operational, send TPDO1 only once
+        #: an NMT start reached them, and heartbeats of one byte (CiA 301)
+        self.canopen = None
+        unplayable = {f.kind for f in script.faults} & (CANOPEN_UNPLAYABLE if protocol == "canopen" else {"nmt_stop"})
+        if unplayable:
+            raise ValueError(f"the {protocol} protocol cannot play the fault(s) {', '.join(sorted(unplayable))}"
+                             + (" (CANopen PDOs carry no counter or checksum)" if protocol == "canopen"
+                                else " (nmt_stop is for --protocol canopen)"))
+        if protocol == "canopen":
+            from ruvifist_hil.bench.canopen_nodes import PRE_OPERATIONAL, load_nodes
+            self.canopen = load_nodes()
+            self.nmt_state = dict.fromkeys(self.canopen, PRE_OPERATIONAL)
         self.bus = bus
         self.script = script
         self.speed = speed
@@ -131,7 +151,7 @@ class BenchEmulator:
         injected, pending = self.summary.injected[nid], self._pending[nid]
         for f in self.script.faults:   # arm one-shot faults whose time has come
             key = ("armed", id(f))
-            if f.node_id == nid and f.at_s <= t_s and not pending[key] and f.kind not in ("dropout", "babbling"):
+            if f.node_id == nid and f.at_s <= t_s and not pending[key] and f.kind not in ("dropout", "babbling", "nmt_stop"):
                 pending[key] = 1
                 pending[f.kind] += f.frames
         if self._dropped(nid, "data", t_s):
@@ -152,8 +172,29 @@ class BenchEmulator:
                 injected[kind] += 1
                 kwargs[arg] = value
                 break
+        if self.canopen is not None:
+            self._canopen_data(node, t_s, bool(kwargs.get("out_of_range")))
+            return
         frame_id, data = node.data_frame(t_s, **kwargs)
         self._send(frame_id, data, t_s, nid)
+
+    def _canopen_data(self, node: EmulatedNode, t_s: float, overload: bool) -> None:
+        from ruvifist_hil.bench.canopen_nodes import OPERATIONAL
+        nid = node.node_id
+        if self._canopen_state(nid, t_s) != OPERATIONAL:   # pre-operational or stopped: no PDOs
+            self.summary.injected[nid]["dropped_data_frames"] += self._injected_stop(nid, t_s)
+            return
+        values = node.values(t_s)   # the same readings, in the same order, as the bench protocol's
+        co = self.canopen[nid]
+        if node.node.kind is NodeKind.ENCODER:
+            data = co.encode(values["Angle"])
+        else:
+            data = co.encode(2500.0 if overload else values["Force"], 0x02 if overload else 0)
+        self._send(co.cob_id, data, t_s, nid)
+
+    def _injected_stop(self, nid: int, t_s: float) -> int:
+        """1 if node ``nid`` is STOPPED by a scripted nmt_stop now (a frame it did not send)."""
+        return int(self._active(nid, "nmt_stop", t_s) is not None)
 
     def _dropped(self, node_id: int, stream: str, t_s: float) -> bool:
         f = self._active(node_id, "dropout", t_s)
@@ -162,14 +203,57 @@ class BenchEmulator:
     def _heartbeat(self, node: EmulatedNode, t_s: float) -> None:
         if self._dropped(node.node_id, "heartbeat", t_s):
             self.summary.injected[node.node_id]["dropped_heartbeats"] += 1
+        elif self.canopen is not None:
+            self._send(0x700 + node.node_id, bytes([self._canopen_state(node.node_id, t_s)]), t_s, node.node_id)
         else:
             self._send(*node.heartbeat(t_s), t_s, node.node_id)
+
+    def _canopen_state(self, nid: int, t_s: float) -> int:
+        """The NMT state, with a scripted nmt_stop (the node stops by itself for a while)."""
+        from ruvifist_hil.bench.canopen_nodes import OPERATIONAL, STOPPED
+        stop = self._active(nid, "nmt_stop", t_s)
+        if stop is not None and self.nmt_state[nid] == OPERATIONAL:
+            self.nmt_state[nid] = STOPPED
+            self._stopped_by_fault = getattr(self, "_stopped_by_fault", set()) | {nid}
+        elif stop is None and nid in getattr(self, "_stopped_by_fault", set()):
+            self.nmt_state[nid] = OPERATIONAL
+            self._stopped_by_fault.discard(nid)
+        return self.nmt_state[nid]
+
+    def _await_nmt_start(self, stop, timeout_s: float = NMT_WAIT_S) -> None:
+        """The script's clock starts once the NMT master started every node (or after
+        ``timeout_s`` of wall time: then the nodes stay pre-operational until it does)."""
+        from ruvifist_hil.bench.canopen_nodes import OPERATIONAL
+        deadline = time.monotonic() + timeout_s
+        while not stop.is_set() and time.monotonic() < deadline:
+            self._serve_commands(0.0)
+            if all(state == OPERATIONAL for state in self.nmt_state.values()):
+                return
+            time.sleep(0.01)
+
+    def _nmt(self, data: bytes) -> None:
+        """A CiA 301 NMT command from the host: start, stop, pre-operational (node id 0: all)."""
+        from ruvifist_hil.bench.canopen_nodes import (
+            NMT_PRE_OPERATIONAL, NMT_START, NMT_STOP, OPERATIONAL, PRE_OPERATIONAL, STOPPED,
+        )
+        if len(data) != 2:
+            return
+        new = {NMT_START: OPERATIONAL, NMT_STOP: STOPPED, NMT_PRE_OPERATIONAL: PRE_OPERATIONAL}.get(data[0])
+        if new is None:
+            return
+        for nid in self.nmt_state:
+            if data[1] in (0, nid):
+                self.nmt_state[nid] = new
 
     def _serve_commands(self, t_s: float) -> None:
         while True:
             msg = self.bus.recv(0.0)
             if msg is None:
                 return
+            if self.canopen is not None:
+                if msg.arbitration_id == 0 and not msg.is_extended_id:
+                    self._nmt(bytes(msg.data))
+                continue
             node = self.nodes.get(msg.arbitration_id - COMMAND_BASE_ID)
             if node is None or msg.is_extended_id:
                 continue
@@ -181,6 +265,8 @@ class BenchEmulator:
             self.summary.acks_sent += 1
 
     def _stop_nodes(self, t_s: float) -> None:
+        if self.canopen is not None:   # CANopen sensors just go quiet (the host decides the end)
+            return
         for nid, node in self.nodes.items():
             self._send(*node.heartbeat(t_s, NODE_STOPPED), t_s, nid)
 
@@ -208,6 +294,10 @@ class BenchEmulator:
                 self.summary.injected[f.node_id]["babbling"] += 1
         queue: list[tuple[float, int, str, int]] = []
         seq = 0
+        if self.canopen is not None:   # CiA 301 boot-up message: each node enters pre-operational
+            for nid in self.nodes:
+                self._send(0x700 + nid, b"\x00", 0.0, nid)
+            self._await_nmt_start(stop)
         for nid, node in self.nodes.items():
             heapq.heappush(queue, (0.001 * nid, seq, "data", nid)); seq += 1
             heapq.heappush(queue, (0.0005 * nid, seq, "heartbeat", nid)); seq += 1

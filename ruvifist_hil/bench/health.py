@@ -81,15 +81,24 @@ class HealthMonitor:
     """Tracks every node; each ``observe_*`` call returns the events it caused."""
 
     def __init__(self, node_ids, timeout_s: float = DEFAULT_TIMEOUT_S,
-                 data_rate_hz: float | None = None):
-        """``data_rate_hz`` None: each node's data and heartbeat periods from the DBC."""
+                 data_rate_hz: float | None = None, periods: dict | None = None,
+                 stopped_is_orderly: bool = True):
+        """``data_rate_hz`` None: each node's data and heartbeat periods from the DBC, or from
+        ``periods`` (node -> (data period s, heartbeat period s), a CANopen node's EDS).
+        ``stopped_is_orderly`` False (CANopen): a node in STOPPED is expected to send data, so
+        its silence is a dropout (the bench protocol's nodes stop so at the end of a session)."""
         self.timeout_s = timeout_s
+        self.stopped_is_orderly = stopped_is_orderly
         self.nodes, self.data_clock, self.heartbeat_clock = {}, {}, {}
         for n in node_ids:
-            data_period = 1.0 / data_rate_hz if data_rate_hz else cycle_time_s(data_frame_name(n))
-            self.nodes[n] = NodeHealth(n, expected_rate_hz=1.0 / data_period)
+            if periods is not None:
+                data_period, heartbeat_period = periods[n]
+            else:
+                data_period = 1.0 / data_rate_hz if data_rate_hz else cycle_time_s(data_frame_name(n))
+                heartbeat_period = cycle_time_s(heartbeat_frame_name(n))
+            self.nodes[n] = NodeHealth(n, expected_rate_hz=1.0 / data_period if data_period else 100.0)
             self.data_clock[n] = StreamClock(n, DATA, data_period)
-            self.heartbeat_clock[n] = StreamClock(n, HEARTBEAT, cycle_time_s(heartbeat_frame_name(n)))
+            self.heartbeat_clock[n] = StreamClock(n, HEARTBEAT, heartbeat_period)
         self._counter_any: dict[int, int | None] = dict.fromkeys(self.nodes)   # not reset by a loss
         self._clocks = list(self.data_clock.values()) + list(self.heartbeat_clock.values())
         self._last_check_s = float("-inf")
@@ -110,7 +119,7 @@ class HealthMonitor:
         self._last_check_s = float("-inf")
         events = self.check_timeouts(end_s)
         for clock in self._clocks:
-            if self.nodes[clock.node_id].node_state != NODE_STOPPED:
+            if not self.stopped_is_orderly or self.nodes[clock.node_id].node_state != NODE_STOPPED:
                 d = clock.close(end_s)
                 if d is not None:
                     events.append(self._dropout_event(d))
@@ -204,6 +213,14 @@ class HealthMonitor:
             if d is not None:
                 events.append(self._dropout_event(d))
             return events
+        if counter is None:   # no rolling counter (CANopen PDOs): time alone measures losses
+            d = clock.observe(t_s)
+            if d is not None:
+                events.append(self._dropout_event(d))
+            if out_of_range:
+                node.out_of_range += 1
+                events.append(HealthEvent(t_s, node_id, "out_of_range", {"signals": list(out_of_range)}))
+            return events
         previous = self._counter_any[node_id]
         self._counter_any[node_id] = counter
         last, period = clock.last_s, clock.period_s
@@ -236,7 +253,7 @@ class HealthMonitor:
         d = self.heartbeat_clock[node_id].observe(t_s)
         if d is not None:
             events.append(self._dropout_event(d))
-        if node_state == NODE_STOPPED:   # a stopped node publishes no data: its silence is no dropout
+        if node_state == NODE_STOPPED and self.stopped_is_orderly:   # no data: its silence is no dropout
             self.data_clock[node_id].pause()
         if node.node_state != node_state or node.fault_bits != fault_bits:
             events.append(HealthEvent(t_s, node_id, "node_state",

@@ -46,6 +46,8 @@ RIG_FILE = "rig.yaml"
 FILE_BUFFER_BYTES = 1 << 20
 FLUSH_EVERY_FRAMES = 4096
 CONVERTIBLE = ("asc", "blf", "csv", "mf4", "trc")
+#: the bench's own protocol (bench.dbc), or CANopen sensors (CiA 406 / 404, EDS files)
+PROTOCOLS = ("bench", "canopen")
 MAX_UNKNOWN_IDS = 256
 SET_PUBLISH_RATE = 3      # bench.dbc CommandCodeTable
 #: the data-frame signals written to samples.csv, in the order the recorder unpacks them
@@ -71,9 +73,11 @@ class LoggerResult:
 class SessionRecorder(can.Listener):
     """Writes every frame raw, decodes it into samples and health events (one listener)."""
 
-    def __init__(self, out_dir: Path, monitor: HealthMonitor, flush_interval_s: float = 0.05):
+    def __init__(self, out_dir: Path, monitor: HealthMonitor, flush_interval_s: float = 0.05,
+                 canopen_nodes: dict | None = None):
         self.out_dir = out_dir
         self.monitor = monitor
+        self.canopen_nodes = canopen_nodes   # CANopen mode: nodes from their EDS (canopen_nodes.py)
         self.flush_interval_s = flush_interval_s
         self.lock = threading.Lock()
         self._raw_file = self._open(out_dir / RAW_LOG)
@@ -195,6 +199,8 @@ class SessionRecorder(can.Listener):
 
     def _build_routes(self) -> dict:
         """frame id -> handler(t, data) for every frame of the protocol a node sends."""
+        if self.canopen_nodes is not None:
+            return self._canopen_routes()
         routes = {}
         for nid, node in NODES.items():
             routes[DATA_BASE_ID + nid] = self._data_handler(nid, node.kind is NodeKind.ENCODER)
@@ -298,6 +304,58 @@ class SessionRecorder(can.Listener):
                     self.ack_callback(nid, s)
         return handle
 
+    def _canopen_routes(self) -> dict:
+        """CANopen mode: each node's TPDO1 (decoded by canopen per its EDS), heartbeat, EMCY."""
+        from ruvifist_hil.bench.canopen_nodes import EMCY_BASE_ID, HEARTBEAT_BASE_ID as HB
+
+        routes = {}
+        for nid, node in self.canopen_nodes.items():
+            routes[node.cob_id] = self._canopen_pdo_handler(nid, node)
+            routes[HB + nid] = self._canopen_heartbeat_handler(nid)
+            routes[EMCY_BASE_ID + nid] = self._canopen_emcy_handler(nid)
+        return routes
+
+    def _canopen_pdo_handler(self, nid: int, node):
+        observe, events_of, write, latest = self.monitor.observe_data, self._health_events, self._samples.write, self.latest
+        encoder = node.kind is NodeKind.ENCODER
+        key = (nid, "joint_angle" if encoder else "force")
+
+        def handle(t: float, data) -> None:
+            if len(data) != node.length:
+                events_of(observe(nid, t, None, False, wrong_dlc=True))
+                return
+            value, in_range, status = node.decode(data, t)
+            events = observe(nid, t, None, True, () if in_range else ("AI input PV",))
+            if events:
+                events_of(events)
+            if in_range:
+                ts = f"{t:.6f}"
+                if encoder:
+                    write(f"{ts},{nid},joint_angle,{value:.4f},deg\n")
+                else:
+                    write(f"{ts},{nid},force,{value:.3f},N\n{ts},{nid},ai_status,{status},\n")
+                latest[key] = value
+        return handle
+
+    def _canopen_heartbeat_handler(self, nid: int):
+        def handle(t: float, data) -> None:
+            if len(data) != 1:
+                self.event(t, "wrong_dlc", node=nid, frame_id=0x700 + nid, dlc=len(data))
+                return
+            state = data[0] & 0x7F   # CiA 301: 0 boot-up, 4 stopped, 5 operational, 127 pre-operational
+            if state == 0:
+                self.event(t, "boot_up", node=nid)
+            self._health_events(self.monitor.observe_heartbeat(nid, t, state, 0))
+        return handle
+
+    def _canopen_emcy_handler(self, nid: int):
+        def handle(t: float, data) -> None:
+            code = int.from_bytes(bytes(data[:2]), "little") if len(data) >= 2 else None
+            self._health_events(self.monitor.observe_other(nid, t))
+            self.event(t, "emcy", node=nid, error_code=None if code is None else f"0x{code:04X}",
+                       error_register=data[2] if len(data) > 2 else None)
+        return handle
+
     def _unknown(self, fid: int, extended: bool, t: float) -> None:
         # candump notation: 3 hex digits for an 11-bit id, 8 for a 29-bit one, so the extended
         # id 0x00000183 is not counted as (or mistaken for) node 3's standard data id 0x183
@@ -366,7 +424,8 @@ class BenchLogger:
 
     def __init__(self, bus: can.BusABC, out_dir: str | Path, rig_path: str | Path | None = None,
                  silence_timeout_s: float = 2.0, flush_interval_s: float = 0.05,
-                 heartbeat_timeout_s: float = 0.35, status_stream=None, convert: tuple[str, ...] = ()):
+                 heartbeat_timeout_s: float = 0.35, status_stream=None, convert: tuple[str, ...] = (),
+                 protocol: str = "bench", eds: dict | None = None):
         bad = [c for c in convert if c not in CONVERTIBLE]
         if bad:
             raise LoggerError(f"cannot convert to {', '.join(bad)}; choose from {', '.join(CONVERTIBLE)}")
@@ -393,10 +452,26 @@ class BenchLogger:
         self.silence_timeout_s = silence_timeout_s
         self.status_stream = status_stream
         self.convert = convert
-        self.monitor = HealthMonitor(NODES, timeout_s=heartbeat_timeout_s)
+        if protocol not in PROTOCOLS:
+            raise LoggerError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
+        self.protocol = protocol
+        canopen_nodes = None
+        if protocol == "canopen":
+            try:
+                from ruvifist_hil.bench.canopen_nodes import CanopenConfigError, load_nodes
+                canopen_nodes = load_nodes(eds)
+            except ImportError:
+                raise LoggerError("CANopen needs the canopen package: pip install 'ruvifist-hil[canopen]'") from None
+            except CanopenConfigError as exc:
+                raise LoggerError(str(exc)) from None
+            self.monitor = HealthMonitor(NODES, timeout_s=heartbeat_timeout_s, stopped_is_orderly=False,
+                                         periods={n: (c.data_period_s, c.heartbeat_period_s)
+                                                  for n, c in canopen_nodes.items()})
+        else:
+            self.monitor = HealthMonitor(NODES, timeout_s=heartbeat_timeout_s)
         try:
             shutil.copyfile(rig_source, self.out_dir / RIG_FILE)
-            self.recorder = SessionRecorder(self.out_dir, self.monitor, flush_interval_s)
+            self.recorder = SessionRecorder(self.out_dir, self.monitor, flush_interval_s, canopen_nodes)
         except OSError as exc:
             raise LoggerError(f"cannot write the session files in {self.out_dir}: {exc.strerror or exc}"
                               + (" (disk full)" if exc.errno == errno.ENOSPC else "")) from None
@@ -450,6 +525,12 @@ class BenchLogger:
             self.recorder.event(time.time(), "session_start", channel=str(getattr(self.bus, "channel_info", "")))
         self.recorder.last_frame_wall_s = self._started_wall_s = time.monotonic()
         self.notifier = can.Notifier(self.bus, [self.recorder], timeout=0.05)
+        if self.protocol == "canopen":   # CiA 301 NMT: start every node (they boot pre-operational)
+            from ruvifist_hil.bench.canopen_nodes import NMT_ID, NMT_START
+            self.bus.send(can.Message(arbitration_id=NMT_ID, data=[NMT_START, 0], is_extended_id=False))
+            with self.recorder.lock:
+                self.recorder.event(time.time(), "nmt_start", nodes="all",
+                                    eds={str(n): str(c.eds) for n, c in self.recorder.canopen_nodes.items()})
 
     def run(self, duration_s: float | None = None, stop=None, until=None) -> LoggerResult:
         """Log until ``duration_s`` (wall clock), ``stop.is_set()``, ``until()`` is true, the

@@ -16,7 +16,9 @@ Example (the packaged ``scripts/thesis_ch7.yaml`` reproduces tables 7.1-7.4)::
 
 Fault kinds: dropout (duration_s; ``stream: data`` or ``heartbeat`` stops only that stream,
 the default ``all`` silences the node), counter_gap (frames skipped), bad_checksum, out_of_range,
-wrong_dlc (frames affected), babbling (duration_s, rate_hz).
+wrong_dlc (frames affected), babbling (duration_s, rate_hz), nmt_stop (duration_s; CANopen mode:
+the node enters STOPPED by itself, its heartbeat says so and it sends no PDOs, then goes back to
+OPERATIONAL).
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ from firmware_protocol.database import NODES
 from ruvifist_hil.bench.rig_model import BETA_PULLEY, FINAL_PULLEY, G, RigModelParams
 
 PULLEYS = {"beta": BETA_PULLEY, "final": FINAL_PULLEY}
-FAULT_KINDS = ("dropout", "counter_gap", "bad_checksum", "out_of_range", "wrong_dlc", "babbling")
+FAULT_KINDS = ("dropout", "counter_gap", "bad_checksum", "out_of_range", "wrong_dlc", "babbling", "nmt_stop")
 DROPOUT_STREAMS = ("all", "data", "heartbeat")
 SCRIPTS_DIR = Path(__file__).with_name("scripts")
 
@@ -160,7 +162,7 @@ def parse_script(tree: dict, name: str = "script") -> Script:
         frames = int(_number(f, "frames", where, 1, minimum=1))
         if kind == "counter_gap" and frames > 14:
             raise ScriptError(f"{where}: a counter gap can skip at most 14 frames (4-bit counter)")
-        duration = _number(f, "duration_s", where, 0.0 if kind not in ("dropout", "babbling") else None)
+        duration = _number(f, "duration_s", where, 0.0 if kind not in ("dropout", "babbling", "nmt_stop") else None)
         stream = f.get("stream", "all")
         if stream not in DROPOUT_STREAMS or (stream != "all" and kind != "dropout"):
             raise ScriptError(f"{where}: 'stream' is for dropouts only, one of {', '.join(DROPOUT_STREAMS)}; "
