@@ -21,9 +21,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import firmware_protocol
 from firmware_protocol.database import NODES, NodeKind
 
-EDS_DIR = Path(__file__).resolve().parents[2] / "firmware_protocol" / "canopen"
+#: the EDS files of the emulated sensors (shipped with the protocol, as bench.dbc is)
+EDS_DIR = Path(firmware_protocol.__file__).resolve().parent / "canopen"
 ENCODER_EDS = EDS_DIR / "bench_encoder_cia406.eds"
 LOAD_CELL_EDS = EDS_DIR / "bench_loadcell_cia404.eds"
 DEFAULT_EDS = {1: ENCODER_EDS, 2: ENCODER_EDS, 3: LOAD_CELL_EDS, 4: LOAD_CELL_EDS}
