@@ -62,7 +62,8 @@ def client_for(workers: int | None, scheduler: str | None):
     if scheduler:
         return Client(scheduler, timeout="10s"), None
     cluster = LocalCluster(n_workers=workers or local_workers(), threads_per_worker=1,
-                           processes=True, dashboard_address=":0", silence_logs=logging.ERROR)
+                           processes=True, dashboard_address=":0", silence_logs=logging.ERROR,
+                           preload=["ruvifist_hil.campaign.worker_setup"])  # Ctrl-C: see there
     return Client(cluster), cluster
 
 
