@@ -68,8 +68,7 @@ def client_for(workers: int | None, scheduler: str | None):
 
 
 def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Event,
-        workers: int | None = None, scheduler: str | None = None, engine: str = "batch",
-        on_client=None) -> Outcome:
+        workers: int | None = None, scheduler: str | None = None, engine: str = "batch") -> Outcome:
     """Fly the cases ``todo`` and store their rows as they finish."""
     from .worker import run_chunk
 
@@ -79,8 +78,6 @@ def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Ev
     n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
     done = failures = 0
     try:
-        if on_client is not None:
-            on_client(client)
         finished: queue.Queue = queue.Queue()
         cj = campaign.to_json()
         futures = {}
