@@ -45,7 +45,11 @@ PX4_MAIN_AUTO, PX4_SUB_LOITER, PX4_SUB_MISSION, PX4_SUB_RTL = 4, 3, 4, 5
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+                # fence and rally through the mission protocol: QGC's GeoFenceController and
+                # RallyPointController transfer them only if these bits are set
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 
 #: PREFLIGHT_REBOOT_SHUTDOWN param6 that allows a reboot while armed (ArduPilot's value)
 FORCE_REBOOT = 20190226

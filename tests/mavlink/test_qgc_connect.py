@@ -105,9 +105,10 @@ def test_qgc_initial_connect_keeps_mavlink2_and_signing(qgc):
     while len(seen) < first.param_count:
         seen.add(recv(c, "PARAM_VALUE").param_index)
 
-    types = [mavlink.MAV_MISSION_TYPE_MISSION]
-    types += [mavlink.MAV_MISSION_TYPE_FENCE] if caps & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE else []
-    types += [mavlink.MAV_MISSION_TYPE_RALLY] if caps & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY else []
+    # QGC's GeoFenceController / RallyPointController transfer fence and rally only if these are set
+    assert caps & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    assert caps & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    types = [mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY]
     for mtype in types:
         c.mav.mission_request_list_send(1, mavlink.MAV_COMP_ID_AUTOPILOT1, mtype)
         count = recv(c, "MISSION_COUNT", condition=lambda m: m.mission_type == mtype)
