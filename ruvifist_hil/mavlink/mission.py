@@ -214,7 +214,7 @@ class MissionService:
         self.version = 0
         self.upload: _Upload | None = None
         self._snapshots: dict[tuple, tuple[MissionItem, ...]] = {}
-        self._last_result: tuple | None = None  # (endpoint, seq, result) of the last finished upload
+        self._last_result: tuple | None = None  # (endpoint, seq, result, mission_type) of the last finished upload
         self.last_transfer_s = -math.inf  # when an upload or download message was last handled
         #: what was wrong with the stored mission at start, for the operator (empty: nothing)
         self.problems: list[str] = []
@@ -353,8 +353,9 @@ class MissionService:
         up = self.upload
         if up is None or not up.peer.same_endpoint(peer):
             last = self._last_result
-            if up is None and last is not None and last[0] == _endpoint(peer) and msg.seq == last[1]:
-                return [self._ack(peer, last[2])]  # our final ACK was lost; say it again
+            if (up is None and last is not None and last[0] == _endpoint(peer) and msg.seq == last[1]
+                    and getattr(msg, "mission_type", _MISSION) == last[3]):
+                return [self._ack(peer, last[2], last[3])]  # our final ACK was lost; say it again
             return []
         up.legacy = legacy
         if getattr(msg, "mission_type", _MISSION) != up.mission_type:
@@ -367,7 +368,7 @@ class MissionService:
         try:
             item = item_from_legacy(msg) if legacy else item_from_int(msg)
         except MissionItemError as err:
-            return self._reject(peer, msg.seq, err)
+            return self._reject(peer, msg.seq, err, up.mission_type)
         request = self.take_next_item(up.endpoint, item, now, legacy)
         if request is not None:  # the usual case, decided as for the express path
             return [Out(request, peer)]
@@ -381,7 +382,7 @@ class MissionService:
         if up.expected < up.count:  # a fence or rally item (take_next_item takes mission items only)
             return [self._request(up)]
         self.upload = None
-        self._last_result = (_endpoint(peer), msg.seq, mavlink.MAV_MISSION_ACCEPTED)
+        self._last_result = (_endpoint(peer), msg.seq, mavlink.MAV_MISSION_ACCEPTED, up.mission_type)
         return self._commit(tuple(up.items), peer, None, up.mission_type)
 
     def check(self, item: MissionItem) -> None:
@@ -394,7 +395,7 @@ class MissionService:
 
     def _reject(self, peer: Peer, seq: int, err: MissionItemError, mtype: int = _MISSION) -> list[Out]:
         self.upload = None
-        self._last_result = (_endpoint(peer), seq, err.result)
+        self._last_result = (_endpoint(peer), seq, err.result, mtype)
         return [self._ack(peer, err.result, mtype)] + statustext(
             f"{_title(mtype)} rejected, item {err.seq}: {err.reason}; previous {TYPE_NAMES[mtype]} kept",
             mavlink.MAV_SEVERITY_ERROR, peer)

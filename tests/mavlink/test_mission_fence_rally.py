@@ -240,3 +240,28 @@ def test_a_damaged_fence_file_is_set_aside_and_said_and_the_mission_still_loads(
     [problem] = again.problems
     assert problem.startswith("Stored fence not loaded: ") and "kept as fence.json.bad-" in problem
     assert any(p.name.startswith("fence.json.bad-") for p in tmp_path.iterdir())
+
+
+def _item_int(it, mtype):
+    return wire(mavlink.MAVLink_mission_item_int_message(1, 1, it.seq, it.frame, it.command, 0, 1, it.param1, 0, 0, 0,
+                                                         it.x, it.y, it.z, mtype))
+
+
+def test_a_lost_final_ack_of_a_fence_upload_is_repeated_with_the_fence_type_and_only_for_it(svc):
+    fence = square()
+    assert acks(send(svc, fence, FENCE)) == [(mavlink.MAV_MISSION_ACCEPTED, FENCE)]
+    # the GCS missed the ACK and resends the last item: MAVProxy waits for an ACK of TYPE_FENCE
+    assert acks(svc.handle(_item_int(fence[-1], FENCE), A, 0.1)) == [(mavlink.MAV_MISSION_ACCEPTED, FENCE)]
+    # a stray mission item with the same seq is not part of that upload: no "mission ACCEPTED"
+    assert acks(svc.handle(_item_int(fence[-1], 0), A, 0.2)) == []
+
+
+def test_a_bad_legacy_item_in_a_fence_upload_is_refused_as_a_fence():
+    svc = MissionService(VehicleState(), capacity=lambda: 100, area=lambda: (DEFAULT_HOME, 1000.0))
+    send(svc, square(), FENCE)
+    svc.handle(wire(mavlink.MAVLink_mission_count_message(1, 1, 4, FENCE)), A, 1.0)
+    outs = svc.handle(wire(mavlink.MAVLink_mission_item_message(
+        1, 1, 0, mavlink.MAV_FRAME_GLOBAL, INC, 0, 1, 4, 0, 0, 0, math.nan, 11.0, 0, FENCE)), A, 1.0)
+    assert acks(outs) == [(mavlink.MAV_MISSION_INVALID_PARAM5_X, FENCE)]
+    assert texts(outs) == ["Fence rejected, item 0: x (latitude) nan is not a number; previous fence kept"]
+    assert len(svc.fence_items) == 4
