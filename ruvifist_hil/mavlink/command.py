@@ -127,6 +127,8 @@ class CommandService:
         self.home = home
         #: set by an accepted PREFLIGHT_REBOOT_SHUTDOWN: the vehicle reboots after sending the ACK
         self.reboot_requested = False
+        #: pre-arm check: returns why arming is refused now, or None (the vehicle sets the fence's)
+        self.arm_check: Callable[[], str | None] = lambda: None
         self._table: dict[int, Callable[[Command, Peer, float], tuple[int, list[Out]]]] = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm,
             mavlink.MAV_CMD_MISSION_START: self._mission_start,
@@ -172,6 +174,9 @@ class CommandService:
             return mavlink.MAV_RESULT_DENIED, statustext(
                 f"ARM_DISARM param1 must be 1 (arm) or 0 (disarm), got {p1:g}",
                 mavlink.MAV_SEVERITY_WARNING, peer)
+        why = self.arm_check() if p1 == 1.0 and not self.heartbeat.state.armed else None
+        if why is not None:
+            return mavlink.MAV_RESULT_DENIED, statustext(why, mavlink.MAV_SEVERITY_WARNING, peer)
         return mavlink.MAV_RESULT_ACCEPTED, self.heartbeat.set_armed(p1 == 1.0, now)
 
     def _mission_start(self, cmd: Command, peer: Peer, now: float):

@@ -8,9 +8,15 @@ often per simulated metre; a plant that stands still is not re-checked) and:
 
 * on a breach: STATUSTEXT (which zone, where), FENCE_STATUS at once, and the action of the
   parameter ``FENCE_ACTION`` if the vehicle is armed - 0 report only, 1 hold (POSHOLD),
-  2 surface (SURFACE) - through the vehicle's own mode logic, as if a ground station had asked;
+  2 surface (SURFACE) - through the vehicle's own mode logic, as if a ground station had asked.
+  A breach seen while disarmed is reported; its action is taken at the first check after
+  arming, still outside (ArduSub's ``fence_check()`` looks only while armed, so its first armed
+  check acts). Hold never replaces SURFACE (the vehicle is already leaving for the surface);
+* arming is refused outside the fence when FENCE_ACTION is hold or surface (ArduPilot's fence
+  pre-arm check, ``AC_Fence::pre_arm_check``: "vehicle outside fence");
 * back inside: STATUSTEXT and FENCE_STATUS (the mode stays as the action left it, as in ArduPilot);
-* FENCE_STATUS at 1 Hz while a fence is stored (ArduPilot streams it with the fence enabled).
+* FENCE_STATUS at 1 Hz while a fence is stored (ArduPilot streams it with the fence enabled);
+  ``breach_time`` is the simulated time since boot in ms, as ``time_boot_ms`` of the telemetry.
 """
 from __future__ import annotations
 
@@ -48,22 +54,44 @@ class FenceService:
         True if the vehicle is armed (actions apply only then).
     request_mode : callable, optional
         ``(base_mode, custom_mode, peer, now) -> (MAV_RESULT, outs)``: the vehicle's mode logic.
+    mode : callable, optional
+        The vehicle's custom mode now (hold does not replace SURFACE).
     """
 
     handles = frozenset()  # fence items travel by the mission service
 
     def __init__(self, home: Callable[[], Home], action: Callable[[], float], armed: Callable[[], bool],
-                 request_mode: Callable | None = None) -> None:
+                 request_mode: Callable | None = None, mode: Callable[[], int] | None = None) -> None:
         self.home = home
         self.action = action
         self.armed = armed
         self.request_mode = request_mode
-        self.monitor = FenceMonitor()
+        self.mode = mode
         self.items: tuple = ()
-        self._home_used: Home | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """A (re)boot: no breach seen, none counted; the fence itself is kept."""
+        self.monitor = FenceMonitor()
+        self._home_used = None
         self._next_check_s = -math.inf
         self._next_status_s = -math.inf
-        self._t0: float | None = None
+        self._acted = False  # the action of the breach in progress was taken (or is not due)
+        self._position: tuple[float, float] | None = None
+        if self.items:
+            self._fence()
+
+    def arm_refusal(self) -> str | None:
+        """Why arming is refused now (outside the fence with FENCE_ACTION hold or surface), or None."""
+        action = self._action()
+        if action is FenceAction.REPORT or self._position is None or not self._fence():
+            return None
+        zone = self.monitor.fence.violated(*self._position)
+        if zone is None:
+            return None
+        return (f"Arming refused: outside the fence ({zone.describe()}) at {_m(self._position[0])} m N, "
+                f"{_m(self._position[1])} m E of the origin with FENCE_ACTION {action.value} "
+                f"({action.name.lower()}); move inside, or FENCE_ACTION 0 (report only)")
 
     @property
     def present(self) -> bool:
@@ -105,26 +133,30 @@ class FenceService:
         if not (self.items or self.monitor.fence):
             return []
         t = now if sim_t is None else sim_t
-        if self._t0 is None:
-            self._t0 = t
         moved_home = self.home() != self._home_used  # (the frame moved under a plant standing still)
-        if t < self._next_check_s and now < self._next_status_s and not moved_home:
+        due = not self._acted and self.monitor.breached and self.armed()  # armed while outside
+        if t < self._next_check_s and now < self._next_status_s and not moved_home and not due:
             return []
         event = None
         if t >= self._next_check_s or moved_home:
             self._next_check_s = t + CHECK_PERIOD_S
+            self._position = (north_m, east_m)
             if not self._fence():
                 return []
-            event = self.monitor.update(north_m, east_m, round((t - self._t0) * 1000))
+            event = self.monitor.update(north_m, east_m, round(t * 1000))  # ms since boot (sim time)
         outs: list[Out] = []
         if event is not None:
-            where = f"at {_m(event.north)} m N, {_m(event.east)} m E of home"
+            where = f"at {_m(event.north)} m N, {_m(event.east)} m E of the origin"
             if event.breached:
                 outs += statustext(f"Fence breach {where}: {event.zone.describe()}",
                                    mavlink.MAV_SEVERITY_CRITICAL)
+                self._acted = False
                 outs += self._apply(now)
             else:
                 outs += statustext(f"Fence: back inside {where}", mavlink.MAV_SEVERITY_NOTICE)
+        elif due and self.monitor.breached:  # armed since the breach was seen: act now
+            outs += statustext(f"Fence: armed outside the fence ({self.monitor.zone.describe()})",
+                               mavlink.MAV_SEVERITY_CRITICAL) + self._apply(now)
         if event is not None or now >= self._next_status_s:
             self._next_status_s = now + STATUS_PERIOD_S
             outs.append(Out(self.status_message(), None, Scope.ALL))
@@ -133,10 +165,16 @@ class FenceService:
     def _apply(self, now: float) -> list[Out]:
         action = self._action()
         if action is FenceAction.REPORT:
+            self._acted = True
             return []
         if not self.armed():
-            return statustext(f"Fence action {action.name.lower()} not taken: disarmed", mavlink.MAV_SEVERITY_INFO)
+            return statustext(f"Fence action {action.name.lower()} not taken: disarmed (taken if armed outside)",
+                              mavlink.MAV_SEVERITY_INFO)
+        self._acted = True
         mode = POSHOLD if action is FenceAction.HOLD else SURFACE
+        if self.mode is not None and int(self.mode()) == SURFACE:  # already rising: safer than a hold
+            return statustext(f"Fence action {action.name.lower()} not taken: surfacing (SURFACE kept)",
+                              mavlink.MAV_SEVERITY_WARNING)
         result, outs = mavlink.MAV_RESULT_UNSUPPORTED, []
         if self.request_mode is not None:
             result, outs = self.request_mode(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, None, now)

@@ -94,7 +94,7 @@ class Autopilot:
         # the fence (stored by the mission service) against the plant's position; FENCE_ACTION
         # switches mode through the vehicle's own mode logic, as a ground station's request would
         self.fence = FenceService(self.home, lambda: self.params["FENCE_ACTION"], lambda: self.state.armed,
-                                  self._fence_mode)
+                                  self._fence_mode, lambda: self.state.mode)
         self.fence.set_items(self.mission.fence_items)
         self.param = ParamService(self.params)
         self.telemetry = TelemetryService(lambda name: self.params[name], self.home)
@@ -104,6 +104,7 @@ class Autopilot:
                            lambda: (self.snapshot.x[0:3], self.snapshot.x[3:7]))
         self.command = CommandService(self.heartbeat, self.mission, self.produce,
                                       self._set_interval, self._get_interval, self.modes, self.homes)
+        self.command.arm_check = self.fence.arm_refusal  # no arming outside the fence (hold/surface)
         self.ftp = FtpService()
         self.services = [s for s in (self.heartbeat, self.mission, self.param, self.command,
                                      self.telemetry, self.hil, self.manual, self.homes, self.modes,
@@ -180,6 +181,7 @@ class Autopilot:
         m.current, m.started, m.complete, m.upload = 0, False, False, None
         self.homes.reset()
         self.modes.reset()
+        self.fence.reset()  # no breach seen or counted since boot; the fence kept
         self.telemetry.override_us.clear()
         self.telemetry.rates_changed()
         self.heartbeat.peers_seen.clear()

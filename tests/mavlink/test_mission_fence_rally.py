@@ -188,13 +188,13 @@ def test_a_breach_is_said_once_counted_and_reported_in_fence_status_with_report_
     outs = _at(a, 25.0, 0.0, 1.2)  # north of the inclusion square
     [status] = of_type(outs, "FENCE_STATUS")
     assert (status.breach_status, status.breach_count, status.breach_type) == (1, 1, mavlink.FENCE_BREACH_BOUNDARY)
-    assert texts(outs) == ["Fence breach at 25.0 m N, 0.0 m E of home: inclusion polygon of 4 (item 0)"]
+    assert texts(outs) == ["Fence breach at 25.0 m N, 0.0 m E of the origin: inclusion polygon of 4 (item 0)"]
     assert of_type(_at(a, 26.0, 0.0, 1.4), "STATUSTEXT") == []  # still out: said once
     outs = _at(a, 10.0, 10.0, 1.6)
-    assert texts(outs) == ["Fence: back inside at 10.0 m N, 10.0 m E of home"]
+    assert texts(outs) == ["Fence: back inside at 10.0 m N, 10.0 m E of the origin"]
     assert of_type(outs, "FENCE_STATUS")[0].breach_status == 0
     outs = _at(a, 0.0, 0.0, 1.8)  # inside the exclusion square: a second breach
-    assert texts(outs) == ["Fence breach at 0.0 m N, 0.0 m E of home: exclusion polygon of 4 (item 4)"]
+    assert texts(outs) == ["Fence breach at 0.0 m N, 0.0 m E of the origin: exclusion polygon of 4 (item 4)"]
     assert of_type(outs, "FENCE_STATUS")[0].breach_count == 2
     assert of_type(_at(a, 0.0, 0.0, 1.9), "FENCE_STATUS") == []  # FENCE_STATUS at 1 Hz otherwise
     assert len(of_type(_at(a, 0.0, 0.0, 2.9), "FENCE_STATUS")) == 1
@@ -217,10 +217,7 @@ def test_fence_action_surface_asks_for_surface_mode():
     a.state.armed = True
     a.snapshot.x[2] = 5.0  # 5 m deep
     said = " | ".join(texts(_at(a, 0.0, 30.0, 1.0)))
-    if hasattr(CustomMode, "SURFACE"):
-        assert int(a.state.mode) == CustomMode.SURFACE and "Fence action: surface" in said
-    else:  # a vehicle without a SURFACE mode says so and reports only
-        assert "Fence action surface failed (mode 9 refused): reporting only" in said
+    assert a.state.mode is CustomMode.SURFACE and "Fence action: surface" in said
 
 
 def test_a_fence_over_another_home_moves_with_it():
@@ -265,3 +262,65 @@ def test_a_bad_legacy_item_in_a_fence_upload_is_refused_as_a_fence():
     assert acks(outs) == [(mavlink.MAV_MISSION_INVALID_PARAM5_X, FENCE)]
     assert texts(outs) == ["Fence rejected, item 0: x (latitude) nan is not a number; previous fence kept"]
     assert len(svc.fence_items) == 4
+
+
+def _arm(a, now=0.0):
+    outs = a.handle(wire(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                               1, 0, 0, 0, 0, 0, 0)), A, now)
+    return of_type(outs, "COMMAND_ACK")[0].result, texts(outs)
+
+
+def test_a_breach_seen_disarmed_is_acted_on_at_the_first_check_after_arming():
+    a = _vehicle_with_fence(1)
+    assert texts(_at(a, 0.0, 30.0, 1.0))[1] == "Fence action hold not taken: disarmed (taken if armed outside)"
+    a.state.armed, a.state.mode = True, CustomMode.AUTO  # armed another way than ARM_DISARM (see below)
+    outs = _at(a, 0.0, 35.0, 1.05)  # before the next 0.1 s check: the arming alone is enough
+    assert a.state.mode is CustomMode.POSHOLD and "Fence action: hold" in texts(outs)
+    assert texts(outs)[0] == "Fence: armed outside the fence (inclusion polygon of 4 (item 0))"
+    a.state.mode = CustomMode.AUTO  # the operator resumes, still outside: the breach was acted on once
+    assert texts(_at(a, 0.0, 60.0, 2.0)) == [] and a.state.mode is CustomMode.AUTO
+
+
+def test_arming_outside_the_fence_is_refused_unless_the_fence_only_reports():
+    a = _vehicle_with_fence(2)
+    _at(a, 0.0, 30.0, 1.0)
+    result, said = _arm(a, 1.0)
+    assert result == mavlink.MAV_RESULT_DENIED and not a.state.armed
+    assert said == ["Arming refused: outside the fence (inclusion polygon of 4 (item 0)) at 0.0 m N, 30.0 m E of "
+                    "the origin with FENCE_ACTION 2 (surface); move inside, or FENCE_ACTION 0 (report only)"]
+    _at(a, 10.0, 10.0, 1.2)  # back inside
+    assert _arm(a, 1.2)[0] == mavlink.MAV_RESULT_ACCEPTED and a.state.armed
+    b = _vehicle_with_fence(0)
+    _at(b, 0.0, 30.0, 1.0)
+    assert _arm(b, 1.0)[0] == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_a_reboot_forgets_the_breaches_and_keeps_the_fence():
+    a = _vehicle_with_fence(0)
+    _at(a, 0.0, 30.0, 1.0)
+    assert a.fence.monitor.breach_count == 1 and a.fence.breached
+    a.handle(wire(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0,
+                                                       1, 0, 0, 0, 0, 0, 0)), A, 1.5)
+    assert (a.fence.breached, a.fence.monitor.breach_count, a.fence.present) == (False, 0, True)
+    [status] = of_type(_at(a, 0.0, 30.0, 2.0), "FENCE_STATUS")  # seen again after the boot
+    assert (status.breach_status, status.breach_count) == (1, 1)
+
+
+def test_fence_status_breach_time_is_the_time_since_boot():
+    a = Autopilot()
+    a.params.set("FENCE_ACTION", 0)
+    for t in (1.0, 100.0, 600.0):
+        _at(a, 0.0, 0.0, t)  # ten minutes of simulated time without a fence
+    send(a, square(20.0), FENCE, t=600.0)
+    _at(a, 0.0, 0.0, 600.5)
+    [status] = of_type(_at(a, 0.0, 30.0, 601.0), "FENCE_STATUS")
+    assert status.breach_status == 1 and status.breach_time == 601000  # ms, as the telemetry's time_boot_ms
+
+
+def test_hold_does_not_stop_a_vehicle_that_is_surfacing():
+    a = _vehicle_with_fence(1)
+    a.state.armed, a.state.mode = True, CustomMode.SURFACE
+    a.snapshot.x[2] = 5.0
+    outs = _at(a, 0.0, 30.0, 1.0)
+    assert a.state.mode is CustomMode.SURFACE
+    assert "Fence action hold not taken: surfacing (SURFACE kept)" in texts(outs)

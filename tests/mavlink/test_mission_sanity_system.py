@@ -57,10 +57,16 @@ def test_a_fence_the_vehicle_is_outside_of_is_reported_with_fence_status_and_sta
                          x=x, y=y, mission_type=FENCE) for i, (x, y) in enumerate(north)]  # 5-10 m north of home
     assert MissionClient(c).upload(fence, mission_type=FENCE) == mavlink.MAV_MISSION_ACCEPTED
     # in this order: what happened, what the vehicle did (FENCE_ACTION 1 = hold; it is disarmed), the status
-    assert statustext(c, "Fence breach") == "Fence breach at 0.0 m N, 0.0 m E of home: inclusion polygon of 4 (item 0)"
-    assert statustext(c, "Fence action") == "Fence action hold not taken: disarmed"
+    assert statustext(c, "Fence breach") == "Fence breach at 0.0 m N, 0.0 m E of the origin: inclusion polygon of 4 (item 0)"
+    assert statustext(c, "Fence action") == "Fence action hold not taken: disarmed (taken if armed outside)"
     status = recv(c, "FENCE_STATUS")
     assert (status.breach_status, status.breach_count, status.breach_type) == (1, 1, mavlink.FENCE_BREACH_BOUNDARY)
+    # ArduPilot's fence pre-arm check: no arming outside the fence while a breach would act
+    c.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert statustext(c, "Arming refused").startswith(  # (said before the ACK)
+        "Arming refused: outside the fence (inclusion polygon of 4 (item 0)) at 0.0 m N, 0.0 m E of the origin")
+    assert recv(c, "COMMAND_ACK", condition=lambda m: m.command == 400).result == mavlink.MAV_RESULT_DENIED
+    assert not sim.server.autopilot.state.armed
     got = MissionClient(c).download(mission_type=FENCE)
     assert bits([g._replace(current=0) for g in got]) == bits(fence)
 
