@@ -4,7 +4,7 @@ Axes follow ArduSub (what QGC's joystick sends to a submarine): ``x`` surge and 
 [-1000, 1000], ``z`` throttle in [0, 1000] with 500 = no heave (above 500 = up). The demand is a
 generalised force ``tau = [X, 0, Z, 0, 0, N]`` scaled by the full-scale values below, allocated
 to the eight thrusters with the controller's allocator (:mod:`ruvifist_hil.control.allocation`) and
-mapped to PWM with the T200 table at the supply voltage. Without a new MANUAL_CONTROL for
+mapped to PWM with the vehicle's own T200 table (its YAML's) at the supply voltage. Without a new MANUAL_CONTROL for
 :data:`TIMEOUT_S` the output returns to neutral.
 """
 from __future__ import annotations
@@ -36,8 +36,9 @@ class ManualControlService:
 
     handles = HANDLES
 
-    def __init__(self, tcm, voltage_v: float = 16.0) -> None:
+    def __init__(self, tcm, voltage_v: float = 16.0, t200=None) -> None:
         self.tcm = np.asarray(tcm, dtype=float)
+        self.t200 = t200  # the plant's T200 table (sim.t200.T200Table); None: the packaged CSV
         self.tau: np.ndarray | None = None
         self.last_rx_s: float | None = None
         self._voltage = None
@@ -49,7 +50,7 @@ class ManualControlService:
         if voltage_v == self._voltage:
             return
         self._voltage = voltage_v
-        self.pwm_map = PwmMap.from_csv(voltage_v)
+        self.pwm_map = PwmMap.from_t200(self.t200, voltage_v) if self.t200 is not None else PwmMap.from_csv(voltage_v)
         self.allocator = Allocator(self.tcm, self.pwm_map.f_min_n, self.pwm_map.f_max_n)
 
     def handle(self, msg, peer: Peer, now: float) -> list[Out]:

@@ -76,7 +76,7 @@ class Autopilot:
 
     def __init__(self, state_dir: Path | None = None, dt_s: float = 0.01, tcm=None,
                  signing_key: bytes | None = None,
-                 mission_timeouts: MissionTimeouts = MissionTimeouts()) -> None:
+                 mission_timeouts: MissionTimeouts = MissionTimeouts(), t200=None) -> None:
         state_dir = Path(state_dir) if state_dir is not None else None
         self.signing_key = signing_key
         self.state = VehicleState()
@@ -99,7 +99,7 @@ class Autopilot:
         self.param = ParamService(self.params)
         self.telemetry = TelemetryService(lambda name: self.params[name], self.home)
         self.hil = HilService(self.params, self.home, dt_s)
-        self.manual = ManualControlService(tcm, self.params["SIM_VOLTAGE"]) if tcm is not None else None
+        self.manual = ManualControlService(tcm, self.params["SIM_VOLTAGE"], t200) if tcm is not None else None
         self.modes = Modes(self.state, self.heartbeat, self.mission, self.homes,
                            lambda: (self.snapshot.x[0:3], self.snapshot.x[3:7]))
         self.command = CommandService(self.heartbeat, self.mission, self.produce,

@@ -102,7 +102,8 @@ class SimServer:
         self.dt = float(self.plant.dt)
         self.clock = clock
         self.lockstep = lockstep
-        self.autopilot = Autopilot(state_dir, self.dt, self.plant.vehicle.tcm, signing_key, mission_timeouts)
+        self.autopilot = Autopilot(state_dir, self.dt, self.plant.vehicle.tcm, signing_key, mission_timeouts,
+                                   t200=self.plant.vehicle.t200)  # MANUAL_CONTROL maps with the plant's table
         p = self.autopilot.params
         self.plant.set_voltage(p["SIM_VOLTAGE"])
         self.plant.current_ned = (p["SIM_CUR_N"], p["SIM_CUR_E"], p["SIM_CUR_D"])

@@ -105,3 +105,32 @@ def test_signing_timestamps_follow_the_wall_clock_not_the_frame_count():
     link._sender.signing.timestamp = 0  # as if the process had been running for long
     link.pack(mavlink.MAVLink_heartbeat_message(12, 0, 0, 0, 0, 3))
     assert abs(link._sender.signing.timestamp - signing_timestamp()) < 100_000  # within 1 s
+
+
+def test_the_joystick_maps_with_the_vehicles_own_t200_table(tmp_path):
+    """A vehicle YAML with its own thruster table (here twice as strong): MANUAL_CONTROL's PWM
+    is computed from that table, as the plant turns PWM into thrust with it."""
+    import csv
+
+    import numpy as np
+
+    import sim
+    from ruvifist_hil.mavlink.manual import ManualControlService
+    from sim.vehicle import DATA_DIR
+
+    rows = list(csv.DictReader((DATA_DIR / "t200_performance.csv").open()))
+    for r in rows:
+        r["thrust_kgf"] = str(2 * float(r["thrust_kgf"]))
+    strong = tmp_path / "strong.csv"
+    with strong.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    vehicle = sim.load_vehicle().with_changes(t200=sim.vehicle.T200Table.from_csv(strong))
+    manual = ManualControlService(vehicle.tcm, 16.0, vehicle.t200)
+    manual.handle(type("M", (), {"x": 800, "z": 500, "r": 0})(), None, 0.0)
+    pwm = manual.pwm(0.0)
+    plant = sim.Plant(vehicle, x0=np.r_[0, 0, 20.0, 1, 0, 0, 0, np.zeros(6)])
+    plant.set_pwm(pwm)
+    plant.step(200)  # past the dead time and the lag
+    assert vehicle.tcm[0] @ plant.thrust_n == pytest.approx(800 / 1000 * 30.0, rel=0.02)  # the demanded surge
