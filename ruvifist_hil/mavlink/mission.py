@@ -219,26 +219,38 @@ class MissionService:
         #: what was wrong with the stored mission at start, for the operator (empty: nothing)
         self.problems: list[str] = []
         if self.path is not None:
-            try:
-                loaded = persist.load_mission(self.path)
-            except persist.StateFileError as exc:
-                loaded = None
-                self.problems.append(persist.set_aside(self.path, f"Stored mission not loaded: {exc}"))
-                log.warning("%s", self.problems[-1])
-            if loaded is not None:
-                self.items, self.current = loaded
-            for mtype in (FENCE, RALLY):
-                where = self._path(mtype)
-                try:
-                    loaded = persist.load_mission(where)
-                except persist.StateFileError as exc:
-                    loaded = None
-                    self.problems.append(persist.set_aside(where, f"Stored {TYPE_NAMES[mtype]} not loaded: {exc}"))
-                    log.warning("%s", self.problems[-1])
-                if loaded is not None:
+            for mtype in _TYPES:
+                loaded = self._load(mtype)
+                if loaded is None:
+                    continue
+                if mtype == _MISSION:
+                    self.items, self.current = loaded
+                else:
                     self._set_stored(mtype, loaded[0])
 
     # ------------------------------------------------------------------ stores
+    def _load(self, mtype: int) -> tuple | None:
+        """A stored set as an upload would have accepted it (each item well formed, a fence's
+        polygons complete: a file edited or written by another version could stall the fence
+        geometry), else None with the file set aside and the reason in :attr:`problems`."""
+        where = self._path(mtype)
+        try:
+            loaded = persist.load_mission(where)
+            if loaded is not None:
+                for item in loaded[0]:
+                    if item.mission_type != mtype:
+                        raise persist.StateFileError(f"{where.name} item {item.seq} has mission_type "
+                                                     f"{item.mission_type}, not {mtype}")
+                    check_item(item)
+                if mtype == FENCE:
+                    check_fence(loaded[0])
+        except (persist.StateFileError, MissionItemError) as exc:
+            why = f"{where.name} item {exc.seq}: {exc.reason}" if isinstance(exc, MissionItemError) else exc
+            self.problems.append(persist.set_aside(where, f"Stored {TYPE_NAMES[mtype]} not loaded: {why}"))
+            log.warning("%s", self.problems[-1])
+            return None
+        return loaded
+
     def stored(self, mission_type: int = _MISSION) -> tuple[MissionItem, ...]:
         """The accepted items of ``mission_type`` (mission, fence or rally)."""
         if mission_type == FENCE:

@@ -114,7 +114,7 @@ class Fence:
             it = items[i]
             inclusion = it.command in INCLUSION_COMMANDS
             if it.command in POLYGON_COMMANDS:
-                n = int(it.param1)
+                n = max(int(it.param1), 1)  # (checked items have >= 3; never stall on others)
                 pts = tuple(to_local_ned(v, home)[:2] for v in items[i:i + n])
                 zones.append(Zone(inclusion, it.seq, polygon=pts))
                 i += n

@@ -302,7 +302,7 @@ def _fence_json(items: Sequence[MissionItem]) -> dict:
         it = items[i]
         inclusion = it.command in INCLUSION_COMMANDS
         if it.command in POLYGON_COMMANDS:
-            n = int(it.param1)
+            n = max(int(it.param1), 1)  # (checked items have >= 3; never stall on others)
             polygons.append({"inclusion": inclusion, "polygon": [list(_xy(v)) for v in items[i:i + n]],
                              "version": 1})
             i += n

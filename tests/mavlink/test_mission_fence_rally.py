@@ -324,3 +324,23 @@ def test_hold_does_not_stop_a_vehicle_that_is_surfacing():
     outs = _at(a, 0.0, 30.0, 1.0)
     assert a.state.mode is CustomMode.SURFACE
     assert "Fence action hold not taken: surfacing (SURFACE kept)" in texts(outs)
+
+
+@pytest.mark.timeout(30)  # (a polygon of 0 vertices used to stall the fence geometry for ever)
+@pytest.mark.parametrize("stored, why", [
+    ([(0, 5001, 0.0)] * 3, "fence.json item 0: FENCE_POLYGON_VERTEX_INCLUSION: vertex count (param1) 0.0 must be "
+                           "a whole number >= 3"),
+    ([(0, 5001, 4.0)] * 3, "fence.json item 0: polygon of 4 vertices (param1) starting here has 3 consecutive"),
+    ([(0, 16, 0.0)], "fence.json item 0: command 16 is not a fence item"),
+])
+def test_a_stored_fence_an_upload_would_refuse_is_set_aside_and_said_at_start(tmp_path, stored, why):
+    items = tuple(MissionItem(i, mavlink.MAV_FRAME_GLOBAL, cmd, p1, x=437680000 + i * 1000, y=112531000,
+                              mission_type=FENCE) for i, (_, cmd, p1) in enumerate(stored))
+    persist.save_mission(tmp_path / "fence.json", items, 0)
+    send_rally = [rally(0, 1.0, 1.0)]
+    persist.save_mission(tmp_path / "rally.json", tuple(send_rally), 0)
+    a = Autopilot(state_dir=tmp_path)
+    assert a.mission.fence_items == () and not a.fence.present and len(a.mission.rally_items) == 1
+    [problem] = a.mission.problems
+    assert problem.startswith(f"Stored fence not loaded: {why}") and "kept as fence.json.bad-" in problem
+    assert any(p.name.startswith("fence.json.bad-") for p in tmp_path.iterdir())
