@@ -46,6 +46,7 @@ from ruvifist_hil.control.params import BY_ID
 from ruvifist_hil.mission.geo import Home
 from ruvifist_hil.control.guidance.path import Path, path_from_mission
 from ruvifist_hil.mavlink.heartbeat import CustomMode
+from ruvifist_hil.mavlink.hil import NEUTRAL_US, controls_from_pwm  # the HIL wire mapping, one place
 from ruvifist_hil.mission.items import MissionItemError, same_mission
 from ruvifist_hil.companion.mission_download import MissionDownload
 from ruvifist_hil.companion.record import Record
@@ -55,8 +56,6 @@ from ruvifist_hil.companion.record import Record
 DEFAULT_SYSTEM_ID = 1
 #: HEARTBEAT types that are not a vehicle's autopilot: ground stations, companion computers
 NOT_A_VEHICLE = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER})
-NEUTRAL_US = 1500.0
-FULL_SCALE_US = 400.0
 HOME_IDS = ("HOME_LAT", "HOME_LON", "HOME_ALT")
 AUTO_MODE = int(CustomMode.AUTO)
 MANUAL_MODE = int(CustomMode.MANUAL)
@@ -79,12 +78,6 @@ def _same_f32(a: float, b: float) -> bool:
     if math.isnan(a) or math.isnan(b):
         return math.isnan(a) and math.isnan(b)
     return struct.pack("<f", a) == struct.pack("<f", b)
-
-
-def controls_from_pwm(pwm_us) -> list[float]:
-    """HIL_ACTUATOR_CONTROLS.controls: ESC i -> (pwm - 1500) / 400, 16 slots."""
-    c = [(p - NEUTRAL_US) / FULL_SCALE_US for p in (pwm_us.tolist() if hasattr(pwm_us, "tolist") else pwm_us)]
-    return c + [0.0] * (16 - len(c))
 
 
 def _has_rtl(items) -> bool:

@@ -32,8 +32,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mavlink import surface_sensors
 from ruvifist_hil.mavlink.fastpath import Prepacked
 from ruvifist_hil.mavlink.message import Out, Peer, Role, statustext
-from ruvifist_hil.mavlink.telemetry import (GRAVITY_M_S2, MAX_INTERVAL_US, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa,
-                        rotation)
+from ruvifist_hil.mavlink.telemetry import (GRAVITY_M_S2, MAX_INTERVAL_US, WATER_TEMPERATURE_C, PlantSnapshot,
+                                            pressure_pa)
+from sim.kinematics import rotation
+from sim.t200 import PWM_NEUTRAL_US
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS})
 #: state messages a controller may turn off or down (ODOMETRY is always sent)
@@ -44,8 +46,8 @@ OPTIONAL_STATE = (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_M
 EARTH_FIELD_NED_G = np.array([0.2290, 0.0123, 0.4020])
 N_ESC = 8
 GPS_PERIOD_S = 0.2
-NEUTRAL_US = 1500.0
-FULL_SCALE_US = 400.0
+NEUTRAL_US = PWM_NEUTRAL_US  # the Basic ESC's neutral
+FULL_SCALE_US = 400.0  # controls ±1 <-> 1100 / 1900 µs, the ESC's range
 HIL_SENSOR_FIELDS = 0x1FFF  # acc, gyro, mag (x, y, z), abs/diff pressure, pressure alt, temperature
 _NAN_COV = [math.nan] + [0.0] * 20  # covariance unknown (first element NaN, as the spec says)
 _ODOMETRY = mavlink.MAVLink_odometry_message
@@ -55,6 +57,12 @@ _ODO_HEAD = struct.Struct("<Q13f")  # time_usec, x y z, q[4], vx vy vz, rates: t
 _ODO_TAIL = struct.pack("<21f21fBBBBb", *_NAN_COV, *_NAN_COV, mavlink.MAV_FRAME_LOCAL_NED,
                         mavlink.MAV_FRAME_BODY_FRD, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
 assert _ODO_HEAD.size + len(_ODO_TAIL) == _ODOMETRY.unpacker.size
+
+
+def controls_from_pwm(pwm_us) -> list[float]:
+    """HIL_ACTUATOR_CONTROLS.controls of ESC commands: (pwm - 1500) / 400, 16 slots."""
+    c = [(p - NEUTRAL_US) / FULL_SCALE_US for p in (pwm_us.tolist() if hasattr(pwm_us, "tolist") else pwm_us)]
+    return c + [0.0] * (16 - len(c))
 
 
 def pwm_from_controls(controls) -> np.ndarray:

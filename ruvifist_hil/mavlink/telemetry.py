@@ -12,9 +12,10 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.mission.geo import Home
 from ruvifist_hil.mavlink import surface_sensors
 from ruvifist_hil.mavlink.message import Out, Scope
+from ruvifist_hil.mission.geo import Home
+from sim.kinematics import euler_from_quat as euler, rotation  # R(q) (2.72), zyx angles (2.83)
 
 HANDLES: frozenset[int] = frozenset()  # produces messages only; rates are set by command.py
 
@@ -60,25 +61,6 @@ class PlantSnapshot:
         t200, thrust, volts = plant.vehicle.t200, plant.thrust_n.copy(), float(plant.voltage_v)
         return cls(plant.t, step, plant.x.copy(), plant.nu_dot, plant.pwm_us.copy(), None, volts,
                    lambda: t200.current_for_thrust_a(thrust, volts), plant.vehicle, plant.bottom_depth_m)
-
-
-def rotation(q) -> np.ndarray:
-    """Body -> NED rotation matrix of a unit quaternion (scalar first)."""
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def euler(q) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) in rad (zyx convention) of a quaternion (scalar first)."""
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 def pressure_pa(depth_m: float) -> float:

@@ -30,7 +30,7 @@ from ruvifist_hil.mavlink.command import CommandService, autopilot_version_messa
 from ruvifist_hil.mavlink.fence import FenceService
 from ruvifist_hil.mavlink.ftp import FtpService
 from ruvifist_hil.mavlink.heartbeat import CustomMode, HeartbeatService, VehicleState, heartbeat_message
-from ruvifist_hil.mavlink.hil import OPTIONAL_STATE, HilService
+from ruvifist_hil.mavlink.hil import NEUTRAL_US, OPTIONAL_STATE, HilService
 from ruvifist_hil.mavlink.home import ORIGIN_IDS, HomeService
 from ruvifist_hil.mavlink.manual import ManualControlService
 from ruvifist_hil.mavlink.message import COMPONENT_ID, Out, Peer, Scope, addressed_to_us, statustext
@@ -40,7 +40,7 @@ from ruvifist_hil.mavlink.param import ParamService, ParamStore
 from ruvifist_hil.mavlink.spec_messages import PROTOCOL_VERSION_ID, protocol_version_message
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot, TelemetryService
 
-NEUTRAL = np.full(8, 1500.0)
+NEUTRAL = np.full(8, NEUTRAL_US)
 REFUSAL_TEXT_PERIOD_S = 5.0
 _MISSION_ITEMS = (mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM)
 GUIDED_ITEM = 2  # MISSION_ITEM(_INT).current of ArduPilot's "guided mode waypoint"
