@@ -32,9 +32,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.geo import Home
 from ruvifist_hil.mission.fence import check_fence
-from ruvifist_hil.mission.items import (CIRCLE_COMMANDS, FENCE, INCLUSION_COMMANDS, LOCAL_FRAMES, LOCAL_SCALE,
-                                        POLYGON_COMMANDS, POSITION_COMMANDS, RALLY, MissionItem, MissionItemError,
-                                        check_item)
+from ruvifist_hil.mission.items import (CIRCLE_COMMANDS, FENCE, GLOBAL_REL_FRAMES, INCLUSION_COMMANDS, LOCAL_FRAMES,
+                                        LOCAL_SCALE, POLYGON_COMMANDS, POSITION_COMMANDS, RALLY, MissionItem,
+                                        MissionItemError, check_item)
 
 WPL_HEADER = "QGC WPL 110"
 #: QGC's vehicleType for a submarine (MAV_TYPE_SUBMARINE) and firmwareType ArduPilot.
@@ -218,6 +218,19 @@ def _fence_items(doc: dict, source: str, home: Home | None) -> list[MissionItem]
         inclusion = circ.get("inclusion", True) is not False or bool(circ.get("homeCentered"))
         command = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION if inclusion else mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
         add(command, radius, lat, lon, what)
+    if fence.get("breachReturn") is not None:
+        # QGC's GeoFenceController: [lat, lon, alt]; its GeoFenceManager uploads it last as
+        # NAV_FENCE_RETURN_POINT in MAV_FRAME_GLOBAL_RELATIVE_ALT with z = that altitude
+        ret = fence["breachReturn"]
+        what = "geoFence breachReturn"
+        if not (isinstance(ret, list) and len(ret) == 3):
+            raise MissionFileError(source, f"{what}: expected [latitude, longitude, altitude], got {ret!r:.80}")
+        lat, lon, alt = (_number(v, source, None, what) for v in ret)
+        try:
+            out.append(_make_item(source, None, len(out), mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                  mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT, (0, 0, 0, 0), lat, lon, alt, 0, 0, FENCE))
+        except MissionFileError as exc:
+            raise MissionFileError(source, f"{what}: {exc.reason}") from None
     try:
         check_fence(out)
     except MissionItemError as exc:
@@ -296,8 +309,20 @@ def _xy(item: MissionItem) -> tuple[float, float]:
     return item.x / scale, item.y / scale
 
 
-def _fence_json(items: Sequence[MissionItem]) -> dict:
+def _relative_point(item: MissionItem, home: Home) -> list[float]:
+    """[lat, lon, altitude relative to home] of a positioned item in any frame (a local NED
+    point through ``home``, an AMSL altitude minus ``home.alt_m``), as QGC's version-2 rally
+    points and ``breachReturn`` hold them."""
+    if item.frame in LOCAL_FRAMES:
+        lat, lon, _ = home.to_geodetic(item.x / LOCAL_SCALE, item.y / LOCAL_SCALE, 0.0)
+        return [lat, lon, -float(item.z)]  # z is down
+    alt = float(item.z) if item.frame in GLOBAL_REL_FRAMES else float(item.z) - home.alt_m
+    return [*_xy(item), alt]
+
+
+def _fence_json(items: Sequence[MissionItem], home: Home) -> dict:
     polygons, circles, i = [], [], 0
+    ret = next((it for it in items if it.command == mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT), None)
     while i < len(items):
         it = items[i]
         inclusion = it.command in INCLUSION_COMMANDS
@@ -311,18 +336,16 @@ def _fence_json(items: Sequence[MissionItem]) -> dict:
             circles.append({"circle": {"center": list(_xy(it)), "radius": float(it.param1)},
                             "inclusion": inclusion, "version": 1})
         i += 1
-    return {"circles": circles, "polygons": polygons, "version": 2}
+    doc = {"circles": circles, "polygons": polygons, "version": 2}
+    if ret is not None:
+        doc["breachReturn"] = _relative_point(ret, home)
+    return doc
 
 
-def _rally_json(items: Sequence[MissionItem]) -> dict:
-    """Version 2 (``[lat, lon, alt]`` relative to home) when every point is relative, as MAVSDK
-    and older QGC read it; else version 3 objects with their frame."""
-    if all(it.frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-           for it in items):
-        return {"points": [[*_xy(it), float(it.z)] for it in items], "version": 2}
-    return {"points": [{"coordinate": [*_xy(it), float(it.z)],
-                        "frame": 0 if it.frame in (0, mavlink.MAV_FRAME_GLOBAL_INT) else 3} for it in items],
-            "version": 3}
+def _rally_json(items: Sequence[MissionItem], home: Home) -> dict:
+    """Version 2, ``[lat, lon, alt]`` relative to home, whatever the points' frames: the only
+    version QGC's RallyPointController loads, and the one MAVSDK 4.1 imports."""
+    return {"points": [_relative_point(it, home) for it in items], "version": 2}
 
 
 def dumps_plan(items: Sequence[MissionItem], home: Home, fence: Sequence[MissionItem] = (),
@@ -343,7 +366,7 @@ def dumps_plan(items: Sequence[MissionItem], home: Home, fence: Sequence[Mission
         })
     doc = {
         "fileType": "Plan",
-        "geoFence": _fence_json(fence),
+        "geoFence": _fence_json(fence, home),
         "groundStation": "QGroundControl",
         "mission": {
             "cruiseSpeed": 1,
@@ -355,7 +378,7 @@ def dumps_plan(items: Sequence[MissionItem], home: Home, fence: Sequence[Mission
             "vehicleType": PLAN_VEHICLE_TYPE,
             "version": 2,
         },
-        "rallyPoints": _rally_json(rally),
+        "rallyPoints": _rally_json(rally, home),
         "version": 1,
     }
     return json.dumps(doc, indent=4) + "\n"

@@ -147,7 +147,7 @@ def test_dumps_wpl_writes_all_digits():
 
 # ------------------------------------------------------------------ fence, rally, complex items
 from ruvifist_hil.mission.files import load_plan, loads_plan_file, save_plan  # noqa: E402
-from ruvifist_hil.mission.items import FENCE, RALLY, same_mission  # noqa: E402
+from ruvifist_hil.mission.items import FENCE, RALLY, same_mission, to_local_ned  # noqa: E402
 
 PLANS = Path(__file__).resolve().parent / "plans"
 
@@ -179,6 +179,36 @@ def test_a_plan_with_geofence_and_rally_points_loads_as_fence_and_rally_items_an
     assert doc["geoFence"]["polygons"][1] == {"inclusion": False, "version": 1, "polygon": [
         [43.7681, 11.2532], [43.7681, 11.2534], [43.7679, 11.2533]]}
     assert doc["rallyPoints"] == {"version": 2, "points": [[43.7682, 11.2531, -2.0], [43.7678, 11.2535, 0.0]]}
+
+
+def test_the_fence_return_point_of_a_plan_loads_as_qgc_uploads_it_and_saves_back(tmp_path):
+    doc = _geo_plan()
+    doc["geoFence"]["breachReturn"] = [43.7683, 11.2529, -2.5]  # QGC's GeoFenceController key
+    plan = loads_plan_file(json.dumps(doc), "geo.plan")
+    ret = plan.fence[-1]  # QGC's GeoFenceManager sends it last, relative altitude
+    assert (ret.command, ret.frame, ret.x, ret.y, ret.z, ret.seq) == (
+        mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, 437683000, 112529000, -2.5, 8)
+    save_plan(plan, tmp_path / "back.plan", HOME)
+    assert json.loads((tmp_path / "back.plan").read_text())["geoFence"]["breachReturn"] == [43.7683, 11.2529, -2.5]
+    assert same_mission(load_plan(tmp_path / "back.plan").fence, plan.fence)
+
+
+def test_rally_points_of_every_frame_are_saved_as_version_2_relative_to_home_at_the_same_place(tmp_path):
+    home = Home(43.7680, 11.2531, 12.5)  # an AMSL home: absolute altitudes differ from relative ones
+    rel = MissionItem(0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_RALLY_POINT,
+                      x=437682000, y=112531000, z=-2.0, mission_type=RALLY)
+    points = [rel, rel._replace(seq=1, frame=mavlink.MAV_FRAME_GLOBAL, z=home.alt_m - 3.0),
+              rel._replace(seq=2, frame=mavlink.MAV_FRAME_GLOBAL_INT, z=home.alt_m - 1.0),
+              rel._replace(seq=3, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT),
+              MissionItem(4, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_RALLY_POINT, x=10000, y=20000, z=1.0,
+                          mission_type=RALLY)]  # 1 m N, 2 m E, 1 m deep
+    text = dumps_plan(sample_items(), home, rally=points)
+    saved = json.loads(text)["rallyPoints"]
+    assert saved["version"] == 2  # QGC's RallyPointController loads version 2 only; MAVSDK 4.1 refuses 3
+    assert [p[2] for p in saved["points"]] == [-2.0, -3.0, -1.0, -2.0, -1.0]
+    back = loads_plan_file(text).rally
+    for a, b in zip(points, back):
+        assert to_local_ned(b, home) == pytest.approx(to_local_ned(a, home), abs=0.01)  # degE7 is ~1 cm
 
 
 def test_rally_version_3_objects_and_a_home_centred_circle_load():

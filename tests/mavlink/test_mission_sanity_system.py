@@ -2,12 +2,13 @@
 a waypoint above the surface or beyond MIS_MAX_DIST_M is refused with the spec's code and a
 STATUSTEXT naming the item and the limit (the old mission kept); a fence the vehicle is outside
 of is reported with FENCE_STATUS and STATUSTEXT."""
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mavlink import persist
 from ruvifist_hil.mavlink.client import MissionClient
 from ruvifist_hil.mission.geo import DEFAULT_HOME
-from ruvifist_hil.mission.items import FENCE, MissionItem, waypoint_from_local
+from ruvifist_hil.mission.items import FENCE, MissionItem, to_local_ned, waypoint_from_local
 
 from .conftest import recv
 
@@ -83,6 +84,7 @@ def test_a_plan_with_fence_and_rally_uploads_downloads_and_saves_back(sim, conne
         [lat + 3e-4, lon - 3e-4], [lat + 3e-4, lon + 3e-4], [lat - 3e-4, lon + 3e-4], [lat - 3e-4, lon - 3e-4]]}]
     doc["geoFence"]["circles"] = [{"inclusion": False, "version": 1, "circle": {"center": [lat, lon + 1e-4],
                                                                                "radius": 2.0}}]
+    doc["geoFence"]["breachReturn"] = [lat - 1e-4, lon, -1.5]
     doc["rallyPoints"] = {"version": 3, "points": [{"coordinate": [lat, lon, -1.0], "frame": 3},
                                                    {"coordinate": [lat + 1e-4, lon, DEFAULT_HOME.alt_m], "frame": 0}]}
     src = tmp_path / "in.plan"
@@ -94,5 +96,10 @@ def test_a_plan_with_fence_and_rally_uploads_downloads_and_saves_back(sim, conne
     back = type(plan)(*(client.download(mission_type=t) for t in (0, FENCE, RALLY)), home=plan.home)
     save_plan(back, tmp_path / "out.plan", DEFAULT_HOME)
     again = load_plan(tmp_path / "out.plan")
-    for a, b in ((plan.mission, again.mission), (plan.fence, again.fence), (plan.rally, again.rally)):
+    for a, b in ((plan.mission, again.mission), (plan.fence, again.fence)):
         assert len(a) and same_mission(a, b)
+    assert plan.fence[-1].command == mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT
+    # rally points are saved as version 2, relative to home (QGC loads no other): same places
+    assert len(again.rally) == len(plan.rally) == 2
+    for a, b in zip(plan.rally, again.rally):
+        assert to_local_ned(b, DEFAULT_HOME) == pytest.approx(to_local_ned(a, DEFAULT_HOME), abs=0.01)
