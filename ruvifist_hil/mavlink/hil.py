@@ -32,8 +32,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mavlink import surface_sensors
 from ruvifist_hil.mavlink.fastpath import Prepacked
 from ruvifist_hil.mavlink.message import Out, Peer, Role, statustext
-from ruvifist_hil.mavlink.telemetry import (GRAVITY_M_S2, MAX_INTERVAL_US, WATER_TEMPERATURE_C, PlantSnapshot,
-                                            pressure_pa)
+from ruvifist_hil.mavlink.telemetry import MAX_INTERVAL_US, WATER_TEMPERATURE_C, PlantSnapshot, pressure_pa
 from sim.kinematics import rotation
 from sim.t200 import PWM_NEUTRAL_US
 
@@ -116,7 +115,7 @@ def specific_force_body(s: PlantSnapshot) -> np.ndarray:
     """What an accelerometer at the origin of the body frame reads: a - g, in body FRD, m/s²."""
     v, w = s.x[7:10], s.x[10:13]
     accel = s.nu_dot[0:3] + np.cross(w, v)
-    g_body = rotation(s.x[3:7]).T @ np.array([0.0, 0.0, GRAVITY_M_S2])
+    g_body = rotation(s.x[3:7]).T @ np.array([0.0, 0.0, s.g_m_s2])
     return accel - g_body
 
 
@@ -233,7 +232,7 @@ class HilService:
         vn, ve, vd = r00 * u + r01 * v + r02 * w, r10 * u + r11 * v + r12 * w, r20 * u + r21 * v + r22 * w
         # specific force a - g in body FRD: a = ν̇_1 + ω × v (see specific_force_body)
         du, dv, dw = s.nu_dot[0:3].tolist()
-        g = GRAVITY_M_S2
+        g = s.g_m_s2
         f_b = (du + q * w - r * v - g * r20, dv + r * u - p * w - g * r21, dw + p * v - q * u - g * r22)
         out = []
         if want_hsq:
@@ -254,7 +253,7 @@ class HilService:
         fn, fe, fd = EARTH_FIELD_NED_G.tolist()
         mag = sm.noisy3((r00 * fn + r10 * fe + r20 * fd, r01 * fn + r11 * fe + r21 * fd,
                          r02 * fn + r12 * fe + r22 * fd), "SIM_MAG_NOISE")
-        p_hpa = sm.noisy1(pressure_pa(pz) / 100.0, "SIM_BARO_NOISE")
+        p_hpa = sm.noisy1(pressure_pa(pz, s.rho_kg_m3, g) / 100.0, "SIM_BARO_NOISE")
         out.append(Prepacked(_SENSOR, _SENSOR.unpacker.pack(
             tu, *acc, *gyr, *mag, p_hpa, 0.0, -pz, WATER_TEMPERATURE_C, HIL_SENSOR_FIELDS, 0)))
         return out

@@ -18,6 +18,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from ruvifist_hil.mavlink.fastpath import Prepacked
 from sim.kinematics import rotation
 
 GPS_SATELLITES = 12
@@ -81,14 +82,16 @@ def gps_raw_int(s, home, ned_vel):
         int(GPS_VEL_ACC_M_S * 1000) if accurate else 0, 0, 0)
 
 
+_HIL_GPS = Prepacked.factory(mavlink.MAVLink_hil_gps_message)  # packed like the other HIL state
+
+
 def hil_gps(s, home, ned_vel, time_usec: int):
     fix, lat, lon, alt, eph, epv, vel, cog, sats = _fix_fields(s, home, ned_vel)
     if fix == mavlink.GPS_FIX_TYPE_3D_FIX:
         vn, ve, vd = (int(max(-32768, min(32767, round(c * 100)))) for c in ned_vel)
     else:
         vn = ve = vd = 0
-    return mavlink.MAVLink_hil_gps_message(time_usec, fix, lat, lon, alt, eph, epv, vel, vn, ve, vd,
-                                           cog, sats, 0, 0)
+    return _HIL_GPS(time_usec, fix, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, sats, 0, 0)
 
 
 def distance_sensor(s):

@@ -19,6 +19,7 @@ from sim.kinematics import euler_from_quat as euler, rotation  # R(q) (2.72), zy
 
 HANDLES: frozenset[int] = frozenset()  # produces messages only; rates are set by command.py
 
+# for a snapshot without a vehicle description (the plant's own g = W/m and rho are used otherwise)
 WATER_DENSITY_KG_M3 = 1000.0  # test basin: fresh water
 GRAVITY_M_S2 = 9.80665
 SURFACE_PRESSURE_PA = 101325.0
@@ -46,6 +47,15 @@ class PlantSnapshot:
         self._current_a, self._current_of = current_a, current_of
 
     @property
+    def g_m_s2(self) -> float:
+        """Gravity of the plant's world (W/m of its YAML: the accelerometers' and the barometer's)."""
+        return self.vehicle.g if self.vehicle is not None else GRAVITY_M_S2
+
+    @property
+    def rho_kg_m3(self) -> float:
+        return self.vehicle.rho_kg_m3 if self.vehicle is not None else WATER_DENSITY_KG_M3
+
+    @property
     def current_a(self) -> np.ndarray:
         """Electrical current of each thruster, A (8,)."""
         if self._current_a is None:
@@ -63,9 +73,9 @@ class PlantSnapshot:
                    lambda: t200.current_for_thrust_a(thrust, volts), plant.vehicle, plant.bottom_depth_m)
 
 
-def pressure_pa(depth_m: float) -> float:
-    """Absolute pressure at ``depth_m`` below the surface (negative depth = above: air)."""
-    return SURFACE_PRESSURE_PA + WATER_DENSITY_KG_M3 * GRAVITY_M_S2 * max(depth_m, 0.0)
+def pressure_pa(depth_m: float, rho_kg_m3: float = WATER_DENSITY_KG_M3, g_m_s2: float = GRAVITY_M_S2) -> float:
+    """Absolute pressure at ``depth_m`` below the surface: atmospheric at and above it."""
+    return SURFACE_PRESSURE_PA + rho_kg_m3 * g_m_s2 * max(depth_m, 0.0)
 
 
 def _i32(v: float) -> int:
@@ -140,7 +150,7 @@ class Telemetry:
 
     def scaled_pressure(self, s, ctx):
         return mavlink.MAVLink_scaled_pressure_message(
-            int(s.t * 1000), pressure_pa(float(s.x[2])) / 100.0, 0.0, int(WATER_TEMPERATURE_C * 100), 0)
+            int(s.t * 1000), pressure_pa(float(s.x[2]), s.rho_kg_m3, s.g_m_s2) / 100.0, 0.0, int(WATER_TEMPERATURE_C * 100), 0)
 
     def vfr_hud(self, s, ctx):
         v = self._ned_vel(s)

@@ -43,7 +43,7 @@ def test_pressure_is_atmospheric_out_of_the_water_and_hydrostatic_under_it(make_
     assert m.press_abs == pytest.approx(SURFACE_PRESSURE_PA / 100, abs=1e-3)
     deep = make_sim(plant=plant_at(3.0), lockstep=True)
     m = recv(connect(deep.port()), "SCALED_PRESSURE")
-    assert m.press_abs == pytest.approx((SURFACE_PRESSURE_PA + 1000 * 9.80665 * 3.0) / 100, abs=0.2)
+    assert m.press_abs == pytest.approx((SURFACE_PRESSURE_PA + 1000 * 9.81 * 3.0) / 100, abs=0.05)  # the plant's rho, g = W/m
 
 
 def test_altimeter_reads_the_sim_bottom_and_contact_is_said(make_sim, connect):

@@ -400,3 +400,21 @@ def test_a_held_lockstep_step_does_not_starve_the_other_links():
         for x in socks:
             x.close()
         s.close()
+
+
+def test_accelerometer_and_barometer_use_the_plants_own_gravity_and_water():
+    """The plant weighs W = m g with its YAML's g (9.81), so a vehicle at rest feels 9.81, not
+    standard gravity: a controller fusing the accelerometer sees no bias."""
+    import sim
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mavlink.hil import HilService
+    from ruvifist_hil.mavlink.param import ParamStore
+
+    vehicle = sim.load_vehicle().with_changes(B=sim.load_vehicle().W)  # neutral: at rest stays at rest
+    plant = sim.Plant(vehicle, x0=np.r_[0, 0, 4.0, 1, 0, 0, 0, np.zeros(6)])
+    s = PlantSnapshot.of(plant, 0)
+    out = HilService(ParamStore(), lambda: DEFAULT_HOME, 0.01).state_messages(s)
+    assert [m.get_type() for m in out] == ["ODOMETRY", "HIL_STATE_QUATERNION", "HIL_GPS", "HIL_SENSOR"]
+    sensor = out[-1]
+    assert sensor.zacc == pytest.approx(-vehicle.W / vehicle.m, rel=1e-7)
+    assert sensor.abs_pressure == pytest.approx((101325 + vehicle.rho_kg_m3 * vehicle.g * 4.0) / 100, rel=1e-7)
