@@ -12,9 +12,10 @@ from ruvifist_hil.mavlink.transport import UDP_PEER_TIMEOUT_S
 
 DESCRIPTION = """\
 Run the RUVIFIST plant as a MAVLink vehicle (system 1, component 1, MAV_TYPE_SUBMARINE).
-Ground stations (QGC, MAVProxy, pymavlink scripts) upload missions, read and set parameters,
-arm, switch modes (custom modes 3 AUTO, 16 HOLD, 19 MANUAL, numbered as ArduSub's) and
-watch telemetry; the controller process talks HIL over --controller.
+Ground stations (QGC, MAVProxy, pymavlink scripts) upload missions, fences and rally points,
+read and set parameters, arm, switch modes (ArduSub's numbers and meaning: 2 ALT_HOLD, 3 AUTO,
+4 GUIDED, 9 SURFACE, 16 POSHOLD, 19 MANUAL) and watch telemetry; the controller process talks
+HIL over --controller. The vehicle starts afloat at its draft (sim/surface.py).
 Links are pymavlink connection strings: udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT,
 tcp:HOST:PORT, or a serial device /dev/ttyUSB0,57600."""
 
@@ -45,6 +46,9 @@ def register(subparsers) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="integrate a step only when the controller's command for it has arrived")
     p.add_argument("--dt", type=float, default=0.01, metavar="S", help="physics step, s (default 0.01)")
+    p.add_argument("--vehicle", type=Path, default=None, metavar="FILE",
+                   help="vehicle YAML (default: the shipped RUVIFIST, sim/vehicle.yaml): rigid body, "
+                        "thrusters, hull, water and sea floor")
     p.add_argument("--udp-peer-timeout", type=float, default=UDP_PEER_TIMEOUT_S, metavar="S",
                    help="a UDP ground station silent this long stops receiving telemetry, unless it "
                         f"is the link's only one (default {UDP_PEER_TIMEOUT_S:g} s; logged when it happens)")
@@ -76,7 +80,14 @@ def main(args) -> int:
     if not apply_cpu_option(args, "sim"):
         return 2
 
+    import sim
     from ruvifist_hil.simulator.server import SimServer, print_ready
+
+    try:
+        plant = sim.Plant(sim.load_vehicle(args.vehicle), dt=args.dt)
+    except sim.VehicleConfigError as exc:
+        print(f"ruvifist-hil sim: --vehicle: {exc}", file=sys.stderr)
+        return 2
 
     from ruvifist_hil.commands.outputs import writable_dir
 
@@ -99,7 +110,7 @@ def main(args) -> int:
     try:
         server = SimServer(gcs, controller, state_dir=args.state_dir, tlog=args.tlog,
                            tlog_links=args.tlog_links or "gcs", tlog_clock=args.tlog_clock or "wall",
-                           signing_key=key, lockstep=args.lockstep, dt=args.dt,
+                           signing_key=key, lockstep=args.lockstep, plant=plant,
                            udp_peer_timeout_s=args.udp_peer_timeout)
     except OSError as exc:
         print(f"ruvifist-hil sim: cannot open link: {exc}", file=sys.stderr)

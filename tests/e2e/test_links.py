@@ -85,3 +85,30 @@ def test_a_controller_that_cannot_open_its_link_leaves_no_record_behind(runner, 
     p = runner.start("control", "--connect", "tcpin:192.0.2.1:5760", "--record", tmp_path / "rec")  # not ours
     assert p.wait() == 1 and "cannot open" in p.stderr
     assert not (tmp_path / "rec" / "record.f64").exists()
+
+
+def test_the_sim_flies_the_vehicle_yaml_it_is_given(runner, tmp_path):
+    """--vehicle: a lab's own YAML, here with a sea floor 3 m down; a wrong one is named."""
+    import yaml
+
+    from sim.vehicle import DEFAULT_VEHICLE
+
+    tree = yaml.safe_load(DEFAULT_VEHICLE.read_text())
+    tree["water"]["bottom_depth_m"] = 3.0
+    tree["thrusters"]["performance_table"] = str(DEFAULT_VEHICLE.parent / "data" / "t200_performance.csv")
+    good = tmp_path / "shallow.yaml"
+    good.write_text(yaml.safe_dump(tree))
+    p = runner.start(*sim_args(tmp_path, "--gcs", "udpin:127.0.0.1:0"), "--vehicle", good)
+    port = ready_ports(p)["gcs"]
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, dialect="common")
+    try:
+        gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        m = gcs.recv_match(type="DISTANCE_SENSOR", blocking=True, timeout=30)
+    finally:
+        gcs.close()
+    assert m is not None and 280 <= m.current_distance <= 300  # afloat: 3 m - draft - half the hull
+    tree["hull"]["height_m"] = 0.5
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(tree))
+    q = runner.start(*sim_args(tmp_path / "b", "--gcs", "udpin:127.0.0.1:0"), "--vehicle", bad)
+    assert q.wait() == 2 and "'rigid_body.buoyancy_n'" in q.stderr and "hull" in q.stderr
