@@ -16,9 +16,12 @@ Both client processes are pinned to the same core. Figures:
    alternate baseline, ours, ... ``--repeat`` times; the medians and the ratio of medians are
    printed, with the ratio of each pair;
 2. **paced** at ``--rate`` frames/s for ``--paced-s`` s (frames stamped with the server's wall
-   clock when sent): the logger's lag (wall clock minus the frame being recorded, sampled at
+   clock when sent; the logger not pinned unless ``--paced-pinned``): the logger's lag (wall clock minus the frame being recorded, sampled at
    each 50 ms flush) must stay under 100 ms, and every frame must be in raw.log;
 3. **kill -9** during a paced run: the time from the last frame in raw.log to the kill;
+   also, for the saturated runs, each client process's CPU time per frame (``getrusage`` of
+   the finished child, minus a 200-frame run's: start-up and shut-down), whose ratio depends
+   less on what else the machine runs than the wall-clock rates do;
 4. the recorder's own CPU cost per frame, in this process (``time.thread_time``), against
    python-can's candump writer alone on the same frames.
 
@@ -30,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import signal
 import socket
 import statistics
@@ -155,10 +159,10 @@ def _pin(pid: int, core: int) -> None:
             pass
 
 
-def _start(cmd, core: int) -> subprocess.Popen:
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: _pin(0, core) if hasattr(os, "sched_setaffinity") else None)
-    return proc
+def _start(cmd, core: int | None) -> subprocess.Popen:
+    """Start a client, pinned to ``core`` (None: wherever the OS schedules it)."""
+    pin = None if core is None else (lambda: _pin(0, core))
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=pin)
 
 
 def _ours_cmd(port: int, out: Path) -> list[str]:
@@ -171,24 +175,34 @@ def _count_lines(path: Path) -> int:
         return sum(1 for _ in f)
 
 
+def _child_cpu_s() -> float:
+    """CPU time (user + system) of this process's finished children so far."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def run_baseline(lines, out: Path, core: int) -> dict:
     out.mkdir(parents=True)
     server = Server(lines)
+    cpu0 = _child_cpu_s()
     proc = _start([PYTHON, "-c", BASELINE, "127.0.0.1", str(server.port), str(len(lines)), str(out)], core)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
     s = json.loads((out / "baseline.json").read_text())
-    return {"fps": (s["n"] - 1) / (s["last"] - s["first"]), "frames": _count_lines(out / "baseline.log")}
+    return {"fps": (s["n"] - 1) / (s["last"] - s["first"]), "frames": _count_lines(out / "baseline.log"),
+            "cpu_s": _child_cpu_s() - cpu0}
 
 
 def run_ours(lines, out: Path, core: int, rate_hz=None, duration_s=None) -> dict:
     server = Server(lines, rate_hz, duration_s)
+    cpu0 = _child_cpu_s()
     proc = _start(_ours_cmd(server.port, out), core)
     _, err = proc.communicate(timeout=600 + (duration_s or 0))
     assert proc.returncode == 0, err
+    cpu_s = _child_cpu_s() - cpu0
     health = json.loads((out / "health.json").read_text())
     r = health["receive"]
-    return {"fps": r["frames_per_s"], "frames": _count_lines(out / "raw.log"), "sent": server.sent,
+    return {"fps": r["frames_per_s"], "frames": _count_lines(out / "raw.log"), "sent": server.sent, "cpu_s": cpu_s,
             "max_lag_s": r["max_lag_s"], "reason": health["reason"],
             "over_100ms": r["lag_samples_over_100ms"] / max(1, r["lag_samples"])}
 
@@ -243,6 +257,9 @@ def main() -> int:
     parser.add_argument("--paced-s", type=float, default=60.0, help="paced run length (0: none)")
     parser.add_argument("--kills", type=int, default=3, help="kill -9 runs (0: none)")
     parser.add_argument("--kill-after-s", type=float, default=3.0, help="kill -9 this long into a paced run")
+    parser.add_argument("--paced-pinned", action="store_true",
+                        help="pin the paced and kill runs' logger to the clients' core too (default: the OS "
+                             "schedules it, as on a lab PC; the saturated comparison is always pinned)")
     args = parser.parse_args()
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
     client_core, server_core = cores[0], cores[-1]
@@ -253,7 +270,11 @@ def main() -> int:
           f"{client_core}, server on core {server_core}; load average {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        base, ours = [], []
+        base, ours, base_cpu, our_cpu = [], [], [], []
+        if args.repeat:   # each client's start-up and shut-down CPU, from a run of 200 frames
+            few = lines[:200]
+            base_start = run_baseline(few, tmp / "base_start", client_core)["cpu_s"]
+            our_start = run_ours(few, tmp / "ours_start", client_core)["cpu_s"]
         for i in range(args.repeat):
             b = run_baseline(lines, tmp / f"base{i}", client_core)
             o = run_ours(lines, tmp / f"ours{i}", client_core)
@@ -261,22 +282,32 @@ def main() -> int:
             assert o["frames"] == len(frames), o   # zero loss
             base.append(b["fps"])
             ours.append(o["fps"])
+            n = len(frames) - 200
+            base_cpu.append((b["cpu_s"] - base_start) / n * 1e6)
+            our_cpu.append((o["cpu_s"] - our_start) / n * 1e6)
             print(f"  run {i + 1}: python-can {b['fps']:9.0f}  bench log {o['fps']:9.0f} frames/s  "
-                  f"ratio {o['fps'] / b['fps']:.2f}  (0 lost)")
+                  f"ratio {o['fps'] / b['fps']:.2f}  (0 lost); CPU {base_cpu[-1]:.1f} / {our_cpu[-1]:.1f} us/frame")
         if args.repeat:
             mb, mo = statistics.median(base), statistics.median(ours)
             print(f"saturated, median of {args.repeat}:")
             print(f"  python-can socketcand + Notifier + Logger(.log) : {mb:9.0f} frames/s")
             print(f"  ruvifist-hil bench log (CLI)                     : {mo:9.0f} frames/s")
-            print(f"  ratio bench log / python-can                     : {mo / mb:9.2f}   (goal >= 0.5)")
+            print(f"  ratio bench log / python-can                     : {mo / mb:9.2f}   (goal >= 0.5; "
+                  f"median of the runs' own ratios {statistics.median(o / b for o, b in zip(ours, base)):.2f})")
+            cb, co = statistics.median(base_cpu), statistics.median(our_cpu)
+            print(f"  by CPU time (the clients' user + system time per frame, start-up taken off; less "
+                  f"sensitive to other processes): python-can {cb:.1f} us/frame, bench log {co:.1f} us/frame, "
+                  f"ratio {cb / co:.2f}")
+        paced_core = client_core if args.paced_pinned else None
         if args.paced_s > 0:
-            p = run_ours(lines, tmp / "paced", client_core, args.rate, args.paced_s)
+            p = run_ours(lines, tmp / "paced", paced_core, args.rate, args.paced_s)
             lost = p["sent"] - p["frames"]
             print(f"paced {args.rate:.0f} frames/s for {args.paced_s:.0f} s: sent {p['sent']}, logged {p['frames']}, "
                   f"lost {lost}; max lag {p['max_lag_s'] * 1000:.1f} ms (goal < 100 ms), over 100 ms in "
                   f"{100 * p['over_100ms']:.1f} % of the 50 ms flushes")
         if args.kills > 0:
-            windows = [run_kill(lines, tmp / f"kill{i}", client_core, args.rate, args.kill_after_s) for i in range(args.kills)]
+            windows = [run_kill(lines, tmp / f"kill{i}", paced_core, args.rate, args.kill_after_s)
+                       for i in range(args.kills)]
             print(f"kill -9 at {args.rate:.0f} frames/s: last frame on disk "
                   + ", ".join(f"{w:.0f}" for w in windows) + " ms before the kill (goal <= 100 ms)")
     if not args.repeat:
