@@ -459,6 +459,14 @@ class Controller:
     def complete(self) -> bool:
         return self._k >= len(self._wp)
 
+    @property
+    def packed(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``(work, pmap, external)``: the arrays :func:`packed_step` takes (the controller's own
+        buffers, not copies: layout ``W_*``, rows thrust_fwd, pwm_fwd, thrust_rev, pwm_rev) and
+        whether the allocation runs in Python after it (``packed_step`` alone then leaves the PWM
+        untouched). For callers that run the compiled step themselves (campaign.batch)."""
+        return self._work, self._pmap, self._external
+
     def step(self, t: float, x, current_seq: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Control for state ``x`` (13,) at time ``t``, s.
 
