@@ -13,7 +13,7 @@ each mode does follows ArduPilot's ``ArduSub/mode_*.cpp`` and ``commands_logic.c
   SET_POSITION_TARGET_GLOBAL_INT (accepted only in GUIDED, as ArduSub), MAV_CMD_DO_REPOSITION
   (MAVProxy's ``guided``, QGC's "go to location"; its CHANGE_MODE flag enters GUIDED) and a guided
   MISSION_ITEM_INT (``current`` = 2), and holds there.
-* **SURFACE**: rises at the current north/east to depth 0; once within :data:`SURFACE_DEPTH_M` of
+* **SURFACE**: rises at the current north/east to depth 0; once within ``SURFACE_DEPTH`` of
   the surface it switches to ALT_HOLD holding the surface (``ModeSurface::run``: ``at_surface``
   -> ALT_HOLD, ModeReason SURFACE_COMPLETE).
 * **POSHOLD / ALT_HOLD**: hold position and depth where entered (with no pilot input ArduSub's
@@ -45,9 +45,11 @@ from ruvifist_hil.mavlink.telemetry import euler
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
                      mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT})
 
-#: ArduSub's SURFACE_DEPTH is -10 cm at the pressure sensor; this hull floats ~0.1 m deep, so the
-#: surface is reached within 0.2 m of depth 0
-SURFACE_DEPTH_M = 0.2
+#: ArduSub's SURFACE_DEPTH is -10 cm at the pressure sensor; here it is the parameter of the same
+#: name, shared with the controller's depth loop (ruvifist_hil/control/params.py), 0.10 m by
+#: default (the hull floats with its origin 0.069 m down). This is the value for a Modes built
+#: without the parameter store (sans-IO tests).
+SURFACE_DEPTH_M = 0.10
 
 _POS_IGNORE = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
                | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE)
@@ -90,12 +92,16 @@ class Modes:
         Frame origin (for global targets) and home (for RTL).
     pose : callable
         ``pose() -> (position NED (3,), quaternion (4,))`` of the plant now.
+    surface_depth_m : callable
+        The SURFACE_DEPTH parameter, m: shallower than this the vehicle is at the surface.
     """
 
     handles = HANDLES
 
     def __init__(self, state: VehicleState, heartbeat: HeartbeatService, mission: MissionService,
-                 home: HomeService, pose: Callable[[], tuple]) -> None:
+                 home: HomeService, pose: Callable[[], tuple],
+                 surface_depth_m: Callable[[], float] = lambda: SURFACE_DEPTH_M) -> None:
+        self.surface_depth_m = surface_depth_m  # the SURFACE_DEPTH parameter
         self.state = state
         self.heartbeat = heartbeat
         self.mission = mission
@@ -152,7 +158,7 @@ class Modes:
         if self.state.mode is not CustomMode.SURFACE or not self.state.armed:
             return []
         n, e, d = self._here()
-        if d > SURFACE_DEPTH_M:
+        if d > self.surface_depth_m():
             return []
         outs = self.heartbeat.set_mode(CustomMode.ALT_HOLD, now)
         return outs + self._set_target((n, e, 0.0)) + statustext(

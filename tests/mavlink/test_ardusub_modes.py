@@ -211,6 +211,19 @@ def test_surface_targets_depth_zero_and_becomes_alt_hold_at_the_surface():
     assert any("Surfaced" in t for t in texts(outs)) and of_type(outs, "HEARTBEAT")[-1].custom_mode == 2
 
 
+def test_the_surface_is_where_the_surface_depth_parameter_says():
+    """SURFACE_DEPTH is one parameter for the mode and the controller's depth loop."""
+    a = Autopilot()
+    a.state.armed = True
+    assert a.params["SURFACE_DEPTH"] == pytest.approx(SURFACE_DEPTH_M)
+    a.params.set("SURFACE_DEPTH", 0.5)
+    at(a, 0.0, 0.0, 3.0)
+    set_mode(a, CustomMode.SURFACE)
+    at(a, 0.0, 0.0, 0.45)  # deeper than the default, above the new setting
+    a.poll(1.0)
+    assert a.state.mode is CustomMode.ALT_HOLD
+
+
 def test_return_to_launch_flies_to_home_at_the_current_depth():
     a = Autopilot()
     at(a, 20.0, -7.0, 3.0)
