@@ -6,10 +6,10 @@ Handlers return a MAV_RESULT value; unknown commands get ``MAV_RESULT_UNSUPPORTE
 
 Supported: COMPONENT_ARM_DISARM, MISSION_START, DO_SET_MODE (ArduSub's modes, see
 :mod:`.modes`), DO_SET_MISSION_CURRENT, DO_PAUSE_CONTINUE, DO_REPOSITION, NAV_RETURN_TO_LAUNCH,
-DO_SET_HOME, PREFLIGHT_REBOOT_SHUTDOWN, REQUEST_MESSAGE, SET_MESSAGE_INTERVAL,
-GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION. DO_SET_MODE also takes
-PX4's AUTO.MISSION (= AUTO, start or resume), AUTO.LOITER (= POSHOLD) and AUTO.RTL (= RTL),
-which MAVSDK sends to any autopilot but ArduPilot.
+DO_SET_HOME, PREFLIGHT_REBOOT_SHUTDOWN, DO_FENCE_ENABLE (parameter FENCE_ENABLE), REQUEST_MESSAGE,
+SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION.
+DO_SET_MODE also takes PX4's AUTO.MISSION (= AUTO, start or resume), AUTO.LOITER (= POSHOLD)
+and AUTO.RTL (= RTL), which MAVSDK sends to any autopilot but ArduPilot.
 
 PREFLIGHT_REBOOT_SHUTDOWN param1 1 reboots the vehicle in the same process after the ACK (state
 reset, mission and parameters kept, links kept); refused while armed unless param6 is
@@ -129,6 +129,8 @@ class CommandService:
         self.reboot_requested = False
         #: pre-arm check: returns why arming is refused now, or None (the vehicle sets the fence's)
         self.arm_check: Callable[[], str | None] = lambda: None
+        #: MAV_CMD_DO_FENCE_ENABLE: ``(param1, peer) -> (MAV_RESULT, outs)`` (the vehicle sets the fence's)
+        self.fence_enable: Callable | None = None
         self._table: dict[int, Callable[[Command, Peer, float], tuple[int, list[Out]]]] = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm,
             mavlink.MAV_CMD_MISSION_START: self._mission_start,
@@ -144,6 +146,7 @@ class CommandService:
             mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._rtl,
             mavlink.MAV_CMD_DO_PAUSE_CONTINUE: self._pause_continue,
             mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self._reboot,
+            mavlink.MAV_CMD_DO_FENCE_ENABLE: self._fence_enable,
         }
 
     def execute(self, cmd: Command, peer: Peer, now: float) -> tuple[int, list[Out]]:
@@ -289,6 +292,11 @@ class CommandService:
                 mavlink.MAV_SEVERITY_WARNING, peer)
         self.reboot_requested = True
         return mavlink.MAV_RESULT_ACCEPTED, []
+
+    def _fence_enable(self, cmd: Command, peer: Peer, now: float):
+        if self.fence_enable is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED, []
+        return self.fence_enable(cmd.params[0], peer)
 
     def _capabilities(self, cmd: Command, peer: Peer, now: float):
         return mavlink.MAV_RESULT_ACCEPTED, [Out(autopilot_version_message(), peer)]

@@ -56,17 +56,33 @@ class FenceService:
         ``(base_mode, custom_mode, peer, now) -> (MAV_RESULT, outs)``: the vehicle's mode logic.
     mode : callable, optional
         The vehicle's custom mode now (hold does not replace SURFACE).
+    home_ne : callable, optional
+        Home (DO_SET_HOME) north/east of the origin, m: the centre of home circles (5005).
+    home_key : callable, optional
+        Changes when home moves (cheap, compared at every poll; ``home_ne`` is asked then).
+    enabled : callable, optional
+        The parameter FENCE_ENABLE (0: the fence is kept but not checked).
+    set_enabled : callable, optional
+        ``(value) -> None or why not``: sets FENCE_ENABLE (MAV_CMD_DO_FENCE_ENABLE).
     """
 
     handles = frozenset()  # fence items travel by the mission service
 
     def __init__(self, home: Callable[[], Home], action: Callable[[], float], armed: Callable[[], bool],
-                 request_mode: Callable | None = None, mode: Callable[[], int] | None = None) -> None:
+                 request_mode: Callable | None = None, mode: Callable[[], int] | None = None,
+                 home_ne: Callable[[], tuple[float, float]] = lambda: (0.0, 0.0),
+                 home_key: Callable[[], object] = lambda: None,
+                 enabled: Callable[[], bool] = lambda: True,
+                 set_enabled: Callable[[int], str | None] | None = None) -> None:
         self.home = home
         self.action = action
         self.armed = armed
         self.request_mode = request_mode
         self.mode = mode
+        self.home_ne = home_ne
+        self.home_key = home_key
+        self.enabled = enabled
+        self.set_enabled = set_enabled
         self.items: tuple = ()
         self.reset()
 
@@ -81,10 +97,28 @@ class FenceService:
         if self.items:
             self._fence()
 
+    def enable_command(self, value: float, peer=None) -> tuple[int, list[Out]]:
+        """MAV_CMD_DO_FENCE_ENABLE param1: 1 enable, 0 disable (FENCE_ENABLE), 2 disable the floor
+        only (this fence has no floor: nothing to do)."""
+        if value == 2.0:
+            return mavlink.MAV_RESULT_ACCEPTED, statustext("Fence: no floor (altitude) fence here, nothing disabled",
+                                                           mavlink.MAV_SEVERITY_INFO, peer)
+        if value not in (0.0, 1.0) or self.set_enabled is None:
+            return mavlink.MAV_RESULT_DENIED, statustext(
+                f"DO_FENCE_ENABLE param1 must be 0 (disable), 1 (enable) or 2 (floor only), got {value:g}",
+                mavlink.MAV_SEVERITY_WARNING, peer)
+        why = self.set_enabled(int(value))
+        if why is not None:
+            return mavlink.MAV_RESULT_FAILED, statustext(f"Fence not {'en' if value else 'dis'}abled: {why}",
+                                                         mavlink.MAV_SEVERITY_WARNING, peer)
+        what = "enabled" if value else "disabled (kept, not checked)"
+        return mavlink.MAV_RESULT_ACCEPTED, statustext(f"Fence {what} (FENCE_ENABLE {int(value)})", peer=None)
+
     def arm_refusal(self) -> str | None:
         """Why arming is refused now (outside the fence with FENCE_ACTION hold or surface), or None."""
         action = self._action()
-        if action is FenceAction.REPORT or self._position is None or not self._fence():
+        if (action is FenceAction.REPORT or self._position is None or not self.enabled()
+                or not self._fence()):
             return None
         zone = self.monitor.fence.violated(*self._position)
         if zone is None:
@@ -95,8 +129,8 @@ class FenceService:
 
     @property
     def present(self) -> bool:
-        """A fence is stored (SYS_STATUS MAV_SYS_STATUS_GEOFENCE present / enabled)."""
-        return bool(self.monitor.fence)
+        """A fence is stored and enabled (SYS_STATUS MAV_SYS_STATUS_GEOFENCE present / enabled)."""
+        return bool(self.enabled()) and bool(self._fence())
 
     @property
     def breached(self) -> bool:
@@ -110,11 +144,14 @@ class FenceService:
         self._next_check_s = -math.inf
         self._fence()
 
+    def _frame(self) -> tuple:
+        return self.home(), self.home_key()
+
     def _fence(self) -> Fence:
-        home = self.home()
-        if home != self._home_used:  # a new fence or a new home: the zones in the new frame
-            self._home_used = home
-            self.monitor.set_fence(Fence.from_items(self.items, home))
+        frame = self._frame()
+        if frame != self._home_used:  # a new fence, origin or home: the zones in the new frame
+            self._home_used = frame
+            self.monitor.set_fence(Fence.from_items(self.items, frame[0], tuple(map(float, self.home_ne()))))
         return self.monitor.fence
 
     def status_message(self):
@@ -132,8 +169,11 @@ class FenceService:
         wall clock ``now``) when due; returns what to send. FENCE_STATUS's period is wall time."""
         if not (self.items or self.monitor.fence):
             return []
+        if not self.enabled():  # FENCE_ENABLE 0: no checks, no FENCE_STATUS (as ArduPilot)
+            self.monitor.breached, self.monitor.zone, self._acted = False, None, False  # decided afresh when enabled
+            return []
         t = now if sim_t is None else sim_t
-        moved_home = self.home() != self._home_used  # (the frame moved under a plant standing still)
+        moved_home = self._frame() != self._home_used  # (the frame moved under a plant standing still)
         due = not self._acted and self.monitor.breached and self.armed()  # armed while outside
         if t < self._next_check_s and now < self._next_status_s and not moved_home and not due:
             return []

@@ -103,6 +103,8 @@ PARAMS: tuple[ParamDef, ...] = (
        "from home is refused at upload (MAV_MISSION_INVALID_PARAM5_X / 6_Y), docs/missions.md"),
     _i("FENCE_ACTION", 1, 0, 2, "", "on a fence breach (armed): 0 report only, 1 hold (POSHOLD), "
        "2 surface (SURFACE); FENCE_STATUS and STATUSTEXT always"),
+    _i("FENCE_ENABLE", 1, 0, 1, "", "1: a stored fence is checked (breaches, FENCE_ACTION, no arming outside); "
+       "0: kept but not checked; MAV_CMD_DO_FENCE_ENABLE sets it (MAVProxy fence enable/disable)"),
     # the controller's tunables (thesis table 3.1 gains...): ruvifist_hil/control/params.py, the
     # one table of the sim and the controller process (a limit's NaN, "capacity", travels as 0)
     *(_r(p.mavlink_id, p.wire_default, p.lo, p.hi, p.unit, p.doc) for p in CONTROL_PARAMS),

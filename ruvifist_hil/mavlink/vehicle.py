@@ -94,17 +94,22 @@ class Autopilot:
         # the fence (stored by the mission service) against the plant's position; FENCE_ACTION
         # switches mode through the vehicle's own mode logic, as a ground station's request would
         self.fence = FenceService(self.home, lambda: self.params["FENCE_ACTION"], lambda: self.state.armed,
-                                  self._fence_mode, lambda: self.state.mode)
+                                  self._fence_mode, lambda: self.state.mode,
+                                  lambda: self.homes.home_ned()[:2], self.homes.key,
+                                  lambda: self.params["FENCE_ENABLE"] == 1,
+                                  lambda value: self.params.set("FENCE_ENABLE", value))
         self.fence.set_items(self.mission.fence_items)
         self.param = ParamService(self.params)
         self.telemetry = TelemetryService(lambda name: self.params[name], self.home)
         self.hil = HilService(self.params, self.home, dt_s)
         self.manual = ManualControlService(tcm, self.params["SIM_VOLTAGE"], t200) if tcm is not None else None
         self.modes = Modes(self.state, self.heartbeat, self.mission, self.homes,
-                           lambda: (self.snapshot.x[0:3], self.snapshot.x[3:7]))
+                           lambda: (self.snapshot.x[0:3], self.snapshot.x[3:7]),
+                           lambda: self.params["SURFACE_DEPTH"])
         self.command = CommandService(self.heartbeat, self.mission, self.produce,
                                       self._set_interval, self._get_interval, self.modes, self.homes)
         self.command.arm_check = self.fence.arm_refusal  # no arming outside the fence (hold/surface)
+        self.command.fence_enable = self.fence.enable_command
         self.ftp = FtpService()
         self.services = [s for s in (self.heartbeat, self.mission, self.param, self.command,
                                      self.telemetry, self.hil, self.manual, self.homes, self.modes,

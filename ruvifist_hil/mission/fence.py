@@ -4,7 +4,8 @@ Fence items (``mission_type`` FENCE, MAVLink common.xml ``MAV_CMD_NAV_FENCE_*``)
 
 * ``FENCE_POLYGON_VERTEX_INCLUSION`` / ``_EXCLUSION``: one item per vertex, param1 = the
   polygon's vertex count, the vertices of one polygon consecutive;
-* ``FENCE_CIRCLE_INCLUSION`` / ``_EXCLUSION``: centre in x/y, param1 = radius, m.
+* ``FENCE_CIRCLE_INCLUSION`` / ``_EXCLUSION``: centre in x/y, param1 = radius, m;
+* ``FENCE_HOME_CIRCLE_INCLUSION`` (ArduPilot's 5005): an inclusion circle centred on home, x/y ignored.
 
 The vehicle is inside the fence when it is inside **every** inclusion zone and outside every
 exclusion zone (ArduPilot's rule, ``AC_PolyFence_loader::breached``; PX4 asks for any one
@@ -26,7 +27,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.geo import Home
-from ruvifist_hil.mission.items import (CIRCLE_COMMANDS, INCLUSION_COMMANDS, POLYGON_COMMANDS,
+from ruvifist_hil.mission.items import (CIRCLE_COMMANDS, HOME_CIRCLE_INCLUSION, INCLUSION_COMMANDS, POLYGON_COMMANDS,
                                         MissionItem, MissionItemError, to_local_ned)
 
 
@@ -107,8 +108,11 @@ class Fence:
     zones: tuple[Zone, ...] = ()
 
     @classmethod
-    def from_items(cls, items: Sequence[MissionItem], home: Home) -> "Fence":
-        """Zones of checked fence items (:func:`check_fence`), in the NED frame around ``home``."""
+    def from_items(cls, items: Sequence[MissionItem], home: Home,
+                   home_ne: tuple[float, float] = (0.0, 0.0)) -> "Fence":
+        """Zones of checked fence items (:func:`check_fence`), in the NED frame around ``home``
+        (the frame origin); ``home_ne`` is where home-centred circles are (home moved by
+        DO_SET_HOME, north/east of the origin)."""
         zones, i = [], 0
         while i < len(items):
             it = items[i]
@@ -119,7 +123,9 @@ class Fence:
                 zones.append(Zone(inclusion, it.seq, polygon=pts))
                 i += n
                 continue
-            if it.command in CIRCLE_COMMANDS:
+            if it.command == HOME_CIRCLE_INCLUSION:
+                zones.append(Zone(True, it.seq, center=tuple(map(float, home_ne)), radius_m=float(it.param1)))
+            elif it.command in CIRCLE_COMMANDS:
                 zones.append(Zone(inclusion, it.seq, center=to_local_ned(it, home)[:2],
                                   radius_m=float(it.param1)))
             i += 1

@@ -32,8 +32,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.geo import Home
 from ruvifist_hil.mission.fence import check_fence
-from ruvifist_hil.mission.items import (CIRCLE_COMMANDS, FENCE, GLOBAL_REL_FRAMES, INCLUSION_COMMANDS, LOCAL_FRAMES,
-                                        LOCAL_SCALE, POLYGON_COMMANDS, POSITION_COMMANDS, RALLY, MissionItem,
+from ruvifist_hil.mission.items import (CIRCLE_COMMANDS, FENCE, GLOBAL_REL_FRAMES, HOME_CIRCLE_INCLUSION,
+                                        INCLUSION_COMMANDS, LOCAL_FRAMES, LOCAL_SCALE, POLYGON_COMMANDS, POSITION_COMMANDS, RALLY, MissionItem,
                                         MissionItemError, check_item)
 
 WPL_HEADER = "QGC WPL 110"
@@ -333,7 +333,8 @@ def _fence_json(items: Sequence[MissionItem], home: Home) -> dict:
             i += n
             continue
         if it.command in CIRCLE_COMMANDS:
-            circles.append({"circle": {"center": list(_xy(it)), "radius": float(it.param1)},
+            center = [home.lat_deg, home.lon_deg] if it.command == HOME_CIRCLE_INCLUSION else list(_xy(it))
+            circles.append({"circle": {"center": center, "radius": float(it.param1)},
                             "inclusion": inclusion, "version": 1})
         i += 1
     doc = {"circles": circles, "polygons": polygons, "version": 2}

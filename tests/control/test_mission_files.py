@@ -264,3 +264,10 @@ def test_return_to_launch_ends_the_path_at_home_at_the_depth_before_it():
     assert path.speed_max_mps.tolist() == [math.inf, pytest.approx(0.4)]
     back, _ = loads_plan(dumps_plan(items, HOME))
     assert same_mission(back, items)
+
+
+def test_a_home_circle_is_saved_as_a_circle_on_the_plan_home():
+    home_circle = MissionItem(0, mavlink.MAV_FRAME_GLOBAL, 5005, 25.0, mission_type=FENCE)  # MAVProxy addhomecircle
+    doc = json.loads(dumps_plan(sample_items(), HOME, fence=[home_circle]))
+    assert doc["geoFence"]["circles"] == [{"circle": {"center": [HOME.lat_deg, HOME.lon_deg], "radius": 25.0},
+                                           "inclusion": True, "version": 1}]

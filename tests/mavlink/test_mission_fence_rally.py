@@ -344,3 +344,41 @@ def test_a_stored_fence_an_upload_would_refuse_is_set_aside_and_said_at_start(tm
     [problem] = a.mission.problems
     assert problem.startswith(f"Stored fence not loaded: {why}") and "kept as fence.json.bad-" in problem
     assert any(p.name.startswith("fence.json.bad-") for p in tmp_path.iterdir())
+
+
+def _command(a, command, *params, now=0.0):
+    p = list(params) + [0.0] * (7 - len(params))
+    outs = a.handle(wire(mavlink.MAVLink_command_long_message(1, 1, command, 0, *p)), A, now)
+    return of_type(outs, "COMMAND_ACK")[0].result, texts(outs)
+
+
+def test_a_home_circle_is_centred_on_home_and_follows_do_set_home():
+    a = Autopilot()
+    a.params.set("FENCE_ACTION", 0)
+    home_circle = MissionItem(0, mavlink.MAV_FRAME_GLOBAL, 5005, 10.0, mission_type=FENCE)  # x/y ignored (0, 0)
+    assert acks(send(a, [home_circle], FENCE)) == [(mavlink.MAV_MISSION_ACCEPTED, FENCE)]
+    assert of_type(_at(a, 0.0, 8.0, 1.0), "FENCE_STATUS")[0].breach_status == 0
+    assert texts(_at(a, 0.0, 12.0, 1.2)) == [
+        "Fence breach at 0.0 m N, 12.0 m E of the origin: inclusion circle of 10 m (item 0)"]
+    lat, lon, _ = DEFAULT_HOME.to_geodetic(0.0, 20.0, 0.0)
+    assert _command(a, mavlink.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, lat, lon, DEFAULT_HOME.alt_m, now=1.3)[0] == 0
+    _at(a, 0.0, 12.0, 1.4)  # home 20 m east: the circle with it (the breach state decided afresh)
+    assert not a.fence.breached and of_type(_at(a, 0.0, 12.0, 2.5), "FENCE_STATUS")[0].breach_status == 0
+    assert "inclusion circle of 10 m" in texts(_at(a, 0.0, 0.0, 2.6))[0]  # 20 m from home now
+
+
+def test_do_fence_enable_0_keeps_the_fence_unchecked_and_1_checks_it_again():
+    a = _vehicle_with_fence(1)
+    _at(a, 0.0, 30.0, 1.0)
+    assert _command(a, mavlink.MAV_CMD_DO_FENCE_ENABLE, 0, now=1.0) == (
+        mavlink.MAV_RESULT_ACCEPTED, ["Fence disabled (kept, not checked) (FENCE_ENABLE 0)"])
+    assert a.params["FENCE_ENABLE"] == 0 and len(a.mission.fence_items) == 8
+    for t in (1.5, 2.5):  # no FENCE_STATUS, no breach
+        assert [o for o in _at(a, 0.0, 35.0, t) if o.msg.get_type() in ("FENCE_STATUS", "STATUSTEXT")] == []
+    assert not a.fence.present and not a.fence.breached
+    assert _arm(a, 2.6)[0] == mavlink.MAV_RESULT_ACCEPTED  # no pre-arm fence check either
+    a.state.mode = CustomMode.AUTO
+    assert _command(a, mavlink.MAV_CMD_DO_FENCE_ENABLE, 1, now=3.0)[0] == mavlink.MAV_RESULT_ACCEPTED
+    outs = _at(a, 0.0, 35.0, 3.1)  # still outside: a breach again, and its action
+    assert "Fence action: hold" in texts(outs) and a.state.mode is CustomMode.POSHOLD
+    assert _command(a, mavlink.MAV_CMD_DO_FENCE_ENABLE, 3, now=3.2)[0] == mavlink.MAV_RESULT_DENIED

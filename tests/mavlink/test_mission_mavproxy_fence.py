@@ -1,6 +1,7 @@
 """MAVProxy (a real ground station, driven on its console) loads and lists a fence and rally
 points: ``fence load/list``, ``rally load/list`` over the mission protocol (mission_type FENCE
-and RALLY), a bad fence refused with the spec's code while the old one is kept. One session."""
+and RALLY), a bad fence refused with the spec's code while the old one is kept, ``fence
+addhomecircle`` and ``fence enable/disable``. One session."""
 import re
 
 import pytest
@@ -49,10 +50,23 @@ def test_mavproxy_fence_and_rally_load_and_list(sim, mavproxy, tmp_path):  # noq
     lat = float(listed[4].split()[2])
     assert lat == pytest.approx(43.7681, abs=2e-7)
 
+    # a home-centred inclusion circle (ArduPilot's 5005), added to the fence MAVProxy holds
+    mp.send("fence addhomecircle 50")
+    mp.expect(r"Got MISSION_ACK: TYPE_FENCE: ACCEPTED")
+    assert [(i.command, i.param1) for i in mission.fence_items][-1] == (5005, 50.0)
+    assert len(mission.fence_items) == 7
+    params = sim.server.autopilot.params
+    mp.send("fence disable")  # MAV_CMD_DO_FENCE_ENABLE 0: FENCE_ENABLE 0, the fence kept
+    mp.expect(r"Got COMMAND_ACK: DO_FENCE_ENABLE: ACCEPTED")
+    assert params["FENCE_ENABLE"] == 0 and not sim.server.autopilot.fence.present
+    mp.send("fence enable")
+    mp.expect(r"Got COMMAND_ACK: DO_FENCE_ENABLE: ACCEPTED")
+    assert params["FENCE_ENABLE"] == 1 and len(mission.fence_items) == 7
+
     mp.send(f"fence load {tmp_path / 'bad_fence.txt'}")
     mp.expect(r"Got MISSION_ACK: TYPE_FENCE: INVALID_PARAM1")
     mp.expect(r"Fence rejected, item 0: polygon of 4 vertices")
-    assert len(mission.fence_items) == 6  # the old fence kept
+    assert len(mission.fence_items) == 7  # the old fence kept
 
     mp.send(f"rally load {tmp_path / 'rally.txt'}")
     mp.expect(r"Got MISSION_ACK: TYPE_RALLY: ACCEPTED")
@@ -60,4 +74,4 @@ def test_mavproxy_fence_and_rally_load_and_list(sim, mavproxy, tmp_path):  # noq
     mp.send("rally list")
     listed = [mp.expect(r"^5100 3 ") for _ in range(2)]
     assert [float(line.split()[4]) for line in listed] == [-2.0, 0.0]
-    assert len(mission.fence_items) == 6 and not any(re.search(r"Traceback", line) for line in mp.drain())
+    assert len(mission.fence_items) == 7 and not any(re.search(r"Traceback", line) for line in mp.drain())

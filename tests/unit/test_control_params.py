@@ -150,7 +150,7 @@ def test_the_vehicles_parameter_definitions_are_the_table():
             (p.mavlink_id, f32(p.wire_default), p.lo, p.hi, p.unit, p.doc)
         assert d.type == vehicle_param.REAL32 and not d.whole and not d.read_only
     others = [i for i in ids if i not in BY_ID]
-    assert len(others) == 34 and len(PARAMS) == 69  # the count README.md and docs state
+    assert len(others) == 35 and len(PARAMS) == 70  # the count README.md and docs state
 
 
 def test_wire_values_zero_is_capacity_for_limits_only():
