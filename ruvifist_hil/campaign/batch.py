@@ -60,29 +60,53 @@ _drop_stale_cache()
 
 from ruvifist_hil import offline as _offline
 
-#: Upper bound of one batch's record slab, bytes.
-SLAB_BYTES = 128 * 2 ** 20
+#: Upper bound of one batch's series slab, bytes.
+SLAB_BYTES = 64 * 2 ** 20
 #: Status of a case after the kernel.
 ST_DONE, ST_DIVERGED, ST_BAD_PWM = 0, 1, 2
+#: The per-step series the kernel keeps (what metrics_of reduces whole: the rms sums and the
+#: energy through the T200 current table), per step: cross-track, depth error, 8 thrusts.
+S_CROSS, S_DEPTH, S_THRUST, N_SERIES = 0, 1, 2, 2 + fast.N_THR
+#: Extremes kept on the fly (NaN-propagating like np.max/np.min): z min/max, |roll|, |pitch| max.
+E_ZMIN, E_ZMAX, E_ROLL, E_PITCH = range(4)
 
 _D_REACHED = ctl.W_DIAG + ctl.D["reached_seq"]
 _D_COMPLETE = ctl.W_DIAG + ctl.D["complete"]
-_W_DIAG, _W_PWM, _N_DIAG = ctl.W_DIAG, ctl.W_PWM, len(ctl.DIAG_NAMES)
-_C_T, _C_X, _C_D = _offline.COL_T, _offline.COL_X, _offline.COL_DIAG
-_C_F, _C_PWM = _offline.COL_THRUST, _offline.COL_PWM
+_D_CROSS = ctl.W_DIAG + ctl.D["cross_track_m"]
+_D_DEPTH = ctl.W_DIAG + ctl.D["depth_error_m"]
+_D_ROLL = ctl.W_DIAG + ctl.D["roll_rad"]
+_D_PITCH = ctl.W_DIAG + ctl.D["pitch_rad"]
+_W_PWM = ctl.W_PWM
 _N_BODY, _N_THR = fast.N_BODY, fast.N_THR
 _PWM_MIN, _PWM_MAX = 1100.0, 1900.0  # the Basic ESC's saturation (sim.fast.set_pwm)
 
 
 @njit(cache=True, nogil=True)
-def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, REC, REACHED, OUT):
+def _max(m, v):
+    """np.max's answer so far: NaN once a NaN was seen."""
+    if m != m or v != v or v > m:
+        return v if m == m else m
+    return m
+
+
+@njit(cache=True, nogil=True)
+def _min(m, v):
+    if m != m or v != v or v < m:
+        return v if m == m else m
+    return m
+
+
+@njit(cache=True, nogil=True)
+def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, SER, EXT, XLAST, REACHED, OUT):
     """Fly every case of the batch.
 
     X (N, 21) plant states (in place: the final state), P (N, P_SIZE) packed vehicles, G (N, ng)
     T200 grids (NG[i] used), RING (N, nd, 8) dead-time rings at neutral (ND[i] used), CW (N,
     W_SIZE) controller work vectors after reset, PM (N, 4, m) inverse T200 curves, wp the
     mission's waypoint table, NMAX (N,) step budgets, work a plant scratch (fast.new_work()).
-    Out: REC (N, n, N_COLUMNS) the offline record, REACHED (N, n_wp, 2) (seq, t), OUT (N, 4):
+    Out, of the offline record's rows (state and thrust at t, before the step; diagnostics and
+    PWM of the controller's step at t): SER (N, n, N_SERIES) the series, EXT (N, 4) the extremes
+    (``E_*``), XLAST (N, 13) the last row's state, REACHED (N, n_wp, 2) (seq, t), OUT (N, 4):
     steps, status, waypoint index, reached count.
     """
     n_cases = X.shape[0]
@@ -98,26 +122,29 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, REC, REACHED, O
         ring = RING[i]
         cw = CW[i]
         pmap = PM[i]
-        rec = REC[i]
+        ser = SER[i]
         head = 0
         k_wp = 0
         n_reached = 0
         status = ST_DONE
         n_max = NMAX[i]
         steps = n_max
+        z_min, z_max = np.inf, -np.inf
+        roll_max, pitch_max = -np.inf, -np.inf
         for k in range(n_max):
             t = k * dt
             k_wp = ctl.packed_step(t, x[:_N_BODY], k_wp, wp, cw, pmap)
-            # the record row of ruvifist_hil.offline: t | x | diagnostics | thrust | PWM
-            row = rec[k]
-            row[_C_T] = t
-            for j in range(_N_BODY):
-                row[_C_X + j] = x[j]
-            for j in range(_N_DIAG):
-                row[_C_D + j] = cw[_W_DIAG + j]
+            # what metrics_of reads of the record row t | x | diagnostics | thrust | PWM
+            row = ser[k]
+            row[S_CROSS] = cw[_D_CROSS]
+            row[S_DEPTH] = cw[_D_DEPTH]
             for j in range(_N_THR):
-                row[_C_F + j] = x[_N_BODY + j]
-                row[_C_PWM + j] = cw[_W_PWM + j]
+                row[S_THRUST + j] = x[_N_BODY + j]
+            z_min = _min(z_min, x[2])
+            z_max = _max(z_max, x[2])
+            roll_max = _max(roll_max, abs(cw[_D_ROLL]))
+            pitch_max = _max(pitch_max, abs(cw[_D_PITCH]))
+            backup[:] = x
             finite = True
             for j in range(_N_THR):
                 v = cw[_W_PWM + j]
@@ -137,7 +164,6 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, REC, REACHED, O
                 for j in range(_N_THR):
                     applied[j] = cmd[j]
             fast.steady_thrust(applied, grid, f_ss)
-            backup[:] = x
             if fast.step(x, f_ss, p, dt, work) < 0:
                 x[:] = backup
                 status, steps = ST_DIVERGED, k + 1
@@ -150,6 +176,9 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, REC, REACHED, O
                 if cw[_D_COMPLETE] != 0.0:
                     steps = k + 1
                     break
+        XLAST[i] = backup[:_N_BODY]
+        EXT[i, E_ZMIN], EXT[i, E_ZMAX] = z_min, z_max
+        EXT[i, E_ROLL], EXT[i, E_PITCH] = roll_max, pitch_max
         OUT[i, 0] = steps
         OUT[i, 1] = status
         OUT[i, 2] = k_wp
@@ -158,19 +187,19 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, REC, REACHED, O
 
 def batch_size(n_max: int, limit: int = 64) -> int:
     """Cases per kernel call for a mission of ``n_max`` steps: the slab stays under SLAB_BYTES."""
-    return max(1, min(limit, SLAB_BYTES // (n_max * _offline.N_COLUMNS * 8)))
+    return max(1, min(limit, SLAB_BYTES // (n_max * N_SERIES * 8)))
 
 
 _SLAB: list[np.ndarray] = []
 
 
 def _slab(n: int, n_max: int) -> np.ndarray:
-    """A (n, n_max, N_COLUMNS) record slab, reused from call to call (a worker flies chunk after
+    """A (n, n_max, N_SERIES) series slab, reused from call to call (a worker flies chunk after
     chunk: its pages are faulted in once, not per chunk)."""
-    need = n * n_max * _offline.N_COLUMNS
+    need = n * n_max * N_SERIES
     if not _SLAB or _SLAB[0].size < need:
         _SLAB[:] = [np.empty(need)]
-    return _SLAB[0][:need].reshape((n, n_max, _offline.N_COLUMNS))
+    return _SLAB[0][:need].reshape((n, n_max, N_SERIES))
 
 
 def fly_setups(setups, dt: float):
@@ -182,16 +211,42 @@ def fly_setups(setups, dt: float):
     n_max = max(int(math.ceil(s.t_max_s / dt)) + 1 for s in setups)
     size = batch_size(n_max)
     slab = _slab(min(size, len(setups)), n_max)
+    controllers = _Controllers()
     for k in range(0, len(setups), size):
-        out += _fly(setups[k:k + size], dt, slab)
+        out += _fly(setups[k:k + size], dt, slab, controllers)
     return out
 
 
-def _fly(setups, dt: float, slab: np.ndarray):
-    from ruvifist_hil.control.controller import Controller
+class _Controllers:
+    """The controllers' packed buffers of a batch's cases: one Controller is built per controller
+    vehicle (its thrust configuration, T200 map and voltage: the allocator's and the PWM map's
+    set-up, most of the cost), and a case's parameters are then set on a copy of its freshly
+    reset buffer, as Controller(params=...) sets them on its defaults (set_param in the order
+    given; capacity defaults fill the limits not given)."""
+
+    def __init__(self) -> None:
+        self._base: dict = {}  # (id(vehicle), allocation) -> (vehicle, controller, reset work)
+
+    def packed(self, setup):
+        from ruvifist_hil.control.controller import Controller
+
+        key = (id(setup.controller_vehicle), setup.allocation)
+        hit = self._base.get(key)
+        if hit is None or hit[0] is not setup.controller_vehicle:
+            c = Controller.for_vehicle(setup.path, setup.controller_vehicle,
+                                       allocation=setup.allocation)
+            hit = self._base[key] = (setup.controller_vehicle, c, c.packed[0].copy())
+        _, c, reset = hit
+        work, pmap, external = c.packed
+        work[:] = reset
+        for name, value in setup.params.items():
+            c.set_param(name, value)
+        return work.copy(), pmap, external, c.params
+
+
+def _fly(setups, dt: float, slab: np.ndarray, controllers: _Controllers):
     from ruvifist_hil.control.guidance.path import COL_SEQ
     from ruvifist_hil.mission import budget
-    from ruvifist_hil.offline import metrics_of
 
     from .single import BAD_PWM, DIVERGED, failure_text
 
@@ -199,9 +254,8 @@ def _fly(setups, dt: float, slab: np.ndarray):
     wp = path.table()
     n = len(setups)
     nmax = np.array([int(math.ceil(s.t_max_s / dt)) + 1 for s in setups])
-    controllers = [Controller.for_vehicle(s.path, s.controller_vehicle, params=s.params,
-                                          allocation=s.allocation) for s in setups]
-    if any(c._external for c in controllers):  # allocation in Python: not in the kernel
+    packed = [controllers.packed(s) for s in setups]
+    if any(external for _, _, external, _ in packed):  # allocation in Python: not in the kernel
         raise ValueError("the batch kernel needs a structured or pinv allocation")
     grids = [s.plant_vehicle.t200.at_voltage(s.plant_vehicle.voltage_v)[0] for s in setups]
     nds = [int(round(s.plant_vehicle.dead_time_s / dt)) for s in setups]
@@ -210,31 +264,27 @@ def _fly(setups, dt: float, slab: np.ndarray):
     G = np.zeros((n, max(len(g) for g in grids)))
     RING = np.full((n, max(max(nds), 1), fast.N_THR), 1500.0)  # PWM_NEUTRAL_US
     CW = np.zeros((n, ctl.W_SIZE))
-    PM = np.zeros((n, 4, max(c._pmap.shape[1] for c in controllers)))
-    for i, (s, c, g) in enumerate(zip(setups, controllers, grids)):
+    PM = np.zeros((n, 4, max(pmap.shape[1] for _, pmap, _, _ in packed)))
+    for i, (s, (work, pmap, _, _), g) in enumerate(zip(setups, packed, grids)):
         X[i, :fast.N_BODY] = s.x0  # Plant.reset
         X[i, 3:7] /= np.linalg.norm(X[i, 3:7])
         P[i] = fast.pack(s.plant_vehicle, s.current_ned, lag=True)
         G[i, :len(g)] = g
-        CW[i] = c._work
-        PM[i, :, :c._pmap.shape[1]] = c._pmap
-    REC = slab[:n]
+        CW[i] = work
+        PM[i, :, :pmap.shape[1]] = pmap
+    SER = slab[:n]
+    EXT = np.zeros((n, 4))
+    XLAST = np.zeros((n, fast.N_BODY))
     REACHED = np.zeros((n, len(path), 2))
     OUT = np.zeros((n, 4))
     fly_batch(X, P, G, np.array([len(g) for g in grids]), RING, np.array(nds), CW, PM, wp,
-              float(dt), nmax, fast.new_work(), REC, REACHED, OUT)
+              float(dt), nmax, fast.new_work(), SER, EXT, XLAST, REACHED, OUT)
     results = []
-    for i, (s, c) in enumerate(zip(setups, controllers)):
+    for i, (s, (_, _, _, params)) in enumerate(zip(setups, packed)):
         steps, status, k_wp, n_reached = (int(v) for v in OUT[i])
         completed = k_wp >= len(wp)
         reached = [(int(REACHED[i, j, 0]), float(REACHED[i, j, 1])) for j in range(n_reached)]
-        voltage = s.plant_vehicle.voltage_v
-        rec = REC[i, :steps]
-        current = np.asarray(s.plant_vehicle.t200.current_for_thrust_a(
-            rec[:, _offline.COL_THRUST:_offline.COL_PWM], voltage))
-        m = metrics_of(rec, current, path, dt=dt, completed=completed, voltage_v=voltage,
-                       reached=reached, params=c.params, wall_s=None, allocation=s.allocation,
-                       current_ned=s.current_ned)
+        m = _metrics(SER[i, :steps], EXT[i], XLAST[i], s, path, dt, completed, reached, params)
         failure = None
         t_last = (steps - 1) * dt
         if status == ST_DIVERGED:
@@ -251,3 +301,44 @@ def _fly(setups, dt: float, slab: np.ndarray):
         m["t_max_s"] = s.t_max_s
         results.append((m, failure))
     return results
+
+
+def _metrics(ser, ext, x_end, s, path, dt, completed, reached, params) -> dict:
+    """:func:`ruvifist_hil.offline.metrics_of` of the record the kernel did not keep, from its
+    series and extremes: the same NumPy reductions of the same numbers (every sum over a whole
+    column is taken over a contiguous copy there too: ``cross ** 2``, the current table), so
+    the same floats. tests/campaign/test_kernel.py compares the two key for key: a change of
+    metrics_of shows there."""
+    voltage = s.plant_vehicle.voltage_v
+    cross = ser[:, S_CROSS]
+    depth_err = ser[:, S_DEPTH]
+    current = np.asarray(s.plant_vehicle.t200.current_for_thrust_a(
+        ser[:, S_THRUST:S_THRUST + _N_THR], voltage))
+    steps = len(ser)
+    duration = steps * dt
+    final = path.ned[-1]
+    return {
+        "completed": bool(completed),
+        "duration_s": round(duration, 6),
+        "wall_s": None,
+        "steps": steps,
+        "real_time_factor": _offline.real_time_factor(duration, None),
+        "max_cross_track_m": float(np.max(np.abs(cross))),
+        "rms_cross_track_m": float(np.sqrt(np.mean(cross ** 2))),
+        "max_depth_error_m": float(np.max(np.abs(depth_err))),
+        "min_depth_m": float(ext[E_ZMIN]),
+        "max_depth_m": float(ext[E_ZMAX]),
+        **_offline.steady_depth_metrics(np.arange(steps) * dt, depth_err,
+                                        _offline.DEPTH_REACHED_M),
+        "energy_wh": float(np.sum(current) * voltage * dt / 3600.0),
+        "final_position_error_m": float(np.hypot(x_end[0] - final[0], x_end[1] - final[1])),
+        "max_roll_deg": float(np.degrees(ext[E_ROLL])),
+        "max_pitch_deg": float(np.degrees(ext[E_PITCH])),
+        "path_length_m": float(path.cumulative_m[-1]),
+        "waypoints": len(path),
+        "waypoints_reached": [{"seq": int(q), "t_s": round(float(tr), 6)} for q, tr in reached],
+        "allocation": s.allocation,
+        "current_ned_mps": [float(c) for c in s.current_ned],
+        "voltage_v": float(voltage),
+        "params": dict(params or {}),
+    }
