@@ -76,16 +76,16 @@ def run(args: argparse.Namespace) -> int:
             print(text, flush=True)
 
     from ruvifist_hil.mission import sanity
-    from ruvifist_hil.mission.files import load_mission_with_home
+    from ruvifist_hil.mission.files import load_plan
     from ruvifist_hil.mission.geo import DEFAULT_HOME
 
-    try:  # the sim refuses such a mission at upload (default MIS_MAX_DIST_M): said before starting it
-        items, home = load_mission_with_home(args.mission)
+    try:  # the sim refuses such a mission or rally point at upload (default MIS_MAX_DIST_M): said before starting it
+        plan = load_plan(args.mission)
     except MissionFileError as exc:
         print(f"ruvifist-hil demo: {exc}", file=sys.stderr)
         return 2
-    if (refused := sanity.first_problem(items, home or DEFAULT_HOME)) is not None:
-        print(f"ruvifist-hil demo: {args.mission}: {sanity.refusal_text(refused)}", file=sys.stderr)
+    if (refused := sanity.plan_refusal(plan.mission, plan.rally, plan.home or DEFAULT_HOME)) is not None:
+        print(f"ruvifist-hil demo: {args.mission}: {refused}", file=sys.stderr)
         return 2
     mode = "real time" if args.realtime else "lockstep"
     print(f"HIL demo ({mode}): sim and controller on loopback, mission {args.mission}", flush=True)

@@ -61,7 +61,7 @@ def main(args: argparse.Namespace) -> int:
 
     from ruvifist_hil.control.controller import PARAM_IDS, PARAM_NAMES
     from ruvifist_hil.mission.geo import DEFAULT_HOME
-    from ruvifist_hil.mission.files import MissionFileError, load_mission_with_home
+    from ruvifist_hil.mission.files import MissionFileError, load_plan
     from ruvifist_hil.mission.items import MissionItemError
     from ruvifist_hil.mission import sanity
     from ruvifist_hil.offline import run_offline, write_outputs
@@ -80,11 +80,15 @@ def main(args: argparse.Namespace) -> int:
     stop = []
     signals.on_stop(lambda: stop.append(True))  # Ctrl-C, SIGTERM, SIGHUP: what was flown is written
     try:
-        items, home = load_mission_with_home(args.mission)
+        plan = load_plan(args.mission)
+        items, home = plan.mission, plan.home
         # the vehicle's own upload check (default MIS_MAX_DIST_M): refused there, not flown here
-        if (refused := sanity.first_problem(items, home or DEFAULT_HOME)) is not None:
-            print(f"ruvifist-hil run: {args.mission}: {sanity.refusal_text(refused)}", file=sys.stderr)
+        if (refused := sanity.plan_refusal(items, plan.rally, home or DEFAULT_HOME)) is not None:
+            print(f"ruvifist-hil run: {args.mission}: {refused}", file=sys.stderr)
             return 2
+        if plan.fence or plan.rally:  # checked above as the vehicle would, but nothing offline uses them
+            print(f"{args.mission}: its geofence ({len(plan.fence)} items) and rally points ({len(plan.rally)}) "
+                  "are not used offline: the fence is enforced by the sim (ruvifist-hil demo / sim)", flush=True)
         vehicle = sim.load_vehicle(args.vehicle)
         print(f"{args.mission}: flying {len(items)} items offline...", flush=True)
         result = run_offline(items, home or DEFAULT_HOME, vehicle=vehicle,

@@ -33,8 +33,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mission.geo import Home
 from ruvifist_hil.mission.fence import check_fence
 from ruvifist_hil.mission.items import (CIRCLE_COMMANDS, FENCE, GLOBAL_REL_FRAMES, HOME_CIRCLE_INCLUSION,
-                                        INCLUSION_COMMANDS, LOCAL_FRAMES, LOCAL_SCALE, POLYGON_COMMANDS, POSITION_COMMANDS, RALLY, MissionItem,
-                                        MissionItemError, check_item)
+                                        INCLUSION_COMMANDS, LOCAL_FRAMES, LOCAL_SCALE, POLYGON_COMMANDS,
+                                        POSITION_COMMANDS, RALLY, MissionItem, MissionItemError, check_item)
 
 WPL_HEADER = "QGC WPL 110"
 #: QGC's vehicleType for a submarine (MAV_TYPE_SUBMARINE) and firmwareType ArduPilot.

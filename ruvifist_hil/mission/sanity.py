@@ -13,8 +13,9 @@ well formed (:func:`~ruvifist_hil.mission.items.check_item`):
 Mission items with a position and rally points are checked; fence vertices and circles are
 not (a fence may well reach beyond the missions flown inside it). The mission service
 (:mod:`ruvifist_hil.mavlink.mission`) refuses such an upload at the item with the code above and
-a STATUSTEXT ``Mission rejected, item N: <reason>``; ``ruvifist-hil run`` and ``demo`` print
-the same reason (:func:`first_problem`) and do not fly.
+a STATUSTEXT ``Mission rejected, item N: <reason>`` (``Rally points rejected, ...`` for a rally
+point); ``ruvifist-hil run`` and ``demo`` print the same words for a plan's mission and rally
+points (:func:`plan_refusal`) and do not fly.
 """
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ from collections.abc import Iterable
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.geo import Home
-from ruvifist_hil.mission.items import POSITION_COMMANDS, RALLY, MissionItem, MissionItemError, to_local_ned
+from ruvifist_hil.mission.items import (MISSION, POSITION_COMMANDS, RALLY, TYPE_NAMES, MissionItem, MissionItemError,
+                                        to_local_ned)
 
 #: Default of MIS_MAX_DIST_M, m: a lake or harbour survey; the thesis missions stay within 50 m.
 DEFAULT_MAX_DIST_M = 1000.0
@@ -64,6 +66,16 @@ def first_problem(items: Iterable[MissionItem], home: Home, max_dist_m: float = 
     return None
 
 
-def refusal_text(err: MissionItemError) -> str:
-    """What the vehicle says (STATUSTEXT) and the CLI prints for a refused item."""
-    return f"Mission rejected, item {err.seq}: {err.reason}"
+def refusal_text(err: MissionItemError, mission_type: int = MISSION) -> str:
+    """What the vehicle says (STATUSTEXT) and the CLI prints for a refused item of ``mission_type``."""
+    return f"{TYPE_NAMES[mission_type].capitalize()} rejected, item {err.seq}: {err.reason}"
+
+
+def plan_refusal(mission: Iterable[MissionItem], rally: Iterable[MissionItem], home: Home,
+                 max_dist_m: float = DEFAULT_MAX_DIST_M) -> str | None:
+    """What the vehicle would say refusing a plan's mission or, that passing, its rally points
+    (the fence's items are checked when the plan loads), or None."""
+    for mtype, items in ((MISSION, mission), (RALLY, rally)):
+        if (err := first_problem(items, home, max_dist_m)) is not None:
+            return refusal_text(err, mtype)
+    return None

@@ -86,3 +86,40 @@ def test_run_and_demo_refuse_before_flying_with_the_vehicles_words(tmp_path, cap
     assert rc == 2 and err == f"ruvifist-hil {command}: {plan}: {said.removesuffix('; previous mission kept')}\n"
     assert "above the water surface" in err or "MIS_MAX_DIST_M = 1000 m" in err
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())  # nothing flown
+
+
+@pytest.mark.parametrize("command", ["run", "demo"])
+def test_run_and_demo_refuse_a_rally_point_above_the_water_in_the_vehicles_words(tmp_path, capsys, command):
+    import json
+
+    doc = json.loads(dumps_plan([wp(0, 1.0, 1.0), wp(1, 3.0, 1.0)], DEFAULT_HOME))
+    doc["rallyPoints"] = {"version": 2, "points": [[DEFAULT_HOME.lat_deg, DEFAULT_HOME.lon_deg, -1.0],
+                                                   [DEFAULT_HOME.lat_deg, DEFAULT_HOME.lon_deg, 2.5]]}
+    plan = tmp_path / "rally.plan"
+    plan.write_text(json.dumps(doc))
+    rc = main([command, "--mission", str(plan), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    svc = MissionService(VehicleState(), area=lambda: (DEFAULT_HOME, sanity.DEFAULT_MAX_DIST_M))
+    from ruvifist_hil.mission.files import load_plan
+    svc.handle(_wire(mavlink.MAVLink_mission_count_message(1, 1, 2, RALLY)), GCS, 0.0)
+    outs = []
+    for it in load_plan(plan).rally:
+        outs += svc.handle(_wire(mavlink.MAVLink_mission_item_int_message(
+            1, 1, it.seq, it.frame, it.command, 0, 0, 0, 0, 0, 0, it.x, it.y, it.z, RALLY)), GCS, 0.0)
+    said = "".join(o.msg.text for o in outs if o.msg.get_type() == "STATUSTEXT")
+    assert said.startswith("Rally points rejected, item 1: rally point 2.50 m above the water surface")
+    assert rc == 2 and err == f"ruvifist-hil {command}: {plan}: {said.removesuffix('; previous rally points kept')}\n"
+
+
+def test_run_says_that_a_plans_fence_and_rally_points_are_not_used_offline(tmp_path, capsys):
+    import json
+
+    doc = json.loads(dumps_plan([wp(0, 1.0, 1.0), wp(1, 2.0, 1.0)], DEFAULT_HOME))
+    lat, lon = DEFAULT_HOME.lat_deg, DEFAULT_HOME.lon_deg
+    doc["geoFence"]["circles"] = [{"inclusion": True, "version": 1, "circle": {"center": [lat, lon], "radius": 50}}]
+    plan = tmp_path / "fenced.plan"
+    plan.write_text(json.dumps(doc))
+    rc = main(["run", "--mission", str(plan), "--out", str(tmp_path / "out"), "--no-plots"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert f"{plan}: its geofence (1 items) and rally points (0) are not used offline" in out
