@@ -551,8 +551,8 @@ class MissionService:
         if not 0 <= seq < len(self.items):
             return []
         outs = [Out(mavlink.MAVLink_mission_item_reached_message(seq), None, Scope.ALL)]
-        if self.items[seq].command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH or not any(
-                it.is_nav for it in self.items[seq + 1:]):  # home reached, or nothing left to fly to
+        if not any(it.is_nav for it in self.items[seq + 1:]):  # nothing left to fly to (an RTL
+            # reached goes on to the items after it, as ArduSub's verify_RTL() does)
             self.complete = True
             self.current = seq
             outs += [self.current_out()] + statustext(f"Mission complete ({len(self.items)} items)")

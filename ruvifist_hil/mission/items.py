@@ -43,8 +43,8 @@ SUPPORTED_COMMANDS = {
 }
 #: Commands that carry a position in x/y/z.
 POSITION_COMMANDS = {mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME}
-#: Commands that give the vehicle somewhere to go: a position, or home (NAV_RETURN_TO_LAUNCH,
-#: which ends the mission as in ArduPilot: items after it are not flown).
+#: Commands that give the vehicle somewhere to go: a position, or home (NAV_RETURN_TO_LAUNCH:
+#: home at the surface, then the items after it, as ArduSub flies it).
 NAV_COMMANDS = POSITION_COMMANDS | {mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH}
 
 #: Fence items (mission_type FENCE), MAVLink common.xml: param1 = vertex count / radius.

@@ -232,6 +232,13 @@ def test_rally_version_3_objects_and_a_home_centred_circle_load():
     (lambda d: d["geoFence"]["circles"][0]["circle"].update(radius=-1), "geoFence circle 0: .*radius .* must be a number > 0"),
     (lambda d: d["geoFence"].update(version=7), '"geoFence" must be an object with "version" 1 or 2'),
     (lambda d: d["rallyPoints"]["points"].append([43.7, 11.2]), "rally point 2: expected \\[latitude, longitude"),
+    (lambda d: d["geoFence"]["polygons"][1].update(inclusion="false"),  # a string is not false
+     'geoFence polygon 1: "inclusion" must be true or false, got \'false\''),
+    (lambda d: d["geoFence"]["circles"][0].update(homeCentered=1), 'geoFence circle 0: "homeCentered" must be true or'),
+    (lambda d: d["geoFence"].update(polygons="x"), 'geoFence "polygons" must be a list, got \'x\''),
+    (lambda d: d["rallyPoints"].update(points="abc"), 'rallyPoints "points" must be a list'),
+    (lambda d: d["geoFence"]["polygons"][1].update(polygon=[[43.7681, 11.2532]] * 3),
+     "fence item 4: polygon of 3 vertices starting here encloses no area"),
 ])
 def test_bad_fence_and_rally_entries_are_named(change, message):
     doc = _geo_plan()
@@ -254,14 +261,16 @@ def test_a_qgc_survey_is_expanded_into_the_items_qgc_stored_and_a_structure_scan
         load_plan(PLANS / "qgc_structure_scan.plan")
 
 
-def test_return_to_launch_ends_the_path_at_home_at_the_depth_before_it():
+def test_return_to_launch_is_home_at_the_surface_and_the_items_after_it_are_flown():
+    # ArduSub: do_RTL() = auto_wp_start(home), home at the surface; verify_RTL() = reached; go on
     rtl = MissionItem(2, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
     items = [waypoint_from_local(0, 10.0, 5.0, 3.0, HOME), MissionItem(1, 2, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 0.4),
              rtl, waypoint_from_local(3, 30.0, 5.0, 3.0, HOME)]
     path = path_from_mission(items, HOME)
-    assert path.seq.tolist() == [0, 2]
-    assert path.ned[1].tolist() == [0.0, 0.0, pytest.approx(3.0)]
-    assert path.speed_max_mps.tolist() == [math.inf, pytest.approx(0.4)]
+    assert path.seq.tolist() == [0, 2, 3]
+    assert path.ned[1].tolist() == [0.0, 0.0, 0.0]
+    assert path.ned[2] == pytest.approx(path_from_mission(items[3:], HOME).ned[0])
+    assert path.speed_max_mps.tolist() == [math.inf, pytest.approx(0.4), pytest.approx(0.4)]
     back, _ = loads_plan(dumps_plan(items, HOME))
     assert same_mission(back, items)
 

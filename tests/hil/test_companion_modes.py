@@ -87,5 +87,5 @@ def test_a_mission_rtl_goes_to_the_vehicle_home(vehicle):  # noqa: F811
     out = feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, 4, 0))])
     for it in MISSION + [rtl]:
         out = feed(node, [item_int(it)])
-    assert node.mission_path.ned[-1] == pytest.approx((7.0, -3.0, 1.0))  # home, at the depth before
+    assert node.mission_path.ned[-1] == pytest.approx((7.0, -3.0, 0.0))  # home, at the surface (ArduSub's RTL)
     assert np.array_equal(node.mission_path.seq, [0, 1, 2, 3])

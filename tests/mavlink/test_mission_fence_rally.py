@@ -152,18 +152,24 @@ def test_at_the_surface_is_not_above_it_and_absolute_altitudes_use_home(svc):
     assert acks(send(svc, [above], 0)) == [(mavlink.MAV_MISSION_INVALID_PARAM7, 0)]
 
 
-def test_return_to_launch_is_a_mission_item_and_reaching_it_completes_the_mission(svc):
+def test_return_to_launch_is_a_mission_item_and_the_mission_goes_on_after_it_as_in_ardusub(svc):
     rtl = MissionItem(1, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
     items = [waypoint_from_local(0, 5.0, 0.0, 2.0, DEFAULT_HOME), rtl,
-             waypoint_from_local(2, 9.0, 0.0, 2.0, DEFAULT_HOME)]  # after RTL: not flown (ArduPilot)
+             waypoint_from_local(2, 9.0, 0.0, 2.0, DEFAULT_HOME)]  # after RTL: flown (ArduSub's verify_RTL)
     assert acks(send(svc, items, 0)) == [(mavlink.MAV_MISSION_ACCEPTED, 0)]
     assert svc.start()[0] == mavlink.MAV_RESULT_ACCEPTED
     ctl = gcs_peer(2)
     svc.item_reached(0, ctl)
     assert svc.current == 1 and not svc.complete
-    outs = svc.item_reached(1, ctl)
+    svc.item_reached(1, ctl)  # home reached: on to item 2
+    assert svc.current == 2 and not svc.complete
+    outs = svc.item_reached(2, ctl)
     assert svc.complete and svc.mission_state == mavlink.MISSION_STATE_COMPLETE
     assert "Mission complete" in texts(outs)[0]
+    assert acks(send(svc, items[:2], 0)) == [(mavlink.MAV_MISSION_ACCEPTED, 0)]  # an RTL last ends it
+    svc.start()
+    svc.item_reached(0, ctl)
+    assert "Mission complete" in texts(svc.item_reached(1, ctl))[0]
 
 
 # ---------------------------------------------------------------------------- the fence enforced
@@ -382,3 +388,16 @@ def test_do_fence_enable_0_keeps_the_fence_unchecked_and_1_checks_it_again():
     outs = _at(a, 0.0, 35.0, 3.1)  # still outside: a breach again, and its action
     assert "Fence action: hold" in texts(outs) and a.state.mode is CustomMode.POSHOLD
     assert _command(a, mavlink.MAV_CMD_DO_FENCE_ENABLE, 3, now=3.2)[0] == mavlink.MAV_RESULT_DENIED
+
+
+def test_a_short_polygon_among_polygons_of_its_kind_is_named_from_the_first_of_them(svc):
+    two = square(20.0)[:3] + [x._replace(seq=x.seq + 3) for x in square(10.0)]  # the first sent with 3 of 4
+    outs = send(svc, two, FENCE)
+    assert acks(outs) == [(mavlink.MAV_MISSION_INVALID_PARAM1, FENCE)]
+    assert texts(outs) == ["Fence rejected, item 0: 7 consecutive vertices of polygons of 4 (param1) starting here "
+                           "are not a whole number of polygons: one has fewer; previous fence kept"]
+    v = at(0, 0.0, 0.0, INC, 3.0)  # three times the same point: no area, always breached
+    outs = send(svc, [v, v._replace(seq=1), at(2, 0.0, 0.0, INC, 3.0)], FENCE)
+    assert acks(outs) == [(mavlink.MAV_MISSION_INVALID_PARAM1, FENCE)]
+    assert "item 0: polygon of 3 vertices starting here encloses no area" in texts(outs)[0]
+    assert acks(send(svc, square(20.0) + square(10.0, first=4), FENCE)) == [(mavlink.MAV_MISSION_ACCEPTED, FENCE)]

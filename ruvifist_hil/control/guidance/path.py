@@ -94,9 +94,10 @@ def path_from_mission(items: Iterable[MissionItem], home: Home = DEFAULT_HOME,
                       default_radius_m: float = DEFAULT_ACCEPTANCE_M) -> Path:
     """The path of a mission: every position item in order, DO_CHANGE_SPEED applied onwards.
 
-    NAV_RETURN_TO_LAUNCH is a waypoint at home (north 0, east 0) at the depth of the waypoint
-    before it (0 if none), and the end of the path: items after it are not flown (ArduPilot's
-    RTL ends the mission).
+    NAV_RETURN_TO_LAUNCH is a waypoint at home (north 0, east 0) at the surface (depth 0), and
+    the items after it are flown on, as in ArduSub: ``do_RTL()`` is ``auto_wp_start(home)`` with
+    home always at the water's surface, ``verify_RTL()`` is ``reached_wp_destination()``, then
+    the mission goes on (ArduSub/commands_logic.cpp).
 
     Raises
     ------
@@ -113,11 +114,11 @@ def path_from_mission(items: Iterable[MissionItem], home: Home = DEFAULT_HOME,
             continue
         if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             seq.append(item.seq)
-            ned.append((0.0, 0.0, ned[-1][2] if ned else 0.0))
+            ned.append((0.0, 0.0, 0.0))  # home, at the surface
             radius.append(default_radius_m)
             hold.append(0.0)
             speed.append(speed_cap)
-            break
+            continue
         if not item.has_position:
             continue
         seq.append(item.seq)
