@@ -44,8 +44,10 @@ ACTIONS = ", ".join(f"{a.value} {a.name.lower()}" for a in FenceAction)
 
 def check_fence(items: Sequence[MissionItem]) -> None:
     """The whole fence: vertices of each polygon consecutive, as many as its param1 says, of one
-    kind (inclusion or exclusion). Raises :class:`MissionItemError` naming the first item of
-    the polygon at fault (``MAV_MISSION_INVALID_PARAM1``); at most one return point."""
+    kind (inclusion or exclusion), enclosing an area. Raises :class:`MissionItemError` naming
+    the first item of the polygon at fault (``MAV_MISSION_INVALID_PARAM1``; a run of vertices of
+    one kind and count that is no whole number of polygons is named from its first item, since
+    any polygon in it may be the short one); at most one return point."""
     returns = [it for it in items if it.command == mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT]
     if len(returns) > 1:
         raise MissionItemError(returns[1].seq, mavlink.MAV_MISSION_DENIED,
@@ -56,15 +58,26 @@ def check_fence(items: Sequence[MissionItem]) -> None:
         if first.command not in POLYGON_COMMANDS:
             i += 1
             continue
-        n = int(first.param1)
-        group = items[i:i + n]
-        got = next((k for k, it in enumerate(group) if it.command != first.command or it.param1 != first.param1),
-                   len(group))
-        if got < n:
+        n = max(int(first.param1), 1)
+        run = next((k for k, it in enumerate(items[i:]) if it.command != first.command or it.param1 != first.param1),
+                   len(items) - i)
+        if run % n:
+            what = (f"polygon of {n} vertices (param1) starting here has {run}" if run < n else
+                    f"{run} consecutive vertices of polygons of {n} (param1) starting here are not a whole "
+                    f"number of polygons: one has fewer")
             raise MissionItemError(first.seq, mavlink.MAV_MISSION_INVALID_PARAM1,
-                                   f"polygon of {n} vertices (param1) starting here has {got} "
-                                   "consecutive vertices of its kind")
-        i += n
+                                   f"{what} consecutive vertices of its kind" if run < n else what)
+        for k in range(i, i + run, n):
+            if _twice_area(items[k:k + n]) == 0:
+                raise MissionItemError(items[k].seq, mavlink.MAV_MISSION_INVALID_PARAM1,
+                                       f"polygon of {n} vertices starting here encloses no area (its vertices "
+                                       "are on one line or the same point)")
+        i += run
+
+
+def _twice_area(vertices: Sequence[MissionItem]) -> int:
+    """Twice the signed area of a polygon in degE7 units (shoelace; exact integers)."""
+    return sum(a.x * b.y - b.x * a.y for a, b in zip(vertices, [*vertices[1:], vertices[0]]))
 
 
 @dataclass(frozen=True)

@@ -179,6 +179,22 @@ def _latlon(value, source: str, what: str) -> tuple[float, float]:
     return lat, lon
 
 
+def _list(part: dict, key: str, source: str, where: str) -> list:
+    value = part.get(key)
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise MissionFileError(source, f'{where} "{key}" must be a list, got {value!r:.60}')
+    return value
+
+
+def _flag(obj: dict, key: str, default: bool, source: str, what: str) -> bool:
+    value = obj.get(key, default)
+    if not isinstance(value, bool):
+        raise MissionFileError(source, f'{what}: "{key}" must be true or false, got {value!r:.40}')
+    return value
+
+
 def _fence_items(doc: dict, source: str, home: Home | None) -> list[MissionItem]:
     """geoFence polygons, then circles (MAVSDK's order), as fence items in MAV_FRAME_GLOBAL."""
     fence = _versioned(doc, "geoFence", source, (1, 2))
@@ -193,29 +209,29 @@ def _fence_items(doc: dict, source: str, home: Home | None) -> list[MissionItem]
         except MissionFileError as exc:
             raise MissionFileError(source, f"{what}: {exc.reason}") from None
 
-    for k, poly in enumerate(fence.get("polygons") or []):
+    for k, poly in enumerate(_list(fence, "polygons", source, "geoFence")):
         what = f"geoFence polygon {k}"
         pts = poly.get("polygon") if isinstance(poly, dict) else None
         if not isinstance(pts, list) or len(pts) < 3:
             raise MissionFileError(source, f"{what}: expected \"polygon\": [[lat, lon], ...] of 3 or more points")
-        inclusion = poly.get("inclusion", True) is not False
+        inclusion = _flag(poly, "inclusion", True, source, what)
         command = (mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION if inclusion
                    else mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
         for pt in pts:
             add(command, float(len(pts)), *_latlon(pt, source, what), what)
-    for k, circ in enumerate(fence.get("circles") or []):
+    for k, circ in enumerate(_list(fence, "circles", source, "geoFence")):
         what = f"geoFence circle {k}"
         c = circ.get("circle") if isinstance(circ, dict) else None
         if not isinstance(c, dict):
             raise MissionFileError(source, f'{what}: expected "circle": {{"center": [lat, lon], "radius": m}}')
         radius = _number(c.get("radius"), source, None, f"{what} radius")
-        if circ.get("homeCentered"):  # QGC: centred on home, its saved centre ignored
+        if _flag(circ, "homeCentered", False, source, what):  # QGC: centred on home, its saved centre ignored
             if home is None:
                 raise MissionFileError(source, f"{what} is centred on home and the plan has no plannedHomePosition")
             lat, lon = home.lat_deg, home.lon_deg
         else:
             lat, lon = _latlon(c.get("center"), source, f"{what} center")
-        inclusion = circ.get("inclusion", True) is not False or bool(circ.get("homeCentered"))
+        inclusion = _flag(circ, "inclusion", True, source, what) or circ.get("homeCentered") is True
         command = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION if inclusion else mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
         add(command, radius, lat, lon, what)
     if fence.get("breachReturn") is not None:
@@ -244,7 +260,7 @@ def _rally_items(doc: dict, source: str) -> list[MissionItem]:
     if rally is None:
         return []
     out = []
-    for k, pt in enumerate(rally.get("points") or []):
+    for k, pt in enumerate(_list(rally, "points", source, "rallyPoints")):
         what = f"rally point {k}"
         frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
         if isinstance(pt, dict):
