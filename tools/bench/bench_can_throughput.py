@@ -209,16 +209,26 @@ def run_ours(lines, out: Path, core: int, rate_hz=None, duration_s=None) -> dict
 
 def run_kill(lines, out: Path, core: int, rate_hz: float, after_s: float) -> float:
     """kill -9 the logger ``after_s`` into a paced run; ms from the last frame on disk to the kill."""
-    server = Server(lines, rate_hz, after_s + 30)
+    server = Server(lines, rate_hz, after_s + 60)
     proc = _start(_ours_cmd(server.port, out), core)
-    server.kill_at_sent = lambda sent: sent >= rate_hz * after_s and (proc.send_signal(signal.SIGKILL) or True)
-    proc.communicate(timeout=120)
+    raw = out / "raw.log"
+
+    def kill_now(sent: int) -> bool:
+        # not before the logger has a frame on disk (a busy machine may start it late)
+        if sent < rate_hz * after_s or not raw.exists() or raw.stat().st_size == 0:
+            return False
+        proc.send_signal(signal.SIGKILL)
+        return True
+
+    server.kill_at_sent = kill_now
+    proc.communicate(timeout=180)
     server.thread.join(30)
     last = None
-    with open(out / "raw.log") as f:
+    with open(raw) as f:
         for line in f:
-            if line.startswith("("):
+            if line.startswith("(") and ")" in line:
                 last = float(line[1:line.index(")")])
+    assert last is not None and server.killed_at_wall is not None, "the logger was not killed while logging"
     return (server.killed_at_wall - last) * 1000.0
 
 
@@ -302,8 +312,9 @@ def main() -> int:
         if args.paced_s > 0:
             p = run_ours(lines, tmp / "paced", paced_core, args.rate, args.paced_s)
             lost = p["sent"] - p["frames"]
+            max_lag_ms = float("nan") if p["max_lag_s"] is None else p["max_lag_s"] * 1000
             print(f"paced {args.rate:.0f} frames/s for {args.paced_s:.0f} s: sent {p['sent']}, logged {p['frames']}, "
-                  f"lost {lost}; max lag {p['max_lag_s'] * 1000:.1f} ms (goal < 100 ms), over 100 ms in "
+                  f"lost {lost}; max lag {max_lag_ms:.1f} ms (goal < 100 ms), over 100 ms in "
                   f"{100 * p['over_100ms']:.1f} % of the 50 ms flushes")
         if args.kills > 0:
             windows = [run_kill(lines, tmp / f"kill{i}", paced_core, args.rate, args.kill_after_s)
