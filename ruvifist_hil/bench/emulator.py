@@ -32,7 +32,7 @@ STOP_POLL_S = 0.05
 #: faults of the bench protocol's counter and checksum, which CANopen PDOs do not have
 CANOPEN_UNPLAYABLE = {"counter_gap", "bad_checksum", "wrong_dlc"}
 #: CANopen mode: how long the nodes wait, pre-operational, for the NMT master's start
-NMT_WAIT_S = 10.0
+NMT_WAIT_S = 30.0
 
 
 @dataclass
