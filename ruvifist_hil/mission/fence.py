@@ -7,9 +7,11 @@ Fence items (``mission_type`` FENCE, MAVLink common.xml ``MAV_CMD_NAV_FENCE_*``)
 * ``FENCE_CIRCLE_INCLUSION`` / ``_EXCLUSION``: centre in x/y, param1 = radius, m;
 * ``FENCE_HOME_CIRCLE_INCLUSION`` (ArduPilot's 5005): an inclusion circle centred on home, x/y ignored.
 
-The vehicle is inside the fence when it is inside **every** inclusion zone and outside every
-exclusion zone (ArduPilot's rule, ``AC_PolyFence_loader::breached``; PX4 asks for any one
-inclusion zone). Shapes are horizontal (the fence has no altitude); points are compared in the
+The vehicle is inside the fence when it is outside every exclusion zone and inside **every**
+inclusion zone of at least one inclusion group (param2 of the inclusion items, common.xml:
+"Vehicle must be inside ALL inclusion zones in a single group, vehicle must be inside at least
+one group"). With every group 0, as QGC, MAVSDK and MAVProxy send them, that is ArduPilot's rule
+(inside every inclusion zone, ``AC_PolyFence_loader::breached``; it ignores param2). Shapes are horizontal (the fence has no altitude); points are compared in the
 local NED frame around home (:class:`~ruvifist_hil.mission.geo.Home`), exact to well under a
 millimetre over a basin.
 
@@ -68,11 +70,21 @@ def check_fence(items: Sequence[MissionItem]) -> None:
             raise MissionItemError(first.seq, mavlink.MAV_MISSION_INVALID_PARAM1,
                                    f"{what} consecutive vertices of its kind" if run < n else what)
         for k in range(i, i + run, n):
+            if len({_group(v) for v in items[k:k + n]}) > 1:
+                raise MissionItemError(items[k].seq, mavlink.MAV_MISSION_INVALID_PARAM2,
+                                       f"polygon of {n} vertices starting here has vertices in different "
+                                       "inclusion groups (param2); one polygon is in one group")
             if _twice_area(items[k:k + n]) == 0:
                 raise MissionItemError(items[k].seq, mavlink.MAV_MISSION_INVALID_PARAM1,
                                        f"polygon of {n} vertices starting here encloses no area (its vertices "
                                        "are on one line or the same point)")
         i += run
+
+
+def _group(item: MissionItem) -> int:
+    """The inclusion group of a fence item (param2; not a whole number: 0)."""
+    p2 = item.param2
+    return int(p2) if math.isfinite(p2) and p2 == int(p2) else 0
 
 
 def _twice_area(vertices: Sequence[MissionItem]) -> int:
@@ -86,6 +98,7 @@ class Zone:
 
     inclusion: bool
     first_seq: int
+    group: int = 0  # inclusion group (param2)
     polygon: tuple[tuple[float, float], ...] = ()  # vertices (north, east)
     center: tuple[float, float] = (0.0, 0.0)
     radius_m: float = 0.0
@@ -133,13 +146,14 @@ class Fence:
             if it.command in POLYGON_COMMANDS:
                 n = max(int(it.param1), 1)  # (checked items have >= 3; never stall on others)
                 pts = tuple(to_local_ned(v, home)[:2] for v in items[i:i + n])
-                zones.append(Zone(inclusion, it.seq, polygon=pts))
+                zones.append(Zone(inclusion, it.seq, _group(it), polygon=pts))
                 i += n
                 continue
             if it.command == HOME_CIRCLE_INCLUSION:
-                zones.append(Zone(True, it.seq, center=tuple(map(float, home_ne)), radius_m=float(it.param1)))
+                zones.append(Zone(True, it.seq, _group(it), center=tuple(map(float, home_ne)),
+                                  radius_m=float(it.param1)))
             elif it.command in CIRCLE_COMMANDS:
-                zones.append(Zone(inclusion, it.seq, center=to_local_ned(it, home)[:2],
+                zones.append(Zone(inclusion, it.seq, _group(it), center=to_local_ned(it, home)[:2],
                                   radius_m=float(it.param1)))
             i += 1
         return cls(tuple(zones))
@@ -148,11 +162,21 @@ class Fence:
         return bool(self.zones)
 
     def violated(self, north: float, east: float) -> Zone | None:
-        """The first zone the point violates (outside an inclusion, inside an exclusion), or None."""
+        """The zone the point violates, or None: the first exclusion zone it is in, else (no
+        inclusion group holds it) the earliest inclusion zone it is outside of."""
+        first_out: dict[int, Zone] = {}
+        groups = set()
         for z in self.zones:
-            if z.contains(north, east) != z.inclusion:
-                return z
-        return None
+            if not z.inclusion:
+                if z.contains(north, east):
+                    return z
+                continue
+            groups.add(z.group)
+            if z.group not in first_out and not z.contains(north, east):
+                first_out[z.group] = z
+        if not groups or len(first_out) < len(groups):
+            return None  # no inclusion zone, or one group holds the point
+        return min(first_out.values(), key=lambda z: z.first_seq)
 
 
 @dataclass(frozen=True)

@@ -74,3 +74,27 @@ def test_a_polygon_that_does_not_add_up_is_refused_naming_its_first_item(items, 
         check_fence(items)
     assert (info.value.seq, info.value.result) == (seq, mavlink.MAV_MISSION_INVALID_PARAM1)
     assert words in info.value.reason
+
+
+def test_inclusion_groups_the_point_must_be_inside_every_zone_of_one_group():
+    """common.xml param2 of the inclusion items: inside ALL zones of a group, in at least one group."""
+    north = [v._replace(param2=1.0) for v in polygon([(10, -10), (30, -10), (30, 10), (10, 10)])]
+    south = [v._replace(param2=2.0) for v in polygon([(-30, -10), (-10, -10), (-10, 10), (-30, 10)], first=4)]
+    wide = circle(0, 0, 25, C_INC, 8)._replace(param2=2.0)  # group 2 also needs this circle
+    check_fence(north + south + [wide])
+    fence = Fence.from_items(north + south + [wide], HOME)
+    assert fence.violated(20, 0) is None  # group 1 holds it
+    assert fence.violated(-20, 0) is None  # group 2: in its square and its circle
+    assert fence.violated(0, 0).first_seq == 0  # between the squares: in no group
+    assert fence.violated(-20, 9.9) is None and fence.violated(-24, 9.9) is not None  # out of group 2's circle
+    same = Fence.from_items(polygon([(10, -10), (30, -10), (30, 10), (10, 10)]) + polygon(
+        [(-30, -10), (-10, -10), (-10, 10), (-30, 10)], first=4), HOME)
+    assert same.violated(20, 0).first_seq == 4  # one group (0): inside every zone, as ArduPilot
+
+
+def test_a_polygon_with_vertices_in_two_inclusion_groups_is_refused():
+    square = polygon([(10, -10), (30, -10), (30, 10), (10, 10)])
+    square[2] = square[2]._replace(param2=1.0)
+    with pytest.raises(MissionItemError) as info:
+        check_fence(square)
+    assert info.value.result == mavlink.MAV_MISSION_INVALID_PARAM2 and info.value.seq == 0
