@@ -26,6 +26,7 @@ GPS_HDOP = 0.8  # eph/epv are DOP x 100 on the wire
 GPS_H_ACC_M, GPS_V_ACC_M, GPS_VEL_ACC_M_S = 1.5, 3.0, 0.1
 ALTIMETER_MIN_M, ALTIMETER_MAX_M = 0.3, 50.0  # Ping2: 0.3-100 m; a conservative 50 m
 ALTIMETER_MAX_TILT_COS = 0.5  # 60°
+COG_MIN_SPEED_M_S = 0.05  # below this a receiver's course over ground is noise
 _U16_UNKNOWN = 65535
 
 
@@ -64,10 +65,13 @@ def _fix_fields(s, home, ned_vel):
     if not has_fix(s):
         return (mavlink.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN,
                 _U16_UNKNOWN, 0)
-    lat, lon, alt = home.to_geodetic(float(s.x[0]), float(s.x[1]), float(s.x[2]))
+    # the antenna's position: its altitude is what a receiver reports (the origin is under water)
+    lat, lon, alt = home.to_geodetic(float(s.x[0]), float(s.x[1]), antenna_depth_m(s))
     vn, ve = float(ned_vel[0]), float(ned_vel[1])
     speed = math.hypot(vn, ve)
-    cog = int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) % 36000
+    # course over ground is unknown at a standstill (the spec's UINT16_MAX), not the noise's angle
+    cog = (int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) % 36000 if speed >= COG_MIN_SPEED_M_S
+           else _U16_UNKNOWN)
     return (mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
             int(round(alt * 1000)), int(GPS_HDOP * 100), int(GPS_HDOP * 100),
             min(_U16_UNKNOWN - 1, int(round(speed * 100))), cog, GPS_SATELLITES)

@@ -32,6 +32,9 @@ def test_afloat_the_gps_has_a_fix_and_submerged_it_has_none(make_sim, connect):
     assert fix.fix_type == mavlink.GPS_FIX_TYPE_3D_FIX and fix.satellites_visible >= 6
     home = afloat.server.autopilot.home()
     assert fix.lat == pytest.approx(home.lat_deg * 1e7, abs=2) and fix.lon == pytest.approx(home.lon_deg * 1e7, abs=2)
+    vehicle = sim.load_vehicle()  # the antenna's altitude, 0.18 m above the deck; no course at rest
+    antenna = -(surface.floating_draft(vehicle) + vehicle.gps_antenna_m[2])
+    assert fix.alt == pytest.approx((home.alt_m + antenna) * 1000, abs=5) and fix.cog == 65535
     none = recv(connect(deep.port()), "GPS_RAW_INT")
     assert none.fix_type == mavlink.GPS_FIX_TYPE_NO_FIX and none.satellites_visible == 0
     assert none.lat == 0 and none.eph == 65535
