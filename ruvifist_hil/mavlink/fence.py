@@ -16,7 +16,10 @@ often per simulated metre; a plant that stands still is not re-checked) and:
   pre-arm check, ``AC_Fence::pre_arm_check``: "vehicle outside fence");
 * back inside: STATUSTEXT and FENCE_STATUS (the mode stays as the action left it, as in ArduPilot);
 * FENCE_STATUS at 1 Hz while a fence is stored (ArduPilot streams it with the fence enabled);
-  ``breach_time`` is the simulated time since boot in ms, as ``time_boot_ms`` of the telemetry.
+  ``breach_time`` is the simulated time since boot in ms, as ``time_boot_ms`` of the telemetry;
+* the parameter ``FENCE_ENABLE`` 0 (MAV_CMD_DO_FENCE_ENABLE 0) keeps the fence but checks
+  nothing: no breach, no FENCE_STATUS, no action, no pre-arm check;
+* a reboot (:meth:`FenceService.reset`) forgets breaches and their count, keeps the fence.
 """
 from __future__ import annotations
 
