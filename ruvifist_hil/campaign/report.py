@@ -55,16 +55,14 @@ def correlation_ratio(x: np.ndarray, y: np.ndarray) -> tuple[float, int]:
 
 def sensitivity(df, factors: list[str]) -> list[dict]:
     """One entry per varied factor, largest eta^2 first."""
-    from scipy.stats import spearmanr
-
     y = df["success"].astype(float).to_numpy()
     out = []
     for name in factors:
         x = df[name].astype(float).to_numpy()
         eta2, n_bins = correlation_ratio(x, y)
         rho = math.nan
-        if np.ptp(x) > 0 and np.ptp(y) > 0:
-            rho = float(spearmanr(x, y).statistic)
+        if np.ptp(x) > 0 and np.ptp(y) > 0:  # pandas' Spearman (average ranks), as scipy's
+            rho = float(df[[name, "success"]].astype(float).corr(method="spearman").iloc[0, 1])
         floor = (n_bins - 1) / max(len(y) - 1, 1)
         out.append({"factor": name, "eta2": eta2, "floor": floor, "spearman": rho, "bins": n_bins})
     return sorted(out, key=lambda r: -1.0 if math.isnan(r["eta2"]) else -r["eta2"])

@@ -36,17 +36,31 @@ def campaign_file(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def cluster():
-    """A Dask cluster of 2 single-threaded worker processes, as a lab's scheduler would be."""
-    import logging
+    """The sweep's own local cluster (engine.client_for: 2 single-threaded worker processes, the
+    SIGINT preload), started once for the session: the tests reach it through --scheduler, as
+    a lab's scheduler. The only cluster start-up of the tests (~3-8 s under load)."""
+    from ruvifist_hil.campaign import engine
 
-    from distributed import LocalCluster
-
-    c = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                     silence_logs=logging.CRITICAL)
+    client, c = engine.client_for(2, None)
     try:
         yield c
     finally:
+        client.close()
         c.close()
+
+
+def scale(cluster, n: int, timeout_s: float = 120.0) -> None:
+    """Scale the session's cluster to ``n`` workers and wait until its scheduler has them."""
+    import time
+
+    from distributed import Client
+
+    cluster.scale(n)
+    deadline = time.monotonic() + timeout_s
+    with Client(cluster.scheduler_address) as client:
+        while len(client.scheduler_info()["workers"]) != n:
+            assert time.monotonic() < deadline, f"the cluster did not reach {n} workers"
+            time.sleep(0.05)
 
 
 @pytest.fixture(scope="session")

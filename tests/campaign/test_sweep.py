@@ -15,6 +15,8 @@ import pandas as pd
 from ruvifist_hil import cli
 from ruvifist_hil.campaign.store import Store
 
+from .conftest import scale
+
 
 def _table(out):
     return pd.read_parquet(out / "results.parquet")
@@ -30,53 +32,6 @@ def test_the_reference_run_has_every_case_once_with_csv_and_parquet_equal(refere
     assert df["completed"].any() and df["success"].any()
     failed = df[~df["success"]]
     assert (failed["failure_reason"] != "").all()  # every failure says why
-
-
-def test_a_killed_sweep_resumed_on_one_worker_equals_the_two_worker_run(campaign_file, cluster,
-                                                                       reference_run, tmp_path):
-    """The sweep process SIGKILLed mid-campaign (its chunks in flight lost), --resume on a local
-    cluster of 1 worker, and the table is the reference's to the bit: finished cases were kept,
-    the rest flown, and neither the worker count (1 here, 2 there), the order of completion nor
-    the engine (per-case loop, then batch kernel) changed a row."""
-    out = tmp_path / "killed"
-    # on the session's cluster (no start-up to wait for), with the per-case loop: 6x slower
-    # than the batch kernel, so that the kill lands while chunks are still being flown
-    cmd = [sys.executable, "-m", "ruvifist_hil.cli", "sweep", str(campaign_file), "--out", str(out),
-           "--scheduler", cluster.scheduler_address, "--engine", "single", "--no-report"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    try:
-        deadline = time.monotonic() + 120
-        while not list((out / "parts").glob("part-*.parquet")):  # the first chunk is stored
-            assert proc.poll() is None, "the sweep ended before its first chunk"
-            assert time.monotonic() < deadline
-            time.sleep(0.005)
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=60)
-    finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait(timeout=60)
-    kept = Store(out).done()
-    assert 0 < len(kept) < 24
-    assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--no-report"]) == 2  # not without --resume
-    assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--workers", "1", "--resume",
-                     "--no-report"]) == 0
-    assert _table(out).equals(_table(reference_run))
-    assert (out / "results.csv").read_bytes() == (reference_run / "results.csv").read_bytes()
-
-
-def test_three_random_cases_rerun_identical_with_the_outputs_of_run(reference_run, capsys):
-    ids = random.Random(7).sample([f"c{i:06d}" for i in range(24)], 3)
-    for k, case_id in enumerate(ids):
-        args = ["sweep", str(reference_run), "--rerun", case_id] + ([] if k == 0 else ["--no-plots"])
-        assert cli.main(args) == 0, capsys.readouterr()
-        assert "identical to the campaign's row" in capsys.readouterr().out
-        folder = reference_run / "cases" / case_id
-        assert (folder / "run.csv").exists() and (folder / "metrics.json").exists()
-    assert (reference_run / "cases" / ids[0] / "xy.png").exists()
 
 
 def test_a_worker_killed_mid_chunk_has_its_cases_flown_again(campaign_file, cluster, reference_run,
@@ -108,3 +63,51 @@ def test_a_worker_killed_mid_chunk_has_its_cases_flown_again(campaign_file, clus
         client.close()
     assert killed[0] is not None, "no worker was busy after the first chunk"
     assert _table(out).equals(_table(reference_run))
+
+
+def test_three_random_cases_rerun_identical_with_the_outputs_of_run(reference_run, capsys):
+    ids = random.Random(7).sample([f"c{i:06d}" for i in range(24)], 3)
+    for k, case_id in enumerate(ids):
+        args = ["sweep", str(reference_run), "--rerun", case_id] + ([] if k == 0 else ["--no-plots"])
+        assert cli.main(args) == 0, capsys.readouterr()
+        assert "identical to the campaign's row" in capsys.readouterr().out
+        folder = reference_run / "cases" / case_id
+        assert (folder / "run.csv").exists() and (folder / "metrics.json").exists()
+    assert (reference_run / "cases" / ids[0] / "xy.png").exists()
+
+
+def test_a_killed_sweep_resumed_on_one_worker_equals_the_two_worker_run(campaign_file, cluster,
+                                                                       reference_run, tmp_path):
+    """The sweep process SIGKILLed mid-campaign (its chunks in flight lost), --resume on the
+    cluster scaled to 1 worker, and the table is the reference's to the bit: finished cases were
+    kept, the rest flown by one process, and neither the worker count (1 here, 2 there), the
+    order of completion nor the engine (per-case loop, then batch kernel) changed a row."""
+    out = tmp_path / "killed"
+    # on the session's cluster (no start-up to wait for), with the per-case loop: 6x slower
+    # than the batch kernel, so that the kill lands while chunks are still being flown
+    cmd = [sys.executable, "-m", "ruvifist_hil.cli", "sweep", str(campaign_file), "--out", str(out),
+           "--scheduler", cluster.scheduler_address, "--engine", "single", "--no-report"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "parts").glob("part-*.parquet")):  # the first chunk is stored
+            assert proc.poll() is None, "the sweep ended before its first chunk"
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=60)
+    kept = Store(out).done()
+    assert 0 < len(kept) < 24
+    assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--no-report"]) == 2  # not without --resume
+    scale(cluster, 1)  # the reference ran on 2 (the scale-down costs no start-up)
+    assert cli.main(["sweep", str(campaign_file), "--out", str(out), "--scheduler",
+                     cluster.scheduler_address, "--resume", "--no-report"]) == 0
+    assert _table(out).equals(_table(reference_run))
+    assert (out / "results.csv").read_bytes() == (reference_run / "results.csv").read_bytes()
