@@ -255,10 +255,19 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
         if pin:
             ctl_cmd += ["--cpu", str(cpus[1])]
         ctl_proc = _spawn(ctl_cmd)
-        if home is not None:  # the plan's home becomes the vehicle's home
-            for name, value in (("HOME_LAT", home.lat_deg), ("HOME_LON", home.lon_deg), ("HOME_ALT", home.alt_m)):
-                gcs.conn.mav.param_set_send(1, 1, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
-                gcs.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=ACK_TIMEOUT_S)
+        if home is not None:  # the plan's home becomes the vehicle's frame origin, to the degE7
+            # (SET_GPS_GLOBAL_ORIGIN: a float32 HOME_LAT PARAM_SET would move it by up to 0.2 m)
+            origin = (round(home.lat_deg * 1e7), round(home.lon_deg * 1e7), round(home.alt_m * 1000))
+            for _ in range(3):
+                gcs.conn.mav.set_gps_global_origin_send(1, *origin, 0)
+                gcs.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                               mavutil.mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0, 0, 0, 0, 0, 0)
+                m = gcs.conn.recv_match(type="GPS_GLOBAL_ORIGIN", blocking=True, timeout=ACK_TIMEOUT_S,
+                                        condition=f"GPS_GLOBAL_ORIGIN.latitude=={origin[0]}")
+                if m is not None and (m.latitude, m.longitude, m.altitude) == origin:
+                    break
+            else:
+                raise DemoError("the sim did not take the plan's home as its frame origin (SET_GPS_GLOBAL_ORIGIN)")
         client = MissionClient(gcs.conn)
         result = client.upload(items)
         if result != mavutil.mavlink.MAV_MISSION_ACCEPTED:

@@ -77,8 +77,9 @@ def test_two_lockstep_runs_are_identical(two_lockstep_runs):
 def test_lockstep_hil_flies_the_offline_trajectory(two_lockstep_runs):
     (result, rows), _ = two_lockstep_runs
     items, home = load_mission_with_home(MISSIONS / "straight.plan")
-    home32 = Home(f32(home.lat_deg), f32(home.lon_deg), f32(home.alt_m))  # HOME_* are float32 params
-    offline = run_offline(items, home32, x0=sim.floating_state(sim.load_vehicle()))  # the sim starts afloat
+    # the demo sets the plan's home with SET_GPS_GLOBAL_ORIGIN: degE7 and mm
+    home_e7 = Home(round(home.lat_deg * 1e7) / 1e7, round(home.lon_deg * 1e7) / 1e7, round(home.alt_m * 1000) / 1000)
+    offline = run_offline(items, home_e7, x0=sim.floating_state(sim.load_vehicle()))  # the sim starts afloat
     assert len(rows) == len(offline.record)  # same number of control steps to completion
     # equal to rounding: the state crosses the link as float32 (measured: 6e-6 m)
     assert np.max(np.abs(rows[:, 1:14] - offline.x)) < 1e-4
