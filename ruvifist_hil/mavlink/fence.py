@@ -211,7 +211,7 @@ class FenceService:
             self._acted = True
             return []
         if not self.armed():
-            return statustext(f"Fence action {action.name.lower()} not taken: disarmed (taken if armed outside)",
+            return statustext(f"Fence action {action.name.lower()} not taken: disarmed (no arming outside the fence)",
                               mavlink.MAV_SEVERITY_INFO)
         self._acted = True
         mode = POSHOLD if action is FenceAction.HOLD else SURFACE

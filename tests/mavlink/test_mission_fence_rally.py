@@ -278,7 +278,7 @@ def _arm(a, now=0.0):
 
 def test_a_breach_seen_disarmed_is_acted_on_at_the_first_check_after_arming():
     a = _vehicle_with_fence(1)
-    assert texts(_at(a, 0.0, 30.0, 1.0))[1] == "Fence action hold not taken: disarmed (taken if armed outside)"
+    assert texts(_at(a, 0.0, 30.0, 1.0))[1] == "Fence action hold not taken: disarmed (no arming outside the fence)"
     a.state.armed, a.state.mode = True, CustomMode.AUTO  # armed another way than ARM_DISARM (see below)
     outs = _at(a, 0.0, 35.0, 1.05)  # before the next 0.1 s check: the arming alone is enough
     assert a.state.mode is CustomMode.POSHOLD and "Fence action: hold" in texts(outs)

@@ -59,7 +59,7 @@ def test_a_fence_the_vehicle_is_outside_of_is_reported_with_fence_status_and_sta
     assert MissionClient(c).upload(fence, mission_type=FENCE) == mavlink.MAV_MISSION_ACCEPTED
     # in this order: what happened, what the vehicle did (FENCE_ACTION 1 = hold; it is disarmed), the status
     assert statustext(c, "Fence breach") == "Fence breach at 0.0 m N, 0.0 m E of the origin: inclusion polygon of 4 (item 0)"
-    assert statustext(c, "Fence action") == "Fence action hold not taken: disarmed (taken if armed outside)"
+    assert statustext(c, "Fence action") == "Fence action hold not taken: disarmed (no arming outside the fence)"
     status = recv(c, "FENCE_STATUS")
     assert (status.breach_status, status.breach_count, status.breach_type) == (1, 1, mavlink.FENCE_BREACH_BOUNDARY)
     # ArduPilot's fence pre-arm check: no arming outside the fence while a breach would act
