@@ -23,7 +23,10 @@ import hashlib
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from ruvifist_hil.mavlink import persist
 from ruvifist_hil.mavlink.spec_messages import register
+from ruvifist_hil.mission.geo import DEFAULT_HOME
+from ruvifist_hil.mission.items import FENCE, RALLY, MissionItem
 
 from .conftest import GCS_COMPID, GCS_SYSID, recv, udp_client
 
@@ -47,11 +50,22 @@ def request_message(c, msg_id: int, want: str | None, param2: float = 0):
     return ack.result, got
 
 
+#: what the vehicle holds when QGC connects: an inclusion circle of 30 m around home, a rally point
+FENCE_ITEMS = (MissionItem(0, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 30.0,
+                           x=round(DEFAULT_HOME.lat_deg * 1e7), y=round(DEFAULT_HOME.lon_deg * 1e7), mission_type=FENCE),)
+RALLY_ITEMS = (MissionItem(0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_NAV_RALLY_POINT,
+                           x=round(DEFAULT_HOME.lat_deg * 1e7) + 100, y=round(DEFAULT_HOME.lon_deg * 1e7), z=-1.0,
+                           mission_type=RALLY),)
+
+
 @pytest.fixture
-def qgc(make_sim):
-    """A signed sim and a pymavlink 'QGC' holding the key (QGC's own signing setup)."""
+def qgc(make_sim, tmp_path):
+    """A signed sim holding a fence and a rally point, and a pymavlink 'QGC' holding the key
+    (QGC's own signing setup)."""
     register(mavlink)  # pymavlink 2.4.50's dialect has no PROTOCOL_VERSION, AVAILABLE_MODES: decode them like QGC
-    sim = make_sim(signing_key=KEY)
+    persist.save_mission(tmp_path / "state" / "fence.json", FENCE_ITEMS, 0)
+    persist.save_mission(tmp_path / "state" / "rally.json", RALLY_ITEMS, 0)
+    sim = make_sim(signing_key=KEY, state_dir=tmp_path / "state")
     c = udp_client(sim.port(0), GCS_SYSID, GCS_COMPID)
     c.setup_signing(KEY, sign_outgoing=True)
     frames = []
@@ -108,11 +122,16 @@ def test_qgc_initial_connect_keeps_mavlink2_and_signing(qgc):
     # QGC's GeoFenceController / RallyPointController transfer fence and rally only if these are set
     assert caps & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     assert caps & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-    types = [mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY]
-    for mtype in types:
-        c.mav.mission_request_list_send(1, mavlink.MAV_COMP_ID_AUTOPILOT1, mtype)
+    for mtype, stored in ((mavlink.MAV_MISSION_TYPE_MISSION, ()), (FENCE, FENCE_ITEMS), (RALLY, RALLY_ITEMS)):
+        c.mav.mission_request_list_send(1, mavlink.MAV_COMP_ID_AUTOPILOT1, mtype)  # QGC's PlanManager
         count = recv(c, "MISSION_COUNT", condition=lambda m: m.mission_type == mtype)
-        assert count.count == 0  # a fresh vehicle
+        assert count.count == len(stored)
+        for it in stored:
+            c.mav.mission_request_int_send(1, mavlink.MAV_COMP_ID_AUTOPILOT1, it.seq, mtype)
+            got = recv(c, "MISSION_ITEM_INT", condition=lambda m: m.mission_type == mtype and m.seq == it.seq)
+            assert (got.command, got.frame, got.param1, got.x, got.y, got.z) == (
+                it.command, it.frame, it.param1, it.x, it.y, it.z)
+        c.mav.mission_ack_send(1, mavlink.MAV_COMP_ID_AUTOPILOT1, mavlink.MAV_MISSION_ACCEPTED, mtype)
 
     # signing works on the link QGC kept at MAVLink 2: a signed write is done, an unsigned refused
     c.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
