@@ -12,7 +12,10 @@ each mode does follows ArduPilot's ``ArduSub/mode_*.cpp`` and ``commands_logic.c
   position), then flies to each position target of SET_POSITION_TARGET_LOCAL_NED,
   SET_POSITION_TARGET_GLOBAL_INT (accepted only in GUIDED, as ArduSub), MAV_CMD_DO_REPOSITION
   (MAVProxy's ``guided``, QGC's "go to location"; its CHANGE_MODE flag enters GUIDED) and a guided
-  MISSION_ITEM_INT (``current`` = 2), and holds there.
+  MISSION_ITEM_INT (``current`` = 2), and holds there. A target above the water or farther than
+  MIS_MAX_DIST_M from home is refused as a mission item there is (:mod:`~ruvifist_hil.mission.sanity`,
+  the same words): DO_REPOSITION DENIED, a guided item's MISSION_ACK with the item's code,
+  SET_POSITION_TARGET_* ignored; each with a STATUSTEXT, the previous target kept.
 * **SURFACE**: rises at the current north/east to depth 0; once within ``SURFACE_DEPTH`` of
   the surface it switches to ALT_HOLD holding the surface (``ModeSurface::run``: ``at_surface``
   -> ALT_HOLD, ModeReason SURFACE_COMPLETE).
@@ -41,6 +44,8 @@ from ruvifist_hil.mavlink.message import Out, Peer, Scope, statustext
 from ruvifist_hil.mavlink.mission import MissionService
 from ruvifist_hil.mavlink.spec_messages import MAVLink_available_modes_message
 from ruvifist_hil.mavlink.telemetry import euler
+from ruvifist_hil.mission.items import LOCAL_SCALE, MissionItem, MissionItemError
+from ruvifist_hil.mission.sanity import check_in_area
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
                      mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT})
@@ -94,14 +99,23 @@ class Modes:
         ``pose() -> (position NED (3,), quaternion (4,))`` of the plant now.
     surface_depth_m : callable
         The SURFACE_DEPTH parameter, m: shallower than this the vehicle is at the surface.
+    time_s : callable
+        Simulated time since boot, s (POSITION_TARGET_LOCAL_NED.time_boot_ms, as the telemetry's).
+    area : callable, optional
+        ``area() -> (home, MIS_MAX_DIST_M)``: targets are checked as mission items are
+        (:func:`~ruvifist_hil.mission.sanity.check_ned`); None: not checked (sans-IO tests).
     """
 
     handles = HANDLES
 
     def __init__(self, state: VehicleState, heartbeat: HeartbeatService, mission: MissionService,
                  home: HomeService, pose: Callable[[], tuple],
-                 surface_depth_m: Callable[[], float] = lambda: SURFACE_DEPTH_M) -> None:
+                 surface_depth_m: Callable[[], float] = lambda: SURFACE_DEPTH_M,
+                 time_s: Callable[[], float] = lambda: 0.0,
+                 area: Callable[[], tuple] | None = None) -> None:
         self.surface_depth_m = surface_depth_m  # the SURFACE_DEPTH parameter
+        self.time_s = time_s
+        self.area = area
         self.state = state
         self.heartbeat = heartbeat
         self.mission = mission
@@ -169,12 +183,13 @@ class Modes:
         self.target = None
 
     # ------------------------------------------------------------------ targets
-    def target_message(self, now: float = 0.0):
-        """POSITION_TARGET_LOCAL_NED of the current target (NO_TARGET mask when there is none)."""
+    def target_message(self):
+        """POSITION_TARGET_LOCAL_NED of the current target (NO_TARGET mask when there is none),
+        stamped with the simulated time since boot as every telemetry message is."""
         t = self.target
         n, e, d = t if t is not None else (0.0, 0.0, 0.0)
         return mavlink.MAVLink_position_target_local_ned_message(
-            int(now * 1000) & 0xFFFFFFFF, mavlink.MAV_FRAME_LOCAL_NED,
+            int(self.time_s() * 1000) & 0xFFFFFFFF, mavlink.MAV_FRAME_LOCAL_NED,
             POSITION_ONLY if t is not None else NO_TARGET, n, e, d, 0, 0, 0, 0, 0, 0, 0, 0)
 
     def _set_target(self, target: Ned | None) -> list[Out]:
@@ -203,7 +218,26 @@ class Modes:
         n, e, _ = origin.to_ned(lat_deg, lon_deg, origin.alt_m)
         return n, e, down
 
-    def _fly_to(self, ned: Ned | str, what: str, peer: Peer | None) -> tuple[bool, list[Out]]:
+    def out_of_area(self, ned: Ned) -> MissionItemError | None:
+        """Why a target at ``ned`` is refused - above the surface, or farther than MIS_MAX_DIST_M
+        from home - with the mission upload's code and words (the same decision,
+        :func:`~ruvifist_hil.mission.sanity.check_in_area`, of a LOCAL_NED waypoint there); None: fine."""
+        if self.area is None:
+            return None
+        home, max_dist_m = self.area()
+        n, e, d = ned
+        item = MissionItem(0, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT,
+                           x=round(n * LOCAL_SCALE), y=round(e * LOCAL_SCALE), z=d)
+        try:
+            check_in_area(item, home, max_dist_m)
+        except MissionItemError as exc:
+            return exc
+        return None
+
+    def _fly_to(self, ned: Ned | str, what: str, peer: Peer | None,
+                checked: bool = True) -> tuple[bool, list[Out]]:
+        if not isinstance(ned, str) and checked and (err := self.out_of_area(ned)) is not None:
+            ned = f"{err.reason}; the vehicle keeps its target"
         if isinstance(ned, str):
             return False, statustext(f"{what} refused: {ned}", mavlink.MAV_SEVERITY_WARNING, peer)
         outs = self._set_target(ned)
@@ -252,9 +286,11 @@ class Modes:
                                          mavlink.MAV_SEVERITY_WARNING, peer)
         else:
             scale = 1e7 if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT else 1.0
-            ok, outs = self._fly_to(self._global_ned(msg.frame, msg.x / scale, msg.y / scale, msg.z),
-                                    "Guided waypoint", peer)
-        if not ok:
+            ned = self._global_ned(msg.frame, msg.x / scale, msg.y / scale, msg.z)
+            if not isinstance(ned, str) and (err := self.out_of_area(ned)) is not None:
+                ack = err.result  # the code a mission item there gets (INVALID_PARAM5_X, 6_Y, 7)
+            ok, outs = self._fly_to(ned, "Guided waypoint", peer)
+        if not ok and ack == mavlink.MAV_MISSION_ACCEPTED:
             ack = mavlink.MAV_MISSION_ERROR
         return [Out(mavlink.MAVLink_mission_ack_message(peer.sysid, peer.compid, ack, 0), peer)] + outs
 
@@ -272,6 +308,8 @@ class Modes:
         if not is_int:
             frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
         ned = self._global_ned(frame, params[4] / scale, params[5] / scale, params[6])
+        if not isinstance(ned, str) and (err := self.out_of_area(ned)) is not None:
+            ned = f"{err.reason}; the vehicle keeps its mode and target"
         if isinstance(ned, str):
             return mavlink.MAV_RESULT_DENIED, statustext(f"DO_REPOSITION refused: {ned}",
                                                          mavlink.MAV_SEVERITY_WARNING, peer)
@@ -284,7 +322,7 @@ class Modes:
         n, e, _ = self.home.home_ned()
         depth = self._here()[2]
         outs = self.enter(CustomMode.GUIDED, now)[1]
-        outs += self._fly_to((n, e, depth), "RTL", peer)[1]
+        outs += self._fly_to((n, e, depth), "RTL", peer, checked=False)[1]  # home: never refused
         return mavlink.MAV_RESULT_ACCEPTED, outs + statustext(
             f"RTL: GUIDED to home at the current depth {depth:.2f} m (ArduSub has no RTL mode; "
             "SURFACE there to recover the vehicle)")

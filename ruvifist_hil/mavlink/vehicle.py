@@ -105,7 +105,8 @@ class Autopilot:
         self.manual = ManualControlService(tcm, self.params["SIM_VOLTAGE"], t200) if tcm is not None else None
         self.modes = Modes(self.state, self.heartbeat, self.mission, self.homes,
                            lambda: (self.snapshot.x[0:3], self.snapshot.x[3:7]),
-                           lambda: self.params["SURFACE_DEPTH"])
+                           lambda: self.params["SURFACE_DEPTH"], lambda: self.snapshot.t,
+                           area=lambda: (self.home(), self.params["MIS_MAX_DIST_M"]))
         self.command = CommandService(self.heartbeat, self.mission, self.produce,
                                       self._set_interval, self._get_interval, self.modes, self.homes)
         self.command.arm_check = self.fence.arm_refusal  # no arming outside the fence (hold/surface)
@@ -192,7 +193,7 @@ class Autopilot:
         self.heartbeat.peers_seen.clear()
         self._refusal_text.clear()
         return ([Out(heartbeat_message(st), None, Scope.ALL), self.mission.current_out()]
-                + self.homes.broadcast(origin_too=True) + [Out(self.modes.target_message(now), None, Scope.ALL)]
+                + self.homes.broadcast(origin_too=True) + [Out(self.modes.target_message(), None, Scope.ALL)]
                 + statustext("Rebooted: disarmed, POSHOLD; mission, parameters and links kept",
                              mavlink.MAV_SEVERITY_NOTICE))
 

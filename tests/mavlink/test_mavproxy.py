@@ -171,6 +171,13 @@ def test_mavproxy_mode_auto_starts_the_mission_guided_rtl_and_reboot(sim, mavpro
     mp.send("mode AUTO")  # disarmed: ArduSub starts the mission all the same (thrusters neutral)
     _until(lambda: ap.mission.mission_state == mavlink.MISSION_STATE_ACTIVE, "mission start", mp)
     assert ap.state.mode.name == "AUTO" and ap.mission.current == 0
+    # a target a mission could not have (5 km away; above the water) is refused in its words
+    mp.send("guided 43.813 11.2531 -2")
+    mp.expect(r"DO_REPOSITION refused: waypoint \d+ m from home, farther than MIS_MAX_DIST_M = 1000 m")
+    mp.expect(r"DO_REPOSITION: DENIED")
+    mp.send("guided 43.7681 11.2532 3")
+    mp.expect(r"DO_REPOSITION refused: waypoint 3.00 m above the water surface")
+    assert ap.state.mode.name == "AUTO" and ap.modes.target is None  # mode and mission kept
     mp.send("guided 43.7681 11.2532 -2")  # DO_REPOSITION with CHANGE_MODE (MAVProxy's default)
     _until(lambda: ap.state.mode.name == "GUIDED" and ap.modes.target is not None
            and abs(ap.modes.target[2] - 2.0) < 1e-6, "guided", mp)
@@ -182,9 +189,20 @@ def test_mavproxy_mode_auto_starts_the_mission_guided_rtl_and_reboot(sim, mavpro
            "RTL", mp)
     mp.send("reboot")
     mp.expect(r"Rebooted")
+    # every time_boot_ms is the simulated time since boot (POSITION_TARGET_LOCAL_NED too): once
+    # MAVProxy has shown an ATTITUDE sent after the reboot, it would have said "Time has wrapped"
+    rebooted_ms = int(sim.server.plant.t * 1000)
+    _until(lambda: _attitude_ms(mp) > rebooted_ms, "an ATTITUDE after the reboot", mp)
     assert ap.state.mode.name == "POSHOLD" and ap.mission.mission_state == mavlink.MISSION_STATE_NOT_STARTED
     assert len(ap.mission.items) == 4
     mp.send("mode AUTO")  # the same session after the reboot
     _until(lambda: ap.mission.mission_state == mavlink.MISSION_STATE_ACTIVE, "mission start after reboot", mp)
     out = "\n".join(mp.drain())
-    assert "timed out" not in out and "fence breach" not in out, out
+    assert "timed out" not in out and "fence breach" not in out and "Time has wrapped" not in out, out
+
+
+def _attitude_ms(mp: MavProxy) -> int:
+    """time_boot_ms of the last ATTITUDE MAVProxy has processed (its ``status ATTITUDE``)."""
+    mp.send("status ATTITUDE")
+    line = mp.expect(r"ATTITUDE \{time_boot_ms : \d+", timeout=10)
+    return int(re.search(r"time_boot_ms : (\d+)", line).group(1))
