@@ -111,7 +111,8 @@ class Gcs:
     """Ground station: pymavlink codec on a UDP socket (``fast=True``: the sim's own fast codec for
     the mission messages, to show what the vehicle side costs without pymavlink's client cost;
     ``poll=True``: polls for the answer instead of sleeping in select, as the sim does during a
-    transfer - waking a sleeping process costs about a bare round trip on this VM)."""
+    transfer - waking a sleeping process costs about a bare round trip on this VM).
+    Deliberately minimal (no retries, no checks): it times the vehicle, not mavlink/mission_client.py."""
 
     def __init__(self, port: int, fast: bool = False, poll: bool = False) -> None:
         self.fast = FastCodec(HOT_MESSAGES) if fast else None
