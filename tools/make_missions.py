@@ -1,4 +1,5 @@
-"""Write the four thesis trajectories (ch. 4) as QGroundControl .plan files into the package
+"""Write the four thesis trajectories (ch. 4) as QGroundControl .plan files, and the same as
+QGC WPL 110 ``.waypoints`` files (what MAVProxy's ``wp load`` reads), into the package
 (``ruvifist_hil/mission/plans/``, shipped with it).
 
 The thesis gives the shapes, not the coordinates; these are the geometry used here (local NED
@@ -67,7 +68,8 @@ def main() -> None:
                                      frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT)
                  for seq, (n, e, r) in enumerate(make())]
         save_mission(items, here / f"{name}.plan", DEFAULT_HOME)
-        print(f"{name}.plan: {len(items)} waypoints")
+        save_mission(items, here / f"{name}.waypoints", DEFAULT_HOME)  # QGC WPL 110: MAVProxy's `wp load`
+        print(f"{name}.plan, {name}.waypoints: {len(items)} waypoints")
 
 
 if __name__ == "__main__":

@@ -43,3 +43,13 @@ def test_the_wheel_runs_the_demo_from_another_directory(runner, installed, tmp_p
     run = runner.start("run", "--mission", "l_shape", "--out", "run", "--no-plots", cwd=tmp_path, env=env)
     assert run.wait(300) == 0, run.stderr
     assert runner.leftovers() == []
+
+
+def test_the_wheel_ships_every_data_file_the_commands_read(installed):
+    """The EDS files of the CANopen mode and the missions in MAVProxy's format are in the wheel."""
+    from ruvifist_hil.mission.plans import NAMES
+
+    for name in NAMES:
+        assert (installed / "ruvifist_hil" / "mission" / "plans" / f"{name}.waypoints").is_file()
+    source_eds = sorted(p.name for p in (ROOT / "firmware_protocol" / "canopen").glob("*.eds"))
+    assert source_eds and sorted(p.name for p in (installed / "firmware_protocol" / "canopen").glob("*.eds")) == source_eds
