@@ -118,6 +118,8 @@ class GroundStation:
         self.controller_seen = False
         self.position: tuple[float, float, float] | None = None
         self.t_sim = 0.0
+        self.last_warning = ""  # the vehicle's words when it refuses something
+        self._chunks: dict[int, str] = {}  # STATUSTEXT id -> the chunks so far
         self._next_beat = 0.0
         self.conn.message_hooks.append(self._hook)  # whichever recv_match reads the message
         self.beat()
@@ -135,10 +137,32 @@ class GroundStation:
         if kind == "LOCAL_POSITION_NED":
             self.position, self.t_sim = (m.x, m.y, m.z), m.time_boot_ms / 1000.0
         elif kind == "STATUSTEXT":
-            if m.text.startswith("Controller ") and " connected" in m.text:
+            text = self._whole_text(m)
+            if text is None:
+                return  # more chunks to come
+            if text.startswith("Controller ") and " connected" in text:
                 self.controller_seen = True
             elif m.severity <= mavutil.mavlink.MAV_SEVERITY_WARNING:
-                self.say(f"sim: {m.text}")
+                self.last_warning = text
+                self.say(f"sim: {text}")
+
+    def _whole_text(self, m) -> str | None:
+        """A STATUSTEXT's whole text: MAVLink 2 splits a long one into 50-character chunks of one
+        ``id`` (``chunk_seq`` 0, 1, ...); the last is shorter than 50. None until it is complete."""
+        if not getattr(m, "id", 0):
+            return m.text
+        text = self._chunks.pop(m.id, "") + m.text
+        if len(m.text) >= 50:
+            self._chunks[m.id] = text
+            return None
+        return text
+
+    def refused(self, what: str, result: int, enum: str) -> "DemoError":
+        """The error for a refusal: the result's name and what the vehicle said."""
+        entry = mavutil.mavlink.enums[enum].get(result)
+        name = entry.name if entry is not None else str(result)
+        words = f": {self.last_warning}" if self.last_warning else ""
+        return DemoError(f"{what} refused by the vehicle ({name}){words}")
 
     def recv(self, types=None, timeout_s: float = 0.5):
         self.beat()
@@ -271,23 +295,23 @@ def run_demo(mission: Path, out_dir: Path, realtime: bool = False, gcs_urls: tup
         client = MissionClient(gcs.conn)
         result = client.upload(items)
         if result != mavutil.mavlink.MAV_MISSION_ACCEPTED:
-            raise DemoError(f"mission upload refused: MAV_MISSION_RESULT {result}")
+            raise gcs.refused("mission upload", result, "MAV_MISSION_RESULT")
         for kind, points, mission_type in (("geofence", plan.fence, mavutil.mavlink.MAV_MISSION_TYPE_FENCE),
                                            ("rally points", plan.rally, mavutil.mavlink.MAV_MISSION_TYPE_RALLY)):
             if points:  # the plan's fence and rally points go up too, as QGC sends them
                 result = client.upload(points, mission_type)
                 if result != mavutil.mavlink.MAV_MISSION_ACCEPTED:
-                    raise DemoError(f"{kind} upload refused: MAV_MISSION_RESULT {result}")
+                    raise gcs.refused(f"{kind} upload", result, "MAV_MISSION_RESULT")
                 say(f"{kind} uploaded: {len(points)} item{'s' if len(points) != 1 else ''}")
         # The controller is a process of its own that may still be loading (numba kernels): wait
         # for the sim to report it, so the wall time measured below is the mission's.
         _wait_for_controller(gcs, sim_proc, ctl_proc, WaitNotice(say))
         # Start, then arm: a lockstep sim holds physics until the controller answers a state
         # with a command computed for the armed, active mission, so every run starts alike.
-        if gcs.command(mavutil.mavlink.MAV_CMD_MISSION_START, 0, 0) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
-            raise DemoError("MISSION_START refused")
-        if gcs.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
-            raise DemoError("arming refused")
+        if (result := gcs.command(mavutil.mavlink.MAV_CMD_MISSION_START, 0, 0)) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
+            raise gcs.refused("MISSION_START", result, "MAV_RESULT")
+        if (result := gcs.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
+            raise gcs.refused("arming", result, "MAV_RESULT")  # e.g. outside the plan's fence
         wall0 = time.monotonic()
         t0, moved_at, t_seen = gcs.t_sim, wall0, gcs.t_sim
         last_seq = int(path.seq[-1])  # the last item to fly to (trailing DO_* items are not 'reached')

@@ -33,3 +33,23 @@ def test_the_demo_uploads_the_plans_fence_and_rally_points(tmp_path):
     stored_fence = json.loads((state / "fence.json").read_text())
     stored_rally = json.loads((state / "rally.json").read_text())
     assert len(stored_fence["items"]) == 4 and len(stored_rally["items"]) == 1
+
+
+def test_a_plan_whose_fence_excludes_the_start_is_refused_in_the_vehicles_words(tmp_path):
+    from ruvifist_hil.hil_demo import DemoError
+
+    mission = [waypoint_from_local(0, 0.0, 0.0, 1.0, DEFAULT_HOME, 0.3),
+               waypoint_from_local(1, 4.0, 0.0, 1.0, DEFAULT_HOME, 0.3)]
+    inc = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+    elsewhere = [at(i, n, e, inc, 4.0, mavlink.MAV_MISSION_TYPE_FENCE)  # a fence 100 m north
+                 for i, (n, e) in enumerate(((110, 10), (110, -10), (90, -10), (90, 10)))]
+    plan = tmp_path / "outside.plan"
+    save_plan(Plan(mission, elsewhere, [], DEFAULT_HOME), plan, DEFAULT_HOME)
+    said = []
+    try:
+        run_demo(plan, tmp_path / "out", say=said.append)
+    except DemoError as exc:
+        text = str(exc)
+    else:
+        raise AssertionError("the demo flew outside its fence")
+    assert text.startswith("arming refused by the vehicle (MAV_RESULT_DENIED): ") and "fence" in text.lower()
