@@ -29,7 +29,8 @@ def register(subparsers) -> None:
                    help="link to the controller process (HIL_STATE_QUATERNION, HIL_SENSOR, ODOMETRY "
                         "out at the physics rate; HIL_ACTUATOR_CONTROLS in); repeatable")
     p.add_argument("--state-dir", type=Path, default=Path("sim_state"), metavar="DIR",
-                   help="where mission.json and params.json persist (default ./sim_state)")
+                   help="where mission.json, params.json, fence.json and rally.json persist (default "
+                        "./sim_state); one sim per directory (locked: a second one exits 1)")
     p.add_argument("--tlog", type=Path, metavar="FILE",
                    help="record the MAVLink traffic of one link, both directions, to a .tlog (see --tlog-links)")
     p.add_argument("--tlog-links", choices=("gcs", "each", "hil"), metavar="{gcs,each,hil}",
@@ -107,6 +108,16 @@ def main(args) -> int:
         if why:
             print(f"ruvifist-hil sim: {option}: {why}", file=sys.stderr)
             return 2
+    from ruvifist_hil.simulator.server import StateDirInUse, lock_state_dir
+
+    try:  # held until the process ends (the file object lives as long as main)
+        state_lock = lock_state_dir(args.state_dir) if args.state_dir is not None else None
+    except StateDirInUse as exc:
+        print(f"ruvifist-hil sim: --state-dir: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"ruvifist-hil sim: --state-dir: cannot lock {args.state_dir}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     try:
         server = SimServer(gcs, controller, state_dir=args.state_dir, tlog=args.tlog,
                            tlog_links=args.tlog_links or "gcs", tlog_clock=args.tlog_clock or "wall",
@@ -119,5 +130,9 @@ def main(args) -> int:
     signals.on_stop(server.stop)  # Ctrl-C, SIGTERM, SIGHUP: the loop ends, links and .tlog closed
     if not args.quiet:
         print_ready(server)
-    server.run()
+    try:
+        server.run()
+    finally:
+        if state_lock is not None:
+            state_lock.close()
     return 0

@@ -179,9 +179,15 @@ class HilService:
             return []
         outs = []
         if self._peer is None or not self._peer.same_endpoint(peer):
+            # what the controller asks for (its LOCKSTEP flag) and, if the server said it
+            # (``sim_lockstep``), what this sim does: only a --lockstep sim steps in lockstep
             lock = bool(msg.flags & mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
-            outs += statustext(f"Controller {peer.sysid}/{peer.compid} connected "
-                               f"({'lockstep' if lock else 'real time'}, first time_usec {msg.time_usec})")
+            sim_lock = getattr(self, "sim_lockstep", None)
+            mode = ("" if sim_lock is None else "; the sim steps in lockstep" if sim_lock and lock
+                    else "; the sim runs in real time (started without --lockstep)" if lock
+                    else "; the sim runs in real time" if sim_lock else "")
+            outs += statustext(f"Controller {peer.sysid}/{peer.compid} connected (it asks for "
+                               f"{'lockstep' if lock else 'real time'}{mode}; first time_usec {msg.time_usec})")
             self._peer = peer
         self.controls_pwm = pwm_from_controls(msg.controls)
         self.last_time_usec = int(msg.time_usec)

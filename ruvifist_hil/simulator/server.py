@@ -104,6 +104,7 @@ class SimServer:
         self.lockstep = lockstep
         self.autopilot = Autopilot(state_dir, self.dt, self.plant.vehicle.tcm, signing_key, mission_timeouts,
                                    t200=self.plant.vehicle.t200)  # MANUAL_CONTROL maps with the plant's table
+        self.autopilot.hil.sim_lockstep = lockstep  # said when a controller connects
         p = self.autopilot.params
         self.plant.set_voltage(p["SIM_VOLTAGE"])
         self.plant.current_ned = (p["SIM_CUR_N"], p["SIM_CUR_E"], p["SIM_CUR_D"])
@@ -155,13 +156,21 @@ class SimServer:
         elif name.startswith("SIM_CUR_"):
             self.plant.current_ned = (p["SIM_CUR_N"], p["SIM_CUR_E"], p["SIM_CUR_D"])
         elif name == "SIM_BOTTOM_M":
-            self._set_bottom(value)
+            self._set_bottom(value, say=True)
 
-    def _set_bottom(self, depth_m: float) -> None:
-        """SIM_BOTTOM_M: a flat sea floor this deep, m; 0: the vehicle YAML's (none if it has none)."""
+    def _set_bottom(self, depth_m: float, say: bool = False) -> None:
+        """SIM_BOTTOM_M: a flat sea floor this deep, m; 0: the vehicle YAML's (none if it has none).
+
+        A floor put above the hull's lowest corner pushes the vehicle up onto it at once (the
+        contact spring, sim/surface.py): said, as the operator would otherwise see a jump."""
         if self.plant.vehicle.hull is None:
             return  # a vehicle without a hull has no corners to touch a floor with
         self.plant.bottom_depth_m = float(depth_m) if depth_m > 0 else self._yaml_bottom_m
+        altitude = self.plant.altitude_m
+        if say and altitude is not None and altitude < 0.0:
+            self._notices.append(
+                f"Sea floor moved to {self.plant.bottom_depth_m:.2f} m: above the vehicle (its lowest point "
+                f"at {self.plant.bottom_depth_m - altitude:.2f} m), which is pushed up onto it")
 
     # ------------------------------------------------------------------ I/O
     def describe_links(self) -> list[dict]:
@@ -393,10 +402,54 @@ def _warm_up(plant) -> None:
     scratch.nu_dot, scratch.current_a  # noqa: B018 (the snapshot reads both every step)
 
 
+#: The lock file in a --state-dir: held (flock) by the sim that uses the directory; it holds its pid.
+LOCK_NAME = "sim.lock"
+
+
+class StateDirInUse(RuntimeError):
+    """Another sim holds the state directory's lock; the message names the directory and its pid."""
+
+
+def lock_state_dir(state_dir: Path):
+    """Lock ``state_dir`` for this process's life (``fcntl.flock`` on its :data:`LOCK_NAME`,
+    released when the returned file is closed or the process ends, ``kill -9`` too): two sims
+    writing one mission.json / params.json / fence.json would overwrite each other's changes.
+
+    Raises
+    ------
+    StateDirInUse
+        Another process holds it.
+    OSError
+        The directory or the lock file cannot be created.
+    """
+    import fcntl
+    import os
+
+    state_dir = Path(state_dir)
+    state_dir.mkdir(parents=True, exist_ok=True)
+    f = open(state_dir / LOCK_NAME, "a+", encoding="ascii")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        pid = f.read().strip() or "unknown (it is starting)"
+        f.close()
+        raise StateDirInUse(f"{state_dir} is in use by another sim (pid {pid}): two sims would overwrite "
+                            "each other's mission, fence and parameters; stop it, or give this one its "
+                            "own --state-dir") from None
+    except OSError:
+        f.close()
+        raise
+    f.truncate(0)
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    return f
+
+
 def print_ready(server: SimServer, stream=sys.stdout) -> None:
     """One JSON line announcing the links (tests and scripts read the ephemeral ports from it)."""
     stream.write(json.dumps({"ready": True, "links": server.describe_links()}) + "\n")
     stream.flush()
 
 
-__all__ = ["SimServer", "DEFAULT_GCS", "print_ready"]
+__all__ = ["SimServer", "DEFAULT_GCS", "StateDirInUse", "lock_state_dir", "print_ready"]

@@ -112,3 +112,27 @@ def test_the_sim_flies_the_vehicle_yaml_it_is_given(runner, tmp_path):
     bad.write_text(yaml.safe_dump(tree))
     q = runner.start(*sim_args(tmp_path / "b", "--gcs", "udpin:127.0.0.1:0"), "--vehicle", bad)
     assert q.wait() == 2 and "'rigid_body.buoyancy_n'" in q.stderr and "hull" in q.stderr
+
+
+def test_a_second_sim_on_the_same_state_dir_is_refused_and_the_lock_dies_with_its_holder(runner, tmp_path):
+    """udpout links bind no fixed port, so nothing else stops two sims from sharing one
+    --state-dir (and overwriting each other's mission.json, params.json, fence.json)."""
+    import signal
+
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # where both would send telemetry
+    listener.bind(("127.0.0.1", 0))
+    gcs = f"udpout:127.0.0.1:{listener.getsockname()[1]}"
+    try:
+        first = runner.start(*sim_args(tmp_path, "--gcs", gcs))
+        first.wait_for('"ready"')
+        second = runner.start(*sim_args(tmp_path, "--gcs", gcs))
+        assert second.wait() == 1 and '"ready"' not in second.stdout
+        state = str(tmp_path / "state")
+        assert state in second.stderr and f"pid {first.popen.pid}" in second.stderr, second.stderr
+        assert "--state-dir" in second.stderr and first.popen.poll() is None  # the first one is untouched
+        first.signal(signal.SIGKILL)  # even a crashed sim leaves no stale lock behind
+        first.wait()
+        third = runner.start(*sim_args(tmp_path, "--gcs", gcs))
+        third.wait_for('"ready"')
+    finally:
+        listener.close()
