@@ -132,7 +132,12 @@ class FenceService:
 
     @property
     def present(self) -> bool:
-        """A fence is stored and enabled (SYS_STATUS MAV_SYS_STATUS_GEOFENCE present / enabled)."""
+        """A fence is stored (SYS_STATUS MAV_SYS_STATUS_GEOFENCE present)."""
+        return bool(self._fence())
+
+    @property
+    def checking(self) -> bool:
+        """A stored fence is checked, FENCE_ENABLE 1 (SYS_STATUS MAV_SYS_STATUS_GEOFENCE enabled)."""
         return bool(self.enabled()) and bool(self._fence())
 
     @property

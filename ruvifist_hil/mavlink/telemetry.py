@@ -101,8 +101,8 @@ class Telemetry:
 
     def sys_status(self, s, ctx):
         """SYS_STATUS bits that are true: the simulated sensors present, enabled and healthy; motor
-        outputs enabled when armed, unhealthy in failsafe; the geofence present and enabled when
-        one is stored, and healthy unless breached (health 1 = no error: a vehicle without a fence
+        outputs enabled when armed, unhealthy in failsafe; the geofence present when one is
+        stored, enabled when it is also checked (FENCE_ENABLE), and healthy unless breached (health 1 = no error: a vehicle without a fence
         reports it healthy, else MAVProxy says "fence breach" on connect)."""
         sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -110,8 +110,9 @@ class Telemetry:
         health = sensors & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS if ctx.get("failsafe") else sensors
         enabled = sensors if ctx.get("armed") else sensors & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         fence = mavlink.MAV_SYS_STATUS_GEOFENCE
-        if ctx.get("fence_present"):
+        if ctx.get("fence_present"):  # stored
             sensors |= fence
+        if ctx.get("fence_enabled"):  # stored and checked (FENCE_ENABLE 1)
             enabled |= fence
         if not ctx.get("fence_breached"):
             health |= fence

@@ -274,7 +274,8 @@ class Autopilot:
 
     def _ctx(self) -> dict:
         return {"armed": self.state.armed, "failsafe": self.state.failsafe,
-                "fence_present": self.fence.present, "fence_breached": self.fence.breached,
+                "fence_present": self.fence.present, "fence_enabled": self.fence.checking,
+                "fence_breached": self.fence.breached,
                 "mission_current": self.mission.current_message}
 
     def poll(self, now: float) -> list[Out]:

@@ -328,3 +328,23 @@ def test_sys_status_reports_no_fence_as_healthy():
     s = a.produce(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
     fence = mavlink.MAV_SYS_STATUS_GEOFENCE
     assert not s.onboard_control_sensors_present & fence and s.onboard_control_sensors_health & fence
+
+
+def test_sys_status_fence_bits_present_when_stored_enabled_when_checked():
+    from ruvifist_hil.mission.geo import DEFAULT_HOME
+    from ruvifist_hil.mission.items import MissionItem
+
+    a = Autopilot()
+    inc = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+    square = []
+    for i, (n, e) in enumerate(((50, 50), (50, -50), (-50, -50), (-50, 50))):
+        lat, lon, _ = DEFAULT_HOME.to_geodetic(n, e, 0.0)
+        square.append(MissionItem(i, mavlink.MAV_FRAME_GLOBAL_INT, inc, 4.0, 0.0, 0.0, 0.0, round(lat * 1e7),
+                                  round(lon * 1e7), 0.0, mission_type=mavlink.MAV_MISSION_TYPE_FENCE))
+    a.fence.set_items(tuple(square))
+    fence = mavlink.MAV_SYS_STATUS_GEOFENCE
+    s = a.produce(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
+    assert s.onboard_control_sensors_present & fence and s.onboard_control_sensors_enabled & fence
+    a.params.set("FENCE_ENABLE", 0)  # MAVProxy's `fence disable`
+    s = a.produce(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
+    assert s.onboard_control_sensors_present & fence and not s.onboard_control_sensors_enabled & fence
