@@ -39,7 +39,8 @@ class Path:
     hold_s : ndarray
         Time to hold position once reached, s (NAV_WAYPOINT param1, NAV_LOITER_TIME param1).
     speed_max_mps : ndarray
-        Speed cap from the last DO_CHANGE_SPEED before the waypoint (inf: none).
+        Speed cap from the last DO_CHANGE_SPEED before the waypoint, else the cruise speed
+        (WP_SPEED; inf: none).
     """
 
     seq: np.ndarray
@@ -91,8 +92,13 @@ class Path:
 
 
 def path_from_mission(items: Iterable[MissionItem], home: Home = DEFAULT_HOME,
-                      default_radius_m: float = DEFAULT_ACCEPTANCE_M) -> Path:
+                      default_radius_m: float = DEFAULT_ACCEPTANCE_M,
+                      cruise_speed_mps: float = 0.0) -> Path:
     """The path of a mission: every position item in order, DO_CHANGE_SPEED applied onwards.
+
+    ``cruise_speed_mps`` (the vehicle's WP_SPEED) caps the speed up to the first DO_CHANGE_SPEED,
+    as a DO_CHANGE_SPEED at the start would; 0 (or less, or not finite): no cap - the surge PID
+    alone, as the thesis flies (3.27), and as every figure of the docs was flown.
 
     NAV_RETURN_TO_LAUNCH is a waypoint at home (north 0, east 0) at the surface (depth 0), and
     the items after it are flown on, as in ArduSub: ``do_RTL()`` is ``auto_wp_start(home)`` with
@@ -105,7 +111,7 @@ def path_from_mission(items: Iterable[MissionItem], home: Home = DEFAULT_HOME,
         If an item is not accepted by :func:`~ruvifist_hil.mission.items.check_item`.
     """
     seq, ned, radius, hold, speed = [], [], [], [], []
-    speed_cap = math.inf
+    speed_cap = float(cruise_speed_mps) if math.isfinite(cruise_speed_mps) and cruise_speed_mps > 0 else math.inf
     for item in items:
         check_item(item)
         if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
