@@ -142,6 +142,7 @@ class CompanionNode:
         self.pwm_map = PwmMap.from_t200(vehicle.t200, vehicle.voltage_v)
         self.overrides = dict(params or {})
         self.tunables: dict[str, float] = {}  # controller param name -> value from the vehicle
+        self.wp_speed = 0.0  # the vehicle's WP_SPEED: the mission's cruise speed cap, m/s (0: none)
         self.home_values: dict[str, float] = {}
         self.origin: tuple[float, float, float] | None = None  # GPS_GLOBAL_ORIGIN (deg, deg, m), once heard
         #: the vehicle's position target (north, east, down) for the current mode, None: none;
@@ -373,6 +374,12 @@ class CompanionNode:
                 self.download_wanted = True
             self.mission_version = version
             return
+        if name == "WP_SPEED":  # the path's cap until a DO_CHANGE_SPEED: built anew with it
+            if not _same_f32(self.wp_speed, float(value)):
+                self.wp_speed = float(value)
+                if self.mission_items is not None:
+                    self.download_wanted = True
+            return
         if name in HOME_IDS:
             old = self.home
             self.home_values[name] = float(value)
@@ -455,7 +462,8 @@ class CompanionNode:
                 self._note("vehicle has no mission")
             return
         try:
-            self.mission_path = self._rtl_to_home(path_from_mission(items, self.home), items)
+            self.mission_path = self._rtl_to_home(path_from_mission(items, self.home, cruise_speed_mps=self.wp_speed),
+                                                  items)
         except (MissionItemError, ValueError) as exc:
             self._note(f"mission not usable: {exc}")
             return
@@ -471,7 +479,7 @@ class CompanionNode:
 
     def _path_key(self, items) -> tuple:
         """What the path of ``items`` depends on besides them: the origin, and home if it has an RTL."""
-        return self.home, (self.home_ned if _has_rtl(items) else None)
+        return self.home, (self.home_ned if _has_rtl(items) else None), self.wp_speed
 
     def _rtl_to_home(self, path: Path, items) -> Path:
         """A NAV_RETURN_TO_LAUNCH of the mission goes to the vehicle's home (DO_SET_HOME moves it
