@@ -98,7 +98,8 @@ PARAMS: tuple[ParamDef, ...] = (
     _i("MIS_VERSION", 0, 0, 2**24 - 1, "", "read-only: +1 at every accepted mission upload or clear "
        "(a companion computer downloads again when it changes)", read_only=True),
     _r("WP_ACCEPT_RAD", 0.5, 0.01, 100, "m", "acceptance radius for items whose param2 is 0"),
-    _r("WP_SPEED", 0.3, 0.01, 3, "m/s", "cruise surge speed until a DO_CHANGE_SPEED"),
+    _r("WP_SPEED", 0.0, 0, 3, "m/s", "a mission's cruise speed cap until its first DO_CHANGE_SPEED, applied "
+       "as that item's is (the controller process reads it); 0: no cap, the surge PID alone (thesis (3.27))"),
     _r("MIS_MAX_DIST_M", DEFAULT_MAX_DIST_M, 1, 100000, "m", "a waypoint or rally point farther than this "
        "from home is refused at upload (MAV_MISSION_INVALID_PARAM5_X / 6_Y), docs/missions.md"),
     _i("FENCE_ACTION", 1, 0, 2, "", "on a fence breach (armed): 0 report only, 1 hold (POSHOLD), "

@@ -80,8 +80,8 @@ def test_mavsdk_reads_and_sets_parameters_and_an_out_of_range_set_is_refused(veh
     assert params.get_param_float("FS_TIMEOUT") == pytest.approx(1.25)
     assert sim.server.autopilot.params["FS_TIMEOUT"] == pytest.approx(1.25)
     with pytest.raises(ParamError):
-        params.set_param_float("WP_SPEED", 99.0)  # outside 0.01..3 m/s
-    assert sim.server.autopilot.params["WP_SPEED"] == pytest.approx(0.3)
+        params.set_param_float("WP_SPEED", 99.0)  # outside 0..3 m/s
+    assert sim.server.autopilot.params["WP_SPEED"] == 0.0  # the default, unchanged
 
 
 def test_mavsdk_arms_and_disarms_the_vehicle(vehicle):

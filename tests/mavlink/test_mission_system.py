@@ -225,7 +225,7 @@ def test_garbage_bad_crc_truncated_unknown_flags_and_foreign_targets_change_noth
         c = connect(port)
         c.mav.param_request_read_send(1, 1, b"WP_SPEED", -1)
         m = recv(c, "PARAM_VALUE", condition=lambda m: m.param_id == "WP_SPEED")
-        assert m.param_value == pytest.approx(0.3)
+        assert m.param_value == 0.0  # the default (junk set nothing)
         assert sim.server.links[0].stats.dropped_bad > 0
         assert sim.thread.is_alive()
     finally:

@@ -76,7 +76,7 @@ def test_corrupt_or_foreign_state_files_start_clean_and_say_so(tmp_path):
     kept = list(tmp_path.glob("mission.json.bad-*"))  # moved aside, not overwritten by the next upload
     assert len(kept) == 1 and kept[0].read_text() == '{"format": 2, "items": [' and kept[0].name in m.problems[0]
     store = ParamStore(tmp_path / "params.json")
-    assert store["WP_SPEED"] == pytest.approx(0.3) and store["LOS_LOOKAHEAD"] == 2.0
+    assert store["WP_SPEED"] == 0.0 and store["LOS_LOOKAHEAD"] == 2.0
     assert store["MIS_CAPACITY"] == 5000
     (problem,) = store.problems
     for name in ("WP_SPEED=99.0 (99 is outside", "NOPE=1 (unknown)", "MIS_CAPACITY='x' (not a number)",
@@ -90,7 +90,7 @@ def test_a_parameter_file_that_is_not_one_is_moved_aside_before_anything_overwri
     path = tmp_path / "params.json"
     path.write_text(content)
     store = ParamStore(path)
-    assert store["WP_SPEED"] == pytest.approx(0.3)  # defaults
+    assert store["WP_SPEED"] == 0.0  # defaults
     assert "Stored parameters not loaded" in store.problems[0], store.problems
     (kept,) = tmp_path.glob("params.json.bad-*")
     assert kept.read_text() == content

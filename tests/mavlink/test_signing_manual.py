@@ -40,13 +40,13 @@ def test_unsigned_ground_station_can_read_but_not_write(signed_sim, connect):
     assert ack.result == mavlink.MAV_RESULT_DENIED
     after(c, ack, "STATUSTEXT", lambda m: "unsigned" in m.text)
     c.mav.param_set_send(1, 1, b"WP_SPEED", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
-    assert recv(c, "PARAM_VALUE", condition=lambda m: m.param_id == "WP_SPEED").param_value == pytest.approx(0.3)
+    assert recv(c, "PARAM_VALUE", condition=lambda m: m.param_id == "WP_SPEED").param_value == 0.0
     c.mav.mission_count_send(1, 1, 3, 0)
     assert recv(c, "MISSION_ACK").type == mavlink.MAV_MISSION_DENIED
     c.mav.mission_request_list_send(1, 1, 0)
     assert recv(c, "MISSION_COUNT").count == 0  # download is a read
     srv = signed_sim.server.autopilot
-    assert not srv.state.armed and srv.params["WP_SPEED"] == pytest.approx(0.3)
+    assert not srv.state.armed and srv.params["WP_SPEED"] == 0.0
 
 
 def test_wrong_key_is_treated_as_unsigned(signed_sim, connect):

@@ -1,0 +1,49 @@
+"""WP_SPEED, the vehicle's cruise speed cap: 0 (the default) flies the surge PID alone, as the
+thesis and every figure of the docs; a positive value caps a mission's speed up to its first
+DO_CHANGE_SPEED as that item does. The controller process learns it from the vehicle's
+PARAM_VALUE (sans-IO node; the vehicle's parameter table in tests/unit/test_control_params.py)."""
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from ruvifist_hil.control.guidance.path import path_from_mission
+from ruvifist_hil.mavlink.param import PARAMS, ParamStore, f32
+from ruvifist_hil.mission.items import MissionItem
+
+from tests.hil.test_controller_node import DEFAULT_HOME, MISSION, _download, connected, feed, param, types
+from tests.hil.test_controller_node import vehicle  # noqa: F401 (fixture)
+
+SPEED = MissionItem(9, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED, 1.0, 0.5, -1.0)
+
+
+def test_wp_speed_defaults_to_no_cap_and_zero_is_a_value_it_takes():
+    (wp,) = [p for p in PARAMS if p.name == "WP_SPEED"]
+    assert wp.default == 0.0 and wp.check(0.0) is None and wp.check(3.0) is None
+    assert wp.check(-0.1) is not None and wp.check(99.0) is not None
+    assert ParamStore()["WP_SPEED"] == 0.0
+
+
+def test_the_cruise_speed_caps_the_path_until_the_first_do_change_speed():
+    items = [MISSION[0], MISSION[1], SPEED._replace(seq=2), MISSION[2]._replace(seq=3)]
+    capped = path_from_mission(items, DEFAULT_HOME, cruise_speed_mps=0.3)
+    assert capped.speed_max_mps.tolist() == [0.3, 0.3, 0.5]  # DO_CHANGE_SPEED takes over
+    for none in (0.0, -1.0, math.nan):
+        assert path_from_mission(items, DEFAULT_HOME, cruise_speed_mps=none).speed_max_mps.tolist() == [
+            math.inf, math.inf, 0.5]
+    assert np.isinf(path_from_mission(MISSION, DEFAULT_HOME).speed_max_mps).all()  # as the thesis flies
+
+
+def test_the_controller_flies_the_vehicle_s_wp_speed_and_follows_its_changes(vehicle):  # noqa: F811
+    node = connected(vehicle)
+    assert np.isinf(node.mission_path.speed_max_mps).all()  # the vehicle's default, 0: no cap
+    assert types(feed(node, [param("WP_SPEED", 0.0)], 1.0)) == []  # unchanged: nothing to do
+    out = feed(node, [param("WP_SPEED", 0.3)], 1.1)  # a ground station's PARAM_SET, broadcast
+    assert types(out) == ["MISSION_REQUEST_LIST"]  # the path is built anew with it
+    _download(node, MISSION, 1.2)
+    assert node.mission_path.speed_max_mps.tolist() == [f32(0.3)] * 3
+    assert node.mission_ctl.path.speed_max_mps.tolist() == [f32(0.3)] * 3  # what the controller flies
+    feed(node, [param("WP_SPEED", 0.0)], 2.0)
+    _download(node, MISSION, 2.1)
+    assert np.isinf(node.mission_path.speed_max_mps).all()
