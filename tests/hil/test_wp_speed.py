@@ -10,6 +10,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.control.guidance.path import path_from_mission
 from ruvifist_hil.mavlink.param import PARAMS, ParamStore, f32
+from ruvifist_hil.mission.geo import DEFAULT_HOME as VEHICLE_HOME
 from ruvifist_hil.mission.items import MissionItem
 
 from tests.hil.test_controller_node import DEFAULT_HOME, MISSION, _download, connected, feed, param, types
@@ -47,3 +48,29 @@ def test_the_controller_flies_the_vehicle_s_wp_speed_and_follows_its_changes(veh
     feed(node, [param("WP_SPEED", 0.0)], 2.0)
     _download(node, MISSION, 2.1)
     assert np.isinf(node.mission_path.speed_max_mps).all()
+
+
+def test_a_ground_station_s_wp_speed_caps_the_mission_the_controller_flies(rig):
+    """End to end: sim and controller as real processes (lockstep), a pymavlink ground station
+    sets WP_SPEED and flies a 5 m leg; uncapped this leg peaks well above 0.5 m/s."""
+    from pymavlink import mavutil
+
+    from ruvifist_hil.mavlink.client import MissionClient
+    from ruvifist_hil.mission.items import waypoint_from_local
+
+    mav = mavutil.mavlink
+    r = rig()
+    home = VEHICLE_HOME  # the sim's default frame origin
+    assert r.set_param("WP_SPEED", 0.25) == pytest.approx(0.25)
+    items = [waypoint_from_local(0, 0.0, 0.0, 0.5, home, 0.3), waypoint_from_local(1, 5.0, 0.0, 0.5, home, 0.3)]
+    assert MissionClient(r.gcs).upload(items) == mav.MAV_MISSION_ACCEPTED
+    assert r.command(mav.MAV_CMD_MISSION_START, 0, 0) == mav.MAV_RESULT_ACCEPTED
+    assert r.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    speeds = []
+
+    def far_along(m) -> bool:
+        speeds.append(math.hypot(m.vx, m.vy))
+        return m.x > 4.0
+
+    assert r.wait("LOCAL_POSITION_NED", 120.0, far_along) is not None, "the mission did not get along its leg"
+    assert 0.15 < max(speeds) < 0.25 + 0.04, max(speeds)  # it cruised, at the cap
