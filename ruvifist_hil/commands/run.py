@@ -72,8 +72,16 @@ def main(args: argparse.Namespace) -> int:
     if why:
         print(f"ruvifist-hil run: --out: {why}", file=sys.stderr)
         return 2
+    from ruvifist_hil.mavlink.param import PARAMS as VEHICLE_PARAMS
+
     for name, _ in args.param:
         if name not in PARAM_NAMES and name not in PARAM_IDS.values():
+            if name in {p.name for p in VEHICLE_PARAMS}:  # the sim's, which the offline run has not
+                hint = ("; cap the speed with a DO_CHANGE_SPEED item (param2 m/s) at the mission's start"
+                        if name == "WP_SPEED" else "")
+                print(f"ruvifist-hil run: {name} is a parameter of the vehicle (ruvifist-hil sim), not of the "
+                      f"controller: the offline run does not use it{hint}", file=sys.stderr)
+                return 2
             print(f"ruvifist-hil run: unknown controller parameter {name!r} (known: "
                   f"{', '.join(PARAM_NAMES)})", file=sys.stderr)
             return 2

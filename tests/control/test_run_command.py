@@ -27,6 +27,10 @@ def test_unknown_parameter_and_bad_current(tmp_path, capsys):
     assert main(["run", "--mission", str(mission), "--out", str(tmp_path / "o"),
                  "--param", "yaw_kq=3"]) == 2
     assert "unknown controller parameter 'yaw_kq'" in capsys.readouterr().err
+    # the vehicle's WP_SPEED is not silently dropped offline: said, with what does cap a run
+    assert main(["run", "--mission", str(mission), "--out", str(tmp_path / "o"), "--param", "WP_SPEED=0.3"]) == 2
+    err = capsys.readouterr().err
+    assert "WP_SPEED is a parameter of the vehicle" in err and "DO_CHANGE_SPEED" in err
     with pytest.raises(SystemExit):
         main(["run", "--mission", str(mission), "--out", str(tmp_path / "o"), "--current", "1,2"])
     assert "expected N,E,D" in capsys.readouterr().err
