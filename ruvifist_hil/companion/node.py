@@ -48,7 +48,7 @@ from ruvifist_hil.control.guidance.path import Path, path_from_mission
 from ruvifist_hil.mavlink.heartbeat import CustomMode
 from ruvifist_hil.mavlink.hil import NEUTRAL_US, controls_from_pwm  # the HIL wire mapping, one place
 from ruvifist_hil.mission.items import MissionItemError, same_mission
-from ruvifist_hil.companion.mission_download import MissionDownload
+from ruvifist_hil.mavlink.mission_client import Download
 from ruvifist_hil.companion.record import Record
 
 #: the node's own system id until it has found its vehicle (then: the vehicle's, as a companion
@@ -165,7 +165,7 @@ class CompanionNode:
         self.mission_path: Path | None = None
         self.mission_ctl: Controller | None = None
         self.hold_ctl: Controller | None = None
-        self.download: MissionDownload | None = None
+        self.download: Download | None = None
         self.download_wanted = False
         self.pending_reached: dict[int, float] = {}
         self.last_state_rx: float | None = None
@@ -435,7 +435,7 @@ class CompanionNode:
 
     def _start_download(self, now: float) -> list:
         self.download_wanted = False
-        self.download = MissionDownload(self.target)
+        self.download = Download(self.target)  # the spec's timeouts and retries
         return self.download.start(now)
 
     def _finish_download(self) -> None:
