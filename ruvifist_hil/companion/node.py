@@ -553,10 +553,10 @@ class CompanionNode:
                 point = setpoint[1]
             elif setpoint[0] == "surface":  # SURFACE before the vehicle's target is heard
                 point = (x[0], x[1], 0.0)
-            else:  # POSHOLD, ALT_HOLD, paused, complete, or waiting for the mission
+            elif setpoint[0] == "mission end":  # AUTO after the last item: ArduSub loiters there
+                point = tuple(self.mission_path.ned[-1])
+            else:  # POSHOLD, ALT_HOLD, paused, or waiting for the mission: where it is
                 point = (x[0], x[1], x[2])
-                if self.mission_ctl is not None and self.mission_ctl.complete:
-                    point = tuple(self.mission_path.ned[-1])
             self.hold_ctl = self._new_controller(self._hold_path(point))
             self._hold_setpoint = setpoint
         pwm, _ = self.hold_ctl.step(t, x)
@@ -564,12 +564,15 @@ class CompanionNode:
 
     def _setpoint(self) -> tuple:
         """What the one-point controller flies to: ("target", point) the vehicle's target,
-        ("surface",) up from here, ("here",) station keeping where it stopped."""
+        ("surface",) up from here, ("mission end",) the last waypoint of a completed mission in
+        AUTO, ("here", mode) station keeping where the mode was entered."""
         if self.custom_mode in TARGET_MODES and self.vehicle_target is not None:
             return ("target", self.vehicle_target)
         if self.custom_mode == SURFACE_MODE:
             return ("surface",)
-        return ("here",)
+        if self.custom_mode == AUTO_MODE and self.mission_ctl is not None and self.mission_ctl.complete:
+            return ("mission end",)
+        return ("here", self.custom_mode)
 
     def _out_of_time(self, t: float, x, ctl: Controller) -> bool:
         """Start the mission's clock at its first step; True (and :attr:`finished`) past the budget."""

@@ -89,3 +89,33 @@ def test_a_mission_rtl_goes_to_the_vehicle_home(vehicle):  # noqa: F811
         out = feed(node, [item_int(it)])
     assert node.mission_path.ned[-1] == pytest.approx((7.0, -3.0, 0.0))  # home, at the surface (ArduSub's RTL)
     assert np.array_equal(node.mission_path.seq, [0, 1, 2, 3])
+
+
+def test_after_a_completed_mission_poshold_holds_where_it_is_entered_not_at_the_last_waypoint(vehicle):  # noqa: F811
+    """AUTO holds the last waypoint once complete (ArduSub); POSHOLD / ALT_HOLD entered later hold
+    where the vehicle is (a fence 'hold' must not fly it back to the mission's end)."""
+    import sim
+    from ruvifist_hil.mavlink.hil import pwm_from_controls
+
+    from .test_controller_node import flying
+
+    node = flying(vehicle)
+    plant = sim.Plant(vehicle, x0=rest())
+    for step in range(1, 12_000):  # fly the 3-waypoint mission, node and plant in lockstep
+        (cmd,) = [m for m in feed(node, [odometry(step, plant.x)], now=step * 0.01)
+                  if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+        plant.set_pwm(pwm_from_controls(cmd.controls))
+        plant.step()
+        if node.mission_ctl.complete:
+            break
+    assert node.mission_ctl.complete
+    node.mission_state = mavlink.MISSION_STATE_COMPLETE  # as the vehicle reports it next
+    feed(node, [odometry(step + 1, plant.x)], now=200.0)
+    last = tuple(node.mission_path.ned[-1])
+    assert hold_point(node) == pytest.approx(last)  # AUTO, complete: the last waypoint
+    x = rest()
+    x[0:3] = 20.0, -5.0, 1.5  # (say GUIDED took it elsewhere meanwhile)
+    feed(node, [heartbeat(True, CustomMode.POSHOLD), odometry(step + 2, x)], now=201.0)
+    assert hold_point(node) == pytest.approx((20.0, -5.0, 1.5))
+    feed(node, [heartbeat(True, CustomMode.ALT_HOLD), odometry(step + 3, x)], now=202.0)
+    assert hold_point(node) == pytest.approx((20.0, -5.0, 1.5))
