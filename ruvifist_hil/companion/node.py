@@ -484,11 +484,13 @@ class CompanionNode:
     def _rtl_to_home(self, path: Path, items) -> Path:
         """A NAV_RETURN_TO_LAUNCH of the mission goes to the vehicle's home (DO_SET_HOME moves it
         off the frame origin, where the path puts it), at the depth the path gives it."""
-        rtl = [it.seq for it in items if it.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH]
-        if self.home_ned is None or not rtl or rtl[0] not in set(path.seq.tolist()):
+        on_path = set(path.seq.tolist())
+        rtl = [it.seq for it in items if it.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH and it.seq in on_path]
+        if self.home_ned is None or not rtl:
             return path
         ned = path.ned.copy()
-        ned[path.index_of_seq(rtl[0]), 0:2] = self.home_ned
+        for seq in rtl:  # every one: the mission goes on after an RTL (ArduSub), so there may be several
+            ned[path.index_of_seq(seq), 0:2] = self.home_ned
         return Path(path.seq, ned, path.radius_m, path.hold_s, path.speed_max_mps)
 
     # ------------------------------------------------------------------ control

@@ -89,6 +89,15 @@ def test_a_mission_rtl_goes_to_the_vehicle_home(vehicle):  # noqa: F811
         out = feed(node, [item_int(it)])
     assert node.mission_path.ned[-1] == pytest.approx((7.0, -3.0, 0.0))  # home, at the surface (ArduSub's RTL)
     assert np.array_equal(node.mission_path.seq, [0, 1, 2, 3])
+    # the mission goes on after an RTL, so a second one (after more waypoints) is home too
+    more = [MISSION[1]._replace(seq=4), MissionItem(5, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)]
+    node.download_wanted = True
+    feed(node, [heartbeat()])
+    feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, 6, 0))])
+    for it in MISSION + [rtl] + more:
+        feed(node, [item_int(it)])
+    assert np.array_equal(node.mission_path.seq, [0, 1, 2, 3, 4, 5])
+    assert node.mission_path.ned[3] == pytest.approx((7.0, -3.0, 0.0)) and node.mission_path.ned[5] == pytest.approx((7.0, -3.0, 0.0))
 
 
 def test_after_a_completed_mission_poshold_holds_where_it_is_entered_not_at_the_last_waypoint(vehicle):  # noqa: F811
