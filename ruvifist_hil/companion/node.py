@@ -475,6 +475,7 @@ class CompanionNode:
         if self.record is not None:
             self.record.close()
             self.record = self._new_record()  # what is recorded is the flight of this mission
+            self.record.flown = (self.mission_path, self.mission_ctl)  # kept if the mission is cleared
         self._note(f"mission of {len(items)} items downloaded")
 
     def _path_key(self, items) -> tuple:

@@ -36,6 +36,9 @@ class Record:
     def __init__(self) -> None:
         self._rows: list[np.ndarray] = []
         self.reached: list[tuple[int, float]] = []
+        #: (path, controller) of the mission these rows fly: the outputs are written with them
+        #: even when the vehicle's mission was cleared or replaced after the flight
+        self.flown: tuple | None = None
         self._wall0: float | None = None
         self._wall1: float | None = None
 
@@ -98,7 +101,8 @@ class StreamRecord(Record):
 def result_from_node(node: "CompanionNode", dt: float = 0.01) -> offline.RunResult | None:
     """A RunResult of the mission steps the node recorded (None if it recorded none)."""
     rec = node.record
-    if rec is None or not len(rec) or node.mission_path is None:
+    path, ctl = rec.flown if rec is not None and rec.flown is not None else (node.mission_path, node.mission_ctl)
+    if rec is None or not len(rec) or path is None:
         return None
     flown = rec.rows()
     n = len(flown)
@@ -112,15 +116,14 @@ def result_from_node(node: "CompanionNode", dt: float = 0.01) -> offline.RunResu
     rows[:, offline.COL_PWM:] = flown[:, 14 + _ND:]
     del flown
     current = np.asarray(node.vehicle.t200.current_for_thrust_a(forces, node.vehicle.voltage_v))
-    ctl = node.mission_ctl
-    metrics = offline.metrics_of(rows, current, node.mission_path, dt=dt,
+    metrics = offline.metrics_of(rows, current, path, dt=dt,
                                  completed=bool(ctl is not None and ctl.complete),
                                  voltage_v=node.vehicle.voltage_v,
                                  reached=[(int(s), float(t)) for s, t in rec.reached],
                                  params=ctl.params if ctl is not None else {}, wall_s=rec.wall_s)
     if node.finished is not None:
         metrics["stop_reason"] = node.finished
-    return offline.RunResult(metrics, rows, current, node.mission_path)
+    return offline.RunResult(metrics, rows, current, path)
 
 
 def write_record(node: "CompanionNode", out_dir: Path, dt: float = 0.01) -> Path | None:

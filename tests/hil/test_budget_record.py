@@ -168,3 +168,23 @@ def test_a_stream_record_that_flew_nothing_leaves_no_file(tmp_path):
     assert len(rec) == 0 and rec.rows().shape == (0, ROW)
     rec.close()
     assert not (tmp_path / "record.f64").exists()
+
+
+def test_a_mission_cleared_after_the_flight_keeps_what_was_flown(vehicle, tmp_path):
+    """The ground station clears the mission after flying it: the record is still written, with
+    the path it was flown on (it used to be dropped: no mission, no outputs)."""
+    node = _flying(vehicle, record=lambda: StreamRecord(tmp_path / "record.f64"))
+    for k in range(30):
+        feed(node, [odometry(k, _rest())], now=k * 0.01)
+    flown_path = node.mission_path
+    node.download_wanted = True  # (MIS_VERSION changed: the vehicle's mission was cleared)
+    node.poll(1.0)
+    feed(node, [from_vehicle(mavlink.MAVLink_mission_count_message(255, 0, 0, 0))], now=1.0)
+    assert node.mission_path is None  # the node knows the mission is gone
+    assert write_record(node, tmp_path) == tmp_path
+    rows = np.loadtxt(tmp_path / "run.csv", delimiter=",", skiprows=1)
+    assert len(rows) == 30
+    import json
+
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["waypoints"] == len(flown_path) and metrics["path_length_m"] > 0
