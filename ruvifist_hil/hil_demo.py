@@ -137,12 +137,13 @@ class GroundStation:
         if kind == "LOCAL_POSITION_NED":
             self.position, self.t_sim = (m.x, m.y, m.z), m.time_boot_ms / 1000.0
         elif kind == "STATUSTEXT":
+            head = self._chunks.get(m.id, "") + m.text if getattr(m, "id", 0) else m.text
+            if head.startswith("Controller ") and " connected" in head:  # (the first chunk says it)
+                self.controller_seen = True
             text = self._whole_text(m)
             if text is None:
                 return  # more chunks to come
-            if text.startswith("Controller ") and " connected" in text:
-                self.controller_seen = True
-            elif m.severity <= mavutil.mavlink.MAV_SEVERITY_WARNING:
+            if not text.startswith("Controller ") and m.severity <= mavutil.mavlink.MAV_SEVERITY_WARNING:
                 self.last_warning = text
                 self.say(f"sim: {text}")
 

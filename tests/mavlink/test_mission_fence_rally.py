@@ -381,7 +381,7 @@ def test_do_fence_enable_0_keeps_the_fence_unchecked_and_1_checks_it_again():
     assert a.params["FENCE_ENABLE"] == 0 and len(a.mission.fence_items) == 8
     for t in (1.5, 2.5):  # no FENCE_STATUS, no breach
         assert [o for o in _at(a, 0.0, 35.0, t) if o.msg.get_type() in ("FENCE_STATUS", "STATUSTEXT")] == []
-    assert not a.fence.present and not a.fence.breached
+    assert a.fence.present and not a.fence.checking and not a.fence.breached  # stored, not checked
     assert _arm(a, 2.6)[0] == mavlink.MAV_RESULT_ACCEPTED  # no pre-arm fence check either
     a.state.mode = CustomMode.AUTO
     assert _command(a, mavlink.MAV_CMD_DO_FENCE_ENABLE, 1, now=3.0)[0] == mavlink.MAV_RESULT_ACCEPTED

@@ -58,7 +58,7 @@ def test_mavproxy_fence_and_rally_load_and_list(sim, mavproxy, tmp_path):  # noq
     params = sim.server.autopilot.params
     mp.send("fence disable")  # MAV_CMD_DO_FENCE_ENABLE 0: FENCE_ENABLE 0, the fence kept
     mp.expect(r"Got COMMAND_ACK: DO_FENCE_ENABLE: ACCEPTED")
-    assert params["FENCE_ENABLE"] == 0 and not sim.server.autopilot.fence.present
+    assert params["FENCE_ENABLE"] == 0 and not sim.server.autopilot.fence.checking
     mp.send("fence enable")
     mp.expect(r"Got COMMAND_ACK: DO_FENCE_ENABLE: ACCEPTED")
     assert params["FENCE_ENABLE"] == 1 and len(mission.fence_items) == 7
