@@ -44,7 +44,7 @@ from ruvifist_hil.control.allocation import PwmMap
 from ruvifist_hil.control.controller import D, DEFAULT_PARAMS, Controller
 from ruvifist_hil.control.params import BY_ID
 from ruvifist_hil.mission.geo import Home
-from ruvifist_hil.control.guidance.path import Path, path_from_mission
+from ruvifist_hil.control.guidance.path import DEFAULT_ACCEPTANCE_M, Path, path_from_mission
 from ruvifist_hil.mavlink.heartbeat import CustomMode
 from ruvifist_hil.mavlink.hil import NEUTRAL_US, controls_from_pwm  # the HIL wire mapping, one place
 from ruvifist_hil.mission.items import MissionItemError, same_mission
@@ -143,6 +143,7 @@ class CompanionNode:
         self.overrides = dict(params or {})
         self.tunables: dict[str, float] = {}  # controller param name -> value from the vehicle
         self.wp_speed = 0.0  # the vehicle's WP_SPEED: the mission's cruise speed cap, m/s (0: none)
+        self.wp_accept_rad = DEFAULT_ACCEPTANCE_M  # the vehicle's WP_ACCEPT_RAD: radius of items without one
         self.home_values: dict[str, float] = {}
         self.origin: tuple[float, float, float] | None = None  # GPS_GLOBAL_ORIGIN (deg, deg, m), once heard
         #: the vehicle's position target (north, east, down) for the current mode, None: none;
@@ -374,9 +375,10 @@ class CompanionNode:
                 self.download_wanted = True
             self.mission_version = version
             return
-        if name == "WP_SPEED":  # the path's cap until a DO_CHANGE_SPEED: built anew with it
-            if not _same_f32(self.wp_speed, float(value)):
-                self.wp_speed = float(value)
+        if name in ("WP_SPEED", "WP_ACCEPT_RAD"):  # what the path is built with: built anew with it
+            attr = "wp_speed" if name == "WP_SPEED" else "wp_accept_rad"
+            if not _same_f32(getattr(self, attr), float(value)):
+                setattr(self, attr, float(value))
                 if self.mission_items is not None:
                     self.download_wanted = True
             return
@@ -462,7 +464,8 @@ class CompanionNode:
                 self._note("vehicle has no mission")
             return
         try:
-            self.mission_path = self._rtl_to_home(path_from_mission(items, self.home, cruise_speed_mps=self.wp_speed),
+            self.mission_path = self._rtl_to_home(path_from_mission(items, self.home, default_radius_m=self.wp_accept_rad,
+                                                                    cruise_speed_mps=self.wp_speed),
                                                   items)
         except (MissionItemError, ValueError) as exc:
             self._note(f"mission not usable: {exc}")
@@ -480,7 +483,7 @@ class CompanionNode:
 
     def _path_key(self, items) -> tuple:
         """What the path of ``items`` depends on besides them: the origin, and home if it has an RTL."""
-        return self.home, (self.home_ned if _has_rtl(items) else None), self.wp_speed
+        return self.home, (self.home_ned if _has_rtl(items) else None), self.wp_speed, self.wp_accept_rad
 
     def _rtl_to_home(self, path: Path, items) -> Path:
         """A NAV_RETURN_TO_LAUNCH of the mission goes to the vehicle's home (DO_SET_HOME moves it

@@ -29,6 +29,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from ruvifist_hil.control.guidance.path import DEFAULT_ACCEPTANCE_M
 from ruvifist_hil.control.params import CONTROL_PARAMS
 from ruvifist_hil.mavlink import persist
 from ruvifist_hil.mavlink.message import Out, Peer, Scope, statustext
@@ -97,7 +98,8 @@ PARAMS: tuple[ParamDef, ...] = (
     _i("MIS_CAPACITY", 5000, 1, 65535, "items", "largest mission accepted (else MAV_MISSION_NO_SPACE)"),
     _i("MIS_VERSION", 0, 0, 2**24 - 1, "", "read-only: +1 at every accepted mission upload or clear "
        "(a companion computer downloads again when it changes)", read_only=True),
-    _r("WP_ACCEPT_RAD", 0.5, 0.01, 100, "m", "acceptance radius for items whose param2 is 0"),
+    _r("WP_ACCEPT_RAD", DEFAULT_ACCEPTANCE_M, 0.01, 100, "m", "acceptance radius for items whose param2 "
+       "is 0 (the controller process follows it)"),
     _r("WP_SPEED", 0.0, 0, 3, "m/s", "a mission's cruise speed cap until its first DO_CHANGE_SPEED, applied "
        "as that item's is (the controller process reads it); 0: no cap, the surge PID alone (thesis (3.27))"),
     _r("MIS_MAX_DIST_M", DEFAULT_MAX_DIST_M, 1, 100000, "m", "a waypoint or rally point farther than this "

@@ -50,6 +50,21 @@ def test_the_controller_flies_the_vehicle_s_wp_speed_and_follows_its_changes(veh
     assert np.isinf(node.mission_path.speed_max_mps).all()
 
 
+def test_the_controller_takes_the_vehicle_s_wp_accept_rad_for_items_without_a_radius(vehicle):  # noqa: F811
+    """WP_ACCEPT_RAD (0.3 m by default, the path's own default) is the radius of an item whose
+    param2 is 0; a change builds the path anew (it was read by nothing)."""
+    from ruvifist_hil.control.guidance.path import DEFAULT_ACCEPTANCE_M
+
+    assert ParamStore()["WP_ACCEPT_RAD"] == f32(DEFAULT_ACCEPTANCE_M)
+    node = connected(vehicle)
+    no_radius = [it._replace(param2=0.0) for it in MISSION]
+    out = feed(node, [param("WP_ACCEPT_RAD", 1.5)], 1.1)
+    assert types(out) == ["MISSION_REQUEST_LIST"]
+    _download(node, no_radius, 1.2)
+    assert node.mission_path.radius_m.tolist() == [f32(1.5)] * 3
+    assert node.mission_ctl.path.radius_m.tolist() == [f32(1.5)] * 3
+
+
 def test_a_ground_station_s_wp_speed_caps_the_mission_the_controller_flies(rig):
     """End to end: sim and controller as real processes (lockstep), a pymavlink ground station
     sets WP_SPEED and flies a 5 m leg; uncapped this leg peaks well above 0.5 m/s."""
