@@ -4,12 +4,16 @@
 controller's compiled step (:func:`ruvifist_hil.control.controller.packed_step`), the plant's
 ESC chain (dead time ring -> :func:`sim.fast.steady_thrust` -> :func:`sim.fast.step`, as
 :func:`sim.fast.plant_steps` does it) - with no Python between steps. A case leaves the batch
-when it completes, diverges or runs out of time (nothing more is computed for it). Each case
-fills the offline runner's record (layout ``ruvifist_hil.offline.COL_*``) in a slab sized for
-the batch (batches are cut so that it stays under :data:`SLAB_BYTES`), and the metrics are then
-:func:`ruvifist_hil.offline.metrics_of` of it: the results are bit for bit those of
-:func:`.single.run_case` and of ``ruvifist-hil run`` (tests/campaign), and stay so when
-metrics_of changes. Only the rows leave the worker; the slab is reused batch after batch.
+when it completes, diverges or runs out of time (nothing more is computed for it).
+
+No record is kept: of the offline runner's 70-column row the kernel keeps per step only what
+:func:`ruvifist_hil.offline.metrics_of` reduces as a whole series - the cross-track and depth
+errors (rms sums, the steady depth figures from the step the depth was reached) and the 8
+thrusts (energy, through the T200 current table) - 10 floats in a slab reused batch after batch
+(at most :data:`SLAB_BYTES`), and the extremes (depth, roll, pitch) and the last row's state on
+the fly. :func:`_metrics` then takes metrics_of's reductions of those same numbers: the rows are
+bit for bit those of :func:`.single.run_case` and of ``ruvifist-hil run``
+(tests/campaign/test_kernel.py compares every key, so a change of metrics_of shows there).
 
 The kernel is cached by numba (compiling it takes ~10 s). numba's cache only notices a change of
 this file, not of the functions it inlines from sim/fast.py and control/, and a stale plant in a
