@@ -8,10 +8,10 @@ field always: each element feels a force that depends on its own depth only. Ful
 is B at r_B, so the plant of thesis ch. 2 (``dynamics.restoring``) is used unchanged there.
 
 Out of the water:
-- added mass and damping scale with the submerged fraction s = V_sub / V of the displaced volume,
-  the strip-theory rule that the hydrodynamic coefficients of a section belong to its wetted
-  part (Faltinsen 1990, ch. 3 and 5; the same rule scales drag in Gazebo's and Stonefish's
-  surface models);
+- added mass and damping scale with the submerged fraction s = V_sub / V of the displaced volume:
+  a simplification in the spirit of strip theory, where each section's hydrodynamic
+  coefficients come from its wetted part (Faltinsen 1990, Sea Loads on Ships and Offshore
+  Structures); exact at s = 1, zero in air;
 - a thruster gives its thrust times the wetted part of its propeller disc, approximated as
   linear over the diameter (0 with the hub one radius above the water, 1 one radius below).
 
