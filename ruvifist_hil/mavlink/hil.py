@@ -10,7 +10,9 @@ Per physics step ``k`` the sim sends, to controller links only, with
 * ``HIL_SENSOR`` - accelerometer (specific force, m/s²), gyro (rad/s), magnetometer (gauss),
   absolute pressure (hPa, depth), with noise and bias from the SIM_* parameters;
 * ``ODOMETRY`` - the same state in float32 SI units (position NED m, quaternion, body FRD
-  velocity m/s, rates), so a controller needs no integer rounding of degE7 / cm/s.
+  velocity m/s, rates), so a controller needs no integer rounding of degE7 / cm/s;
+* ``HIL_GPS`` - every 20 steps (5 Hz): a 3D fix only while the antenna is above the water
+  (:mod:`.surface_sensors`).
 
 ODOMETRY goes out every step (in lockstep it is the step's own message); a controller that does
 not read the other two turns them off, or down, with ``MAV_CMD_SET_MESSAGE_INTERVAL`` (-1 off,
