@@ -50,7 +50,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.fence import check_fence
 from ruvifist_hil.mission.geo import Home
-from ruvifist_hil.mission.items import (FENCE, LOCAL_FRAMES, RALLY, TYPE_NAMES, MissionItem, MissionItemError,
+from ruvifist_hil.mission.items import (FENCE, RALLY, TYPE_NAMES, MissionItem, MissionItemError, coordinate_scale,
                                         check_item, item_from_int)
 from ruvifist_hil.mission.sanity import check_in_area
 from ruvifist_hil.mavlink import persist
@@ -77,8 +77,6 @@ _MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 #: The stores, and the file each persists to (next to the mission's).
 _TYPES = (_MISSION, FENCE, RALLY)
 _FILES = {_MISSION: None, FENCE: "fence.json", RALLY: "rally.json"}
-_GLOBAL_FLOAT_SCALE = 1e7
-_LOCAL_SCALE = 1e4
 _INT32 = (-(2**31), 2**31 - 1)
 
 
@@ -127,8 +125,7 @@ def item_from_legacy(msg) -> MissionItem:
     MissionItemError
         x or y not a finite number.
     """
-    scale = _LOCAL_SCALE if msg.frame in LOCAL_FRAMES else (
-        1.0 if msg.frame == mavlink.MAV_FRAME_MISSION else _GLOBAL_FLOAT_SCALE)
+    scale = coordinate_scale(msg.frame)
     coords = []
     for value, code, name in ((msg.x, mavlink.MAV_MISSION_INVALID_PARAM5_X, "x (latitude)"),
                               (msg.y, mavlink.MAV_MISSION_INVALID_PARAM6_Y, "y (longitude)")):
@@ -152,8 +149,7 @@ def item_message(item: MissionItem, sysid: int, compid: int, current: int, legac
         return _item_int(sysid, compid, item.seq, item.frame, item.command, cur,
                          item.autocontinue, item.param1, item.param2, item.param3, item.param4,
                          item.x, item.y, item.z, item.mission_type)
-    scale = _LOCAL_SCALE if item.frame in LOCAL_FRAMES else (
-        1.0 if item.frame == mavlink.MAV_FRAME_MISSION else _GLOBAL_FLOAT_SCALE)
+    scale = coordinate_scale(item.frame)
     return mavlink.MAVLink_mission_item_message(
         sysid, compid, item.seq, item.frame, item.command, cur, item.autocontinue,
         item.param1, item.param2, item.param3, item.param4, item.x / scale, item.y / scale,

@@ -33,7 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mission.geo import Home
 from ruvifist_hil.mission.fence import check_fence
 from ruvifist_hil.mission.items import (CIRCLE_COMMANDS, FENCE, GLOBAL_REL_FRAMES, HOME_CIRCLE_INCLUSION,
-                                        INCLUSION_COMMANDS, LOCAL_FRAMES, LOCAL_SCALE, POLYGON_COMMANDS,
+                                        INCLUSION_COMMANDS, LOCAL_FRAMES, LOCAL_SCALE, POLYGON_COMMANDS, coordinate_scale,
                                         POSITION_COMMANDS, RALLY, MissionItem, MissionItemError, check_item)
 
 WPL_HEADER = "QGC WPL 110"
@@ -64,16 +64,11 @@ def _number(value, source: str, index: int, what: str, allow_nan: bool = False) 
     return value
 
 
-def _scale(frame: int) -> float:
-    """File units -> MISSION_ITEM_INT x/y: degE7, local 1e-4 m, MAV_FRAME_MISSION unscaled."""
-    return LOCAL_SCALE if frame in LOCAL_FRAMES else 1.0 if frame == mavlink.MAV_FRAME_MISSION else 1e7
-
-
 def _to_int(value: float, frame: int) -> int:
     """As MAVSDK: degrees x 1e7 rounded half away from zero; MAV_FRAME_MISSION truncated."""
     if frame == mavlink.MAV_FRAME_MISSION:
         return int(value)
-    v = value * _scale(frame)
+    v = value * coordinate_scale(frame)
     return int(math.copysign(math.floor(abs(v) + 0.5), v))
 
 
@@ -82,7 +77,7 @@ def _make_item(source: str, index, seq: int, frame: int, command: int,
                autocontinue: int, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION) -> MissionItem:
     """An item from file values (degrees or metres), checked; errors name ``index``."""
     p = [_number(v, source, index, f"param{i + 1}", allow_nan=True) for i, v in enumerate(params)]
-    scale = _scale(frame)
+    scale = coordinate_scale(frame)
     if not (math.isfinite(x * scale) and math.isfinite(y * scale) and abs(x * scale) < 2**31
             and abs(y * scale) < 2**31):
         raise MissionFileError(source, f"x/y ({x!r}, {y!r}) are not usable coordinates", index)
@@ -321,7 +316,7 @@ def loads_plan(text: str, source: str = "<plan>") -> tuple[list[MissionItem], Ho
 
 
 def _xy(item: MissionItem) -> tuple[float, float]:
-    scale = _scale(item.frame)
+    scale = coordinate_scale(item.frame)
     return item.x / scale, item.y / scale
 
 

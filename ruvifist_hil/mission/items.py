@@ -79,6 +79,13 @@ _DEPTH_FRAMES = GLOBAL_REL_FRAMES | LOCAL_FRAMES
 #: Deepest position item accepted, m (the vehicle is rated far shallower; this catches sign errors).
 MAX_DEPTH_M = 300.0
 LOCAL_SCALE = 1e4  # MISSION_ITEM_INT local frames: metres * 1e4
+GLOBAL_SCALE = 1e7  # MISSION_ITEM_INT global frames: degrees * 1e7
+
+
+def coordinate_scale(frame: int) -> float:
+    """MISSION_ITEM_INT x/y per unit of a float coordinate (legacy MISSION_ITEM, files): degE7
+    for global frames, 1e-4 m for local ones, unscaled in MAV_FRAME_MISSION (the spec's rule)."""
+    return LOCAL_SCALE if frame in LOCAL_FRAMES else 1.0 if frame == mavlink.MAV_FRAME_MISSION else GLOBAL_SCALE
 
 
 class MissionItem(NamedTuple):
