@@ -99,6 +99,21 @@ def sim(make_sim):
     return make_sim()
 
 
+@pytest.fixture
+def mavsdk_vehicle(sim):
+    """(sim, MAVSDK System of the sim's first ground-station link); MAVSDK destroyed after."""
+    from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        assert m.add_any_connection(f"udpout://127.0.0.1:{sim.port()}") == ConnectionResult.SUCCESS
+        system = m.first_autopilot(timeout_s=30.0)
+        assert system is not None, "MAVSDK did not discover the sim's autopilot"
+        yield sim, system
+    finally:
+        m.destroy()
+
+
 def udp_client(port: int, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, **kw):
     """pymavlink ``udpout`` connection that only hears the vehicle at ``port``.
 

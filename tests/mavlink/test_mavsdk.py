@@ -4,7 +4,6 @@ import math
 import struct
 
 import pytest
-from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.mission_raw import MissionItem, MissionRaw, MissionRawError
 from mavsdk.plugins.param import Param, ParamError
@@ -15,16 +14,9 @@ from ruvifist_hil.mission.items import waypoint_from_local
 
 
 @pytest.fixture
-def vehicle(sim):
-    """(sim, MAVSDK System of the sim's first ground-station link); MAVSDK destroyed after."""
-    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    try:
-        assert m.add_any_connection(f"udpout://127.0.0.1:{sim.port()}") == ConnectionResult.SUCCESS
-        system = m.first_autopilot(timeout_s=30.0)
-        assert system is not None, "MAVSDK did not discover the sim's autopilot"
-        yield sim, system
-    finally:
-        m.destroy()
+def vehicle(mavsdk_vehicle):
+    """(sim, MAVSDK System of the sim's first ground-station link): tests/mavlink/conftest.py."""
+    return mavsdk_vehicle
 
 
 def _mission(n: int) -> list[MissionItem]:

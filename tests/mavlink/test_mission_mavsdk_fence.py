@@ -6,7 +6,6 @@ import struct
 from pathlib import Path
 
 import pytest
-from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
 from mavsdk.plugins.geofence import Circle, FenceType, Geofence, GeofenceData, Point, Polygon
 from mavsdk.plugins.mission_raw import MissionItem as RawItem, MissionRaw
 from pymavlink.dialects.v20 import common as mavlink
@@ -20,16 +19,9 @@ H = DEFAULT_HOME
 
 
 @pytest.fixture
-def vehicle(sim):
-    """(sim, MAVSDK System of the sim's first ground-station link); MAVSDK destroyed after."""
-    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    try:
-        assert m.add_any_connection(f"udpout://127.0.0.1:{sim.port()}") == ConnectionResult.SUCCESS
-        system = m.first_autopilot(timeout_s=30.0)
-        assert system is not None, "MAVSDK did not discover the sim's autopilot"
-        yield sim, system
-    finally:
-        m.destroy()
+def vehicle(mavsdk_vehicle):
+    """(sim, MAVSDK System of the sim's first ground-station link): tests/mavlink/conftest.py."""
+    return mavsdk_vehicle
 
 
 def fields(it):
