@@ -143,12 +143,31 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     controller.reset()
     sim.Plant(vehicle, x0=x0, dt=dt).step()
     t_max_s = mission_budget.default_t_max(path, x0[:3]) if t_max_s is None else float(t_max_s)
+    return fly(controller, plant, path, t_max_s, dt, allocation, current_ned, should_stop)[0]
+
+
+#: Why :func:`fly` stopped a case whose plant could not go on (``on_failure``: ``"row"``).
+DIVERGED = "the plant cannot be integrated (more than the RK4 sub-steps allowed, or not finite)"
+BAD_PWM = "an ESC command is not a number"
+
+
+def fly(controller: Controller, plant, path: GuidancePath, t_max_s: float, dt: float, allocation: str,
+        current_ned, should_stop=None, on_failure: str = "raise") -> tuple[RunResult, str | None]:
+    """The offline loop: ``controller`` flies ``plant`` along ``path`` for at most ``t_max_s``.
+
+    Returns ``(result, failure)``. A plant that cannot go on (``SimulationDiverged``, a
+    non-finite ESC command) raises, or with ``on_failure="row"`` (a campaign's case) ends the run
+    there: ``failure`` and ``metrics["stop_reason"]`` say why and when, else ``failure`` is None.
+    """
+    import sim
+
     n_max = int(math.ceil(t_max_s / dt)) + 1
     rec = np.empty((n_max, _N_COLS))
     reached: list[tuple[int, float]] = []
     step_c, step_p, set_pwm = controller.step, plant.step, plant.set_pwm
     i_reached, i_complete = D["reached_seq"], D["complete"]
     clock = time.perf_counter
+    failure = None
     start = clock()
     k = 0
     outputs = controller.outputs  # diagnostics then PWM of the last step (a view)
@@ -156,8 +175,16 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
         t, x = k * dt, plant.x  # plant.t is steps * dt too
         pwm, diag = step_c(t, x)
         _record(rec, k, t, x, plant.thrust_n, outputs)  # state and thrust at t, before the step
-        set_pwm(pwm)
-        step_p()
+        try:
+            set_pwm(pwm)
+            step_p()
+        except (sim.SimulationDiverged, ValueError) as exc:  # ValueError: a non-finite ESC command
+            if on_failure != "row":
+                raise
+            why = DIVERGED if isinstance(exc, sim.SimulationDiverged) else BAD_PWM
+            failure = f"diverged at t = {t:.2f} s: {why}"
+            k += 1
+            break
         k += 1
         if diag[i_reached] >= 0:
             reached.append((int(diag[i_reached]), t))
@@ -167,12 +194,13 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
             break
     wall_s = clock() - start
     rec = rec[:k]
-    current = np.asarray(vehicle.t200.current_for_thrust_a(rec[:, _C_F:_C_PWM],
-                                                           plant.voltage_v))
+    current = np.asarray(plant.vehicle.t200.current_for_thrust_a(rec[:, _C_F:_C_PWM], plant.voltage_v))
     metrics = metrics_of(rec, current, path, dt=dt, completed=controller.complete,
                          voltage_v=plant.voltage_v, reached=reached, params=controller.params,
                          wall_s=wall_s, allocation=allocation, current_ned=current_ned)
-    if controller.complete:
+    if failure:
+        metrics["stop_reason"] = failure
+    elif controller.complete:
         metrics["stop_reason"] = f"all {len(path)} waypoints reached"
     elif k >= n_max:
         k_target = path.index_of_seq(controller.current_seq)
@@ -180,7 +208,7 @@ def run_offline(items: Sequence[MissionItem], home: Home = DEFAULT_HOME, vehicle
     else:
         metrics["stop_reason"] = f"interrupted after {k * dt:.1f} s simulated"
     metrics["t_max_s"] = t_max_s
-    return RunResult(metrics, rec, current, path)
+    return RunResult(metrics, rec, current, path), failure
 
 
 #: The vehicle has reached its depth once |depth error| first comes within this, m; the steady
