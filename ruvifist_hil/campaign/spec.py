@@ -269,6 +269,47 @@ def _read(where: str, path: Path) -> str:
         raise CampaignError(f"{where}: cannot read {path} ({getattr(exc, 'strerror', None) or exc})") from None
 
 
+def _check_mission(where: str, mission: Mission) -> None:
+    """A mission file that the cases cannot fly is the campaign's mistake, said before anything
+    runs (not a row per case): parsed and made a path as :func:`.setup.setup_case` does."""
+    from ruvifist_hil.control.guidance.path import path_from_mission
+
+    from .setup import _mission
+
+    try:
+        path_from_mission(*_mission(mission.text, mission.name))
+    except ValueError as exc:  # MissionFileError, MissionItemError, an empty path
+        why = " ".join(str(exc).split())
+        raise CampaignError(f"{where}: {why if mission.name in why else f'{mission.name}: {why}'}") from None
+
+
+def _check_vehicle(text: str, name: str) -> None:
+    """The vehicle YAML read as the cases read it (:func:`.setup._base_vehicle`)."""
+    from .setup import _base_vehicle
+
+    try:
+        _base_vehicle(text, name)
+    except yaml.YAMLError as exc:
+        raise CampaignError(f"vehicle: {name}: not valid YAML: {' '.join(str(exc).split())}") from None
+    except (ValueError, TypeError, AttributeError) as exc:  # VehicleConfigError; not a mapping
+        raise CampaignError(f"vehicle: {' '.join(str(exc).split())}") from None
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML keeps the last of two equal keys without a word (``mass: 1.0`` then ``mass: 2.0``
+    flies 2.0): a campaign file with a key given twice is refused instead."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if key in seen:
+                raise CampaignError(f"line {key_node.start_mark.line + 1}: key {key!r} is given "
+                                    "twice (YAML would keep only the last)")
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def campaign_from_dict(tree: Any, base_dir: Path = Path("."), source: str = "<campaign>") -> Campaign:
     """Validate a parsed campaign tree (missions and vehicle files relative to ``base_dir``)."""
     try:
@@ -297,7 +338,12 @@ def _campaign(tree: Any, base_dir: Path) -> Campaign:
         path = base_dir / name
         if not path.exists() and name in plans.NAMES:
             path = plans.packaged(name)
-        missions.append(Mission(name, _read(f"missions[{i}]", path)))
+        if not path.exists():
+            raise CampaignError(f"missions[{i}]: {name!r} is neither a file (looked for {path}) nor "
+                                f"a packaged mission ({', '.join(plans.NAMES)})")
+        mission = Mission(name, _read(f"missions[{i}]", path))
+        _check_mission(f"missions[{i}]", mission)
+        missions.append(mission)
     if len({m.name for m in missions}) != len(missions):
         raise CampaignError(f"'missions' names a mission twice: {names!r}")
     vehicle_name = tree.get("vehicle")
@@ -306,6 +352,7 @@ def _campaign(tree: Any, base_dir: Path) -> Campaign:
         if not isinstance(vehicle_name, str):
             raise CampaignError(f"'vehicle' is {vehicle_name!r}; expected a vehicle YAML file")
         vehicle_text = _read("vehicle", base_dir / vehicle_name)
+        _check_vehicle(vehicle_text, vehicle_name)
     allocation = tree.get("allocation", "bounded")
     if allocation not in ("bounded", "pinv"):
         raise CampaignError(f"'allocation' is {allocation!r}; expected bounded or pinv")
@@ -337,7 +384,9 @@ def _campaign(tree: Any, base_dir: Path) -> Campaign:
             if not isinstance(value, bool):
                 raise CampaignError(f"success.completed is {value!r}; expected true or false")
         elif key in SUCCESS_LIMITS:
-            _num(f"success.{key}", value)
+            if _num(f"success.{key}", value) < 0:  # every metric limited is >= 0 (offline.metrics_of)
+                raise CampaignError(f"success.{key} is {value!r}; expected a limit >= 0 (no case "
+                                    "could meet it)")
         else:
             raise CampaignError(f"success: unknown key {key!r} (known: completed, "
                                 f"{', '.join(SUCCESS_LIMITS)})")
@@ -352,7 +401,9 @@ def _campaign(tree: Any, base_dir: Path) -> Campaign:
 
 def loads_campaign(text: str, base_dir: Path = Path("."), source: str = "<campaign>") -> Campaign:
     try:
-        tree = yaml.safe_load(text)
+        tree = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader
+    except CampaignError as exc:
+        raise CampaignError(f"{source}: {exc}") from None
     except yaml.YAMLError as exc:
         first = str(exc).replace("\n", " ")
         raise CampaignError(f"{source}: not valid YAML: {first}") from None

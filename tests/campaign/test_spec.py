@@ -29,6 +29,10 @@ GOOD = "missions: [straight]\n"
     ("missions: [straight]\nsuccess: {max_xtrack_m: 1}\n", ["success: unknown key 'max_xtrack_m'", "max_cross_track_m"]),
     ("missions: [straight]\nsuccess: {completed: yes please}\n", ["success.completed"]),
     ("missions: [straight\n", ["not valid YAML"]),
+    # operator trial 7: each of these flew, every case a row "invalid case" or a failure
+    ("missions: [straight]\nsuccess: {max_cross_track_m: -1}\n", ["success.max_cross_track_m", ">= 0"]),
+    ("missions: [straight]\nfactors:\n  mass: 1.0\n  mass: 2.0\n", ["line 4", "'mass' is given twice"]),
+    ("missions: [l_shap]\n", ["missions[0]", "'l_shap'", "packaged", "l_shape"]),
 ])
 def test_a_wrong_campaign_is_one_line_naming_it(text, words):
     with pytest.raises(CampaignError) as err:
@@ -37,6 +41,21 @@ def test_a_wrong_campaign_is_one_line_naming_it(text, words):
     assert "\n" not in message and message.startswith("c.yaml: ")
     for w in words:
         assert w in message
+
+
+def test_a_mission_or_vehicle_file_the_cases_cannot_fly_is_refused_before_anything_runs(tmp_path):
+    (tmp_path / "notplan.plan").write_text("garbage: [\n")
+    (tmp_path / "empty.plan").write_text('{"fileType": "Plan", "version": 1, "mission": {"items": []}}')
+    (tmp_path / "auv.yaml").write_text("rigid_body: {mass_kg: 10}\n")
+    for text, words in [("missions: [notplan.plan]\n", ["missions[0]", "notplan.plan"]),
+                        ("missions: [empty.plan]\n", ["missions[0]", "empty.plan"]),
+                        ("missions: [straight]\nvehicle: auv.yaml\n", ["vehicle: ", "auv.yaml"]),
+                        ("missions: [straight]\nvehicle: notplan.plan\n", ["vehicle: ", "not valid YAML"])]:
+        with pytest.raises(CampaignError) as err:
+            loads_campaign(text, tmp_path, source="c.yaml")
+        message = str(err.value)
+        assert "\n" not in message and message.startswith("c.yaml: "), message
+        assert all(w in message for w in words), message
 
 
 def test_the_command_refuses_a_wrong_file_with_status_2_and_creates_nothing(tmp_path, capsys):
