@@ -1,4 +1,5 @@
-"""Byte transports for MAVLink links: UDP in/out, TCP server/client, serial.
+"""Byte transports for MAVLink links: UDP in/out, TCP server/client, serial, and an in-process
+loop (tests).
 
 Each transport is non-blocking and reports the peers it talks to, so that one link can serve
 several ground stations at once (two MAVProxy instances sending to the same ``udpin`` port get
@@ -15,11 +16,13 @@ import math
 import os
 import select
 import socket
+import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from typing import Callable, Hashable, Iterable, Iterator, NamedTuple
 
-from ruvifist_hil.mavlink.url import LinkUrl, Serial, TcpIn, TcpOut, UdpIn, UdpOut
+from ruvifist_hil.mavlink.url import LinkUrl, Loop, Serial, TcpIn, TcpOut, UdpIn, UdpOut
 
 try:  # bytes waiting on a socket (Linux, macOS); without it a read ends at EAGAIN
     import fcntl
@@ -478,6 +481,189 @@ class SerialTransport(Transport):
         self.port.close()
 
 
+class _Inbox:
+    """One loop end's receive queue: whole datagrams in a deque (thread-safe), and a pipe that
+    carries no data, only wake-ups, so that ``select`` waits on the queue like on a socket.
+
+    A sender appends, then writes a wake-up byte; the reader empties the pipe when it has emptied
+    the queue, and looks at the queue once more after (a datagram put in between gets its byte
+    back), so the pipe is readable whenever a datagram waits. The lock orders both against
+    ``close``: no byte is ever written to or read from a closed (perhaps reused) descriptor.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.dropped = 0  # datagrams refused because the queue was full (as a full UDP buffer)
+        self._queue: deque[tuple[Hashable, bytes]] = deque()
+        self._lock = threading.Lock()
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._r, False)
+        os.set_blocking(self._w, False)
+        self.closed = False
+
+    def put(self, sender: Hashable, data: bytes) -> bool:
+        """Queue one datagram; False if this end is closed."""
+        with self._lock:
+            if self.closed:
+                return False
+            if len(self._queue) >= self.capacity:
+                self.dropped += 1  # the reader is not reading: lossy, like UDP
+                return True
+            self._queue.append((sender, bytes(data)))
+            try:
+                os.write(self._w, b"\x01")
+            except BlockingIOError:
+                pass  # the pipe is full of wake-ups: it is readable already
+        return True
+
+    def wake(self) -> None:
+        with self._lock:
+            if not self.closed:
+                try:
+                    os.write(self._w, b"\x01")
+                except BlockingIOError:
+                    pass
+
+    def take(self) -> tuple[Hashable, bytes] | None:
+        """The oldest datagram (sender, bytes), or None. The pipe stays readable while the queue
+        holds datagrams: it is emptied only with the queue (level-triggered, as a socket)."""
+        try:
+            item = self._queue.popleft()
+        except IndexError:
+            item = None
+        if not self._queue:
+            with self._lock:
+                if self.closed:
+                    return item
+                try:
+                    while os.read(self._r, 65536):
+                        pass
+                except BlockingIOError:
+                    pass
+                if self._queue:  # put after the check above: its byte may have been read
+                    try:
+                        os.write(self._w, b"\x01")
+                    except BlockingIOError:
+                        pass
+        return item
+
+    def fileno(self) -> int:
+        return self._r
+
+    def close(self) -> None:
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            self._queue.clear()
+            os.close(self._r)
+            os.close(self._w)
+
+
+class LoopTransport(Transport):
+    """The vehicle's end of an in-process loop link (:class:`~ruvifist_hil.mavlink.url.Loop`):
+    ground stations and controllers in the same process, without sockets (tests whose point is
+    a service, not the network).
+
+    Datagram semantics as UDP (each write is one datagram, a :class:`Chunk` with
+    ``datagram=True``); each :meth:`connect` makes a client :class:`LoopEnd`, a peer from then
+    until it closes (like a TCP client: no first datagram needed). Non-blocking; :meth:`filenos`
+    is a wake-up pipe, so the sim's ``select`` waits on it as on a socket. Safe across threads:
+    the clients run in the test's thread, this end in the sim's.
+    """
+
+    CAPACITY = 4096  # datagrams queued per end before new ones are dropped (a full UDP buffer)
+
+    def __init__(self, url: Loop | str = Loop("loop")) -> None:
+        self.name = str(url)
+        self.inbox = _Inbox(self.CAPACITY)
+        self._clients: dict[str, LoopEnd] = {}
+        self._lock = threading.Lock()
+        self._count = 0
+
+    def connect(self) -> "LoopEnd":
+        """A new client end, with its own peer key (``loop:NAME#1``, ``#2``, ...)."""
+        with self._lock:
+            if self.inbox.closed:
+                raise OSError(errno.ECONNREFUSED, f"{self.name}: closed")
+            self._count += 1
+            end = LoopEnd(self, f"{self.name}#{self._count}")
+            self._clients[end.key] = end
+        return end
+
+    def wake(self) -> None:
+        """Make :meth:`filenos` readable once without a datagram (a ``select`` returns, the
+        read finds nothing): another thread wants the loop to come round now."""
+        self.inbox.wake()
+
+    def _gone(self, key: str) -> None:
+        with self._lock:
+            self._clients.pop(key, None)
+
+    def filenos(self) -> list[int]:
+        return [] if self.inbox.closed else [self.inbox.fileno()]
+
+    def read(self) -> Iterator[Chunk]:
+        inbox = self.inbox
+        while (item := inbox.take()) is not None:
+            yield Chunk(item[0], item[1], True)
+
+    def write(self, data: bytes, peer: Hashable | None = None) -> None:
+        with self._lock:
+            ends = list(self._clients.values()) if peer is None else [self._clients.get(peer)]
+        for end in ends:
+            if end is not None and not end.inbox.put(self.name, data):
+                self._gone(end.key)
+
+    def peers(self) -> list[Hashable]:
+        with self._lock:
+            return list(self._clients)
+
+    def close(self) -> None:
+        self.inbox.close()
+
+
+class LoopEnd(Transport):
+    """A client's end of a :class:`LoopTransport` (a ground station, a controller): a
+    :class:`Transport` itself, whose one peer is the vehicle's end."""
+
+    def __init__(self, hub: LoopTransport, key: str) -> None:
+        self.hub, self.key = hub, key
+        self.inbox = _Inbox(hub.CAPACITY)
+
+    def __str__(self) -> str:
+        return self.key
+
+    def send(self, data: bytes) -> bool:
+        """One datagram to the vehicle's end; False once that end is closed."""
+        return self.hub.inbox.put(self.key, data)
+
+    def recv(self) -> bytes | None:
+        """The next datagram, or None if none is waiting (never blocks)."""
+        item = self.inbox.take()
+        return None if item is None else item[1]
+
+    def fileno(self) -> int:
+        return self.inbox.fileno()
+
+    def filenos(self) -> list[int]:
+        return [] if self.inbox.closed else [self.inbox.fileno()]
+
+    def read(self) -> Iterator[Chunk]:
+        while (data := self.recv()) is not None:
+            yield Chunk(self.hub.name, data, True)
+
+    def write(self, data: bytes, peer: Hashable | None = None) -> None:
+        self.send(data)
+
+    def peers(self) -> list[Hashable]:
+        return [] if self.hub.inbox.closed else [self.hub.name]
+
+    def close(self) -> None:
+        self.hub._gone(self.key)
+        self.inbox.close()
+
+
 def open_transport(url: LinkUrl, udp_peer_timeout_s: float = UDP_PEER_TIMEOUT_S) -> Transport:
     """Open the transport a parsed URL names (``udp_peer_timeout_s``: see :class:`UdpPeers`)."""
     if isinstance(url, UdpIn):
@@ -490,7 +676,9 @@ def open_transport(url: LinkUrl, udp_peer_timeout_s: float = UDP_PEER_TIMEOUT_S)
         return TcpOutTransport(url)
     if isinstance(url, Serial):
         return SerialTransport(url)
+    if isinstance(url, Loop):
+        return LoopTransport(url)
     raise TypeError(f"not a link URL: {url!r}")
 
 
-__all__ = ["Chunk", "Transport", "UdpPeers", "UDP_PEER_TIMEOUT_S", "open_transport"]
+__all__ = ["Chunk", "LoopEnd", "LoopTransport", "Transport", "UdpPeers", "UDP_PEER_TIMEOUT_S", "open_transport"]

@@ -8,6 +8,9 @@ Accepted spellings (the subset of pymavlink's ``mavlink_connection`` the simulat
     tcp:HOST:PORT        connect to a TCP server
     /dev/ttyUSB0,57600   serial device with baud rate (``serial:/dev/ttyUSB0,57600`` too)
 
+An in-process loop link (:class:`Loop`, ``loop:NAME`` when printed; tests only) has no text
+form: it is reachable only from the process that made it, so a command line cannot name one.
+
 Anything else is a :class:`LinkUrlError`: an unknown scheme is never guessed at (pymavlink
 treats any string containing ``:`` as UDP and executes paths ending in ``.elf``).
 
@@ -70,7 +73,18 @@ class Serial:
         return f"{self.device},{self.baud}"
 
 
-LinkUrl = UdpIn | UdpOut | TcpIn | TcpOut | Serial
+@dataclass(frozen=True)
+class Loop:
+    """An in-process link without sockets (:class:`~ruvifist_hil.mavlink.transport.LoopTransport`):
+    clients in the same process attach with ``link.transport.connect()``. ``name`` is a label."""
+
+    name: str = "loop"
+
+    def __str__(self) -> str:
+        return f"loop:{self.name}"
+
+
+LinkUrl = UdpIn | UdpOut | TcpIn | TcpOut | Serial | Loop
 
 _NET = {"udpin": UdpIn, "udpout": UdpOut, "tcpin": TcpIn, "tcp": TcpOut}
 _BAUDS = {9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 1500000,
@@ -118,6 +132,9 @@ def parse_url(text: str) -> LinkUrl:
     if sep and scheme in _NET:
         host, port = _host_port(scheme, rest, text)
         return _NET[scheme](host, port)
+    if sep and scheme == "loop":
+        raise LinkUrlError(f"{text!r}: a loop link exists only inside one process (tests build it "
+                           "with ruvifist_hil.mavlink.url.Loop); use udpin:HOST:PORT or udpout:HOST:PORT")
     if sep and scheme == "serial":
         text_dev = rest
     elif text.startswith("/dev/") or (text.upper().startswith("COM") and "," in text):

@@ -1,11 +1,14 @@
 """Fixtures of the MAVLink tests: wire round trips for sans-IO tests, an in-process sim on
-ephemeral loopback ports, pymavlink ground stations; everything is closed also on failure."""
+ephemeral loopback ports or on in-process loop links (``make_sim(transport="loop")``: no
+sockets, for tests whose point is a service, not the network), pymavlink ground stations on
+either; everything is closed also on failure."""
 from __future__ import annotations
 
 import os
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink clients speak MAVLink 2 from the first frame
 
+import queue  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 
@@ -14,6 +17,8 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from ruvifist_hil.mavlink.message import Peer, Role  # noqa: E402
+from ruvifist_hil.mavlink.transport import LoopTransport  # noqa: E402
+from ruvifist_hil.mavlink.url import Loop  # noqa: E402
 
 GCS_SYSID, GCS_COMPID = 255, 190
 _ENC = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
@@ -55,28 +60,79 @@ def texts(outs) -> list[str]:
 
 
 class SimHandle:
-    """An in-process SimServer running in a thread."""
+    """An in-process SimServer running in a thread.
+
+    Its internals belong to that thread: a test reads or changes them only through
+    :meth:`call`, or does what a ground station does (over MAVLink)."""
 
     def __init__(self, server) -> None:
         self.server = server
-        self.thread = threading.Thread(target=server.run, name="sim", daemon=True)
+        self._calls: queue.SimpleQueue = queue.SimpleQueue()
+        self.thread = threading.Thread(target=server.run, kwargs={"should_stop": self._between},
+                                       name="sim", daemon=True)
 
     def port(self, link: int = 0) -> int:
-        return self.server.links[link].local_address()[1]
+        addr = self.server.links[link].local_address()
+        if addr is None:
+            raise TypeError(f"link {link} ({self.server.links[link].name}) has no port: use endpoint({link})")
+        return addr[1]
 
-    def call(self, fn, timeout: float = 5.0):
-        """Not needed for reads of simple attributes; kept for clarity in tests."""
-        return fn()
+    def endpoint(self, link: int = 0):
+        """What a client attaches to: the UDP port, or the loop link's :class:`LoopTransport`."""
+        transport = self.server.links[link].transport  # (set at construction, never replaced)
+        return transport if isinstance(transport, LoopTransport) else self.port(link)
+
+    def _between(self) -> bool:
+        """Run on the sim's thread between two loop iterations (``SimServer.run``'s
+        ``should_stop`` hook): the calls queued by :meth:`call`."""
+        while True:
+            try:
+                fn, box, done = self._calls.get_nowait()
+            except queue.Empty:
+                return False
+            try:
+                box.append((True, fn()))
+            except BaseException as exc:  # raised again in the caller's thread
+                box.append((False, exc))
+            done.set()
+
+    def call(self, fn, timeout: float = 10.0):
+        """``fn()`` run on the sim's thread between two loop iterations; its result (or its
+        exception, raised here). The loop comes round within its 50 ms wait (at once on loop
+        links, which are woken)."""
+        done, box = threading.Event(), []
+        self._calls.put((fn, box, done))
+        for link in self.server.links:
+            if isinstance(link.transport, LoopTransport):
+                link.transport.wake()
+                break
+        deadline = time.monotonic() + timeout
+        while not done.wait(0.05):
+            if not self.thread.is_alive():
+                self._between()  # stopped: nothing races any more, run it here
+            elif time.monotonic() > deadline:
+                raise AssertionError(f"the sim thread did not run {fn} within {timeout} s")
+        ok, value = box[0]
+        if ok:
+            return value
+        raise value
 
 
 @pytest.fixture
 def make_sim(tmp_path):
-    """Factory: ``make_sim(**SimServer kwargs)`` -> SimHandle; stopped at teardown."""
+    """Factory: ``make_sim(transport="udp" | "loop", **SimServer kwargs)`` -> SimHandle; stopped
+    at teardown. The default links are two ground-station links and one controller link, on
+    ephemeral UDP ports or (``loop``) in-process loop links."""
     from ruvifist_hil.simulator.server import SimServer
 
     handles = []
 
-    def factory(**kw):
+    def factory(transport: str = "udp", **kw):
+        if transport == "loop":
+            kw.setdefault("gcs", [Loop("gcs0"), Loop("gcs1")])
+            kw.setdefault("controller", [Loop("controller")])
+        elif transport != "udp":
+            raise ValueError(f"transport {transport!r}: udp or loop")
         kw.setdefault("gcs", ["udpin:127.0.0.1:0", "udpin:127.0.0.1:0"])
         kw.setdefault("controller", ["udpin:127.0.0.1:0"])
         kw.setdefault("state_dir", tmp_path / "state")
@@ -92,6 +148,12 @@ def make_sim(tmp_path):
             h.server.stop()
         for h in handles:
             h.thread.join(10)
+
+
+@pytest.fixture
+def loop_sim(make_sim):
+    """A sim whose links are in-process loops (no sockets): ``connect(loop_sim.endpoint(0))``."""
+    return make_sim(transport="loop")
 
 
 @pytest.fixture
@@ -126,13 +188,45 @@ def udp_client(port: int, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, **kw
     return c
 
 
+class LoopConnection(mavutil.mavfile):
+    """A pymavlink ground station on a loop link: mavutil's own connection API (``mav``,
+    ``recv_match``, ``setup_signing``, ...) over a :class:`~ruvifist_hil.mavlink.transport.LoopEnd`
+    instead of a socket. Each write is one datagram; ``select`` waits on the end's wake-up pipe."""
+
+    def __init__(self, hub: LoopTransport, source_system: int = GCS_SYSID,
+                 source_component: int = GCS_COMPID) -> None:
+        if mavutil.current_dialect != "common":
+            mavutil.set_dialect("common")
+        self.end = hub.connect()
+        super().__init__(self.end.fileno(), str(self.end), source_system=source_system,
+                         source_component=source_component, input=False)
+
+    def recv(self, n=None) -> bytes:
+        return self.end.recv() or b""
+
+    def write(self, buf) -> None:
+        self.end.send(bytes(buf))
+
+    def close(self) -> None:
+        self.end.close()
+
+
+def client(target, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, **kw):
+    """A pymavlink connection to ``target``, a :meth:`SimHandle.endpoint`: a UDP port
+    (:func:`udp_client`) or a loop link (:class:`LoopConnection`). Close it."""
+    if isinstance(target, LoopTransport):
+        return LoopConnection(target, sysid, compid)
+    return udp_client(target, sysid, compid, **kw)
+
+
 @pytest.fixture
 def connect():
-    """Factory: ``connect(port, sysid=255)`` -> pymavlink connection that has said hello."""
+    """Factory: ``connect(endpoint, sysid=255)`` -> pymavlink connection that has said hello
+    (``endpoint``: a UDP port or a loop link, :meth:`SimHandle.endpoint`)."""
     conns = []
 
-    def factory(port: int, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, hello: bool = True, **kw):
-        c = udp_client(port, sysid, compid, **kw)
+    def factory(target, sysid: int = GCS_SYSID, compid: int = GCS_COMPID, hello: bool = True, **kw):
+        c = client(target, sysid, compid, **kw)
         conns.append(c)
         c.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         if hello:  # a round trip, so the vehicle knows this peer before the test starts

@@ -1,10 +1,10 @@
-"""What the sim says to the operator (STATUSTEXT, read by a pymavlink ground station over real
-sockets): a sea floor moved above the vehicle, and a controller connecting - what it asks for
-and what this sim does."""
+"""What the sim says to the operator (STATUSTEXT, read by a pymavlink ground station on loop
+links: the words are the point, not the socket): a sea floor moved above the vehicle, and a
+controller connecting - what it asks for and what this sim does."""
 import sim
 from pymavlink.dialects.v20 import common as mavlink
 
-from tests.mavlink.conftest import recv, udp_client
+from tests.mavlink.conftest import client, recv
 
 
 def plant_at(depth_m: float):
@@ -20,8 +20,8 @@ def set_param(conn, name: str, value: float):
 
 
 def test_a_sea_floor_moved_above_the_vehicle_is_said(make_sim, connect, tmp_path):
-    handle = make_sim(plant=plant_at(3.0), state_dir=tmp_path / "floor")
-    gcs = connect(handle.port())
+    handle = make_sim("loop", plant=plant_at(3.0), state_dir=tmp_path / "floor")
+    gcs = connect(handle.endpoint())
     keel = 3.0 + sim.load_vehicle().hull.height_m / 2
     set_param(gcs, "SIM_BOTTOM_M", 10.0)  # below the vehicle: nothing to say
     set_param(gcs, "SIM_BOTTOM_M", 3.05)  # above its keel: it is pushed up 0.2 m at once
@@ -51,7 +51,7 @@ def recv_text(gcs, prefix: str, said: list | None = None) -> str:
 
 
 def _connected_text(handle, gcs, flags: int) -> str:
-    ctl = udp_client(handle.port(2), sysid=1, compid=191)
+    ctl = client(handle.endpoint(2), sysid=1, compid=191)
     try:
         ctl.mav.hil_actuator_controls_send(0, [0.0] * 16, 0, flags)
         return recv_text(gcs, "Controller ")
@@ -61,10 +61,10 @@ def _connected_text(handle, gcs, flags: int) -> str:
 
 def test_a_controller_s_lockstep_request_is_not_called_the_sim_s_mode(make_sim, connect, tmp_path):
     lock = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
-    real_time = make_sim(state_dir=tmp_path / "rt")
-    text = _connected_text(real_time, connect(real_time.port()), lock)
+    real_time = make_sim("loop", state_dir=tmp_path / "rt")
+    text = _connected_text(real_time, connect(real_time.endpoint()), lock)
     assert text.startswith("Controller 1/191 connected (it asks for lockstep; the sim runs in real "
                            "time (started without --lockstep); first time_usec 0)"), text
-    stepped = make_sim(state_dir=tmp_path / "ls", lockstep=True)
-    text = _connected_text(stepped, connect(stepped.port()), lock)
+    stepped = make_sim("loop", state_dir=tmp_path / "ls", lockstep=True)
+    text = _connected_text(stepped, connect(stepped.endpoint()), lock)
     assert text.startswith("Controller 1/191 connected (it asks for lockstep; the sim steps in lockstep;"), text

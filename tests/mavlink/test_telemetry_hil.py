@@ -1,4 +1,10 @@
-"""Telemetry streams to ground stations; the HIL controller link; failsafe; lockstep; .tlog."""
+"""Telemetry streams to ground stations; the HIL controller link; failsafe; lockstep; .tlog.
+
+The sims here run on in-process loop links (``make_sim("loop")``): these tests are about the
+services, not the socket (tests/mavlink/test_transports.py and the MAVProxy, MAVSDK, QGC and
+tests/hil tests use real sockets). The sim's state belongs to its thread: a test changes it as a
+ground station does (arming, PARAM_SET, a mission upload) and reads it through ``SimHandle.call``.
+"""
 import math
 import subprocess
 import sys
@@ -16,11 +22,27 @@ from ruvifist_hil.mavlink.hil import pwm_from_controls, specific_force_body, tim
 from ruvifist_hil.mavlink.telemetry import PlantSnapshot
 from ruvifist_hil.mission.items import waypoint_from_local
 
-from .conftest import command, recv, udp_client
+from .conftest import client, command, recv
 
 STREAMS = ["SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
            "SCALED_PRESSURE", "VFR_HUD", "SERVO_OUTPUT_RAW", "RC_CHANNELS", "MISSION_CURRENT", "HEARTBEAT"]
 CTL_SYSID, CTL_COMPID = 1, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+CTL = 2  # the controller link's index (after the two ground-station links)
+
+
+@pytest.fixture
+def sim(make_sim):
+    return make_sim("loop")
+
+
+def set_param(conn, name: str, value: float) -> None:
+    conn.mav.param_set_send(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+    m = recv(conn, "PARAM_VALUE", condition=lambda m: m.param_id == name)
+    assert m.param_value == pytest.approx(value)
+
+
+def arm(conn) -> None:
+    assert command(conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
 
 
 def controls_send(conn, value, time_usec, flags=0):
@@ -28,7 +50,7 @@ def controls_send(conn, value, time_usec, flags=0):
 
 
 def test_ground_station_receives_every_stream(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     missing = set(STREAMS)
     deadline = time.monotonic() + 10
     while missing and time.monotonic() < deadline:
@@ -37,7 +59,7 @@ def test_ground_station_receives_every_stream(sim, connect):
             missing.discard(m.get_type())
     assert not missing
     p = recv(c, "SCALED_PRESSURE")
-    depth = float(sim.server.plant.x[2])
+    depth = sim.call(lambda: float(sim.server.plant.x[2]))
     assert p.press_abs == pytest.approx((101325 + 1000 * 9.80665 * max(depth, 0)) / 100, abs=0.5)
     s = recv(c, "SYS_STATUS")
     assert s.voltage_battery == 16000
@@ -47,7 +69,7 @@ def test_ground_station_receives_every_stream(sim, connect):
 
 
 def test_hil_state_and_sensors_reach_the_controller_at_the_physics_rate(sim, connect):
-    ctl = connect(sim.port(2), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)
+    ctl = connect(sim.endpoint(CTL), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)
     got = {"HIL_STATE_QUATERNION": [], "HIL_SENSOR": [], "ODOMETRY": []}
     while min(len(v) for v in got.values()) < 20:
         m = recv(ctl, list(got))
@@ -62,12 +84,12 @@ def test_hil_state_and_sensors_reach_the_controller_at_the_physics_rate(sim, con
     q = got["HIL_STATE_QUATERNION"][-1].attitude_quaternion
     assert math.isclose(sum(v * v for v in q), 1.0, rel_tol=1e-5)
     # a ground station does not get the 100 Hz HIL traffic
-    gcs = connect(sim.port(0))
+    gcs = connect(sim.endpoint(0))
     assert gcs.recv_match(type=list(got), blocking=True, timeout=0.3) is None
 
 
 def test_a_controller_turns_hil_messages_off_or_down_with_set_message_interval(sim, connect):
-    ctl = connect(sim.port(2), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)
+    ctl = connect(sim.endpoint(CTL), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)
     recv(ctl, "ODOMETRY")
     hsq, sensor = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_SENSOR
     assert command(ctl, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, sensor, -1).result == mavlink.MAV_RESULT_ACCEPTED
@@ -90,10 +112,9 @@ def test_a_controller_turns_hil_messages_off_or_down_with_set_message_interval(s
 
 
 def test_actuator_controls_drive_the_escs_only_when_armed_and_failsafe_on_silence(sim, connect):
-    gcs = connect(sim.port(0))
-    ctl = connect(sim.port(2), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)
-    srv = sim.server
-    srv.autopilot.params.set("FS_TIMEOUT", 0.3)
+    gcs = connect(sim.endpoint(0))
+    ctl = connect(sim.endpoint(CTL), sysid=CTL_SYSID, compid=CTL_COMPID, hello=False)
+    set_param(gcs, "FS_TIMEOUT", 0.3)
     controls_send(ctl, 0.5, 0)
     recv(ctl, "STATUSTEXT", condition=lambda m: "Controller" in m.text)  # first contact is reported
     assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
@@ -103,7 +124,7 @@ def test_actuator_controls_drive_the_escs_only_when_armed_and_failsafe_on_silenc
         if m.servo1_raw == 1700:
             break
     assert [getattr(m, f"servo{i}_raw") for i in range(1, 9)] == [1700] * 8
-    assert np.all(srv.plant.pwm_us == 1700)
+    assert sim.call(lambda: np.all(sim.server.plant.pwm_us == 1700))
     # the controller dies: after FS_TIMEOUT every ESC goes to 1500 and it is reported
     t = recv(gcs, "STATUSTEXT", timeout=10, condition=lambda m: "Failsafe" in m.text)
     assert t.severity == mavlink.MAV_SEVERITY_CRITICAL
@@ -115,8 +136,8 @@ def test_actuator_controls_drive_the_escs_only_when_armed_and_failsafe_on_silenc
 
 
 def test_mission_item_reached_from_controller_is_broadcast_to_ground_stations(sim, connect):
-    gcs = connect(sim.port(0))
-    ctl = connect(sim.port(2), sysid=CTL_SYSID, compid=CTL_COMPID)
+    gcs = connect(sim.endpoint(0))
+    ctl = connect(sim.endpoint(CTL), sysid=CTL_SYSID, compid=CTL_COMPID)
     items = [waypoint_from_local(i, 2.0 * i, 0, 1, DEFAULT_HOME) for i in range(3)]
     assert MissionClient(gcs).upload(items) == mavlink.MAV_MISSION_ACCEPTED
     assert [i.x for i in MissionClient(ctl).download()] == [i.x for i in items]  # controller reads it
@@ -127,16 +148,16 @@ def test_mission_item_reached_from_controller_is_broadcast_to_ground_stations(si
     ctl.mav.mission_item_reached_send(2)
     recv(gcs, "STATUSTEXT", condition=lambda m: "Mission complete" in m.text)
     gcs.mav.mission_item_reached_send(1)  # a ground station cannot fake progress
-    assert sim.server.autopilot.mission.current == 2
+    assert sim.call(lambda: sim.server.autopilot.mission.current) == 2
 
 
-def _lockstep_run(make_sim, tmp, n_steps):
-    h = make_sim(lockstep=True, gcs=["udpin:127.0.0.1:0"], state_dir=tmp)
-    ctl = udp_client(h.port(1), CTL_SYSID, CTL_COMPID)
+def _lockstep_run(make_sim, connect, tmp, n_steps):
+    h = make_sim("loop", lockstep=True, state_dir=tmp)
+    arm(connect(h.endpoint(0)))  # disarmed, lockstep holds step 0
+    ctl = client(h.endpoint(CTL), CTL_SYSID, CTL_COMPID)
     try:
         xs = []
         ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        h.server.autopilot.state.armed = True
         step = 0
         while step < n_steps:
             m = recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec == time_usec_of_step(step, 0.01))
@@ -148,31 +169,27 @@ def _lockstep_run(make_sim, tmp, n_steps):
                                                mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
             step += 1
         recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec == time_usec_of_step(n_steps, 0.01))
-        assert h.server.step_index == n_steps  # exactly one step per command: it waits for us
+        assert h.call(lambda: h.server.step_index) == n_steps  # exactly one step per command: it waits for us
         return xs
     finally:
         ctl.close()
 
 
-def test_lockstep_steps_once_per_command_and_is_deterministic(make_sim, tmp_path):
-    a = _lockstep_run(make_sim, tmp_path / "a", 60)
-    b = _lockstep_run(make_sim, tmp_path / "b", 60)
+def test_lockstep_steps_once_per_command_and_is_deterministic(make_sim, connect, tmp_path):
+    a = _lockstep_run(make_sim, connect, tmp_path / "a", 60)
+    b = _lockstep_run(make_sim, connect, tmp_path / "b", 60)
     assert a == b
     assert a[-1][3] != 0.0  # it moved
 
 
-def test_lockstep_falls_back_to_real_time_when_controller_stops(make_sim, tmp_path):
-    h = make_sim(lockstep=True, gcs=["udpin:127.0.0.1:0"])
-    h.server.autopilot.state.armed = True
-    h.server.autopilot.params.set("FS_TIMEOUT", 0.2)
-    ctl = udp_client(h.port(1), CTL_SYSID, CTL_COMPID)
+def test_lockstep_falls_back_to_real_time_when_controller_stops(make_sim, connect):
+    h, ctl = _lockstep_controller(make_sim, connect, fs_timeout=0.2)
     try:
-        ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         m = recv(ctl, "ODOMETRY")
         ctl.mav.hil_actuator_controls_send(m.time_usec, [0.0] * 16, mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
                                            mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
         recv(ctl, "STATUSTEXT", timeout=10, condition=lambda m: "real time" in m.text)
-        k = h.server.step_index
+        k = h.call(lambda: h.server.step_index)
         recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec > time_usec_of_step(k + 5, 0.01))
     finally:
         ctl.close()
@@ -180,8 +197,8 @@ def test_lockstep_falls_back_to_real_time_when_controller_stops(make_sim, tmp_pa
 
 def test_tlog_records_both_directions_readable_by_pymavlink(make_sim, connect, tmp_path):
     path = tmp_path / "run.tlog"
-    h = make_sim(tlog=path)
-    c = connect(h.port(0))
+    h = make_sim("loop", tlog=path)
+    c = connect(h.endpoint(0))
     command(c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     h.server.stop()
     h.thread.join(10)
@@ -217,16 +234,20 @@ def test_a_tlog_that_cannot_be_written_stops_recording_not_the_vehicle(make_sim,
     """Disk full under the .tlog: the sim says so (STATUSTEXT, in words) and keeps serving; what
     was recorded before stays readable."""
     path = tmp_path / "run.tlog"
-    h = make_sim(tlog=path)
-    c = connect(h.port(0))
-    h.server.tlog.flush()
-    before = path.stat().st_size
-    h.server.tlog._f = _FullDisk()  # the next frame's write fails
+    h = make_sim("loop", tlog=path)
+    c = connect(h.endpoint(0))
+
+    def fill_the_disk():
+        h.server.tlog.flush()
+        h.server.tlog._f = _FullDisk()  # the next frame's write fails
+        return path.stat().st_size
+
+    before = h.call(fill_the_disk)
     text = recv(c, "STATUSTEXT", timeout=10, condition=lambda m: "Telemetry log stopped" in m.text)
     assert "No space left on device" in text.text
     assert command(c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == \
         mavlink.MAV_RESULT_ACCEPTED
-    assert h.thread.is_alive() and h.server.tlog.error is not None
+    assert h.thread.is_alive() and h.call(lambda: h.server.tlog.error) is not None
     log = mavutil.mavlink_connection(str(path), dialect="common")
     n = 0
     while log.recv_match() is not None:
@@ -296,17 +317,22 @@ ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 LOCK = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 
 
-def _lockstep_controller(make_sim, fs_timeout=0.3):
-    h = make_sim(lockstep=True, gcs=["udpin:127.0.0.1:0"])
-    h.server.autopilot.state.armed = True
-    h.server.autopilot.params.set("FS_TIMEOUT", fs_timeout)
-    ctl = udp_client(h.port(1), CTL_SYSID, CTL_COMPID)
+def _lockstep_controller(make_sim, connect, fs_timeout=0.3, gcs_list=None):
+    """A lockstep sim armed (with FS_TIMEOUT set) by a ground station, and a controller that has
+    said HEARTBEAT; ``gcs_list`` gets the ground station."""
+    h = make_sim("loop", lockstep=True)
+    gcs = connect(h.endpoint(0))
+    set_param(gcs, "FS_TIMEOUT", fs_timeout)
+    arm(gcs)
+    if gcs_list is not None:
+        gcs_list.append(gcs)
+    ctl = client(h.endpoint(CTL), CTL_SYSID, CTL_COMPID)
     ctl.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     return h, ctl
 
 
-def test_lockstep_says_a_lost_step_again_instead_of_waiting_for_the_failsafe(make_sim):
-    h, ctl = _lockstep_controller(make_sim, fs_timeout=5.0)
+def test_lockstep_says_a_lost_step_again_instead_of_waiting_for_the_failsafe(make_sim, connect):
+    h, ctl = _lockstep_controller(make_sim, connect, fs_timeout=5.0)
     try:
         first = recv(ctl, "ODOMETRY")
         ctl.mav.hil_actuator_controls_send(first.time_usec, [0.0] * 16, ARMED_FLAG, LOCK)
@@ -314,35 +340,33 @@ def test_lockstep_says_a_lost_step_again_instead_of_waiting_for_the_failsafe(mak
         # we "lose" the answer to this state: the sim publishes the same step again, long
         # before the 5 s failsafe, and does not step on by itself
         again = recv(ctl, "ODOMETRY", timeout=2.0, condition=lambda o: o.time_usec == m.time_usec)
-        assert again is not None and h.server.step_index == 1
+        assert again is not None and h.call(lambda: h.server.step_index) == 1
     finally:
         ctl.close()
 
 
-def test_lockstep_steps_once_per_command_even_for_a_far_future_time(make_sim):
-    h, ctl = _lockstep_controller(make_sim, fs_timeout=5.0)
+def test_lockstep_steps_once_per_command_even_for_a_far_future_time(make_sim, connect):
+    h, ctl = _lockstep_controller(make_sim, connect, fs_timeout=5.0)
     try:
         recv(ctl, "ODOMETRY")
         ctl.mav.hil_actuator_controls_send(2**63, [0.0] * 16, ARMED_FLAG, LOCK)
         recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec == time_usec_of_step(1, 0.01))
         ctl.mav.param_request_read_send(1, 1, b"FS_TIMEOUT", -1)  # a round trip: the sim is idle
         recv(ctl, "PARAM_VALUE")
-        assert h.server.step_index == 1
+        assert h.call(lambda: h.server.step_index) == 1
     finally:
         ctl.close()
 
 
-def test_lockstep_falls_back_to_real_time_when_commands_never_match_the_vehicle(make_sim):
+def test_lockstep_falls_back_to_real_time_when_commands_never_match_the_vehicle(make_sim, connect):
     # the vehicle executes the mission, the controller keeps answering "not executing" (it cannot
     # use the mission, say): no silent freeze, the sim says why and runs on in real time
-    from ruvifist_hil.mavlink.heartbeat import CustomMode
-    from ruvifist_hil.mission.items import waypoint_from_local
-
-    h, ctl = _lockstep_controller(make_sim, fs_timeout=0.3)
-    ap = h.server.autopilot
-    ap.mission.items = (waypoint_from_local(0, 5.0, 0.0, 1.0, DEFAULT_HOME),)
-    ap.mission.start(0)
-    ap.heartbeat.set_mode(CustomMode.AUTO, 0.0)
+    gcs_list = []
+    h, ctl = _lockstep_controller(make_sim, connect, fs_timeout=0.3, gcs_list=gcs_list)
+    gcs = gcs_list[0]
+    assert MissionClient(gcs).upload([waypoint_from_local(0, 5.0, 0.0, 1.0, DEFAULT_HOME)]) == \
+        mavlink.MAV_MISSION_ACCEPTED
+    assert command(gcs, mavlink.MAV_CMD_MISSION_START).result == mavlink.MAV_RESULT_ACCEPTED  # AUTO
     try:
         text = None
         deadline = time.monotonic() + 10
@@ -353,7 +377,7 @@ def test_lockstep_falls_back_to_real_time_when_commands_never_match_the_vehicle(
             elif "do not match" in m.text:
                 text = m.text
         assert text is not None
-        k = h.server.step_index
+        k = h.call(lambda: h.server.step_index)
         recv(ctl, "ODOMETRY", condition=lambda m: m.time_usec > time_usec_of_step(k + 5, 0.01))
     finally:
         ctl.close()
@@ -361,44 +385,29 @@ def test_lockstep_falls_back_to_real_time_when_commands_never_match_the_vehicle(
 
 def test_a_held_lockstep_step_does_not_starve_the_other_links():
     """Disarmed, the sim holds the step the controller already answered; a busy first ground
-    station must not keep the second one (or the controller) from being read."""
-    import socket
-
+    station must not keep the second one (or the controller) from being read. (No thread: the
+    test runs the sim's loop itself, on loop links.)"""
+    from ruvifist_hil.mavlink.url import Loop
     from ruvifist_hil.simulator.server import SimServer
 
-    s = SimServer(gcs=["udpin:127.0.0.1:0", "udpin:127.0.0.1:0"], controller=["udpin:127.0.0.1:0"],
-                  lockstep=True)
-    socks = []
+    s = SimServer(gcs=[Loop("g0"), Loop("g1")], controller=[Loop("c")], lockstep=True)
     try:
-        addr = [link.local_address() for link in s.links]
-
-        def sock():
-            x = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            x.bind(("127.0.0.1", 0))
-            x.setblocking(False)
-            socks.append(x)
-            return x
-
-        g0, g1, c = sock(), sock(), sock()
+        g0, g1, c = (link.transport.connect() for link in s.links)
         gcs, ctl = mavlink.MAVLink(None, 255, 190), mavlink.MAVLink(None, 1, 191)
         s._publish_state()
-        c.sendto(mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, 0, 1).pack(ctl), addr[2])
+        c.send(mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, 0, 1).pack(ctl))
         s.run_once(0.01)  # step 0 answered, held: the vehicle is disarmed
         assert s.autopilot.hil.has_command_for(s.step_index) and s.step_index == 0
         hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
-        g1.sendto(mavlink.MAVLink_param_request_read_message(1, 1, b"WP_SPEED", -1).pack(gcs), addr[1])
-        answers = []
+        g1.send(mavlink.MAVLink_param_request_read_message(1, 1, b"WP_SPEED", -1).pack(gcs))
+        answers, dec = [], mavlink.MAVLink(None, 255, 190)
         for _ in range(20):  # the first ground station sends something before every loop
-            g0.sendto(hb.pack(gcs), addr[0])
+            g0.send(hb.pack(gcs))
             s.run_once(0.002)
-            try:
-                answers += mavlink.MAVLink(None, 255, 190).parse_buffer(g1.recv(65535)) or []
-            except BlockingIOError:
-                pass
+            while (data := g1.recv()) is not None:
+                answers += dec.parse_buffer(data) or []
         assert "PARAM_VALUE" in [m.get_type() for m in answers]
     finally:
-        for x in socks:
-            x.close()
         s.close()
 
 

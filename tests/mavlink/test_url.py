@@ -45,3 +45,14 @@ def test_cli_rejects_unknown_scheme_with_exit_code_2(capsys):
 
     assert main(["sim", "--gcs", "udp:127.0.0.1:14550"]) == 2
     assert "unknown link" in capsys.readouterr().err
+
+
+def test_a_loop_link_has_no_text_form_a_command_line_could_give(capsys):
+    from ruvifist_hil.cli import main
+    from ruvifist_hil.mavlink.url import Loop
+
+    assert str(Loop("gcs0")) == "loop:gcs0"  # as links are named in logs and messages
+    with pytest.raises(LinkUrlError, match="inside one process"):
+        parse_url("loop:gcs0")
+    assert main(["sim", "--gcs", "loop:gcs0"]) == 2
+    assert "inside one process" in capsys.readouterr().err
