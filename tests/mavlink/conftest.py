@@ -82,6 +82,14 @@ class SimHandle:
         transport = self.server.links[link].transport  # (set at construction, never replaced)
         return transport if isinstance(transport, LoopTransport) else self.port(link)
 
+    def wake(self) -> None:
+        """Bring the sim's loop round now rather than at the end of its wait (loop links only:
+        a UDP sim's loop comes round within its 50 ms wait)."""
+        for link in self.server.links:
+            if isinstance(link.transport, LoopTransport):
+                link.transport.wake()
+                return
+
     def _between(self) -> bool:
         """Run on the sim's thread between two loop iterations (``SimServer.run``'s
         ``should_stop`` hook): the calls queued by :meth:`call`."""
@@ -102,10 +110,7 @@ class SimHandle:
         links, which are woken)."""
         done, box = threading.Event(), []
         self._calls.put((fn, box, done))
-        for link in self.server.links:
-            if isinstance(link.transport, LoopTransport):
-                link.transport.wake()
-                break
+        self.wake()
         deadline = time.monotonic() + timeout
         while not done.wait(0.05):
             if not self.thread.is_alive():
@@ -146,6 +151,7 @@ def make_sim(tmp_path):
     finally:
         for h in handles:
             h.server.stop()
+            h.wake()
         for h in handles:
             h.thread.join(10)
 

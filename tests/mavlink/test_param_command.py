@@ -1,4 +1,7 @@
-"""Parameter and command services against pymavlink clients; persistence across kill -9."""
+"""Parameter and command services against pymavlink clients; persistence across kill -9.
+
+The in-process sims run on loop links (the services are the point, not the socket); the kill -9
+test runs a sim process on UDP. The sim's state is read through ``SimHandle.call``."""
 import json
 import math
 import os
@@ -20,8 +23,13 @@ from ruvifist_hil.mission.items import waypoint_from_local
 from .conftest import after, command, gcs_peer, of_type, recv, texts, wire
 
 
+@pytest.fixture
+def sim(make_sim):
+    return make_sim("loop")
+
+
 def test_param_list_streams_every_parameter_with_index_and_count(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     c.mav.param_request_list_send(1, 1)
     seen = {}
     while len(seen) < len(PARAMS):
@@ -34,7 +42,7 @@ def test_param_list_streams_every_parameter_with_index_and_count(sim, connect):
 
 
 def test_param_read_by_index_and_by_id(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     c.mav.param_request_read_send(1, 1, b"", 4)
     assert recv(c, "PARAM_VALUE").param_id == PARAMS[4].name
     c.mav.param_request_read_send(1, 1, b"LOS_LOOKAHEAD", -1)
@@ -45,8 +53,8 @@ def test_param_read_by_index_and_by_id(sim, connect):
 
 
 def test_param_set_is_broadcast_and_out_of_range_is_refused_with_reason(sim, connect):
-    c = connect(sim.port(0))
-    watcher = connect(sim.port(1), sysid=250)
+    c = connect(sim.endpoint(0))
+    watcher = connect(sim.endpoint(1), sysid=250)
     c.mav.param_set_send(1, 1, b"WP_SPEED", 0.7, mavlink.MAV_PARAM_TYPE_REAL32)
     m = recv(watcher, "PARAM_VALUE", condition=lambda m: m.param_id == "WP_SPEED")
     assert m.param_value == pytest.approx(0.7)
@@ -83,23 +91,24 @@ def test_sixteen_character_ids_work_without_nul():
 
 
 def test_setting_supply_voltage_and_current_reaches_the_plant(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     c.mav.param_set_send(1, 1, b"SIM_VOLTAGE", 12.0, mavlink.MAV_PARAM_TYPE_REAL32)
     c.mav.param_set_send(1, 1, b"SIM_CUR_N", 0.25, mavlink.MAV_PARAM_TYPE_REAL32)
     recv(c, "PARAM_VALUE", condition=lambda m: m.param_id == "SIM_CUR_N")
-    assert sim.server.plant.voltage_v == 12.0
-    assert sim.server.plant.current_ned[0] == pytest.approx(0.25)
+    voltage_v, current_ned = sim.call(lambda: (sim.server.plant.voltage_v, sim.server.plant.current_ned))
+    assert voltage_v == 12.0
+    assert current_ned[0] == pytest.approx(0.25)
 
 
 def test_every_command_gets_an_ack_unknown_is_unsupported(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     assert command(c, mavlink.MAV_CMD_NAV_TAKEOFF).result == mavlink.MAV_RESULT_UNSUPPORTED
     c.mav.command_int_send(1, 1, 0, 31000, 0, 0, 0, 0, 0, 0, 0, 0, 0)  # unknown, as COMMAND_INT
     assert recv(c, "COMMAND_ACK", condition=lambda m: m.command == 31000).result == mavlink.MAV_RESULT_UNSUPPORTED
 
 
 def test_arm_disarm_gates_thrusters_and_heartbeat_reports_it(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     ack = command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     hb = after(c, ack, "HEARTBEAT", lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -113,7 +122,7 @@ def test_arm_disarm_gates_thrusters_and_heartbeat_reports_it(sim, connect):
 
 
 def test_modes_by_do_set_mode_and_legacy_set_mode(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     flag = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     ack = command(c, mavlink.MAV_CMD_DO_SET_MODE, flag, CustomMode.MANUAL)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
@@ -125,7 +134,7 @@ def test_modes_by_do_set_mode_and_legacy_set_mode(sim, connect):
 
 
 def test_mission_start_needs_a_mission_then_enters_auto(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     assert command(c, mavlink.MAV_CMD_MISSION_START).result == mavlink.MAV_RESULT_DENIED
     items = [waypoint_from_local(i, 1.0 * i, 0, 1, DEFAULT_HOME) for i in range(3)]
     assert MissionClient(c).upload(items) == mavlink.MAV_MISSION_ACCEPTED
@@ -137,7 +146,7 @@ def test_mission_start_needs_a_mission_then_enters_auto(sim, connect):
 
 
 def test_autopilot_version_on_request_declares_capabilities(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     for cmd, params in [(mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,)),
                         (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,))]:
         ack = command(c, cmd, *params)
@@ -152,25 +161,25 @@ def test_autopilot_version_on_request_declares_capabilities(sim, connect):
 
 
 def test_set_message_interval_changes_a_stream_rate(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     vfr = mavlink.MAVLINK_MSG_ID_VFR_HUD
     assert command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, vfr, 20000).result == mavlink.MAV_RESULT_ACCEPTED
     ack = command(c, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, vfr)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     assert [m.interval_us for m in ack.before if m.get_type() == "MESSAGE_INTERVAL"] == [20000]
     assert command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, vfr, -1).result == mavlink.MAV_RESULT_ACCEPTED
-    assert sim.server.autopilot.telemetry.interval_s(vfr) is None
+    assert sim.call(lambda: sim.server.autopilot.telemetry.interval_s(vfr)) is None
     assert command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, vfr, 0).result == mavlink.MAV_RESULT_ACCEPTED
-    assert sim.server.autopilot.telemetry.interval_s(vfr) == pytest.approx(0.25)
+    assert sim.call(lambda: sim.server.autopilot.telemetry.interval_s(vfr)) == pytest.approx(0.25)
     assert command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIL_OPTICAL_FLOW, 1e5).result == \
         mavlink.MAV_RESULT_DENIED
 
 
 def test_commands_for_another_system_are_not_answered(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     c.mav.command_long_send(7, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     assert command(c, mavlink.MAV_CMD_NAV_LAND).result == mavlink.MAV_RESULT_UNSUPPORTED  # later command
-    assert not sim.server.autopilot.state.armed
+    assert not sim.call(lambda: sim.server.autopilot.state.armed)
 
 
 # ---------------------------------------------------------------------- kill -9 and restart
@@ -243,8 +252,8 @@ def test_system_id_parameter_applies_at_the_next_start(make_sim, tmp_path, conne
 
     state = tmp_path / "sysid"
     assert ParamStore(state / "params.json").set("MAV_SYS_ID", 7) is None
-    sim = make_sim(state_dir=state)
-    c = connect(sim.port(0), hello=False)
+    sim = make_sim("loop", state_dir=state)
+    c = connect(sim.endpoint(0), hello=False)
     c.mav.command_long_send(7, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     deadline = time.monotonic() + 10
     ack = None
@@ -253,7 +262,7 @@ def test_system_id_parameter_applies_at_the_next_start(make_sim, tmp_path, conne
         if m is not None and m.get_srcSystem() == 7:
             ack = m
     assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
-    assert sim.server.autopilot.state.armed
+    assert sim.call(lambda: sim.server.autopilot.state.armed)
 
 
 @pytest.mark.parametrize("cmd, params", [
@@ -270,7 +279,7 @@ def test_commands_with_impossible_numbers_are_denied_in_words_and_the_vehicle_go
     """NaN, infinite, fractional or out-of-range numbers where a whole number belongs (MAVLink
     lets senders put NaN in unused params): one COMMAND_ACK DENIED, a STATUSTEXT saying which
     number, and the vehicle keeps serving (GET_MESSAGE_INTERVAL 70000 used to end the sim)."""
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     ack = command(c, cmd, *params)
     assert ack.result == mavlink.MAV_RESULT_DENIED
     bad = next(f"{v:g}" for v in params if not math.isfinite(v) or v != int(v) or v in (70000, -1, 3e9))
@@ -282,9 +291,10 @@ def test_commands_with_impossible_numbers_are_denied_in_words_and_the_vehicle_go
 
 def test_a_message_that_cannot_be_packed_is_logged_and_the_loop_goes_on(tmp_path, caplog):
     from ruvifist_hil.mavlink.message import Out
+    from ruvifist_hil.mavlink.url import Loop
     from ruvifist_hil.simulator.server import SimServer
 
-    s = SimServer(gcs=["udpin:127.0.0.1:0"], state_dir=tmp_path)
+    s = SimServer(gcs=[Loop()], state_dir=tmp_path)
     try:
         s.send([Out(mavlink.MAVLink_message_interval_message(70000, 0))])  # uint16 field out of range
         s.run_once(0.0)
@@ -312,7 +322,7 @@ def test_a_command_whose_handler_fails_still_gets_its_ack(monkeypatch, caplog):
 
 
 def test_do_set_mission_current_minus_one_keeps_the_current_item(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     ack = command(c, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, -1)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     assert [m.seq for m in ack.before if m.get_type() == "MISSION_CURRENT"][-1:] == [0]

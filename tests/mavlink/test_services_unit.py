@@ -99,24 +99,20 @@ def test_a_parameter_file_that_is_not_one_is_moved_aside_before_anything_overwri
 
 
 def test_the_sim_tells_ground_stations_what_was_wrong_with_its_state_files(tmp_path):
-    import socket
-
-    from ruvifist_hil.mavlink.transport import wait_readable
+    from ruvifist_hil.mavlink.url import Loop
     from ruvifist_hil.simulator.server import SimServer
 
     (tmp_path / "params.json").write_text('{"format": 1, "par')
-    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    rx.bind(("127.0.0.1", 0))
-    s = SimServer(gcs=[f"udpout:127.0.0.1:{rx.getsockname()[1]}"], state_dir=tmp_path)
+    s = SimServer(gcs=[Loop()], state_dir=tmp_path)  # (a loop link: the words are the point)
     try:
+        gcs = s.links[0].transport.connect()
         s.start_banner()
         dec, texts = mavlink.MAVLink(None, 255, 0), []
-        while wait_readable([rx.fileno()], 5.0) and not any("parameters not loaded" in t for t in texts):
-            texts += [m.text for m in dec.parse_buffer(rx.recv(65535)) or [] if m.get_type() == "STATUSTEXT"]
+        while (data := gcs.recv()) is not None:
+            texts += [m.text for m in dec.parse_buffer(data) or [] if m.get_type() == "STATUSTEXT"]
         assert any("Stored parameters not loaded" in t for t in texts), texts
     finally:
         s.close()
-        rx.close()
 
 
 def test_mission_file_round_trip_is_bit_exact(tmp_path):

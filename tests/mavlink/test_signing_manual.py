@@ -1,4 +1,7 @@
-"""MAVLink 2 signing policy (writes need the key, reads stay open) and MANUAL_CONTROL."""
+"""MAVLink 2 signing policy (writes need the key, reads stay open) and MANUAL_CONTROL.
+
+The sims run on loop links (the policy is the point, not the socket): pymavlink's own signing
+on the ground-station side, the sim's link codec on the other."""
 import hashlib
 
 import numpy as np
@@ -18,7 +21,12 @@ KEY = hashlib.sha256(b"ruvifist lab key").digest()
 def signed_sim(make_sim, tmp_path):
     key_file = tmp_path / "key.hex"
     key_file.write_text(KEY.hex() + "\n")
-    return make_sim(signing_key=load_key(key_file))
+    return make_sim("loop", signing_key=load_key(key_file))
+
+
+@pytest.fixture
+def sim(make_sim):
+    return make_sim("loop")
 
 
 def test_key_file_formats(tmp_path):
@@ -35,7 +43,7 @@ def test_key_file_formats(tmp_path):
 
 
 def test_unsigned_ground_station_can_read_but_not_write(signed_sim, connect):
-    c = connect(signed_sim.port(0))  # the hello is a parameter read: reads stay open
+    c = connect(signed_sim.endpoint(0))  # the hello is a parameter read: reads stay open
     ack = command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack.result == mavlink.MAV_RESULT_DENIED
     after(c, ack, "STATUSTEXT", lambda m: "unsigned" in m.text)
@@ -45,12 +53,13 @@ def test_unsigned_ground_station_can_read_but_not_write(signed_sim, connect):
     assert recv(c, "MISSION_ACK").type == mavlink.MAV_MISSION_DENIED
     c.mav.mission_request_list_send(1, 1, 0)
     assert recv(c, "MISSION_COUNT").count == 0  # download is a read
-    srv = signed_sim.server.autopilot
-    assert not srv.state.armed and srv.params["WP_SPEED"] == 0.0
+    armed, speed = signed_sim.call(lambda: (signed_sim.server.autopilot.state.armed,
+                                            signed_sim.server.autopilot.params["WP_SPEED"]))
+    assert not armed and speed == 0.0
 
 
 def test_wrong_key_is_treated_as_unsigned(signed_sim, connect):
-    c = connect(signed_sim.port(0))
+    c = connect(signed_sim.endpoint(0))
     # its own parser cannot verify the vehicle's signatures either: let them through to see the ACK
     c.setup_signing(hashlib.sha256(b"not the key").digest(), sign_outgoing=True,
                     allow_unsigned_callback=lambda mav, msg_id: True)
@@ -58,7 +67,7 @@ def test_wrong_key_is_treated_as_unsigned(signed_sim, connect):
 
 
 def test_signed_ground_station_writes_and_vehicle_signs_its_messages(signed_sim, connect):
-    c = connect(signed_sim.port(0), hello=False)
+    c = connect(signed_sim.endpoint(0), hello=False)
     c.setup_signing(KEY, sign_outgoing=True)
     c.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     assert command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
@@ -66,11 +75,11 @@ def test_signed_ground_station_writes_and_vehicle_signs_its_messages(signed_sim,
     m = recv(c, "PARAM_VALUE", condition=lambda m: m.param_id == "WP_SPEED")
     assert m.param_value == pytest.approx(1.0)
     assert m._signed  # verified with the key by the client's parser
-    assert signed_sim.server.autopilot.state.armed
+    assert signed_sim.call(lambda: signed_sim.server.autopilot.state.armed)
 
 
 def test_joystick_drives_surge_yaw_heave_in_manual_and_times_out_to_neutral(sim, connect):
-    c = connect(sim.port(0))
+    c = connect(sim.endpoint(0))
     assert command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
     flag = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert command(c, mavlink.MAV_CMD_DO_SET_MODE, flag, CustomMode.MANUAL).result == mavlink.MAV_RESULT_ACCEPTED
