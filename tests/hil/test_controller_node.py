@@ -335,7 +335,7 @@ def test_the_demo_notices_the_controller_even_while_waiting_for_other_messages()
     import socket
 
 
-    from ruvifist_hil.hil_demo import GroundStation
+    from ruvifist_hil.mavlink.client import GroundStation
 
     gcs = GroundStation("udpin:127.0.0.1:0", say=lambda text: None)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

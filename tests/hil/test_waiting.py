@@ -4,7 +4,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from ruvifist_hil.hil_demo import _read_line
+from ruvifist_hil.launch import read_line
 from ruvifist_hil.waiting import WaitNotice
 
 
@@ -27,7 +27,7 @@ def test_the_demo_says_it_waits_for_a_slow_sim_to_start():
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(3); print('{}', flush=True)"],
                              stdout=subprocess.PIPE, text=True)
     try:
-        assert _read_line(child, 60.0, WaitNotice(said.append)) == "{}\n"
+        assert read_line(child, 60.0, WaitNotice(said.append)) == "{}\n"
     finally:
         child.kill()
         child.wait()
@@ -37,12 +37,12 @@ def test_the_demo_says_it_waits_for_a_slow_sim_to_start():
 def test_a_sim_that_exits_at_start_is_reported_with_its_exit_code():
     import pytest
 
-    from ruvifist_hil.hil_demo import DemoError
+    from ruvifist_hil.launch import LaunchError
 
     child = subprocess.Popen([sys.executable, "-c", "import sys; sys.exit(3)"], stdout=subprocess.PIPE, text=True)
     try:
-        with pytest.raises(DemoError, match="exited with code 3"):
-            _read_line(child, 60.0, WaitNotice(lambda text: None))
+        with pytest.raises(LaunchError, match="exited with code 3"):
+            read_line(child, 60.0, WaitNotice(lambda text: None))
     finally:
         child.kill()
         child.wait()

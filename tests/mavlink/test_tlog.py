@@ -9,7 +9,6 @@ source to any file, however it was written.
 """
 from __future__ import annotations
 
-import json
 import signal
 import subprocess
 import sys
@@ -21,12 +20,12 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from ruvifist_hil.mavlink.client import MissionClient
+from ruvifist_hil.launch import START_TIMEOUT_S as START_S
+from ruvifist_hil.launch import HilLaunch, stop
+from ruvifist_hil.mavlink.client import GroundStation
 from ruvifist_hil.mavlink.message import Role
 from ruvifist_hil.mavlink.tlog import TLOG_CLOCKS, TLOG_LINKS, TlogWriter, tlog_paths
-from ruvifist_hil.mission.files import load_mission_with_home
-
-from tests.hil.conftest import START_S, Rig, cli, kill
+from ruvifist_hil.mission.files import load_plan
 
 from .conftest import GCS_COMPID, GCS_SYSID, command, recv, udp_client
 
@@ -74,12 +73,15 @@ def assert_consecutive(seqs: list[int], what: str) -> None:
 
 # ---------------------------------------------------------------------- the flight
 class Station:
-    """A pymavlink ground station that keeps every frame it receives (in order)."""
+    """The ground station (:class:`~ruvifist_hil.mavlink.client.GroundStation`) on one link,
+    keeping every frame it receives (in order) from its first on."""
 
     def __init__(self, port: int, sysid: int) -> None:
-        self.conn = udp_client(port, sysid, GCS_COMPID)
+        self.gs = GroundStation(f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=GCS_COMPID)
+        self.conn = self.gs.conn
         self.got: list = []
         self.conn.message_hooks.append(lambda _, m: self.got.append(m) if m.get_type() != "BAD_DATA" else None)
+        self.gs.wait_heartbeat(START_S)
 
     def frames(self) -> list[bytes]:
         return [bytes(m.get_msgbuf()) for m in self.got]
@@ -96,78 +98,50 @@ class Station:
 
 
 class Flight:
-    """``ruvifist-hil sim --lockstep`` with links 0 and 1 for ground stations and link 2 for
-    ``ruvifist-hil control``; station A (sysid 255, link 0) flies ``straight.plan``, station B
-    (sysid 254, link 1) only watches and asks once for AUTOPILOT_VERSION."""
+    """The HIL launch sequence (:class:`ruvifist_hil.launch.HilLaunch`) with links 0 and 1 for
+    ground stations and link 2 for ``ruvifist-hil control``; station A (sysid 255, link 0) flies
+    ``straight.plan``, station B (sysid 254, link 1) only watches and asks once for
+    AUTOPILOT_VERSION. Each station's queue is read while the other waits, so that it loses nothing."""
 
     def __init__(self, tmp: Path, *tlog_args: str) -> None:
         self.tmp = tmp
         self.tlog = tmp / "run.tlog"
-        self.tlog_args = tlog_args
-        self.procs: list[subprocess.Popen] = []
+        self.launch = HilLaunch(tmp / "state", gcs_links=2, pin=False, sim_args=("--tlog", str(self.tlog), *tlog_args))
         self.stations: list[Station] = []
 
     def run(self) -> "Flight":
-        u = "udpin:127.0.0.1:0"
+        launch = self.launch
         self.t_start = time.time()
-        sim = self._start(cli("sim", "--gcs", u, "--gcs", u, "--controller", u, "--lockstep",
-                              "--state-dir", str(self.tmp / "state"), "--tlog", str(self.tlog), *self.tlog_args),
-                          stdout=subprocess.PIPE)
-        links = json.loads(self._ready_line(sim))["links"]
+        launch.start_sim()
         self.t_ready = time.time()
-        ports = [link["address"][1] for link in links]
-        assert [link["role"] for link in links] == ["gcs", "gcs", "controller"]
-        ctl = self._start(cli("control", "--connect", f"udpout:127.0.0.1:{ports[2]}"))
-        self.a = a = Station(ports[0], GCS_SYSID)
-        self.b = b = Station(ports[1], OTHER_SYSID)
-        self.stations += [a, b]
-        for s in (a, b):
-            s.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-            self.wait(s, "HEARTBEAT", START_S)
-        assert command(b.conn, mavlink.MAV_CMD_REQUEST_MESSAGE,
-                       mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == mavlink.MAV_RESULT_ACCEPTED
-        items, home = load_mission_with_home(MISSION)
-        for name, v in (("HOME_LAT", home.lat_deg), ("HOME_LON", home.lon_deg), ("HOME_ALT", home.alt_m)):
-            a.conn.mav.param_set_send(1, 1, name.encode(), v, mavlink.MAV_PARAM_TYPE_REAL32)
-            recv(a.conn, "PARAM_VALUE", condition=lambda m, name=name: m.param_id == name)
-        assert MissionClient(a.conn).upload(items) == mavlink.MAV_MISSION_ACCEPTED
+        assert [link["role"] for link in launch.links] == ["gcs", "gcs", "controller"]
+        launch.start_controller()
+        self.a = a = Station(launch.port("gcs", 0), GCS_SYSID)
+        self.stations.append(a)
+        self.b = b = Station(launch.port("gcs", 1), OTHER_SYSID)
+        self.stations.append(b)
+        a.gs.idle, b.gs.idle = b.poll, a.poll
+        assert b.gs.command(mavlink.MAV_CMD_REQUEST_MESSAGE,
+                            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mavlink.MAV_RESULT_ACCEPTED
         # the controller reports itself (its first command) before the mission starts: the
         # recordings then include a whole lockstep flight, not a wait for the controller
-        self.wait(a, "STATUSTEXT", START_S, lambda m: m.text.startswith("Controller "))
-        assert command(a.conn, mavlink.MAV_CMD_MISSION_START, 0, 0).result == mavlink.MAV_RESULT_ACCEPTED
-        assert command(a.conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
-        self.wait(a, "MISSION_ITEM_REACHED", FLIGHT_S, lambda m: m.seq == items[-1].seq)
-        assert command(a.conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        launch.gcs = a.gs
+        plan = load_plan(MISSION)
+        launch.fly(plan)
+        a.gs.wait("MISSION_ITEM_REACHED", FLIGHT_S, lambda m: m.seq == plan.mission[-1].seq)
+        a.gs.disarm()
         for s in (a, b):  # a last message on each link, then stop: the files are closed at exit
-            self.wait(s, "HEARTBEAT", 10.0)
+            s.gs.wait("HEARTBEAT", 10.0)
         self.t_last = time.time()
-        kill(sim)
+        stop(launch.sim)
         self.t_stop = time.time()
-        assert sim.returncode in (0, -signal.SIGTERM, 128 + signal.SIGTERM), sim.returncode
+        assert launch.sim.returncode in (0, -signal.SIGTERM, 128 + signal.SIGTERM), launch.sim.returncode
         for s in (a, b):
             s.drain()
-        kill(ctl)
         return self
 
-    def wait(self, station: Station, type: str, timeout: float, condition=lambda m: True):
-        """The next ``type`` from the vehicle at ``station`` meeting ``condition``; the other
-        station's queue is read meanwhile, so that it loses nothing."""
-        others = [s for s in self.stations if s is not station]
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            m = station.conn.recv_match(type=type, blocking=True, timeout=0.05)
-            for s in others:
-                s.poll()
-            if m is not None and m.get_srcSystem() == 1 and condition(m):
-                return m
-        raise AssertionError(f"no {type} from the vehicle within {timeout} s")
-
-    _start = Rig._start  # the HIL rig's: a process group of its own, ended at close
-    _ready_line = staticmethod(Rig._ready_line)
-
     def close(self) -> None:
-        for proc in reversed(self.procs):
-            kill(proc)
+        self.launch.close()
         for s in self.stations:
             s.conn.close()
 

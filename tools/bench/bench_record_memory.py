@@ -34,8 +34,8 @@ sys.path.insert(0, str(ROOT))
 from pymavlink import mavutil  # noqa: E402
 
 from ruvifist_hil.mission.geo import DEFAULT_HOME  # noqa: E402
-from ruvifist_hil.hil_demo import GroundStation, _cli, _read_line, _spawn, _stop  # noqa: E402
-from ruvifist_hil.mavlink.client import MissionClient  # noqa: E402
+from ruvifist_hil.launch import cli as _cli, read_line as _read_line, spawn as _spawn, stop as _stop  # noqa: E402
+from ruvifist_hil.mavlink.client import GroundStation, MissionClient  # noqa: E402
 from ruvifist_hil.mission.items import waypoint_from_local  # noqa: E402
 from ruvifist_hil.waiting import WaitNotice  # noqa: E402
 
