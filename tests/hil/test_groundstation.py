@@ -61,3 +61,32 @@ def test_the_ground_station_learns_vehicle_7_and_the_launch_sequence_flies_it(ve
                        what="last MISSION_ITEM_REACHED")
     assert reached.get_srcSystem() == 7
     gcs.disarm()
+
+
+def test_a_command_nobody_acknowledges_is_resent_then_said_in_words():
+    """The one retry policy: COMMAND_LONG to the explicit target, resent with confirmation + 1,
+    then an error naming the command, the vehicle, the link and the tries."""
+    import socket
+
+    from ruvifist_hil.mavlink.client import Retry
+
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a vehicle that hears and never answers
+    silent.bind(("127.0.0.1", 0))
+    silent.settimeout(10.0)
+    url = f"udpout:127.0.0.1:{silent.getsockname()[1]}"
+    gcs = GroundStation(url, 7, 1, retry=Retry(tries=2, wait_s=0.2))
+    try:
+        with pytest.raises(NotHeard, match=rf"no COMMAND_ACK for MAV_CMD_COMPONENT_ARM_DISARM from vehicle 7/1 "
+                                           rf"on {url} after 2 tries, 0.2 s apart"):
+            gcs.arm()
+        parser = mavlink.MAVLink(None, 7, 1)
+        got = []
+        while len(got) < 2:
+            m = parser.parse_char(silent.recv(300))
+            if m is not None and m.get_type() == "COMMAND_LONG":
+                got.append(m)
+        assert [(m.target_system, m.target_component, m.command, m.confirmation, m.param1) for m in got] == \
+            [(7, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, k, 1.0) for k in (0, 1)]
+    finally:
+        gcs.close()
+        silent.close()

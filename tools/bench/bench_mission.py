@@ -2,8 +2,9 @@
 
 The sim runs as its own process (``ruvifist-hil sim``, physics stepping at 100 Hz in real time
 meanwhile); the ground stations - pymavlink's codec on a plain UDP socket (waiting in select, or
-polling), the sim's fast codec, pymavlink's mavutil connection layer, MAVSDK's C++ client - get
-one request answered at a time, as the mission protocol prescribes. For scale, the same run measures a bare UDP
+polling), the sim's fast codec, the project's ground station on pymavlink's mavutil connection
+layer (:class:`~ruvifist_hil.mavlink.client.GroundStation`, the demo's and the tests'), MAVSDK's
+C++ client - get one request answered at a time, as the mission protocol prescribes. For scale, the same run measures a bare UDP
 round trip to an echo process (same interpreter, same loopback), and prints time per item next
 to it.
 
@@ -13,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import socket
 import statistics
 import subprocess
@@ -28,11 +27,13 @@ sys.path.insert(0, str(ROOT))
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from ruvifist_hil.launch import cli, read_line, spawn, stop  # noqa: E402
 from ruvifist_hil.mission.geo import DEFAULT_HOME  # noqa: E402
 from ruvifist_hil.mavlink.fastpath import HOT_MESSAGES, FastCodec  # noqa: E402
 from ruvifist_hil.mavlink.link import single_frame  # noqa: E402
 from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, wait_readable  # noqa: E402
 from ruvifist_hil.mission.items import waypoint_from_local  # noqa: E402
+from ruvifist_hil.waiting import WaitNotice  # noqa: E402
 
 ECHO = """
 import socket, sys
@@ -49,23 +50,9 @@ while True:
 """
 
 
-def start(cmd: list[str]) -> tuple[subprocess.Popen, str]:
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                         start_new_session=True)
-    line = p.stdout.readline()
-    if not line:
-        raise SystemExit(f"could not start {cmd}")
-    return p, line
-
-
-def stop(p: subprocess.Popen) -> None:
-    if p.poll() is None:
-        os.killpg(p.pid, signal.SIGTERM)
-        try:
-            p.wait(5)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
+def start_echo(mode: str) -> tuple[subprocess.Popen, int]:
+    p = spawn([sys.executable, "-c", ECHO, mode], stdout=subprocess.PIPE, text=True)
+    return p, int(read_line(p, 30.0, WaitNotice(lambda text: None)))
 
 
 def bare_rtt(port: int, n: int, size: int = 51, poll: bool = False) -> float:
@@ -173,41 +160,26 @@ class Gcs:
         return n
 
 
-def mavutil_times(port: int, msgs: list, repeat: int) -> tuple[list[float], list[float]]:
-    """Upload and download times of a script on pymavlink's own connection layer
-    (``mavutil.mavlink_connection`` + ``recv_match``, as pymavlink scripts and MAVProxy read)."""
-    os.environ["MAVLINK20"] = "1"
-    from pymavlink import mavutil
+def mavutil_times(port: int, items, repeat: int) -> tuple[list[float], list[float]]:
+    """Upload and download times of the project's ground station (``GroundStation``: pymavlink's
+    ``mavutil`` connection read with ``recv_match``, the sans-IO transfers of mission_client.py)."""
+    from ruvifist_hil.mavlink.client import GroundStation
 
-    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+    gcs = GroundStation(f"udpout:127.0.0.1:{port}")
     try:
-        conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+        gcs.wait_heartbeat(30.0)
         ups, downs = [], []
         for _ in range(repeat):
             t0 = time.perf_counter()
-            conn.mav.mission_count_send(1, 1, len(msgs), 0)
-            while True:
-                m = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True, timeout=5)
-                if m is None:
-                    raise SystemExit("mavutil upload: vehicle silent")
-                if m.get_type() == "MISSION_ACK":
-                    assert m.type == mavlink.MAV_MISSION_ACCEPTED, m
-                    break
-                conn.mav.send(msgs[m.seq])
+            gcs.upload(items)
             ups.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            conn.mav.mission_request_list_send(1, 1, 0)
-            n = conn.recv_match(type="MISSION_COUNT", blocking=True, timeout=5).count
-            for seq in range(n):
-                conn.mav.mission_request_int_send(1, 1, seq, 0)
-                while conn.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=5).seq != seq:
-                    pass
-            conn.mav.mission_ack_send(1, 1, 0, 0)
+            n = len(gcs.download())
             downs.append(time.perf_counter() - t0)
-            assert n == len(msgs)
+            assert n == len(items)
         return ups, downs
     finally:
-        conn.close()
+        gcs.close()
 
 
 def mavsdk_times(port: int, items, repeat: int) -> tuple[list[float], list[float]]:
@@ -252,17 +224,18 @@ def main(argv=None) -> int:
     rtts, prtts = [], []
     for _ in range(3):  # before the sim starts: a polling echo keeps a core busy
         for mode, out in (("block", rtts), ("poll", prtts)):
-            echo, line = start([sys.executable, "-c", ECHO, mode])
+            echo, echo_port = start_echo(mode)
             try:
-                out.append(bare_rtt(int(line), args.items, poll=mode == "poll"))
+                out.append(bare_rtt(echo_port, args.items, poll=mode == "poll"))
             finally:
-                socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b"quit", ("127.0.0.1", int(line)))
-                stop(echo)
+                socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto(b"quit", ("127.0.0.1", echo_port))
+                stop(echo, 5.0)
     with tempfile.TemporaryDirectory() as state:
         sim = None
         try:
-            sim, line = start([sys.executable, "-m", "ruvifist_hil.cli", "sim", "--gcs", "udpin:127.0.0.1:0",
-                               "--state-dir", state])
+            sim = spawn(cli("sim", "--gcs", "udpin:127.0.0.1:0", "--state-dir", state), stdout=subprocess.PIPE,
+                        stderr=subprocess.DEVNULL, text=True)
+            line = read_line(sim, 120.0, WaitNotice(lambda text: print(text, file=sys.stderr)))
             port = json.loads(line)["links"][0]["address"][1]
             gcss = {name: Gcs(port, fast, poll) for name, fast, poll in variants}
             loaded = Gcs.load(items)
@@ -278,18 +251,18 @@ def main(argv=None) -> int:
                     t0 = time.perf_counter()
                     assert g.download() == args.items
                     downs.append(time.perf_counter() - t0)
-            times["pymavlink mavutil, select"] = mavutil_times(port, loaded, args.repeat)
+            times["GroundStation, mavutil"] = mavutil_times(port, items, args.repeat)
             times["MAVSDK (C++ client)"] = mavsdk_times(port, items, args.repeat)
         finally:
             if sim is not None:
-                stop(sim)
+                stop(sim, 5.0)
     rtt, prtt = statistics.median(rtts), statistics.median(prtts)
     codec = codec_floor()
     n = args.items
     print(f"mission transfer, {n} items, UDP loopback, sim process stepping physics at 100 Hz "
           f"(best of {args.repeat}; medians in brackets)")
     print(f"{'':37}{'total s':>9}{'per item us':>13}{'x bare RTT':>12}")
-    for name, _, poll in variants + (("pymavlink mavutil, select", False, False), ("MAVSDK (C++ client)", True, True)):
+    for name, _, poll in variants + (("GroundStation, mavutil", False, False), ("MAVSDK (C++ client)", True, True)):
         ups, downs = times[name]
         r = prtt if poll else rtt
         for what, v in (("upload", ups), ("download", downs)):
