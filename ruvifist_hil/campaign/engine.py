@@ -78,6 +78,8 @@ def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Ev
     n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
     done = failures = 0
     try:
+        if stop.is_set():  # a signal while the cluster started: submit nothing
+            return Outcome(0, 0, True)
         finished: queue.Queue = queue.Queue()
         cj = campaign.to_json()
         futures = {}

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import threading
 from pathlib import Path
@@ -87,7 +88,15 @@ def _sweep(args, campaign, store, done: set[int]) -> int:
     print(f"{campaign.name}: {total} cases ({len(done)} done, {len(todo)} to fly) on {where}",
           flush=True)
     stop = threading.Event()
-    signals.on_stop(stop.set)  # Ctrl-C, SIGTERM, SIGHUP: finished cases are kept
+
+    def on_signal() -> None:  # Ctrl-C, SIGTERM, SIGHUP: finished cases are kept
+        stop.set()
+        # said at once (closing a cluster takes seconds, one still starting up longer); os.write,
+        # not print: the handler may run while the main thread is inside a write to stderr
+        os.write(2, f"\nruvifist-hil sweep: {signals.name(signals.received())}: stopping (the "
+                    "finished cases are kept, the Dask cluster is being closed) ...\n".encode())
+
+    signals.on_stop(on_signal)
     progress = Progress(total, len(done), failures)
     try:
         outcome = engine.run(campaign, store, todo, progress, stop, workers=args.workers,

@@ -111,3 +111,34 @@ def test_a_killed_sweep_resumed_on_one_worker_equals_the_two_worker_run(campaign
                      cluster.scheduler_address, "--resume", "--no-report"]) == 0
     assert _table(out).equals(_table(reference_run))
     assert (out / "results.csv").read_bytes() == (reference_run / "results.csv").read_bytes()
+
+
+def test_a_stop_while_the_cluster_starts_submits_nothing_and_keeps_the_folder_resumable(
+        campaign_file, cluster, tmp_path, monkeypatch):
+    """Operator trial 7: Ctrl-C 2.5 s into a sweep (the local cluster still starting) submitted
+    every chunk and closed the cluster under them: 60 lines of Dask tracebacks. A stop signal
+    that arrives while the cluster starts (here: set by client_for itself) submits nothing."""
+    from ruvifist_hil.campaign import engine
+    from ruvifist_hil.campaign.progress import Progress
+    from ruvifist_hil.campaign.spec import load_campaign
+
+    stop = threading.Event()
+    submitted = []
+    real = engine.client_for
+
+    def starting_cluster(workers, scheduler):
+        client, c = real(workers, scheduler)
+        stop.set()  # the signal handler's work, as the start-up ends
+        submit = client.submit
+        client.submit = lambda *a, **k: submitted.append(k["key"]) or submit(*a, **k)
+        return client, c
+
+    monkeypatch.setattr(engine, "client_for", starting_cluster)
+    campaign = load_campaign(campaign_file)
+    store = Store(tmp_path / "out")
+    store.start(campaign, campaign_file.read_text(), False)
+    outcome = engine.run(campaign, store, list(range(campaign.n_cases)), Progress(24), stop,
+                         scheduler=cluster.scheduler_address)
+    assert outcome.interrupted and outcome.done == 0
+    assert submitted == []
+    assert Store(tmp_path / "out").done() == set()
