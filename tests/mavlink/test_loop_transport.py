@@ -124,3 +124,19 @@ def test_mavlink_links_on_both_ends_exchange_messages_with_peers(hub):
     assert vehicle.local_address() is None
     companion.close()
     vehicle.close()
+
+
+def test_a_sim_on_loop_links_answers_and_its_state_is_read_on_its_own_thread(loop_sim, connect):
+    """``make_sim("loop")``: a pymavlink ground station on a loop link gets its answers; a test
+    reads the sim's state through ``SimHandle.call``, which runs on the sim's thread."""
+    from .conftest import command
+
+    c = connect(loop_sim.endpoint(0))
+    assert command(c, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+    assert loop_sim.call(threading.current_thread) is loop_sim.thread
+    assert loop_sim.call(lambda: loop_sim.server.autopilot.state.armed)
+    with pytest.raises(KeyError):
+        loop_sim.call(lambda: loop_sim.server.autopilot.params["NO_SUCH_PARAM"])
+    with pytest.raises(TypeError, match="no port"):
+        loop_sim.port(0)
+    assert [link["address"] for link in loop_sim.server.describe_links()] == [None, None, None]
