@@ -20,7 +20,12 @@ def readable(t, timeout: float = 0.0) -> bool:
 @pytest.fixture
 def hub():
     t = open_transport(Loop("test"))
+    ends = []
+    connect = t.connect
+    t.connect = lambda: ends.append(connect()) or ends[-1]  # (to close every end: no pipe left open)
     yield t
+    for end in ends:
+        end.close()
     t.close()
 
 

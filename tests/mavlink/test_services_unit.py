@@ -104,14 +104,15 @@ def test_the_sim_tells_ground_stations_what_was_wrong_with_its_state_files(tmp_p
 
     (tmp_path / "params.json").write_text('{"format": 1, "par')
     s = SimServer(gcs=[Loop()], state_dir=tmp_path)  # (a loop link: the words are the point)
+    gcs = s.links[0].transport.connect()
     try:
-        gcs = s.links[0].transport.connect()
         s.start_banner()
         dec, texts = mavlink.MAVLink(None, 255, 0), []
         while (data := gcs.recv()) is not None:
             texts += [m.text for m in dec.parse_buffer(data) or [] if m.get_type() == "STATUSTEXT"]
         assert any("Stored parameters not loaded" in t for t in texts), texts
     finally:
+        gcs.close()
         s.close()
 
 

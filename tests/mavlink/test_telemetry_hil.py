@@ -391,8 +391,8 @@ def test_a_held_lockstep_step_does_not_starve_the_other_links():
     from ruvifist_hil.simulator.server import SimServer
 
     s = SimServer(gcs=[Loop("g0"), Loop("g1")], controller=[Loop("c")], lockstep=True)
+    g0, g1, c = (link.transport.connect() for link in s.links)
     try:
-        g0, g1, c = (link.transport.connect() for link in s.links)
         gcs, ctl = mavlink.MAVLink(None, 255, 190), mavlink.MAVLink(None, 1, 191)
         s._publish_state()
         c.send(mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, 0, 1).pack(ctl))
@@ -408,6 +408,8 @@ def test_a_held_lockstep_step_does_not_starve_the_other_links():
                 answers += dec.parse_buffer(data) or []
         assert "PARAM_VALUE" in [m.get_type() for m in answers]
     finally:
+        for end in (g0, g1, c):
+            end.close()
         s.close()
 
 
