@@ -55,6 +55,13 @@ class Store:
             done = self.done()
             self.write_csv()  # drops a row torn by a kill
             return done
+        others = sorted(p.name for p in self.dir.iterdir()) if self.dir.is_dir() else []
+        # what a start killed before campaign.json was written leaves (a fresh start redoes it)
+        others = [n for n in others if n not in _STARTED or (n == "parts" and any(self.parts.iterdir()))]
+        if others:  # results.csv is appended to: another file of that name would be corrupted
+            shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+            raise StoreError(f"{self.dir} is not empty ({shown}) and holds no campaign: give a new "
+                             "or empty folder to --out")
         self.dir.mkdir(parents=True, exist_ok=True)
         self.parts.mkdir(exist_ok=True)
         (self.dir / "campaign.yaml").write_text(source_text)
@@ -108,6 +115,10 @@ class Store:
         df.to_parquet(tmp, index=False)
         os.replace(tmp, self.parquet)
         return len(df)
+
+
+#: entries of a folder whose campaign was being started when it was killed
+_STARTED = ("parts", "campaign.yaml", "campaign.json.tmp")
 
 
 def _atomic_write(path: Path, text: str) -> None:

@@ -85,3 +85,29 @@ def test_cases_are_a_grid_times_samples_and_each_depends_only_on_its_index():
                            "  yaw_kp: {choice: [60, 80]}\n")
     assert cases.case(other, 7).values["mass"] != all_cases[7].values["mass"]
     assert cases.index_of(all_cases[7].case_id) == 7
+
+
+def test_an_out_folder_with_other_files_is_refused_and_left_as_it_was(tmp_path, capsys):
+    """Operator trial 7: --out at a folder of one's own wrote the campaign into it, and its rows
+    were appended to a results.csv already there (another table's header, now corrupt)."""
+    camp = tmp_path / "c.yaml"
+    camp.write_text(GOOD)
+    mine = tmp_path / "thesis"
+    mine.mkdir()
+    (mine / "results.csv").write_text("speed,ok\n0.1,1\n")
+    assert cli.main(["sweep", str(camp), "--out", str(mine)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "not empty (results.csv)" in err and "holds no campaign" in err
+    assert sorted(p.name for p in mine.iterdir()) == ["results.csv"]
+    assert (mine / "results.csv").read_text() == "speed,ok\n0.1,1\n"
+    # an empty folder, and one a killed start left (campaign.yaml, an empty parts/), are taken
+    from ruvifist_hil.campaign.spec import loads_campaign
+    from ruvifist_hil.campaign.store import Store
+
+    for left in ([], ["campaign.yaml"]):
+        folder = tmp_path / f"left{len(left)}"
+        (folder / "parts").mkdir(parents=True)
+        for name in left:
+            (folder / name).write_text(GOOD)
+        assert Store(folder).start(loads_campaign(GOOD), GOOD, False) == set()
+        assert (folder / "campaign.json").exists()
