@@ -2,10 +2,12 @@
 
 Composition of python-can parts: ``can.Notifier(bus, [SessionRecorder])``, where the recorder
 hands each frame to python-can's own ``CanutilsLogWriter`` (candump ``.log``) and decodes it
-with :mod:`firmware_protocol`. Crash safety: all files are written in whole lines and flushed
-at least every ``flush_interval_s`` (default 50 ms) and every 4096 frames, so a kill -9 loses
-at most that much and leaves every file readable. BLF/MF4 (which lose whole blocks, or
-everything, on a kill) are only written by converting the primary log when the session ends.
+with :mod:`firmware_protocol`. Crash safety: all files are written in whole lines, handed to the
+writer thread (:mod:`~ruvifist_hil.bench.disk_writer`, so receiving never waits on the disk)
+at least every ``flush_interval_s`` (default 50 ms) and every 4096 frames, and written and
+flushed at once; a kill -9 loses about that much and leaves every file readable. BLF/MF4 (which
+lose whole blocks, or everything, on a kill) are only written by converting the primary log when
+the session ends.
 
 A session ends normally (``LoggerResult.ok``) when its source ends it: every node reports
 STOPPED (the emulator's end of script), the socketcand server closes the connection
@@ -33,6 +35,7 @@ from firmware_protocol.database import (
     ACK_BASE_ID, COMMAND_BASE_ID, DATA_BASE_ID, HEARTBEAT_BASE_ID, NODES, NodeKind, load_database,
 )
 from firmware_protocol.unpack import can_leave_range, compile_unpacker
+from ruvifist_hil.bench.disk_writer import DiskWriter, LineBuffer
 from ruvifist_hil.bench.health import NODE_STOPPED, HealthEvent, HealthMonitor
 from ruvifist_hil.bench.sessions import EVENTS_FILE, SAMPLE_COLUMNS, SAMPLES_FILE
 from ruvifist_hil.bench.socketcand_client import ConnectionClosed
@@ -45,6 +48,9 @@ HEALTH_FILE = "health.json"
 RIG_FILE = "rig.yaml"
 FILE_BUFFER_BYTES = 1 << 20
 FLUSH_EVERY_FRAMES = 4096
+#: the receive lag is sampled on every LAG_SAMPLE_EVERY-th frame (a power of 2), in 1 ms bins
+LAG_SAMPLE_EVERY = 16
+LAG_BINS = 10_000     # the last bin holds lags of 10 s and more
 CONVERTIBLE = ("asc", "blf", "csv", "mf4", "trc")
 #: the bench's own protocol (bench.dbc), or CANopen sensors (CiA 406 / 404, EDS files)
 PROTOCOLS = ("bench", "canopen")
@@ -80,11 +86,18 @@ class SessionRecorder(can.Listener):
         self.canopen_nodes = canopen_nodes   # CANopen mode: nodes from their EDS (canopen_nodes.py)
         self.flush_interval_s = flush_interval_s
         self.lock = threading.Lock()
+        self._files = []
         self._raw_file = self._open(out_dir / RAW_LOG)
-        self.raw_writer = can.CanutilsLogWriter(self._raw_file)
-        self._samples = self._open(out_dir / SAMPLES_FILE)
+        self._files.append(self._raw_file)
+        self._samples_file = self._open(out_dir / SAMPLES_FILE)
+        self._files.append(self._samples_file)
+        self._events_file = self._open(out_dir / EVENTS_FILE)
+        self._files.append(self._events_file)
+        # whole lines are built in memory and handed to the writer thread at each flush
+        self._raw, self._samples, self._events = LineBuffer(), LineBuffer(), LineBuffer()
+        self.raw_writer = can.CanutilsLogWriter(self._raw)
         self._samples.write(",".join(SAMPLE_COLUMNS) + "\n")
-        self._events = self._open(out_dir / EVENTS_FILE)
+        self.disk = DiskWriter(self.write_failed)
         self.frames = 0
         self.error_frames = 0
         self.unknown_ids: dict[str, int] = {}
@@ -97,9 +110,10 @@ class SessionRecorder(can.Listener):
         self.last_frame_wall_s = time.monotonic()
         self.last_frame_t_s: float | None = None
         self.first_frame_wall_s: float | None = None   # time.monotonic() of the first frame
-        self.lag_s: float | None = None       # wall clock minus the frame being recorded, at a flush
+        self.lag_s: float | None = None       # wall clock minus the frame being recorded (sampled)
         self.max_lag_s: float | None = None
         self.lag_samples = self.lag_samples_over_100ms = 0
+        self.lag_histogram = [0] * (LAG_BINS + 1)   # sampled lags, 1 ms bins
         self._since_flush = 0
         self._last_flush_wall_s = time.monotonic()
         self.flush()
@@ -117,32 +131,42 @@ class SessionRecorder(can.Listener):
         for e in events:
             self.event(e.t_s, e.kind, node=e.node_id, **e.detail)
 
-    def flush(self) -> None:
-        """Push whole lines to the OS (survives a process kill; not a power cut).
-
-        Also samples the receive lag: how far the frame being recorded is behind the wall clock
-        (meaningful when frames carry wall-clock stamps: socketcand's, SLCAN's arrival times).
-        """
-        if self._since_flush and self.last_frame_t_s is not None:
-            self.lag_s = lag = time.time() - self.last_frame_t_s
-            if self.max_lag_s is None or lag > self.max_lag_s:
-                self.max_lag_s = lag
-            self.lag_samples += 1
-            self.lag_samples_over_100ms += lag > 0.1
-        for f in (self._raw_file, self._samples, self._events):
-            f.flush()
+    def hand_over(self) -> None:
+        """Give the lines built since the last hand-over to the writer thread (no disk I/O
+        here: called on the receive thread, under ``lock``)."""
+        self.disk.submit([(self._raw_file, self._raw.take()), (self._samples_file, self._samples.take()),
+                          (self._events_file, self._events.take())])
         self._since_flush = 0
         self._last_flush_wall_s = time.monotonic()
+
+    def flush(self) -> None:
+        """Hand the lines over and wait until they are with the OS (survives a process kill;
+        not a power cut). For marks, tests and the end of the session; receiving uses
+        :meth:`hand_over`."""
+        self.hand_over()
+        self.disk.wait()
 
     def flush_if_due(self) -> None:
         with self.lock:
             if self._since_flush and time.monotonic() - self._last_flush_wall_s >= self.flush_interval_s:
-                self.flush()
+                self.hand_over()
+
+    def _sample_lag(self, t: float) -> None:
+        """The receive lag of one frame: how far it is behind the wall clock (meaningful when
+        frames carry wall-clock stamps: socketcand's, SLCAN's arrival times)."""
+        self.lag_s = lag = time.time() - t
+        if self.max_lag_s is None or lag > self.max_lag_s:
+            self.max_lag_s = lag
+        self.lag_samples += 1
+        if lag > 0.1:
+            self.lag_samples_over_100ms += 1
+        self.lag_histogram[min(max(int(lag * 1000.0), 0), LAG_BINS)] += 1
 
     # -- python-can Listener -------------------------------------------------------------
     def on_message_received(self, msg: can.Message) -> None:
         """The hot path (every frame): raw line, then one dict lookup routes the frame to its
-        handler; whole lines are flushed every ``flush_interval_s`` and every 4096 frames."""
+        handler; whole lines are handed to the writer thread every ``flush_interval_s`` and
+        every 4096 frames."""
         if self.fatal:
             return
         try:
@@ -157,6 +181,8 @@ class SessionRecorder(can.Listener):
                     if self.first_frame_wall_s is None:
                         self.first_frame_wall_s = now
                     t = self.last_frame_t_s = msg.timestamp
+                    if not self.frames & (LAG_SAMPLE_EVERY - 1):
+                        self._sample_lag(t)
                     route = None if msg.is_extended_id else self._routes.get(msg.arbitration_id)
                     if route is None:
                         self._unknown(msg.arbitration_id, msg.is_extended_id, t)
@@ -164,7 +190,7 @@ class SessionRecorder(can.Listener):
                         route(t, msg.data)
                 self._since_flush += 1
                 if self._since_flush >= FLUSH_EVERY_FRAMES or now - self._last_flush_wall_s >= self.flush_interval_s:
-                    self.flush()
+                    self.hand_over()
         except OSError as exc:
             self.write_failed(exc)
         except Exception as exc:  # a bug here must not be reported as a transport failure
@@ -367,25 +393,46 @@ class SessionRecorder(can.Listener):
                 self.event(t, "unknown_frame", frame_id=key)
 
     def receive_stats(self) -> dict:
-        """For health.json: frames, the receive rate from the first to the latest frame, lag."""
+        """For health.json: frames, the receive rate from the first to the latest frame, the
+        receive lag (every 16th frame: latest, max, p50, p99, share over 100 ms) and the writer
+        thread's backlog."""
         span = (self.last_frame_wall_s - self.first_frame_wall_s) if self.first_frame_wall_s is not None else 0.0
         return {"frames": self.frames, "first_frame_monotonic_s": self.first_frame_wall_s,
                 "last_frame_monotonic_s": self.last_frame_wall_s if self.first_frame_wall_s is not None else None,
                 "frames_per_s": (self.frames - 1) / span if span > 0 else None,
-                "lag_s": self.lag_s, "max_lag_s": self.max_lag_s, "lag_samples": self.lag_samples,
-                "lag_samples_over_100ms": self.lag_samples_over_100ms}
+                "lag_s": self.lag_s, "max_lag_s": self.max_lag_s,
+                "lag_p50_s": lag_percentile(self.lag_histogram, 50), "lag_p99_s": lag_percentile(self.lag_histogram, 99),
+                "lag_sample_every": LAG_SAMPLE_EVERY, "lag_samples": self.lag_samples,
+                "lag_samples_over_100ms": self.lag_samples_over_100ms,
+                "disk_max_write_s": self.disk.max_write_s, "disk_pending_peak": self.disk.pending_peak}
 
     def close(self) -> None:
+        """Hand over the last lines, let the writer thread write them, close the files."""
         with self.lock:
             try:
-                self.raw_writer.stop()       # flushes and closes the raw file
-            except OSError:
+                self.raw_writer.stop()       # python-can's writer: closes its (in-memory) file
+                self.hand_over()
+            except (OSError, ValueError):   # ValueError: closed before
                 pass
-            for f in (self._samples, self._events):
+            self.disk.close()
+            for f in self._files:
                 try:
                     f.close()
                 except OSError:
                     pass
+
+
+def lag_percentile(histogram: list[int], q: float) -> float | None:
+    """The ``q``-th percentile of the sampled lags (1 ms bins: the bin's upper edge, in s)."""
+    total = sum(histogram)
+    if not total:
+        return None
+    rank, seen = q / 100.0 * total, 0
+    for ms, n in enumerate(histogram):
+        seen += n
+        if seen >= rank:
+            return (ms + 1) / 1000.0
+    return (len(histogram)) / 1000.0
 
 
 #: what each node's row in the live view says it measures

@@ -200,8 +200,8 @@ def test_disk_full_stops_the_logger_and_names_the_problem(virtual_pair, tmp_path
         def __init__(self, f):
             self.f, self.n = f, 0
 
-        def write(self, text):
-            self.n += 1
+        def write(self, text):   # the logger writes many lines at once
+            self.n += text.count("\n")
             if self.n > 50:
                 raise OSError(28, "No space left on device")
             return self.f.write(text)

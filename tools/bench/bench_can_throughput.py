@@ -15,9 +15,11 @@ Both client processes are pinned to the same core. Figures:
    stamps its first and last frame (``time.monotonic``) and the rate is frames / span. Runs
    alternate baseline, ours, ... ``--repeat`` times; the medians and the ratio of medians are
    printed, with the ratio of each pair;
-2. **paced** at ``--rate`` frames/s for ``--paced-s`` s (frames stamped with the server's wall
-   clock when sent; the logger not pinned unless ``--paced-pinned``): the logger's lag (wall clock minus the frame being recorded, sampled at
-   each 50 ms flush) must stay under 100 ms, and every frame must be in raw.log;
+2. **paced** at ``--rate`` frames/s for ``--paced-s`` s, ``--paced-runs`` times (frames stamped
+   with the server's wall clock when sent; the logger not pinned unless ``--paced-pinned``): the
+   logger's receive lag (wall clock minus the frame's stamp, sampled on every 16th frame,
+   health.json's ``receive``) as p50 / p99 / max over the run, the share of frames over 100 ms
+   (goal: max under 100 ms), and every frame must be in raw.log; medians over the runs;
 3. **kill -9** during a paced run: the time from the last frame in raw.log to the kill;
    also, for the saturated runs, each client process's CPU time per frame (``getrusage`` of
    the finished child, minus a 200-frame run's: start-up and shut-down), whose ratio depends
@@ -25,8 +27,13 @@ Both client processes are pinned to the same core. Figures:
 4. the recorder's own CPU cost per frame, in this process (``time.thread_time``), against
    python-can's candump writer alone on the same frames.
 
+A/B (``--ab-baseline TREE``, e.g. a ``git worktree`` of the old commit): paced and kill -9 runs
+only, alternating the old code (PYTHONPATH=TREE) and this one, both through the same lag probe
+(tools/bench/can_lag_probe.py), with the load average beside each run.
+
 Usage: python tools/bench/bench_can_throughput.py [--frames 200000] [--repeat 5]
-       [--rate 27000 --paced-s 60] [--kills 3 --kill-after-s 3]
+       [--rate 27000 --paced-s 60 --paced-runs 5] [--kills 3 --kill-after-s 3]
+       python tools/bench/bench_can_throughput.py --ab-baseline /tmp/base --paced-runs 4 --paced-s 30
 """
 from __future__ import annotations
 
@@ -46,6 +53,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_can_logger import bench_traffic  # noqa: E402  (the same traffic as the in-process benchmark)
+
+PROBE = Path(__file__).resolve().parent / "can_lag_probe.py"
 
 PYTHON = sys.executable
 SETTLE_S = 0.3   # python-can's client reads the handshake with one exact-match recv(256)
@@ -98,6 +107,7 @@ class Server:
         self.sent = 0
         self.kill_at_sent = None    # callback(sent) -> bool, paced runs: kill the client now?
         self.killed_at_wall = None
+        self.late_max_s = 0.0       # paced: the server's own lateness (a frame sent after it was due)
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
 
@@ -142,6 +152,9 @@ class Server:
                 time.sleep(0.0005)
                 continue
             due = min(due, n_total)
+            late = time.monotonic() - t0 - i / self.rate_hz   # frame i was due at i / rate
+            if late > self.late_max_s:
+                self.late_max_s = late
             stamp = f"{time.time():.6f}".encode()
             conn.sendall(b"".join(lines[j % k][0] + stamp + lines[j % k][1] for j in range(i, due)))
             i = self.sent = due
@@ -159,15 +172,37 @@ def _pin(pid: int, core: int) -> None:
             pass
 
 
-def _start(cmd, core: int | None) -> subprocess.Popen:
+def _start(cmd, core: int | None, env=None, cwd=None) -> subprocess.Popen:
     """Start a client, pinned to ``core`` (None: wherever the OS schedules it)."""
     pin = None if core is None else (lambda: _pin(0, core))
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=pin)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=pin,
+                            env=env, cwd=cwd)
+
+
+class Arm:
+    """Which logger runs: this tree's CLI (``tree=None, probe=False``: what the lead's run
+    measures, lag from health.json), or a tree's CLI through the lag probe (A/B runs)."""
+
+    def __init__(self, name: str, tree: Path | None = None, probe: bool = False):
+        self.name, self.tree, self.probe = name, tree, probe
+
+    def cmd_env(self, port: int, out: Path):
+        args = ["bench", "log", "--interface", "socketcand", "--channel", "can0", "--host", "127.0.0.1",
+                "--port", str(port), "--out", str(out), "--quiet", "--silence-timeout", "30"]
+        env = dict(os.environ)
+        if self.tree is not None:
+            env["PYTHONPATH"] = str(self.tree)
+        if not self.probe:
+            return [PYTHON, "-m", "ruvifist_hil.cli", *args], env
+        env["CAN_LAG_PROBE_OUT"] = str(out) + ".lag.json"
+        return [PYTHON, str(PROBE), *args], env
+
+
+OURS = Arm("bench log")
 
 
 def _ours_cmd(port: int, out: Path) -> list[str]:
-    return [PYTHON, "-m", "ruvifist_hil.cli", "bench", "log", "--interface", "socketcand", "--channel", "can0",
-            "--host", "127.0.0.1", "--port", str(port), "--out", str(out), "--quiet", "--silence-timeout", "30"]
+    return OURS.cmd_env(port, out)[0]
 
 
 def _count_lines(path: Path) -> int:
@@ -193,24 +228,59 @@ def run_baseline(lines, out: Path, core: int) -> dict:
             "cpu_s": _child_cpu_s() - cpu0}
 
 
-def run_ours(lines, out: Path, core: int, rate_hz=None, duration_s=None) -> dict:
+def run_ours(lines, out: Path, core: int, rate_hz=None, duration_s=None, arm: Arm = OURS) -> dict:
+    from ruvifist_hil.bench.logger import lag_percentile
+
     server = Server(lines, rate_hz, duration_s)
     cpu0 = _child_cpu_s()
-    proc = _start(_ours_cmd(server.port, out), core)
+    load = os.getloadavg()[0]
+    cmd, env = arm.cmd_env(server.port, out)
+    proc = _start(cmd, core, env, arm.tree)   # in the tree: '' on sys.path is the tree's code
     _, err = proc.communicate(timeout=600 + (duration_s or 0))
     assert proc.returncode == 0, err
     cpu_s = _child_cpu_s() - cpu0
     health = json.loads((out / "health.json").read_text())
     r = health["receive"]
-    return {"fps": r["frames_per_s"], "frames": _count_lines(out / "raw.log"), "sent": server.sent, "cpu_s": cpu_s,
-            "max_lag_s": r["max_lag_s"], "reason": health["reason"],
-            "over_100ms": r["lag_samples_over_100ms"] / max(1, r["lag_samples"])}
+    result = {"fps": r["frames_per_s"], "frames": _count_lines(out / "raw.log"), "sent": server.sent,
+              "cpu_s": cpu_s, "reason": health["reason"], "load": load, "server_late_s": server.late_max_s,
+              "disk_max_write_s": r.get("disk_max_write_s")}
+    if arm.probe:
+        probe = json.loads(Path(str(out) + ".lag.json").read_text())
+        h = probe["histogram_ms"]
+        result.update(max_lag_s=probe["max_s"], p50_s=lag_percentile(h, 50), p99_s=lag_percentile(h, 99),
+                      over_100ms=sum(h[100:]) / max(1, sum(h)))
+    else:
+        result.update(max_lag_s=r["max_lag_s"], p50_s=r.get("lag_p50_s"), p99_s=r.get("lag_p99_s"),
+                      over_100ms=r["lag_samples_over_100ms"] / max(1, r["lag_samples"]))
+    return result
 
 
-def run_kill(lines, out: Path, core: int, rate_hz: float, after_s: float) -> float:
+def _ms(x) -> str:
+    return "-" if x is None else f"{x * 1000:.0f}" if x >= 0.0995 else f"{x * 1000:.1f}"
+
+
+def paced_line(p: dict) -> str:
+    lost = p["sent"] - p["frames"]
+    return (f"lag p50 {_ms(p['p50_s'])} / p99 {_ms(p['p99_s'])} / max {_ms(p['max_lag_s'])} ms, "
+            f"frames over 100 ms {100 * p['over_100ms']:.1f} %, lost {lost} of {p['sent']}  "
+            f"(load {p['load']:.2f}; server late <= {_ms(p['server_late_s'])} ms)")
+
+
+def paced_summary(runs: list[dict]) -> str:
+    med = statistics.median
+    return (f"median of {len(runs)}: lag p50 {_ms(med(p['p50_s'] for p in runs))} / p99 "
+            f"{_ms(med(p['p99_s'] for p in runs))} / max {_ms(med(p['max_lag_s'] for p in runs))} ms "
+            f"(worst run's max {_ms(max(p['max_lag_s'] for p in runs))} ms), frames over 100 ms "
+            f"{100 * med(p['over_100ms'] for p in runs):.1f} %, lost {sum(p['sent'] - p['frames'] for p in runs)} "
+            f"in all (goal: max < 100 ms, 0 lost; load {min(p['load'] for p in runs):.2f}-"
+            f"{max(p['load'] for p in runs):.2f})")
+
+
+def run_kill(lines, out: Path, core: int, rate_hz: float, after_s: float, arm: Arm = OURS) -> float:
     """kill -9 the logger ``after_s`` into a paced run; ms from the last frame on disk to the kill."""
     server = Server(lines, rate_hz, after_s + 60)
-    proc = _start(_ours_cmd(server.port, out), core)
+    cmd, env = arm.cmd_env(server.port, out)
+    proc = _start(cmd, core, env, arm.tree)   # in the tree: '' on sys.path is the tree's code
     raw = out / "raw.log"
 
     def kill_now(sent: int) -> bool:
@@ -259,12 +329,45 @@ def recorder_cost(frames, repeat: int) -> tuple[list[float], list[float]]:
     return writer_us, rec_us
 
 
+def ab_runs(args, lines) -> int:
+    """Old (``--ab-baseline``) and new code alternating, paced and kill -9 runs, same probe."""
+    old, new = Arm("old", args.ab_baseline, probe=True), Arm("new", None, probe=True)
+    core = None if not args.paced_pinned else sorted(os.sched_getaffinity(0))[0]
+    results = {old.name: [], new.name: []}
+    kills = {old.name: [], new.name: []}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for i in range(args.paced_runs):
+            for arm in (old, new) if i % 2 == 0 else (new, old):
+                p = run_ours(lines, tmp / f"{arm.name}{i}", core, args.rate, args.paced_s, arm)
+                results[arm.name].append(p)
+                print(f"  {arm.name} run {i + 1}: {paced_line(p)}", flush=True)
+        for i in range(args.kills):
+            for arm in (old, new) if i % 2 == 0 else (new, old):
+                kills[arm.name].append(run_kill(lines, tmp / f"kill_{arm.name}{i}", core, args.rate,
+                                                args.kill_after_s, arm))
+                print(f"  {arm.name} kill -9 {i + 1}: last frame on disk {kills[arm.name][-1]:.0f} ms before "
+                      f"the kill (load {os.getloadavg()[0]:.2f})", flush=True)
+    print(f"A/B, paced {args.rate:.0f} frames/s for {args.paced_s:.0f} s, alternating:")
+    for arm in (old, new):
+        if results[arm.name]:
+            print(f"  {arm.name}: {paced_summary(results[arm.name])}")
+        if kills[arm.name]:
+            print(f"  {arm.name}: kill -9 window median {statistics.median(kills[arm.name]):.0f} ms, max "
+                  f"{max(kills[arm.name]):.0f} ms")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200_000)
     parser.add_argument("--repeat", type=int, default=5, help="saturated runs of each, medians reported (0: paced and kill runs only)")
     parser.add_argument("--rate", type=float, default=27_000.0, help="paced rate, frames/s")
     parser.add_argument("--paced-s", type=float, default=60.0, help="paced run length (0: none)")
+    parser.add_argument("--paced-runs", type=int, default=5, help="paced runs, medians reported")
+    parser.add_argument("--ab-baseline", type=Path, default=None,
+                        help="a source tree of the old code (git worktree): paced and kill -9 runs only, "
+                             "old and new alternating, both through the lag probe")
     parser.add_argument("--kills", type=int, default=3, help="kill -9 runs (0: none)")
     parser.add_argument("--kill-after-s", type=float, default=3.0, help="kill -9 this long into a paced run")
     parser.add_argument("--paced-pinned", action="store_true",
@@ -278,6 +381,8 @@ def main() -> int:
     lines = render(frames)
     print(f"{len(frames)} frames of bench traffic over socketcand (TCP, localhost); clients on core "
           f"{client_core}, server on core {server_core}; load average {os.getloadavg()[0]:.2f}")
+    if args.ab_baseline is not None:
+        return ab_runs(args, lines)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         base, ours, base_cpu, our_cpu = [], [], [], []
@@ -309,13 +414,14 @@ def main() -> int:
                   f"sensitive to other processes): python-can {cb:.1f} us/frame, bench log {co:.1f} us/frame, "
                   f"ratio {cb / co:.2f}")
         paced_core = client_core if args.paced_pinned else None
-        if args.paced_s > 0:
-            p = run_ours(lines, tmp / "paced", paced_core, args.rate, args.paced_s)
-            lost = p["sent"] - p["frames"]
-            max_lag_ms = float("nan") if p["max_lag_s"] is None else p["max_lag_s"] * 1000
-            print(f"paced {args.rate:.0f} frames/s for {args.paced_s:.0f} s: sent {p['sent']}, logged {p['frames']}, "
-                  f"lost {lost}; max lag {max_lag_ms:.1f} ms (goal < 100 ms), over 100 ms in "
-                  f"{100 * p['over_100ms']:.1f} % of the 50 ms flushes")
+        if args.paced_s > 0 and args.paced_runs > 0:
+            print(f"paced {args.rate:.0f} frames/s for {args.paced_s:.0f} s, {args.paced_runs} runs "
+                  f"({'pinned' if args.paced_pinned else 'not pinned'}; lag of every 16th frame):")
+            runs = []
+            for i in range(args.paced_runs):
+                runs.append(run_ours(lines, tmp / f"paced{i}", paced_core, args.rate, args.paced_s))
+                print(f"  run {i + 1}: {paced_line(runs[-1])}", flush=True)
+            print(f"  {paced_summary(runs)}")
         if args.kills > 0:
             windows = [run_kill(lines, tmp / f"kill{i}", paced_core, args.rate, args.kill_after_s)
                        for i in range(args.kills)]
