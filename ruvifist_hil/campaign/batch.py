@@ -137,7 +137,7 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, SER, EXT, XLAST
         roll_max, pitch_max = -np.inf, -np.inf
         for k in range(n_max):
             t = k * dt
-            k_wp = ctl.packed_step(t, x[:_N_BODY], k_wp, wp, cw, pmap)
+            k_wp = ctl.packed_step(t, x, k_wp, wp, cw, pmap)  # reads x[:13]; no view
             # what metrics_of reads of the record row t | x | diagnostics | thrust | PWM
             row = ser[k]
             row[S_CROSS] = cw[_D_CROSS]

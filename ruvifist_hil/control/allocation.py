@@ -81,29 +81,42 @@ def allocate_structured(tau, l_n, l_k, l_m, lo, hi, out):
     sums s1 = F5 + F6, s2 = F7 + F8 (each in [2 lo + |d|, 2 hi - |d|]) share Z equally where
     the bounds allow. Y is unactuated and ignored.
     """
+    _structured(tau[0], tau[2], tau[3], tau[4], tau[5], l_n, l_k, l_m, lo, hi, out, 0)
+    return out
+
+
+@njit(cache=True)
+def allocate_structured_at(buf, i_tau, l_n, l_k, l_m, lo, hi, i_out):
+    """:func:`allocate_structured` of tau at ``buf[i_tau:i_tau + 6]`` into ``buf[i_out:i_out + 8]``
+    (offsets in one buffer, no views: the compiled controller step)."""
+    _structured(buf[i_tau], buf[i_tau + 2], buf[i_tau + 3], buf[i_tau + 4], buf[i_tau + 5],
+                l_n, l_k, l_m, lo, hi, buf, i_out)
+
+
+@njit(cache=True)
+def _structured(tau_x, tau_z, tau_k, tau_m, tau_n, l_n, l_k, l_m, lo, hi, out, o):
     span = hi - lo
     # horizontal: yaw moment first, then surge
     n_max = 2.0 * abs(l_n) * span
-    n_ach = _clip(tau[5], -n_max, n_max)
+    n_ach = _clip(tau_n, -n_max, n_max)
     delta = n_ach / l_n  # a - b
-    x_ach = _clip(tau[0], -2.0 * span + abs(delta), 2.0 * span - abs(delta))
+    x_ach = _clip(tau_x, -2.0 * span + abs(delta), 2.0 * span - abs(delta))
     a = 0.5 * (x_ach + delta)
     b = 0.5 * (x_ach - delta)
-    out[0], out[3] = _split_difference(a, lo, hi)
-    out[1], out[2] = _split_difference(b, lo, hi)
+    out[o + 0], out[o + 3] = _split_difference(a, lo, hi)
+    out[o + 1], out[o + 2] = _split_difference(b, lo, hi)
     # vertical: roll and pitch moments first, then heave
-    d1 = _clip(tau[3] / l_k, -span, span)
-    d2 = _clip(tau[4] / l_m, -span, span)
+    d1 = _clip(tau_k / l_k, -span, span)
+    d2 = _clip(tau_m / l_m, -span, span)
     lo1, hi1 = 2.0 * lo + abs(d1), 2.0 * hi - abs(d1)
     lo2, hi2 = 2.0 * lo + abs(d2), 2.0 * hi - abs(d2)
-    z_ach = _clip(tau[2], lo1 + lo2, hi1 + hi2)
+    z_ach = _clip(tau_z, lo1 + lo2, hi1 + hi2)
     s1 = _clip(0.5 * z_ach, max(lo1, z_ach - hi2), min(hi1, z_ach - lo2))
     s2 = z_ach - s1
-    out[4] = 0.5 * (s1 - d1)
-    out[5] = 0.5 * (s1 + d1)
-    out[6] = 0.5 * (s2 - d2)
-    out[7] = 0.5 * (s2 + d2)
-    return out
+    out[o + 4] = 0.5 * (s1 - d1)
+    out[o + 5] = 0.5 * (s1 + d1)
+    out[o + 6] = 0.5 * (s2 - d2)
+    out[o + 7] = 0.5 * (s2 + d2)
 
 
 @njit(cache=True)
@@ -115,6 +128,17 @@ def allocate_pinv(tau, tcm_pinv, lo, hi, out):
             f += tcm_pinv[i, j] * tau[j]
         out[i] = min(max(f, lo), hi)
     return out
+
+
+@njit(cache=True)
+def allocate_pinv_at(buf, i_tau, i_pinv, lo, hi, i_out):
+    """:func:`allocate_pinv` with tau, T^+ (8 x 6, row-major) and the forces at offsets of one
+    buffer."""
+    for i in range(8):
+        f = 0.0
+        for j in range(6):
+            f += buf[i_pinv + 6 * i + j] * buf[i_tau + j]
+        buf[i_out + i] = min(max(f, lo), hi)
 
 
 class Allocator:
@@ -187,6 +211,12 @@ def read_t200_csv(path: str | Path | None = None) -> tuple[np.ndarray, np.ndarra
 
 
 @njit(cache=True)
+def _lerp(f, x0, x1, y0, y1):
+    """The line through (x0, y0), (x1, y1) at f (both interpolations below: the same float)."""
+    return y0 + (f - x0) * (y1 - y0) / (x1 - x0)
+
+
+@njit(cache=True)
 def _interp_knots(f, xp, fp):
     """Piecewise-linear interpolation at one point, clamped at the ends (np.interp, but a
     binary search without numba's per-call checks of xp: 8x faster here)."""
@@ -196,7 +226,7 @@ def _interp_knots(f, xp, fp):
     if f >= xp[n - 1]:
         return fp[n - 1]
     j = np.searchsorted(xp, f, side="right")  # xp[j-1] <= f < xp[j]
-    return fp[j - 1] + (f - xp[j - 1]) * (fp[j] - fp[j - 1]) / (xp[j] - xp[j - 1])
+    return _lerp(f, xp[j - 1], xp[j], fp[j - 1], fp[j])
 
 
 @njit(cache=True)
@@ -211,6 +241,40 @@ def pwm_from_forces(force_n, thrust_fwd, pwm_fwd, thrust_rev, pwm_rev, out):
         else:
             out[i] = 1500.0
     return out
+
+
+@njit(cache=True)
+def _interp_row(f, pm, row, n, buf, i_hint):
+    """:func:`_interp_knots` on knots ``pm[row, :n]`` -> ``pm[row + 1, :n]``, the knot found by
+    walking from the index kept in ``buf[i_hint]`` (the last step's: a force moves little from one
+    step to the next) instead of a binary search. The walk ends at the same index as
+    ``searchsorted(side="right")`` - the first knot above f - from any start, so the same float."""
+    if f <= pm[row, 0]:
+        return pm[row + 1, 0]
+    if f >= pm[row, n - 1]:
+        return pm[row + 1, n - 1]
+    j = min(max(int(buf[i_hint]), 1), n - 1)
+    while j < n - 1 and pm[row, j] <= f:
+        j += 1
+    while j > 1 and pm[row, j - 1] > f:
+        j -= 1
+    buf[i_hint] = j
+    return _lerp(f, pm[row, j - 1], pm[row, j], pm[row + 1, j - 1], pm[row + 1, j])
+
+
+@njit(cache=True)
+def pwm_from_forces_at(buf, i_f, pmap, n_fwd, n_rev, i_out, i_hint):
+    """:func:`pwm_from_forces` of the 8 forces at ``buf[i_f:]`` into ``buf[i_out:]``; ``pmap``
+    rows thrust_fwd, pwm_fwd, thrust_rev, pwm_rev (``n_fwd``, ``n_rev`` long), 16 search hints at
+    ``buf[i_hint:]`` (forward, reverse; any start values: see :func:`_interp_row`)."""
+    for i in range(8):
+        f = buf[i_f + i]
+        if f > 0.0:
+            buf[i_out + i] = _interp_row(f, pmap, 0, n_fwd, buf, i_hint + i)
+        elif f < 0.0:
+            buf[i_out + i] = _interp_row(f, pmap, 2, n_rev, buf, i_hint + 8 + i)
+        else:
+            buf[i_out + i] = 1500.0
 
 
 def _first_crossings(pwm, thrust, start, step):

@@ -38,7 +38,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ruvifist_hil.control.allocation import Allocator, PwmMap, allocate_pinv, allocate_structured, pwm_from_forces
+from ruvifist_hil.control.allocation import (Allocator, PwmMap, allocate_pinv_at, allocate_structured_at,
+                                             pwm_from_forces_at)
 # the tunables are one table (defaults - thesis table 3.1 gains -, MAVLink ids, ranges, units);
 # DEFAULT_PARAMS, PARAM_IDS and PARAM_NAMES are re-exported from here
 from ruvifist_hil.control.params import (BY_ID as _SPEC_BY_ID, BY_NAME as _SPEC, DEFAULT_PARAMS, KERNEL_SLOTS,
@@ -111,7 +112,10 @@ ALLOC_STRUCTURED, ALLOC_PINV, ALLOC_EXTERNAL = 0, 1, 2
 
 # One float buffer holds everything the compiled step needs, so that the call from Python passes
 # few arguments (numba's per-argument unboxing is most of the cost of a call):
-# [params | state | diagnostics | pwm (8) | arms (3) | limits (2) | mode, n_fwd, n_rev | T+ (48)]
+# [params | state | diagnostics | pwm (8) | arms (3) | limits (2) | mode, n_fwd, n_rev | T+ (48)
+#  | search hints (16)]. The compiled step indexes this one buffer (no views of it: a view handed
+# to another compiled function costs two atomic reference-count updates, ~25 % of the step when
+# there were 12 of them). W_PRM is 0: the parameter slots P_* index it directly.
 W_PRM = 0
 W_ST = W_PRM + N_PARAMS
 W_DIAG = W_ST + N_STATE
@@ -122,7 +126,8 @@ W_MODE = W_LIM + 2
 W_NFWD = W_MODE + 1
 W_NREV = W_NFWD + 1
 W_PINV = W_NREV + 1
-W_SIZE = W_PINV + 48
+W_HINT = W_PINV + 48  # per thruster, the knot index of the last force -> PWM (forward, reverse)
+W_SIZE = W_HINT + 16
 
 
 @njit(cache=True)
@@ -136,61 +141,65 @@ def _surge_gate(err_abs, full, zero):
 
 
 @njit(cache=True)
-def _leg_start(k, x, wp, st):
+def _leg_start(k, x, wp, w):
     """Start (north, east, down) of the leg to waypoint ``k``: the previous waypoint, or a
     recorded position (the start of the mission, a re-approach of a stop point). Waypoint 0 has
     no previous waypoint: sent back to it (``S_ORIGIN_K`` -1), its leg starts at the vehicle."""
-    if k == 0 and st[S_ORIGIN_K] != 0.0:
-        st[S_ORIGIN_N], st[S_ORIGIN_E], st[S_ORIGIN_K] = x[0], x[1], 0.0
-    if k == st[S_ORIGIN_K]:
-        return st[S_ORIGIN_N], st[S_ORIGIN_E], wp[k, COL_D]
+    if k == 0 and w[W_ST + S_ORIGIN_K] != 0.0:
+        w[W_ST + S_ORIGIN_N], w[W_ST + S_ORIGIN_E], w[W_ST + S_ORIGIN_K] = x[0], x[1], 0.0
+    if k == w[W_ST + S_ORIGIN_K]:
+        return w[W_ST + S_ORIGIN_N], w[W_ST + S_ORIGIN_E], wp[k, COL_D]
     return wp[k - 1, COL_N], wp[k - 1, COL_E], wp[k - 1, COL_D]
 
 
 @njit(cache=True)
-def _progress(t, x, speed, k, wp, prm, st):
+def _progress(t, x, speed, k, wp, w):
     """Mission progress at position ``x`` and horizontal speed ``speed`` (module docstring):
-    returns the target index and the sequence number reached at this step (-1: none)."""
+    returns the target index and the sequence number reached at this step (-1: none). ``w`` is
+    the controller's buffer (layout ``W_*``)."""
     n = wp.shape[0]
     if k >= n:
         return k, -1.0
-    xa, ya, _ = _leg_start(k, x, wp, st)
+    xa, ya, _ = _leg_start(k, x, wp, w)
     xb, yb = wp[k, COL_N], wp[k, COL_E]
     leg = math.hypot(xb - xa, yb - ya)
     x_e = ((x[0] - xa) * (xb - xa) + (x[1] - ya) * (yb - ya)) / leg if leg > 1e-6 else 0.0
     dist = math.hypot(xb - x[0], yb - x[1])
     radius = wp[k, COL_RADIUS]
-    stop = k == n - 1 or wp[k, COL_TURN] > prm[P_STOPTURN] or wp[k, COL_HOLD] > 0.0
+    stop = k == n - 1 or wp[k, COL_TURN] > w[P_STOPTURN] or wp[k, COL_HOLD] > 0.0
     if dist > radius:
-        st[S_INSIDE_T] = math.nan
-    elif st[S_INSIDE_T] != st[S_INSIDE_T]:
-        st[S_INSIDE_T] = t
+        w[W_ST + S_INSIDE_T] = math.nan
+    elif w[W_ST + S_INSIDE_T] != w[W_ST + S_INSIDE_T]:
+        w[W_ST + S_INSIDE_T] = t
     if stop:
-        arrived = dist <= radius and (speed <= prm[P_SETTLE] or
-                                      t - st[S_INSIDE_T] >= prm[P_SETTLE_T])
+        arrived = dist <= radius and (speed <= w[P_SETTLE] or
+                                      t - w[W_ST + S_INSIDE_T] >= w[P_SETTLE_T])
     else:
         arrived = dist <= radius or (leg > 1e-6 and x_e >= leg)
-    if stop and not arrived and abs(leg - x_e) <= radius and speed <= prm[P_SETTLE]:
+    if stop and not arrived and abs(leg - x_e) <= radius and speed <= w[P_SETTLE]:
         # at rest abreast of the stop point but beside it: a new leg from here to it
-        st[S_ORIGIN_N], st[S_ORIGIN_E], st[S_ORIGIN_K] = x[0], x[1], k
-    if arrived or st[S_HOLD_T] == st[S_HOLD_T]:
-        if st[S_HOLD_T] != st[S_HOLD_T]:
-            st[S_HOLD_T] = t
-        if t - st[S_HOLD_T] >= wp[k, COL_HOLD]:
-            st[S_HOLD_T] = math.nan
-            st[S_INSIDE_T] = math.nan
+        w[W_ST + S_ORIGIN_N], w[W_ST + S_ORIGIN_E], w[W_ST + S_ORIGIN_K] = x[0], x[1], k
+    if arrived or w[W_ST + S_HOLD_T] == w[W_ST + S_HOLD_T]:
+        if w[W_ST + S_HOLD_T] != w[W_ST + S_HOLD_T]:
+            w[W_ST + S_HOLD_T] = t
+        if t - w[W_ST + S_HOLD_T] >= wp[k, COL_HOLD]:
+            w[W_ST + S_HOLD_T] = math.nan
+            w[W_ST + S_INSIDE_T] = math.nan
             return k + 1, wp[k, COL_SEQ]
     return k, -1.0
 
 
 @njit(cache=True)
-def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
-                 thrust_fwd, pwm_fwd, thrust_rev, pwm_rev, pwm_out):
+def control_step(t, x, k, wp, wk, pmap):
     """One controller step (see the module docstring). Returns the new waypoint index.
 
-    ``diag`` receives the diagnostics (``DIAG_NAMES``), tau and the 8 forces; ``pwm_out`` the
-    8 ESC commands (left untouched with ``alloc_mode == ALLOC_EXTERNAL``).
+    ``wk`` is the controller's buffer (layout ``W_*``: parameters, state, diagnostics, PWM, the
+    allocator's constants); the step writes the diagnostics (``DIAG_NAMES``: tau and the 8
+    forces included) and the 8 ESC commands (left untouched with mode ``ALLOC_EXTERNAL``) into
+    it. ``pmap`` holds the inverse T200 curve (rows thrust_fwd, pwm_fwd, thrust_rev, pwm_rev,
+    ``wk[W_NFWD]`` and ``wk[W_NREV]`` long). ``x`` is read up to index 12 (a 13- or 21-state).
     """
+    alloc_mode = int(wk[W_MODE])
     n = wp.shape[0]
     qe, q1, q2, q3 = x[3], x[4], x[5], x[6]
     u, v, w, p, q, r = x[7], x[8], x[9], x[10], x[11], x[12]
@@ -205,27 +214,27 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
         + 2.0 * (q2 * q3 - q1 * qe) * w
     vd = 2.0 * (q1 * q3 - q2 * qe) * u + 2.0 * (q2 * q3 + q1 * qe) * v \
         + (1.0 - 2.0 * (q1 * q1 + q2 * q2)) * w
-    dt = t - st[S_TPREV] if st[S_TPREV] == st[S_TPREV] else 0.0
+    dt = t - wk[W_ST + S_TPREV] if wk[W_ST + S_TPREV] == wk[W_ST + S_TPREV] else 0.0
     dt = max(dt, 0.0)
-    if st[S_ORIGIN_N] != st[S_ORIGIN_N]:  # first step: the first leg starts here
-        st[S_ORIGIN_N], st[S_ORIGIN_E] = x[0], x[1]
-    st[S_TPREV] = t
+    if wk[W_ST + S_ORIGIN_N] != wk[W_ST + S_ORIGIN_N]:  # first step: the first leg starts here
+        wk[W_ST + S_ORIGIN_N], wk[W_ST + S_ORIGIN_E] = x[0], x[1]
+    wk[W_ST + S_TPREV] = t
 
     # ---- the target first: a waypoint reached at this position is not steered at any more
     # (started inside waypoint 0's radius, the leg "start -> waypoint 0" points anywhere)
-    k, reached = _progress(t, x, math.hypot(vn, ve), k, wp, prm, st)
+    k, reached = _progress(t, x, math.hypot(vn, ve), k, wp, wk)
 
     # ---- the leg: previous waypoint (or the start position) -> target waypoint
     kk = min(k, n - 1)
-    xa, ya, za = _leg_start(kk, x, wp, st)
+    xa, ya, za = _leg_start(kk, x, wp, wk)
     xb, yb, zb = wp[kk, COL_N], wp[kk, COL_E], wp[kk, COL_D]
     leg = math.hypot(xb - xa, yb - ya)
     # side-slip (3.24), low-passed so that the sway of a turn does not feed back into heading
-    st[S_BETA] += (sideslip(u, v, prm[P_BETA_MIN]) - st[S_BETA]) * min(dt / max(
-        prm[P_BETA_TAU], 1e-9), 1.0)
-    beta = prm[P_CRAB] * st[S_BETA]
+    wk[W_ST + S_BETA] += (sideslip(u, v, wk[P_BETA_MIN]) - wk[W_ST + S_BETA]) * min(dt / max(
+        wk[P_BETA_TAU], 1e-9), 1.0)
+    beta = wk[P_CRAB] * wk[W_ST + S_BETA]
     if leg > 1e-6:
-        lookahead = prm[P_LOOKAHEAD] + prm[P_LATIME] * max(u, 0.0)
+        lookahead = wk[P_LOOKAHEAD] + wk[P_LATIME] * max(u, 0.0)
         x_e, y_e, gamma, psi_d = los(x[0], x[1], xa, ya, xb, yb, lookahead, beta)
         u_along = vn * math.cos(gamma) + ve * math.sin(gamma)
         frac = min(max(x_e / leg, 0.0), 1.0)
@@ -235,7 +244,7 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
         frac = 1.0
     # distance to go along the path to the next stop point j >= kk
     j = kk
-    while j < n - 1 and not (wp[j, COL_TURN] > prm[P_STOPTURN] or wp[j, COL_HOLD] > 0.0):
+    while j < n - 1 and not (wp[j, COL_TURN] > wk[P_STOPTURN] or wp[j, COL_HOLD] > 0.0):
         j += 1
     to_go = (leg - x_e) + wp[j, COL_CUM] - wp[kk, COL_CUM]
     # terminal phase at a stop point: face the point (or back onto it when it is behind: no
@@ -243,88 +252,83 @@ def control_step(t, x, k, wp, prm, st, diag, alloc_mode, arms, lim, tcm_pinv,
     # inside half the acceptance radius, where the bearing is meaningless
     dist = math.hypot(xb - x[0], yb - x[1])
     # near it, past it along-track, or a leg of zero length (holding a point)
-    terminal = j == kk and (dist < prm[P_CAPTURE] or x_e > leg or leg <= 1e-6)
+    terminal = j == kk and (dist < wk[P_CAPTURE] or x_e > leg or leg <= 1e-6)
     if terminal:
         bearing = math.atan2(yb - x[1], xb - x[0])
         rel = wrap_angle(bearing - psi)
-        if st[S_TERM_DIR] == 0.0:
-            st[S_TERM_DIR] = 1.0 if math.cos(rel) >= 0.0 else -1.0
-        elif st[S_TERM_DIR] * math.cos(rel) < -0.35:  # hysteresis of +-20 deg about abeam
-            st[S_TERM_DIR] = -st[S_TERM_DIR]
+        if wk[W_ST + S_TERM_DIR] == 0.0:
+            wk[W_ST + S_TERM_DIR] = 1.0 if math.cos(rel) >= 0.0 else -1.0
+        elif wk[W_ST + S_TERM_DIR] * math.cos(rel) < -0.35:  # hysteresis of +-20 deg about abeam
+            wk[W_ST + S_TERM_DIR] = -wk[W_ST + S_TERM_DIR]
         if dist > 0.5 * wp[kk, COL_RADIUS]:
-            aim = bearing if st[S_TERM_DIR] > 0.0 else bearing + math.pi
-            st[S_PSI_HOLD] = wrap_angle(aim - beta)
-        elif st[S_PSI_HOLD] != st[S_PSI_HOLD]:
-            st[S_PSI_HOLD] = wrap_angle(gamma - beta)
-        psi_d = st[S_PSI_HOLD]
+            aim = bearing if wk[W_ST + S_TERM_DIR] > 0.0 else bearing + math.pi
+            wk[W_ST + S_PSI_HOLD] = wrap_angle(aim - beta)
+        elif wk[W_ST + S_PSI_HOLD] != wk[W_ST + S_PSI_HOLD]:
+            wk[W_ST + S_PSI_HOLD] = wrap_angle(gamma - beta)
+        psi_d = wk[W_ST + S_PSI_HOLD]
         to_go = dist * math.cos(rel)
     else:
-        st[S_TERM_DIR] = 0.0
-        st[S_PSI_HOLD] = math.nan
+        wk[W_ST + S_TERM_DIR] = 0.0
+        wk[W_ST + S_PSI_HOLD] = math.nan
 
     # ---- horizontal: yaw PID, gated surge PID
     e_psi = wrap_angle(psi_d - psi)  # (3.26)
-    tau_n = pid_update(st, I_YAW, prm[P_YKP], prm[P_YKI], prm[P_YKD], e_psi, r, dt,
-                       -prm[P_YMAX], prm[P_YMAX])
-    gate = _surge_gate(abs(e_psi), prm[P_GFULL], prm[P_GZERO])
+    tau_n = pid_update(wk, W_ST + I_YAW, wk[P_YKP], wk[P_YKI], wk[P_YKD], e_psi, r, dt,
+                       -wk[P_YMAX], wk[P_YMAX])
+    gate = _surge_gate(abs(e_psi), wk[P_GFULL], wk[P_GZERO])
     dt_s = dt if gate >= 1.0 else 0.0  # no surge integration while turning
-    tau_x = gate * pid_update(st, I_SURGE, prm[P_SKP], prm[P_SKI], prm[P_SKD], to_go, u_along,
-                              dt_s, -prm[P_SMAX], prm[P_SMAX]) - (1.0 - gate) * prm[P_BRAKE] * u
+    tau_x = gate * pid_update(wk, W_ST + I_SURGE, wk[P_SKP], wk[P_SKI], wk[P_SKD], to_go, u_along,
+                              dt_s, -wk[P_SMAX], wk[P_SMAX]) - (1.0 - gate) * wk[P_BRAKE] * u
     if tau_x < 0.0 and not terminal:
         # backwards along the leg only when facing along it: off to the side, reversing would
         # carry the vehicle away from the leg it is turned towards
         tau_x *= max(math.cos(psi - gamma), 0.0)
     v_cap = wp[kk, COL_SPEED]
     if v_cap < 1e300:
-        tau_x = min(tau_x, prm[P_SPEEDKP] * (v_cap - u_along))
+        tau_x = min(tau_x, wk[P_SPEEDKP] * (v_cap - u_along))
 
     # ---- vertical: depth (NED down) and level attitude with thrusters 5-8
-    z_ref = max(za + (zb - za) * frac, prm[P_SURFD])  # no target above the surface
+    z_ref = max(za + (zb - za) * frac, wk[P_SURFD])  # no target above the surface
     e_z = z_ref - x[2]
-    if z_ref <= prm[P_SURFD] and x[2] <= prm[P_SURFD]:  # at the surface: float, like ArduSub
-        st[I_DEPTH] = 0.0
+    if z_ref <= wk[P_SURFD] and x[2] <= wk[P_SURFD]:  # at the surface: float, like ArduSub
+        wk[W_ST + I_DEPTH] = 0.0
         f_down = 0.0
     else:
-        f_down = prm[P_TRIM] + pid_update(st, I_DEPTH, prm[P_DKP], prm[P_DKI], prm[P_DKD], e_z, vd,
-                                          dt, -prm[P_HMAX], prm[P_HMAX])
+        f_down = wk[P_TRIM] + pid_update(wk, W_ST + I_DEPTH, wk[P_DKP], wk[P_DKI], wk[P_DKD], e_z, vd,
+                                          dt, -wk[P_HMAX], wk[P_HMAX])
     tau_z = f_down / max(math.cos(phi) * math.cos(theta), 0.5)
-    tau_k = pid_update(st, I_ROLL, prm[P_RKP], prm[P_RKI], prm[P_RKD], -phi, p, dt,
-                       -prm[P_RMAX], prm[P_RMAX])
-    tau_m = pid_update(st, I_PITCH, prm[P_PKP], prm[P_PKI], prm[P_PKD], -theta, q, dt,
-                       -prm[P_PMAX], prm[P_PMAX])
+    tau_k = pid_update(wk, W_ST + I_ROLL, wk[P_RKP], wk[P_RKI], wk[P_RKD], -phi, p, dt,
+                       -wk[P_RMAX], wk[P_RMAX])
+    tau_m = pid_update(wk, W_ST + I_PITCH, wk[P_PKP], wk[P_PKI], wk[P_PKD], -theta, q, dt,
+                       -wk[P_PMAX], wk[P_PMAX])
 
-    tau = diag[_D_TAU:_D_TAU + 6]
-    tau[0], tau[1], tau[2], tau[3], tau[4], tau[5] = tau_x, 0.0, tau_z, tau_k, tau_m, tau_n
-    forces = diag[_D_F:_D_F + 8]
+    d_tau, d_f = W_DIAG + _D_TAU, W_DIAG + _D_F
+    wk[d_tau], wk[d_tau + 1], wk[d_tau + 2] = tau_x, 0.0, tau_z
+    wk[d_tau + 3], wk[d_tau + 4], wk[d_tau + 5] = tau_k, tau_m, tau_n
     if alloc_mode == ALLOC_STRUCTURED:
-        allocate_structured(tau, arms[0], arms[1], arms[2], lim[0], lim[1], forces)
+        allocate_structured_at(wk, d_tau, wk[W_ARMS], wk[W_ARMS + 1], wk[W_ARMS + 2], wk[W_LIM],
+                               wk[W_LIM + 1], d_f)
     elif alloc_mode == ALLOC_PINV:
-        allocate_pinv(tau, tcm_pinv, lim[0], lim[1], forces)
+        allocate_pinv_at(wk, d_tau, W_PINV, wk[W_LIM], wk[W_LIM + 1], d_f)
     if alloc_mode != ALLOC_EXTERNAL:
-        pwm_from_forces(forces, thrust_fwd, pwm_fwd, thrust_rev, pwm_rev, pwm_out)
+        pwm_from_forces_at(wk, d_f, pmap, int(wk[W_NFWD]), int(wk[W_NREV]), W_PWM, W_HINT)
 
-    diag[0] = wp[min(k, n - 1), COL_SEQ]
-    diag[1] = reached
-    diag[2] = 1.0 if k >= n else 0.0
-    diag[3] = k
-    diag[4], diag[5], diag[6] = x_e, y_e, to_go
-    diag[7], diag[8], diag[9], diag[10] = gamma, psi_d, e_psi, gate
-    diag[11] = xa + x_e * math.cos(gamma) if leg > 1e-6 else xb
-    diag[12] = ya + x_e * math.sin(gamma) if leg > 1e-6 else yb
-    diag[13], diag[14] = z_ref, e_z
-    diag[15], diag[16], diag[17] = phi, theta, psi
+    wk[W_DIAG + 0] = wp[min(k, n - 1), COL_SEQ]
+    wk[W_DIAG + 1] = reached
+    wk[W_DIAG + 2] = 1.0 if k >= n else 0.0
+    wk[W_DIAG + 3] = k
+    wk[W_DIAG + 4], wk[W_DIAG + 5], wk[W_DIAG + 6] = x_e, y_e, to_go
+    wk[W_DIAG + 7], wk[W_DIAG + 8], wk[W_DIAG + 9], wk[W_DIAG + 10] = gamma, psi_d, e_psi, gate
+    wk[W_DIAG + 11] = xa + x_e * math.cos(gamma) if leg > 1e-6 else xb
+    wk[W_DIAG + 12] = ya + x_e * math.sin(gamma) if leg > 1e-6 else yb
+    wk[W_DIAG + 13], wk[W_DIAG + 14] = z_ref, e_z
+    wk[W_DIAG + 15], wk[W_DIAG + 16], wk[W_DIAG + 17] = phi, theta, psi
     return k
 
 
-@njit(cache=True)
-def packed_step(t, x, k, wp, work, pmap):
-    """:func:`control_step` with its arrays packed in ``work`` (layout ``W_*``) and the inverse
-    T200 curve in ``pmap`` (rows thrust_fwd, pwm_fwd, thrust_rev, pwm_rev)."""
-    nf, nr = int(work[W_NFWD]), int(work[W_NREV])
-    return control_step(t, x, k, wp, work[W_PRM:W_ST], work[W_ST:W_DIAG], work[W_DIAG:W_PWM],
-                        int(work[W_MODE]), work[W_ARMS:W_LIM], work[W_LIM:W_MODE],
-                        work[W_PINV:W_SIZE].reshape((8, 6)), pmap[0, :nf], pmap[1, :nf],
-                        pmap[2, :nr], pmap[3, :nr], work[W_PWM:W_ARMS])
+#: The name the callers use (the controller's step, campaign.batch): ``packed_step(t, x, k, wp,
+#: work, pmap)`` with the buffers of :attr:`Controller.packed`.
+packed_step = control_step
 
 
 class Controller:
@@ -377,13 +381,14 @@ class Controller:
         w[W_ARMS:W_LIM] = self.allocator.arms or (1.0, 1.0, 1.0)
         w[W_LIM:W_MODE] = pwm_map.f_min_n, pwm_map.f_max_n
         w[W_MODE] = self._mode
-        w[W_PINV:W_SIZE] = self.allocator.tcm_pinv.ravel()
+        w[W_PINV:W_HINT] = self.allocator.tcm_pinv.ravel()
         self._pwm = w[W_PWM:W_ARMS]
         self._pwm[:] = 1500.0
         self._diag = w[W_DIAG:W_PWM]
         self._state = w[W_ST:W_DIAG]
         curves = (pwm_map.thrust_fwd, pwm_map.pwm_fwd, pwm_map.thrust_rev, pwm_map.pwm_rev)
         w[W_NFWD], w[W_NREV] = len(pwm_map.thrust_fwd), len(pwm_map.thrust_rev)
+        w[W_HINT:W_SIZE] = 1.0  # any start is right (the search walks from it), this one is near 0 N
         self._pmap = np.zeros((4, max(len(c) for c in curves)))
         for row, curve in zip(self._pmap, curves):
             row[:len(curve)] = curve
