@@ -656,3 +656,29 @@ def summary_t0(session_dir):
     """Session start: the time of the first frame in the raw log."""
     with can.LogReader(session_dir / RAW_LOG) as reader:
         return next(iter(reader)).timestamp
+
+
+def test_health_json_reports_the_receive_lag_percentiles(virtual_pair, tmp_path):
+    """Frames stamped with the wall clock (socketcand's, SLCAN's arrival times) 0.3 s before they
+    reach the logger: health.json's ``receive`` gives the lag of the sampled frames as p50, p99
+    and max, all at least 0.3 s, and counts every sample as over 100 ms."""
+    import time
+
+    tx, rx = virtual_pair
+    payloads = [encode("LoadCellData_3", {"Force": 12.0, "RawAdc": 1, "TareState": 1, "Overload": 0}, counter=c)
+                for c in range(16)]
+    frames = 2000
+    logger = BenchLogger(rx, tmp_path)
+    try:
+        logger.start()
+        for i in range(frames):
+            tx.send(can.Message(arbitration_id=0x183, data=payloads[i % 16], is_extended_id=False,
+                                timestamp=time.time() - 0.3))
+        logger.run(duration_s=60, until=lambda: logger.recorder.frames >= frames)
+    finally:
+        logger.stop()
+    receive = json.loads((tmp_path / HEALTH_FILE).read_text())["receive"]
+    assert receive["lag_samples"] == frames // receive["lag_sample_every"] > 0
+    assert receive["lag_samples_over_100ms"] == receive["lag_samples"]
+    assert 0.3 <= receive["lag_p50_s"] <= receive["lag_p99_s"] and 0.3 <= receive["max_lag_s"]
+    assert receive["lag_p99_s"] <= receive["max_lag_s"] + 0.001   # 1 ms bins: p99 is a bin's upper edge

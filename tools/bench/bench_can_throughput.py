@@ -256,14 +256,20 @@ def run_ours(lines, out: Path, core: int, rate_hz=None, duration_s=None, arm: Ar
 
 
 def _ms(x) -> str:
-    return "-" if x is None else f"{x * 1000:.0f}" if x >= 0.0995 else f"{x * 1000:.1f}"
+    if x is None:
+        return "-"
+    if x >= 10.0:   # the probe's and the logger's last bin: 10 s and more
+        return ">10000"
+    return f"{x * 1000:.0f}" if x >= 0.0995 else f"{x * 1000:.1f}"
 
 
 def paced_line(p: dict) -> str:
     lost = p["sent"] - p["frames"]
     return (f"lag p50 {_ms(p['p50_s'])} / p99 {_ms(p['p99_s'])} / max {_ms(p['max_lag_s'])} ms, "
             f"frames over 100 ms {100 * p['over_100ms']:.1f} %, lost {lost} of {p['sent']}  "
-            f"(load {p['load']:.2f}; server late <= {_ms(p['server_late_s'])} ms)")
+            f"(load {p['load']:.2f}; server late <= {_ms(p['server_late_s'])} ms"
+            + ("" if p.get("disk_max_write_s") is None else f"; longest disk write {_ms(p['disk_max_write_s'])} ms")
+            + ")")
 
 
 def paced_summary(runs: list[dict]) -> str:
@@ -303,9 +309,10 @@ def run_kill(lines, out: Path, core: int, rate_hz: float, after_s: float, arm: A
 
 
 def recorder_cost(frames, repeat: int) -> tuple[list[float], list[float]]:
-    """CPU µs per frame (this thread's CPU time, so other processes' load counts less than in
-    wall time): python-can's candump writer alone, and the recorder (which includes it),
-    interleaved ``repeat`` times."""
+    """CPU µs per frame (this process's CPU time, all its threads - the recorder's disk writer
+    included - so other processes' load counts less than in wall time; the server thread is
+    idle by now): python-can's candump writer alone, and the recorder (which includes it), each
+    up to its file closed, interleaved ``repeat`` times."""
     import can
 
     from firmware_protocol.database import NODES
@@ -315,17 +322,17 @@ def recorder_cost(frames, repeat: int) -> tuple[list[float], list[float]]:
     for _ in range(repeat):
         with tempfile.TemporaryDirectory() as d:
             writer = can.Logger(Path(d) / "w.log")
-            t0 = time.thread_time()
+            t0 = time.process_time()
             for m in frames:
                 writer.on_message_received(m)
-            writer_us.append((time.thread_time() - t0) / len(frames) * 1e6)
             writer.stop()
+            writer_us.append((time.process_time() - t0) / len(frames) * 1e6)
             rec = SessionRecorder(Path(d), HealthMonitor(NODES))
-            t0 = time.thread_time()
+            t0 = time.process_time()
             for m in frames:
                 rec.on_message_received(m)
-            rec_us.append((time.thread_time() - t0) / len(frames) * 1e6)
             rec.close()
+            rec_us.append((time.process_time() - t0) / len(frames) * 1e6)
     return writer_us, rec_us
 
 
@@ -385,7 +392,7 @@ def main() -> int:
         return ab_runs(args, lines)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        base, ours, base_cpu, our_cpu = [], [], [], []
+        base, ours, base_cpu, our_cpu, runs, windows = [], [], [], [], [], []
         if args.repeat:   # each client's start-up and shut-down CPU, from a run of 200 frames
             few = lines[:200]
             base_start = run_baseline(few, tmp / "base_start", client_core)["cpu_s"]
@@ -417,22 +424,43 @@ def main() -> int:
         if args.paced_s > 0 and args.paced_runs > 0:
             print(f"paced {args.rate:.0f} frames/s for {args.paced_s:.0f} s, {args.paced_runs} runs "
                   f"({'pinned' if args.paced_pinned else 'not pinned'}; lag of every 16th frame):")
-            runs = []
             for i in range(args.paced_runs):
                 runs.append(run_ours(lines, tmp / f"paced{i}", paced_core, args.rate, args.paced_s))
                 print(f"  run {i + 1}: {paced_line(runs[-1])}", flush=True)
             print(f"  {paced_summary(runs)}")
         if args.kills > 0:
+            load = os.getloadavg()[0]
             windows = [run_kill(lines, tmp / f"kill{i}", paced_core, args.rate, args.kill_after_s)
                        for i in range(args.kills)]
-            print(f"kill -9 at {args.rate:.0f} frames/s: last frame on disk "
-                  + ", ".join(f"{w:.0f}" for w in windows) + " ms before the kill (goal <= 100 ms)")
-    if not args.repeat:
-        return 0
-    writer_us, rec_us = recorder_cost(frames[:100_000], args.repeat)
-    print(f"recorder's own CPU cost, in-process, median of {args.repeat}: {statistics.median(rec_us):.1f} us/frame "
-          f"(min {min(rec_us):.1f}; python-can's candump writer alone, included: {statistics.median(writer_us):.1f}, "
-          f"min {min(writer_us):.1f}); goal <= 10 us")
+            print(f"kill -9 at {args.rate:.0f} frames/s, {args.kill_after_s:g} s into a paced run: last frame on disk "
+                  + ", ".join(f"{w:.0f}" for w in windows) + f" ms before the kill (goal <= 100 ms; load "
+                  f"{load:.2f}-{os.getloadavg()[0]:.2f})")
+    rec_us = []
+    if args.repeat:
+        writer_us, rec_us = recorder_cost(frames[:100_000], args.repeat)
+        print(f"recorder's own CPU cost, in-process, median of {args.repeat}: {statistics.median(rec_us):.1f} us/frame "
+              f"(min {min(rec_us):.1f}; python-can's candump writer alone, included: {statistics.median(writer_us):.1f}, "
+              f"min {min(writer_us):.1f}); goal <= 10 us")
+    print(f"issue 16's goals (load average now {os.getloadavg()[0]:.2f}):")
+    goals = []
+    if args.repeat:
+        ratio = statistics.median(ours) / statistics.median(base)
+        goals.append((f"bench log / python-can, saturated, ratio of the medians of {args.repeat}", f"{ratio:.2f}",
+                      ">= 0.5", ratio >= 0.5))
+        cost = statistics.median(rec_us)
+        goals.append(("recorder's own CPU cost, median", f"{cost:.1f} us/frame", "<= 10 us", cost <= 10.0))
+    if runs:
+        worst = max(p["max_lag_s"] for p in runs)
+        goals.append((f"paced {args.rate:.0f} frames/s x {args.paced_s:.0f} s: max lag, median of {len(runs)} runs "
+                      f"(worst run)", f"{_ms(statistics.median(p['max_lag_s'] for p in runs))} ms ({_ms(worst)} ms)",
+                      "< 100 ms", statistics.median(p["max_lag_s"] for p in runs) < 0.1))
+    lost = sum(p["sent"] - p["frames"] for p in runs)
+    goals.append(("frames lost (saturated and paced runs)", str(lost), "0", lost == 0))
+    if windows:
+        goals.append((f"kill -9 window, worst of {len(windows)}", f"{max(windows):.0f} ms", "<= 100 ms",
+                      max(windows) <= 100.0))
+    for what, value, goal, met in goals:
+        print(f"  {what:<72} {value:>18}  goal {goal:<9} {'met' if met else 'NOT met'}")
     return 0
 
 
