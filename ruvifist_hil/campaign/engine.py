@@ -55,11 +55,34 @@ def local_workers() -> int:
         return os.cpu_count() or 1
 
 
+def _reachable(address: str) -> None:
+    """OSError at once if nothing listens at a tcp:// scheduler address (Dask's own connect
+    retries a refused connection until its time-out, 10 s, and then says only "timed out")."""
+    import socket
+    from urllib.parse import urlsplit
+
+    url = urlsplit(address if "://" in address else f"tcp://{address}")
+    if url.scheme != "tcp":
+        return  # tls://, ucx://, inproc://: Dask's connect alone
+    try:
+        port = url.port
+    except ValueError:
+        port = None
+    if not url.hostname or port is None:
+        raise OSError(f"{address!r} is not an address of the form tcp://host:port")
+    try:
+        socket.create_connection((url.hostname, port), timeout=10).close()
+    except OSError as exc:
+        raise OSError(f"nothing answers at {url.hostname}:{port} "
+                      f"({exc.strerror or type(exc).__name__}); is the scheduler running?") from None
+
+
 def client_for(workers: int | None, scheduler: str | None):
     """(client, cluster or None): an existing scheduler, else a local cluster."""
     from distributed import Client, LocalCluster
 
     if scheduler:
+        _reachable(scheduler)
         return Client(scheduler, timeout="10s"), None
     cluster = LocalCluster(n_workers=workers or local_workers(), threads_per_worker=1,
                            processes=True, dashboard_address=":0", silence_logs=logging.ERROR,

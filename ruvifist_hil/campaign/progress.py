@@ -62,6 +62,8 @@ class Progress:
             print(self._printed, file=self._stream, flush=True)
 
     def close(self) -> None:
+        if self.done == self._start_done and not hasattr(self, "_printed"):
+            return  # nothing flown in this run (an error, a stop before the first chunk)
         if self._tty:
             self._stream.write("\r" + self.line() + "  \n")
         elif self.line() != getattr(self, "_printed", None):

@@ -68,6 +68,16 @@ class Store:
         _atomic_write(self.dir / "campaign.json", campaign.to_json() + "\n")
         return set()
 
+    def discard(self) -> None:
+        """Remove what :meth:`start` wrote, for a campaign of which no case was flown (the folder
+        itself too if that leaves it empty)."""
+        if self.parts.is_dir() and not any(self.parts.iterdir()):
+            self.parts.rmdir()
+        for name in ("campaign.json", "campaign.yaml"):
+            (self.dir / name).unlink(missing_ok=True)
+        if self.dir.is_dir() and not any(self.dir.iterdir()):
+            self.dir.rmdir()
+
     # ------------------------------------------------------------------ rows
     def add(self, campaign: Campaign, rows: list[dict]) -> None:
         """One finished chunk: a Parquet part (atomically) and its rows appended to the CSV."""

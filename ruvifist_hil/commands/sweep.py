@@ -62,6 +62,14 @@ def main(args: argparse.Namespace) -> int:
         return _err("--out DIR is required to run a campaign (or give a campaign folder with --rerun/--report)")
     from ruvifist_hil.commands.outputs import writable_dir
 
+    if args.workers and not args.scheduler:
+        from ruvifist_hil.campaign.engine import local_workers
+
+        cores = local_workers()
+        if args.workers > cores:  # 64 on 2 cores: 9 min of worker start-up, then a time-out
+            return _err(f"--workers {args.workers}: more than the {cores} cores this process may "
+                        "use (each worker is one single-threaded process: more only compete for "
+                        f"the cores); give at most {cores}, or --scheduler for more machines")
     why = writable_dir(Path(args.out))
     if why:
         return _err(f"--out: {why}")
@@ -102,8 +110,13 @@ def _sweep(args, campaign, store, done: set[int]) -> int:
         outcome = engine.run(campaign, store, todo, progress, stop, workers=args.workers,
                              scheduler=args.scheduler, engine=args.engine)
     except OSError as exc:
-        store.finish()
-        print(f"ruvifist-hil sweep: cannot reach the Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
+        if not done and not store.done():
+            store.discard()  # nothing flown: the same command works again once the cluster does
+        else:
+            store.finish()
+        what = (f"cannot reach the Dask scheduler {args.scheduler}" if args.scheduler
+                else "the local Dask cluster did not start")
+        print(f"ruvifist-hil sweep: {what}: {exc}", file=sys.stderr)
         return 1
     finally:
         progress.close()
