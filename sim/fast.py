@@ -45,7 +45,14 @@ P_MRB = 176  # M_RB, 36, row-major
 P_THRPOS = 212  # thruster positions, 8 x 3
 P_CORN = 236  # hull corners, 8 x 3
 P_COLS = 260  # hull columns: x, y, area
-P_SIZE = P_COLS + 3 * MAX_COLUMNS
+# 1.0 where M_A and M⁻¹ are diagonal and T has RUVIFIST's zero pattern (thrusters 1-4 on X and N,
+# 5-8 on Z, 5-6 on K, 7-8 on M: structured_pattern), as RUVIFIST's are: the submerged derivative
+# then takes the products of the nonzero entries only. Skipping exact ±0 terms of a sum started
+# at +0.0 gives the same float (s + ±0 == s for s != 0, and such a sum is never -0.0), so for
+# finite inputs it is bit for bit the dense loops' result; a non-finite input makes a non-finite
+# derivative either way (the step reports divergence).
+P_SPARSE = P_COLS + 3 * MAX_COLUMNS
+P_SIZE = P_SPARSE + 1
 # Scratch rows: k1..k4, trial state, ESC chain, backup; columns: state + 18 scratch numbers
 # + a 6 x 7 augmented matrix (the mass matrix of a partly wet hull).
 WORK_ROWS, WORK_COLS = 7, N_FULL + 18 + 42
@@ -91,7 +98,24 @@ def pack(vehicle, current_ned=(0.0, 0.0, 0.0), lag: bool = True) -> np.ndarray:
         p[P_THRPOS:P_THRPOS + 24] = vehicle.thruster_positions_m.ravel()
         p[P_CORN:P_CORN + 24] = corners.ravel()
         p[P_COLS:P_COLS + cols.size] = cols.ravel()
+    p[P_SPARSE] = 1.0 if sparse_pattern(vehicle.tcm, vehicle.M_A, vehicle.M_inv) else 0.0
     return p
+
+
+#: Where RUVIFIST's T (2.52) has nonzero entries (rows X Y Z K M N, thrusters 1-8).
+TCM_PATTERN = np.array([[1, 1, 1, 1, 0, 0, 0, 0],
+                        [0, 0, 0, 0, 0, 0, 0, 0],
+                        [0, 0, 0, 0, 1, 1, 1, 1],
+                        [0, 0, 0, 0, 1, 1, 0, 0],
+                        [0, 0, 0, 0, 0, 0, 1, 1],
+                        [1, 1, 1, 1, 0, 0, 0, 0]], dtype=bool)
+
+
+def sparse_pattern(tcm, M_A, M_inv) -> bool:
+    """M_A and M⁻¹ diagonal and T zero outside :data:`TCM_PATTERN` (see P_SPARSE)."""
+    off = ~np.eye(6, dtype=bool)
+    return bool(np.all(np.asarray(tcm)[~TCM_PATTERN] == 0.0) and np.all(np.asarray(M_A)[off] == 0.0)
+                and np.all(np.asarray(M_inv)[off] == 0.0))
 
 
 @_jit
@@ -129,11 +153,23 @@ def derivative_submerged(x, F_ss, p, out):
     gx, gy, gz = p[P_RG], p[P_RG + 1], p[P_RG + 2]
     # τ = T F (2.51)
     rhs = out[N_FULL:N_FULL + 6]  # scratch behind the derivative
-    for i in range(6):
-        s = 0.0
-        for j in range(N_THR):
-            s += p[P_TCM + 8 * i + j] * x[N_BODY + j]
-        rhs[i] = s
+    sparse = p[P_SPARSE] != 0.0
+    if sparse:  # the nonzero entries only, in the dense loop's order (see P_SPARSE)
+        t, f = P_TCM, N_BODY
+        rhs[0] = 0.0 + p[t] * x[f] + p[t + 1] * x[f + 1] + p[t + 2] * x[f + 2] + p[t + 3] * x[f + 3]
+        rhs[1] = 0.0
+        rhs[2] = (0.0 + p[t + 20] * x[f + 4] + p[t + 21] * x[f + 5] + p[t + 22] * x[f + 6]
+                  + p[t + 23] * x[f + 7])
+        rhs[3] = 0.0 + p[t + 28] * x[f + 4] + p[t + 29] * x[f + 5]
+        rhs[4] = 0.0 + p[t + 38] * x[f + 6] + p[t + 39] * x[f + 7]
+        rhs[5] = (0.0 + p[t + 40] * x[f] + p[t + 41] * x[f + 1] + p[t + 42] * x[f + 2]
+                  + p[t + 43] * x[f + 3])
+    else:
+        for i in range(6):
+            s = 0.0
+            for j in range(N_THR):
+                s += p[P_TCM + 8 * i + j] * x[N_BODY + j]
+            rhs[i] = s
     # C_RB(ν)ν = [m ω×v + m ω×(ω×r_g); ω×(I_o ω) + m r_g×(ω×v)]   (2.20)
     wxv_x = qr * w - rr * v; wxv_y = rr * u - pr * w; wxv_z = pr * v - qr * u
     wxr_x = qr * gz - rr * gy; wxr_y = rr * gx - pr * gz; wxr_z = pr * gy - qr * gx
@@ -151,11 +187,15 @@ def derivative_submerged(x, F_ss, p, out):
     a = out[N_FULL + 6:N_FULL + 12]  # scratch
     nur = out[N_FULL + 12:N_FULL + 18]  # scratch: ν_r
     nur[0], nur[1], nur[2], nur[3], nur[4], nur[5] = ur, vr, wr, pr, qr, rr
-    for i in range(6):
-        s = 0.0
-        for j in range(6):
-            s += p[P_MA + 6 * i + j] * nur[j]
-        a[i] = s
+    if sparse:
+        for i in range(6):
+            a[i] = 0.0 + p[P_MA + 7 * i] * nur[i]
+    else:
+        for i in range(6):
+            s = 0.0
+            for j in range(6):
+                s += p[P_MA + 6 * i + j] * nur[j]
+            a[i] = s
     ax, ay, az, bx, by, bz = a[0], a[1], a[2], a[3], a[4], a[5]
     rhs[0] -= qr * az - rr * ay
     rhs[1] -= rr * ax - pr * az
@@ -181,11 +221,15 @@ def derivative_submerged(x, F_ss, p, out):
     for i in range(6):
         rhs[i] += p[P_MA + 6 * i] * acx + p[P_MA + 6 * i + 1] * acy + p[P_MA + 6 * i + 2] * acz
     # ν̇ = M⁻¹ rhs
-    for i in range(6):
-        s = 0.0
-        for j in range(6):
-            s += p[P_MINV + 6 * i + j] * rhs[j]
-        out[7 + i] = s
+    if sparse:
+        for i in range(6):
+            out[7 + i] = 0.0 + p[P_MINV + 7 * i] * rhs[i]
+    else:
+        for i in range(6):
+            s = 0.0
+            for j in range(6):
+                s += p[P_MINV + 6 * i + j] * rhs[j]
+            out[7 + i] = s
     # kinematics: ṗ = R v, q̇ = T_q(q) ω
     out[0] = r00 * u + r01 * v + r02 * w
     out[1] = r10 * u + r11 * v + r12 * w

@@ -88,3 +88,32 @@ def test_every_metric_of_a_run_is_a_column_of_the_results_table():
     assert set(metrics) == set(rows.METRIC_COLUMNS) | set(rows.NOT_COLUMNS)
     row = rows.row(c, s.case, metrics, None)
     assert list(row) == rows.columns(c)
+
+
+def test_the_plants_sparse_derivative_is_the_dense_one_to_the_bit():
+    """RUVIFIST's T, M_A and M⁻¹ are mostly zeros: sim.fast skips those products (P_SPARSE). The
+    campaign's rows equal run_offline's either way; this checks that the skipped terms change no
+    bit of the derivative against the dense loops, on random states with zeros and -0.0 in them."""
+    import sim
+    from sim import fast
+
+    vehicle = sim.load_vehicle()
+    faulted = vehicle.with_changes(tcm=vehicle.tcm * np.array([1, 0.5, 1, 1, 1, 1, 0.25, 1]))
+    rng = np.random.default_rng(3)
+    for v in (vehicle, faulted):
+        p = fast.pack(v, rng.uniform(-0.3, 0.3, 3))
+        assert p[fast.P_SPARSE] == 1.0
+        dense = p.copy()
+        dense[fast.P_SPARSE] = 0.0
+        for k in range(500):
+            x = np.concatenate([rng.uniform(-5, 5, 3) + [0, 0, 20], rng.normal(size=4),
+                                rng.uniform(-2, 2, 6), rng.uniform(-40, 50, 8)])
+            x[3:7] /= np.linalg.norm(x[3:7])
+            x[7 + k % 6], x[13 + k % 8] = 0.0, -0.0
+            forces = rng.uniform(-40, 50, 8)
+            a, b = np.zeros(fast.WORK_COLS), np.zeros(fast.WORK_COLS)
+            fast.derivative_submerged(x, forces, p, a)
+            fast.derivative_submerged(x, forces, dense, b)
+            assert a[:fast.N_FULL].tobytes() == b[:fast.N_FULL].tobytes()
+    off_centre = vehicle.with_changes(r_g=np.array([0.0, 0.0, 0.01]))
+    assert fast.pack(off_centre)[fast.P_SPARSE] == 0.0  # M⁻¹ not diagonal: the dense loops

@@ -45,7 +45,7 @@ def kernel_at(rev: str):
                             capture_output=True, text=True).stdout
     folder = Path(tempfile.mkdtemp(prefix="fast_before_"))
     path = folder / "fast_before.py"
-    path.write_text(source.replace("from . import integrator", "from sim import integrator"))
+    path.write_text(source.replace("from . import ", "from sim import ").replace("from .", "from sim."))
     spec = importlib.util.spec_from_file_location("fast_before", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules["fast_before"] = module
