@@ -83,8 +83,7 @@ def pack(vehicle, current_ned=(0.0, 0.0, 0.0), lag: bool = True) -> np.ndarray:
     p[P_MRB:P_MRB + 36] = vehicle.M_RB.ravel()
     hull = vehicle.hull
     if hull is not None:
-        cols = hull.columns()
-        corners = hull.corners()
+        cols, corners = _hull_geometry(hull)
         p[P_SURF], p[P_BETA], p[P_VHULL] = 1.0, vehicle.B / hull.volume_m3, hull.volume_m3
         reach = np.concatenate([np.linalg.norm(corners, axis=1),
                                 np.linalg.norm(vehicle.thruster_positions_m, axis=1) + vehicle.propeller_radius_m])
@@ -102,6 +101,19 @@ def pack(vehicle, current_ned=(0.0, 0.0, 0.0), lag: bool = True) -> np.ndarray:
     return p
 
 
+_HULLS: dict = {}  # id(hull) -> (hull, columns, corners): a campaign packs thousands of vehicles of one hull
+
+
+def _hull_geometry(hull):
+    """``(hull.columns(), hull.corners())``, computed once per hull object (a frozen dataclass)."""
+    hit = _HULLS.get(id(hull))
+    if hit is None or hit[0] is not hull:
+        if len(_HULLS) > 16:
+            _HULLS.clear()
+        hit = _HULLS[id(hull)] = (hull, hull.columns(), hull.corners())
+    return hit[1], hit[2]
+
+
 #: Where RUVIFIST's T (2.52) has nonzero entries (rows X Y Z K M N, thrusters 1-8).
 TCM_PATTERN = np.array([[1, 1, 1, 1, 0, 0, 0, 0],
                         [0, 0, 0, 0, 0, 0, 0, 0],
@@ -111,11 +123,14 @@ TCM_PATTERN = np.array([[1, 1, 1, 1, 0, 0, 0, 0],
                         [1, 1, 1, 1, 0, 0, 0, 0]], dtype=bool)
 
 
+_OFF_TCM = ~TCM_PATTERN
+_OFF_DIAG = ~np.eye(6, dtype=bool)
+
+
 def sparse_pattern(tcm, M_A, M_inv) -> bool:
     """M_A and M⁻¹ diagonal and T zero outside :data:`TCM_PATTERN` (see P_SPARSE)."""
-    off = ~np.eye(6, dtype=bool)
-    return bool(np.all(np.asarray(tcm)[~TCM_PATTERN] == 0.0) and np.all(np.asarray(M_A)[off] == 0.0)
-                and np.all(np.asarray(M_inv)[off] == 0.0))
+    return not (np.asarray(tcm)[_OFF_TCM].any() or np.asarray(M_A)[_OFF_DIAG].any()
+                or np.asarray(M_inv)[_OFF_DIAG].any())
 
 
 @_jit
