@@ -148,10 +148,19 @@ class HilLaunch:
         """The loopback port of the ``index``-th link of ``role`` ("gcs", "controller")."""
         return [link["address"][1] for link in self.links if link["role"] == role][index]
 
+    @property
+    def controller_url(self) -> str:
+        """Where a controller connects to the sim."""
+        return f"udpout:127.0.0.1:{self.port('controller')}"
+
     def start_controller(self, *args: str, record: Path | None = None, t_max_s: float | None = None,
-                         **popen_kw) -> subprocess.Popen:
-        """``ruvifist-hil control`` on the sim's controller link (:attr:`controller`)."""
-        cmd = cli("control", "--connect", f"udpout:127.0.0.1:{self.port('controller')}", *args)
+                         command: list[str] | None = None, **popen_kw) -> subprocess.Popen:
+        """``ruvifist-hil control`` on the sim's controller link (:attr:`controller`);
+        ``command``: another controller program instead (it connects to :attr:`controller_url`)."""
+        if command is not None:
+            self.controller = self._spawn(command, **popen_kw)
+            return self.controller
+        cmd = cli("control", "--connect", self.controller_url, *args)
         if record is not None:
             cmd += ["--record", str(record)]
         if t_max_s is not None:

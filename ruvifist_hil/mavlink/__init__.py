@@ -18,7 +18,8 @@
 ``persist``     atomic JSON files (mission, parameters)
 ``tlog``        .tlog recorder
 ``vehicle``     ``Autopilot``: all services behind one sans-IO router
-``client``      ground-station side mission client (tests, benchmark, tools)
+``client``      the blocking ground station (``GroundStation``: HEARTBEAT, params,
+                missions, commands) and its mission client (demo, tests, tools)
 ==============  ==================================================================
 
 Services are sans-IO: ``handle(msg, peer, now) -> list[Out]`` and ``poll(now) -> list[Out]``;

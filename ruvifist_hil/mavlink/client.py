@@ -94,14 +94,14 @@ class MissionClient:
 
     def _run(self, transfer: Transfer) -> Transfer:
         """Drive ``transfer`` to its end on the connection."""
-        send = self.conn.mav.send
-        for msg in transfer.start(time.monotonic()):
+        send, recv, clock = self.conn.mav.send, self.conn.recv_match, time.monotonic
+        wants = list(transfer.WANTS)
+        for msg in transfer.start(clock()):
             send(msg)
         while not transfer.done:
-            left = transfer.next_deadline() - time.monotonic()
-            m = self.conn.recv_match(type=list(transfer.WANTS), blocking=True, timeout=left) if left > 0 else None
-            out = transfer.handle(m, time.monotonic()) if m is not None else transfer.poll(time.monotonic())
-            for msg in out:
+            left = transfer.next_deadline() - clock()
+            m = recv(type=wants, blocking=True, timeout=left) if left > 0 else None
+            for msg in transfer.handle(m, clock()) if m is not None else transfer.poll(clock()):
                 send(msg)
         return transfer
 

@@ -1,5 +1,5 @@
 """The HIL rig of the end-to-end tests: sim and controller as real processes on loopback
-(ephemeral ports), a pymavlink ground station; every process is ended, also on failure."""
+(ephemeral ports), the project's ground station; every process is ended, also on failure."""
 from __future__ import annotations
 
 import os
@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from ruvifist_hil.launch import START_TIMEOUT_S, HilLaunch, cli, stop
-from ruvifist_hil.mission.files import load_plan
+from ruvifist_hil.launch import START_TIMEOUT_S, HilLaunch, stop
+from ruvifist_hil.mission.files import Plan, load_plan
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "ruvifist_hil" / "mission" / "plans"
 START_S = START_TIMEOUT_S  # a fresh machine compiles the numba kernels at the first start
-__all__ = ["cli", "kill", "Rig", "START_S", "MISSIONS"]
+__all__ = ["kill", "Rig", "START_S", "MISSIONS"]
 
 
 def kill(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 15.0) -> None:
@@ -72,9 +72,10 @@ class Rig:
     def set_param(self, name: str, value: float) -> float:
         return self.station.set_param(name, value)
 
-    def fly(self, mission: Path) -> list:
-        """The launch sequence's flight: origin, upload, MISSION_START, arm. Returns the items."""
-        plan = load_plan(mission)
+    def fly(self, mission: Path | Plan) -> list:
+        """The launch sequence's flight of a mission file or a Plan: origin, upload, the
+        controller awaited, MISSION_START, arm. Returns the mission items."""
+        plan = mission if isinstance(mission, Plan) else load_plan(mission)
         self.launch.fly(plan)
         return plan.mission
 

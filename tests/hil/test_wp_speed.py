@@ -68,19 +68,14 @@ def test_the_controller_takes_the_vehicle_s_wp_accept_rad_for_items_without_a_ra
 def test_a_ground_station_s_wp_speed_caps_the_mission_the_controller_flies(rig):
     """End to end: sim and controller as real processes (lockstep), a pymavlink ground station
     sets WP_SPEED and flies a 5 m leg; uncapped this leg peaks well above 0.5 m/s."""
-    from pymavlink import mavutil
-
-    from ruvifist_hil.mavlink.client import MissionClient
+    from ruvifist_hil.mission.files import Plan
     from ruvifist_hil.mission.items import waypoint_from_local
 
-    mav = mavutil.mavlink
     r = rig()
     home = VEHICLE_HOME  # the sim's default frame origin
     assert r.set_param("WP_SPEED", 0.25) == pytest.approx(0.25)
     items = [waypoint_from_local(0, 0.0, 0.0, 0.5, home, 0.3), waypoint_from_local(1, 5.0, 0.0, 0.5, home, 0.3)]
-    assert MissionClient(r.gcs).upload(items) == mav.MAV_MISSION_ACCEPTED
-    assert r.command(mav.MAV_CMD_MISSION_START, 0, 0) == mav.MAV_RESULT_ACCEPTED
-    assert r.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    r.fly(Plan(items))  # upload, MISSION_START, arm (each refusal or silence raises)
     speeds = []
 
     def far_along(m) -> bool:

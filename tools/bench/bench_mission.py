@@ -2,11 +2,11 @@
 
 The sim runs as its own process (``ruvifist-hil sim``, physics stepping at 100 Hz in real time
 meanwhile); the ground stations - pymavlink's codec on a plain UDP socket (waiting in select, or
-polling), the sim's fast codec, the project's ground station on pymavlink's mavutil connection
-layer (:class:`~ruvifist_hil.mavlink.client.GroundStation`, the demo's and the tests'), MAVSDK's
-C++ client - get one request answered at a time, as the mission protocol prescribes. For scale, the same run measures a bare UDP
-round trip to an echo process (same interpreter, same loopback), and prints time per item next
-to it.
+polling), the sim's fast codec, a minimal script on pymavlink's mavutil connection layer and the
+project's ground station on it (:class:`~ruvifist_hil.mavlink.client.GroundStation`, the demo's
+and the tests'), MAVSDK's C++ client - get one request answered at a time, as the mission
+protocol prescribes. For scale, the same run measures a bare UDP round trip to an echo process
+(same interpreter, same loopback), and prints time per item next to it.
 
     .venv/bin/python tools/bench/bench_mission.py [--items 1000] [--repeat 9]
 """
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import statistics
 import subprocess
@@ -160,9 +161,48 @@ class Gcs:
         return n
 
 
-def mavutil_times(port: int, items, repeat: int) -> tuple[list[float], list[float]]:
-    """Upload and download times of the project's ground station (``GroundStation``: pymavlink's
-    ``mavutil`` connection read with ``recv_match``, the sans-IO transfers of mission_client.py)."""
+def mavutil_times(port: int, msgs: list, repeat: int) -> tuple[list[float], list[float]]:
+    """Upload and download times of a minimal script on pymavlink's own connection layer
+    (``mavutil.mavlink_connection`` + ``recv_match``, as pymavlink scripts and MAVProxy read; no
+    checks, no retries): the floor of a mavutil client, measured beside the project's."""
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+    try:
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+        ups, downs = [], []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            conn.mav.mission_count_send(1, 1, len(msgs), 0)
+            while True:
+                m = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True, timeout=5)
+                if m is None:
+                    raise SystemExit("mavutil upload: vehicle silent")
+                if m.get_type() == "MISSION_ACK":
+                    assert m.type == mavlink.MAV_MISSION_ACCEPTED, m
+                    break
+                conn.mav.send(msgs[m.seq])
+            ups.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            conn.mav.mission_request_list_send(1, 1, 0)
+            n = conn.recv_match(type="MISSION_COUNT", blocking=True, timeout=5).count
+            for seq in range(n):
+                conn.mav.mission_request_int_send(1, 1, seq, 0)
+                while conn.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=5).seq != seq:
+                    pass
+            conn.mav.mission_ack_send(1, 1, 0, 0)
+            downs.append(time.perf_counter() - t0)
+            assert n == len(msgs)
+        return ups, downs
+    finally:
+        conn.close()
+
+
+def ground_station_times(port: int, items, repeat: int) -> tuple[list[float], list[float]]:
+    """Upload and download times of the project's ground station (``GroundStation``, the demo's
+    and the tests': mavutil + ``recv_match`` driving the sans-IO transfers of mission_client.py,
+    with their checks, timeouts and retries)."""
     from ruvifist_hil.mavlink.client import GroundStation
 
     gcs = GroundStation(f"udpout:127.0.0.1:{port}")
@@ -251,7 +291,8 @@ def main(argv=None) -> int:
                     t0 = time.perf_counter()
                     assert g.download() == args.items
                     downs.append(time.perf_counter() - t0)
-            times["GroundStation, mavutil"] = mavutil_times(port, items, args.repeat)
+            times["pymavlink mavutil, select"] = mavutil_times(port, loaded, args.repeat)
+            times["GroundStation, mavutil"] = ground_station_times(port, items, args.repeat)
             times["MAVSDK (C++ client)"] = mavsdk_times(port, items, args.repeat)
         finally:
             if sim is not None:
@@ -262,7 +303,8 @@ def main(argv=None) -> int:
     print(f"mission transfer, {n} items, UDP loopback, sim process stepping physics at 100 Hz "
           f"(best of {args.repeat}; medians in brackets)")
     print(f"{'':37}{'total s':>9}{'per item us':>13}{'x bare RTT':>12}")
-    for name, _, poll in variants + (("GroundStation, mavutil", False, False), ("MAVSDK (C++ client)", True, True)):
+    for name, _, poll in variants + (("pymavlink mavutil, select", False, False), ("GroundStation, mavutil", False, False),
+                                     ("MAVSDK (C++ client)", True, True)):
         ups, downs = times[name]
         r = prtt if poll else rtt
         for what, v in (("upload", ups), ("download", downs)):

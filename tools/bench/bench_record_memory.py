@@ -20,7 +20,6 @@ relative to the no-record row measured in the same run.
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
@@ -31,13 +30,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from pymavlink import mavutil  # noqa: E402
-
+from ruvifist_hil.launch import HilLaunch  # noqa: E402
+from ruvifist_hil.launch import stop as stop_process  # noqa: E402
+from ruvifist_hil.mission.files import Plan  # noqa: E402
 from ruvifist_hil.mission.geo import DEFAULT_HOME  # noqa: E402
-from ruvifist_hil.launch import cli as _cli, read_line as _read_line, spawn as _spawn, stop as _stop  # noqa: E402
-from ruvifist_hil.mavlink.client import GroundStation, MissionClient  # noqa: E402
 from ruvifist_hil.mission.items import waypoint_from_local  # noqa: E402
-from ruvifist_hil.waiting import WaitNotice  # noqa: E402
 
 IN_MEMORY = r"""
 import sys
@@ -70,34 +67,19 @@ def rss_mb(pid: int) -> float | None:
 
 
 def fly(kind: str, seconds: float, realtime: bool, tmp: Path) -> dict:
-    """One run; returns RSS samples [(wall s, MB)] of the controller and its outcome."""
-    sim_cmd = _cli("sim", "--gcs", "udpin:127.0.0.1:0", "--controller", "udpin:127.0.0.1:0",
-                   "--state-dir", str(tmp / "state"))
-    if not realtime:
-        sim_cmd.append("--lockstep")
-    sim = _spawn(sim_cmd, stdout=subprocess.PIPE, text=True)
-    ctl = gcs = None
+    """One run (the HIL launch sequence, :class:`~ruvifist_hil.launch.HilLaunch`); returns RSS
+    samples [(simulated s, MB)] of the controller and its outcome."""
+    run = HilLaunch(tmp / "state", realtime=realtime, pin=False)
     try:
-        links = json.loads(_read_line(sim, 120.0, WaitNotice(lambda text: None)))["links"]
-        port = {l["role"]: l["address"][1] for l in links}
-        url = f"udpout:127.0.0.1:{port['controller']}"
+        run.start_sim()
         if kind == "in memory":
-            cmd = [sys.executable, "-c", IN_MEMORY, url, str(seconds), "1" if realtime else "0"]
+            ctl = run.start_controller(command=[sys.executable, "-c", IN_MEMORY, run.controller_url, str(seconds),
+                                                "1" if realtime else "0"])
         else:
-            cmd = _cli("control", "--connect", url, "--t-max", str(seconds))
-            if kind == "--record":
-                cmd += ["--record", str(tmp / "rec")]
-            if realtime:
-                cmd.append("--realtime")
-        ctl = _spawn(cmd, stderr=subprocess.DEVNULL)
-        gcs = GroundStation(f"udpout:127.0.0.1:{port['gcs']}", say=lambda text: None)
-        if gcs.wait_heartbeat(120.0, WaitNotice(lambda text: None)) is None:
-            raise RuntimeError("no heartbeat from the sim")
-        assert MissionClient(gcs.conn).upload(survey()) == mavutil.mavlink.MAV_MISSION_ACCEPTED
-        while not gcs.controller_seen:
-            gcs.recv()
-        gcs.command(mavutil.mavlink.MAV_CMD_MISSION_START, 0, 0)
-        gcs.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            ctl = run.start_controller("--t-max", str(seconds), record=tmp / "rec" if kind == "--record" else None,
+                                       stderr=subprocess.DEVNULL)
+        gcs = run.connect()
+        run.fly(Plan(survey()))
         samples, t0 = [], time.monotonic()
         stop = threading.Event()
 
@@ -112,17 +94,14 @@ def fly(kind: str, seconds: float, realtime: bool, tmp: Path) -> dict:
         if kind == "no record":  # no budget without a record: stop it at the same simulated time
             while gcs.t_sim < seconds and ctl.poll() is None:
                 gcs.recv()
-            _stop(ctl)
+            stop_process(ctl)
         while ctl.poll() is None:
             gcs.recv()
         stop.set()
         sampler.join()
         return {"samples": samples, "wall_s": time.monotonic() - t0, "t_sim": gcs.t_sim}
     finally:
-        _stop(ctl)
-        _stop(sim)
-        if gcs is not None:
-            gcs.close()
+        run.close()
 
 
 def main() -> int:
