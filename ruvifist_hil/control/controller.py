@@ -44,7 +44,7 @@ from ruvifist_hil.control.allocation import (Allocator, PwmMap, allocate_pinv_at
 # DEFAULT_PARAMS, PARAM_IDS and PARAM_NAMES are re-exported from here
 from ruvifist_hil.control.params import (BY_ID as _SPEC_BY_ID, BY_NAME as _SPEC, DEFAULT_PARAMS, KERNEL_SLOTS,
                              PARAM_IDS, PARAM_NAMES)
-from ruvifist_hil.control.guidance.los import los, sideslip, wrap_angle
+from ruvifist_hil.control.guidance.los import los_on_leg, sideslip, wrap_angle
 from ruvifist_hil.control.guidance.path import (COL_CUM, COL_D, COL_E, COL_HOLD, COL_N, COL_RADIUS, COL_SEQ,
                             COL_SPEED, COL_TURN, Path)
 from ruvifist_hil.control.guidance.pid import pid_update
@@ -127,7 +127,13 @@ W_NFWD = W_MODE + 1
 W_NREV = W_NFWD + 1
 W_PINV = W_NREV + 1
 W_HINT = W_PINV + 48  # per thruster, the knot index of the last force -> PWM (forward, reverse)
-W_SIZE = W_HINT + 16
+# Memo of the leg's geometry: (dx, dy) of the leg -> its length, angle gamma_p (3.19), cos, sin;
+# and of the distance to the target: (dx, dy) -> hypot. The leg changes at a waypoint, the
+# distance is asked twice a step (progress, then terminal phase): the same inputs give the same
+# floats, so a hit returns what the call would (NaN never hits).
+W_LEG = W_HINT + 16
+W_DIST = W_LEG + 6
+W_SIZE = W_DIST + 3
 
 
 @njit(cache=True)
@@ -138,6 +144,26 @@ def _surge_gate(err_abs, full, zero):
     if err_abs >= zero:
         return 0.0
     return (zero - err_abs) / (zero - full)
+
+
+@njit(cache=True)
+def _leg_geometry(dx, dy, wk):
+    """(length, gamma_p, cos gamma_p, sin gamma_p) of the leg (dx, dy), through the memo at W_LEG
+    (the signs compared too: atan2 tells -0.0 from +0.0)."""
+    if (dx != wk[W_LEG] or dy != wk[W_LEG + 1] or math.copysign(1.0, dx) != math.copysign(1.0, wk[W_LEG])
+            or math.copysign(1.0, dy) != math.copysign(1.0, wk[W_LEG + 1])):
+        gamma = math.atan2(dy, dx)  # (3.19)
+        wk[W_LEG], wk[W_LEG + 1], wk[W_LEG + 2] = dx, dy, math.hypot(dx, dy)
+        wk[W_LEG + 3], wk[W_LEG + 4], wk[W_LEG + 5] = gamma, math.cos(gamma), math.sin(gamma)
+    return wk[W_LEG + 2], wk[W_LEG + 3], wk[W_LEG + 4], wk[W_LEG + 5]
+
+
+@njit(cache=True)
+def _distance(dx, dy, wk):
+    """math.hypot(dx, dy) through the memo at W_DIST."""
+    if dx != wk[W_DIST] or dy != wk[W_DIST + 1]:
+        wk[W_DIST], wk[W_DIST + 1], wk[W_DIST + 2] = dx, dy, math.hypot(dx, dy)
+    return wk[W_DIST + 2]
 
 
 @njit(cache=True)
@@ -162,9 +188,9 @@ def _progress(t, x, speed, k, wp, w):
         return k, -1.0
     xa, ya, _ = _leg_start(k, x, wp, w)
     xb, yb = wp[k, COL_N], wp[k, COL_E]
-    leg = math.hypot(xb - xa, yb - ya)
+    leg = _leg_geometry(xb - xa, yb - ya, w)[0]
     x_e = ((x[0] - xa) * (xb - xa) + (x[1] - ya) * (yb - ya)) / leg if leg > 1e-6 else 0.0
-    dist = math.hypot(xb - x[0], yb - x[1])
+    dist = _distance(xb - x[0], yb - x[1], w)
     radius = wp[k, COL_RADIUS]
     stop = k == n - 1 or wp[k, COL_TURN] > w[P_STOPTURN] or wp[k, COL_HOLD] > 0.0
     if dist > radius:
@@ -228,15 +254,15 @@ def control_step(t, x, k, wp, wk, pmap):
     kk = min(k, n - 1)
     xa, ya, za = _leg_start(kk, x, wp, wk)
     xb, yb, zb = wp[kk, COL_N], wp[kk, COL_E], wp[kk, COL_D]
-    leg = math.hypot(xb - xa, yb - ya)
+    leg, gamma_p, cos_g, sin_g = _leg_geometry(xb - xa, yb - ya, wk)
     # side-slip (3.24), low-passed so that the sway of a turn does not feed back into heading
     wk[W_ST + S_BETA] += (sideslip(u, v, wk[P_BETA_MIN]) - wk[W_ST + S_BETA]) * min(dt / max(
         wk[P_BETA_TAU], 1e-9), 1.0)
     beta = wk[P_CRAB] * wk[W_ST + S_BETA]
     if leg > 1e-6:
         lookahead = wk[P_LOOKAHEAD] + wk[P_LATIME] * max(u, 0.0)
-        x_e, y_e, gamma, psi_d = los(x[0], x[1], xa, ya, xb, yb, lookahead, beta)
-        u_along = vn * math.cos(gamma) + ve * math.sin(gamma)
+        x_e, y_e, gamma, psi_d = los_on_leg(x[0], x[1], xa, ya, gamma_p, cos_g, sin_g, lookahead, beta)
+        u_along = vn * cos_g + ve * sin_g
         frac = min(max(x_e / leg, 0.0), 1.0)
     else:  # zero-length leg (already at the waypoint): hold heading
         x_e, y_e, gamma, psi_d = 0.0, 0.0, psi, psi
@@ -250,7 +276,7 @@ def control_step(t, x, k, wp, wk, pmap):
     # terminal phase at a stop point: face the point (or back onto it when it is behind: no
     # U-turn for an overshoot), surge on the distance along the heading; hold the heading
     # inside half the acceptance radius, where the bearing is meaningless
-    dist = math.hypot(xb - x[0], yb - x[1])
+    dist = _distance(xb - x[0], yb - x[1], wk)
     # near it, past it along-track, or a leg of zero length (holding a point)
     terminal = j == kk and (dist < wk[P_CAPTURE] or x_e > leg or leg <= 1e-6)
     if terminal:
@@ -319,8 +345,8 @@ def control_step(t, x, k, wp, wk, pmap):
     wk[W_DIAG + 3] = k
     wk[W_DIAG + 4], wk[W_DIAG + 5], wk[W_DIAG + 6] = x_e, y_e, to_go
     wk[W_DIAG + 7], wk[W_DIAG + 8], wk[W_DIAG + 9], wk[W_DIAG + 10] = gamma, psi_d, e_psi, gate
-    wk[W_DIAG + 11] = xa + x_e * math.cos(gamma) if leg > 1e-6 else xb
-    wk[W_DIAG + 12] = ya + x_e * math.sin(gamma) if leg > 1e-6 else yb
+    wk[W_DIAG + 11] = xa + x_e * cos_g if leg > 1e-6 else xb
+    wk[W_DIAG + 12] = ya + x_e * sin_g if leg > 1e-6 else yb
     wk[W_DIAG + 13], wk[W_DIAG + 14] = z_ref, e_z
     wk[W_DIAG + 15], wk[W_DIAG + 16], wk[W_DIAG + 17] = phi, theta, psi
     return k
@@ -388,7 +414,8 @@ class Controller:
         self._state = w[W_ST:W_DIAG]
         curves = (pwm_map.thrust_fwd, pwm_map.pwm_fwd, pwm_map.thrust_rev, pwm_map.pwm_rev)
         w[W_NFWD], w[W_NREV] = len(pwm_map.thrust_fwd), len(pwm_map.thrust_rev)
-        w[W_HINT:W_SIZE] = 1.0  # any start is right (the search walks from it), this one is near 0 N
+        w[W_HINT:W_LEG] = 1.0  # any start is right (the search walks from it), this one is near 0 N
+        w[W_LEG:W_SIZE] = math.nan  # empty memos
         self._pmap = np.zeros((4, max(len(c) for c in curves)))
         for row, curve in zip(self._pmap, curves):
             row[:len(curve)] = curve

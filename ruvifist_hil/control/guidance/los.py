@@ -46,7 +46,14 @@ def los(x: float, y: float, xk: float, yk: float, xk1: float, yk1: float,
         path-tangential angle (3.19) and the desired heading (3.25), rad, wrapped to (-pi, pi].
     """
     gamma_p = math.atan2(yk1 - yk, xk1 - xk)  # (3.19)
-    c, s = math.cos(gamma_p), math.sin(gamma_p)
+    return los_on_leg(x, y, xk, yk, gamma_p, math.cos(gamma_p), math.sin(gamma_p), lookahead_m, beta)
+
+
+@njit(cache=True)
+def los_on_leg(x: float, y: float, xk: float, yk: float, gamma_p: float, c: float, s: float,
+               lookahead_m: float, beta: float):
+    """:func:`los` of a leg whose angle gamma_p (3.19) and its cosine and sine are known (the
+    controller keeps them while the leg does not change)."""
     dx, dy = x - xk, y - yk
     x_e = dx * c + dy * s  # (3.20)
     y_e = -dx * s + dy * c  # (3.21)
