@@ -266,7 +266,7 @@ def _ms(x) -> str:
 def paced_line(p: dict) -> str:
     lost = p["sent"] - p["frames"]
     return (f"lag p50 {_ms(p['p50_s'])} / p99 {_ms(p['p99_s'])} / max {_ms(p['max_lag_s'])} ms, "
-            f"frames over 100 ms {100 * p['over_100ms']:.1f} %, lost {lost} of {p['sent']}  "
+            f"frames over 100 ms {100 * p['over_100ms']:.1f} %, lost {lost}; sent {p['sent']}  "
             f"(load {p['load']:.2f}; server late <= {_ms(p['server_late_s'])} ms"
             + ("" if p.get("disk_max_write_s") is None else f"; longest disk write {_ms(p['disk_max_write_s'])} ms")
             + ")")
