@@ -92,16 +92,22 @@ def test_a_qgc_survey_is_read_as_mavsdk_reads_it_and_flown_item_for_item(vehicle
     assert [fields(i) for i in imported.geofence_items] == [fields(i) for i in ours.fence]
     assert [fields(i) for i in imported.rally_items] == [fields(i) for i in ours.rally]
     ap = sim.server.autopilot
-    ap.params.set("HOME_LAT", ours.home.lat_deg)  # the plan's home becomes the vehicle's (as the demo does)
-    ap.params.set("HOME_LON", ours.home.lon_deg)
+
+    def set_home():  # the plan's home becomes the vehicle's (as the demo does), on the sim's thread
+        ap.params.set("HOME_LAT", ours.home.lat_deg)
+        ap.params.set("HOME_LON", ours.home.lon_deg)
+
+    sim.call(set_home)
     raw.upload_mission(imported.mission_items)
     raw.upload_geofence(imported.geofence_items)
     raw.upload_rally_points(imported.rally_items)
-    assert [fields(i) for i in ap.mission.items] == [fields(i) for i in imported.mission_items]
-    assert [fields(i) for i in ap.mission.fence_items] == [fields(i) for i in imported.geofence_items]
-    assert [fields(i) for i in ap.mission.rally_items] == [fields(i) for i in imported.rally_items]
+    items, fence, rally = sim.call(lambda: (list(ap.mission.items), list(ap.mission.fence_items),
+                                            list(ap.mission.rally_items)))
+    assert [fields(i) for i in items] == [fields(i) for i in imported.mission_items]
+    assert [fields(i) for i in fence] == [fields(i) for i in imported.geofence_items]
+    assert [fields(i) for i in rally] == [fields(i) for i in imported.rally_items]
     # fly what the vehicle stored (offline: the same controller and plant as the HIL run)
-    stored = [MissionItem(*(getattr(i, f) for f in MissionItem._fields)) for i in ap.mission.items]
+    stored = [MissionItem(*(getattr(i, f) for f in MissionItem._fields)) for i in items]
     result = run_offline(stored, ours.home)
     waypoints = [i.seq for i in imported.mission_items if i.command == mavlink.MAV_CMD_NAV_WAYPOINT]
     assert result.metrics["completed"], result.metrics["stop_reason"]

@@ -3,6 +3,7 @@ import math
 import random
 import socket
 import threading
+import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
@@ -105,10 +106,9 @@ def test_two_ground_stations_uploading_at_once_one_is_denied_nothing_mixed(sim, 
     thread.start()
     try:
         svc = sim.server.autopilot.mission
-        for _ in range(1000):
-            if svc.upload is not None:
-                break
-            threading.Event().wait(0.005)
+        deadline = time.monotonic() + 30.0
+        while not sim.call(lambda: svc.upload is not None):  # read on the sim's thread
+            assert time.monotonic() < deadline, "ground station a's upload never started"
         assert MissionClient(b).upload(b_items) == mavlink.MAV_MISSION_DENIED
     finally:
         thread.join(30)
