@@ -107,6 +107,8 @@ def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Ev
         cj = campaign.to_json()
         futures = {}
         for chunk in chunks(campaign, todo, workers or n_workers):
+            if stop.is_set():  # a signal while submitting: what was submitted is cancelled below
+                break
             # the key names the cases (a scheduler that still holds a key answers with its result)
             which = hashlib.sha256(repr((engine, chunk)).encode()).hexdigest()[:12]
             fut = client.submit(run_chunk, cj, chunk, engine, pure=False,
@@ -114,6 +116,7 @@ def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Ev
             futures[fut.key] = (fut, chunk)
             fut.add_done_callback(finished.put)
         pending = set(futures)
+        interrupted = stop.is_set()
         while pending and not stop.is_set():
             try:
                 fut = finished.get(timeout=0.25)
@@ -136,7 +139,7 @@ def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Ev
             progress.update(len(rows), n_fail)
         if pending:
             client.cancel([futures[k][0] for k in pending])
-        return Outcome(done, failures, bool(pending))
+        return Outcome(done, failures, bool(pending) or interrupted)
     finally:
         client.close()
         if cluster is not None:

@@ -89,6 +89,10 @@ OTHER_FACTORS: dict[str, FactorKind] = {
                          integer=True),
     "fault_gain": _F("force of the faulty thruster as a share of its command (0: dead)", 0.0, 0.0, 1.0),
 }
+#: Cases of one campaign at most. The sweep process holds the list of cases to fly and a future
+#: per chunk (84 million cases: 5 GB and 10 minutes of submitting before the first case flew, in
+#: operator trial 7); a million is ~20 CPU-hours of the L-shape and ~2.5 GB of results.
+MAX_CASES = 1_000_000
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 TOP_KEYS = ("name", "missions", "vehicle", "allocation", "t_max_s", "samples", "seed", "factors",
             "success")
@@ -376,6 +380,11 @@ def _campaign(tree: Any, base_dir: Path) -> Campaign:
     if samples > 1 and not any(f.random for f in factors):
         raise CampaignError(f"'samples' is {samples} but no factor is a distribution: every sample "
                             "would be the same case")
+    n_cases = len(missions) * samples * math.prod(len(f.grid) for f in factors if not f.random)
+    if n_cases > MAX_CASES:
+        raise CampaignError(f"the campaign has {n_cases:,} cases ({len(missions)} missions x the "
+                            f"grid x {samples} samples); at most {MAX_CASES:,} in one campaign: "
+                            "fewer samples or grid values, or several campaign files")
     success = tree.get("success", {"completed": True}) or {}
     if not isinstance(success, dict):
         raise CampaignError(f"'success' is {success!r}; expected a mapping (completed, limits)")

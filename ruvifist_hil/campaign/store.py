@@ -23,6 +23,50 @@ class StoreError(ValueError):
     """A results directory that cannot take this campaign (another campaign, not resumable)."""
 
 
+#: Disk of the results, bytes (measured with pandas/pyarrow on the example campaign's rows, 37
+#: columns): per row and column ~15 in results.csv and ~5 in each Parquet copy (results.parquet,
+#: parts/), rounded up; and per Parquet file ~23 kB of its own (schema, metadata, statistics).
+BYTES_PER_CELL = 30
+BYTES_PER_PART = 25_000
+
+
+def estimate_bytes(campaign: Campaign, workers: int = 2) -> int:
+    """About how much disk the results of ``campaign`` take (reruns and report not counted), with
+    the chunks of :func:`.engine.chunks` on ``workers`` workers (a part per chunk)."""
+    import math
+
+    from .engine import CHUNK_MAX
+    from .rows import columns
+
+    n = campaign.n_cases
+    per_mission = math.ceil(n / len(campaign.missions))
+    chunk = min(CHUNK_MAX, max(4, math.ceil(per_mission / (8 * workers))))
+    parts = len(campaign.missions) * math.ceil(per_mission / chunk) + 1
+    return n * len(columns(campaign)) * BYTES_PER_CELL + parts * BYTES_PER_PART
+
+
+def disk_shortfall(campaign: Campaign, out_dir: str | Path, free: int | None = None) -> str | None:
+    """Why the results would not fit on the disk of ``out_dir`` (None if they do)."""
+    import shutil
+
+    need = estimate_bytes(campaign)
+    if free is None:
+        where = next(p for p in (Path(out_dir).absolute(), *Path(out_dir).absolute().parents) if p.exists())
+        free = shutil.disk_usage(where).free
+    if need <= free:
+        return None
+    return (f"the results of {campaign.n_cases:,} cases need about {_size(need)} and {out_dir} has "
+            f"{_size(free)} free: fewer cases, or --out on a larger disk")
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    raise AssertionError  # pragma: no cover
+
+
 class Store:
     def __init__(self, out_dir: str | Path) -> None:
         self.dir = Path(out_dir)

@@ -52,7 +52,7 @@ def _err(text: str) -> int:
 
 def main(args: argparse.Namespace) -> int:
     from ruvifist_hil.campaign.spec import CampaignError, load_campaign
-    from ruvifist_hil.campaign.store import Store, StoreError
+    from ruvifist_hil.campaign.store import Store, StoreError, disk_shortfall
 
     if args.rerun:
         return _rerun(args)
@@ -75,6 +75,9 @@ def main(args: argparse.Namespace) -> int:
         return _err(f"--out: {why}")
     try:
         campaign = load_campaign(args.source)
+        short = disk_shortfall(campaign, args.out)
+        if short:
+            return _err(short)
         store = Store(args.out)
         done = store.start(campaign, Path(args.source).read_text(), args.resume)
     except (CampaignError, StoreError) as exc:
@@ -93,8 +96,10 @@ def _sweep(args, campaign, store, done: set[int]) -> int:
         table = store.table()
         failures = int((~table["success"].astype(bool)).sum())
     where = args.scheduler or f"a local Dask cluster of {args.workers or engine.local_workers()} workers"
-    print(f"{campaign.name}: {total} cases ({len(done)} done, {len(todo)} to fly) on {where}",
-          flush=True)
+    from ruvifist_hil.campaign.store import _size, estimate_bytes
+
+    print(f"{campaign.name}: {total} cases ({len(done)} done, {len(todo)} to fly) on {where}; "
+          f"results about {_size(estimate_bytes(campaign))}", flush=True)
     stop = threading.Event()
 
     def on_signal() -> None:  # Ctrl-C, SIGTERM, SIGHUP: finished cases are kept

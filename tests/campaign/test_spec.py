@@ -33,6 +33,8 @@ GOOD = "missions: [straight]\n"
     ("missions: [straight]\nsuccess: {max_cross_track_m: -1}\n", ["success.max_cross_track_m", ">= 0"]),
     ("missions: [straight]\nfactors:\n  mass: 1.0\n  mass: 2.0\n", ["line 4", "'mass' is given twice"]),
     ("missions: [l_shap]\n", ["missions[0]", "'l_shap'", "packaged", "l_shape"]),
+    ("missions: [l_shape]\nsamples: 1000000\nfactors: {current_speed_mps: [0, 0.1], mass: {normal: [1, 0.05]}}\n",
+     ["2,000,000 cases", "at most 1,000,000"]),
 ])
 def test_a_wrong_campaign_is_one_line_naming_it(text, words):
     with pytest.raises(CampaignError) as err:
@@ -111,3 +113,14 @@ def test_an_out_folder_with_other_files_is_refused_and_left_as_it_was(tmp_path, 
             (folder / name).write_text(GOOD)
         assert Store(folder).start(loads_campaign(GOOD), GOOD, False) == set()
         assert (folder / "campaign.json").exists()
+
+
+def test_results_that_would_not_fit_on_the_disk_are_refused_with_the_estimate(tmp_path, capsys):
+    from ruvifist_hil.campaign.store import disk_shortfall, estimate_bytes
+
+    c = loads_campaign("missions: [straight]\nsamples: 1000\nfactors: {mass: {normal: [1, 0.05]}}\n")
+    need = estimate_bytes(c)
+    assert disk_shortfall(c, tmp_path, free=need) is None
+    why = disk_shortfall(c, tmp_path / "new" / "out", free=need // 2)
+    assert why.startswith("the results of 1,000 cases need about ") and "free" in why
+    assert disk_shortfall(c, tmp_path / "new" / "out") is None  # this disk: the nearest folder that exists

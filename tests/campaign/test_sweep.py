@@ -142,3 +142,13 @@ def test_a_stop_while_the_cluster_starts_submits_nothing_and_keeps_the_folder_re
     assert outcome.interrupted and outcome.done == 0
     assert submitted == []
     assert Store(tmp_path / "out").done() == set()
+
+
+def test_the_disk_estimate_checked_before_a_start_is_above_what_the_results_take(campaign_file,
+                                                                                reference_run):
+    from ruvifist_hil.campaign.spec import load_campaign
+    from ruvifist_hil.campaign.store import estimate_bytes
+
+    used = sum(p.stat().st_size for p in reference_run.rglob("*") if p.is_file()
+               and "report" not in p.parts and "cases" not in p.parts)
+    assert used <= estimate_bytes(load_campaign(campaign_file)) <= 4 * used
