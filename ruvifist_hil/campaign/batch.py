@@ -117,7 +117,8 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, SER, EXT, XLAST
     cmd = np.empty(_N_THR)
     applied = np.empty(_N_THR)
     f_ss = np.empty(_N_THR)
-    backup = np.empty(X.shape[1])
+    n_x = X.shape[1]
+    backup = np.empty(n_x)
     for i in range(n_cases):
         x = X[i]
         p = P[i]
@@ -138,17 +139,18 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, SER, EXT, XLAST
         for k in range(n_max):
             t = k * dt
             k_wp = ctl.packed_step(t, x, k_wp, wp, cw, pmap)  # reads x[:13]; no view
-            # what metrics_of reads of the record row t | x | diagnostics | thrust | PWM
-            row = ser[k]
-            row[S_CROSS] = cw[_D_CROSS]
-            row[S_DEPTH] = cw[_D_DEPTH]
+            # what metrics_of reads of the record row t | x | diagnostics | thrust | PWM (indexed,
+            # not through a row view: a view costs two atomic reference-count updates)
+            ser[k, S_CROSS] = cw[_D_CROSS]
+            ser[k, S_DEPTH] = cw[_D_DEPTH]
             for j in range(_N_THR):
-                row[S_THRUST + j] = x[_N_BODY + j]
+                ser[k, S_THRUST + j] = x[_N_BODY + j]
             z_min = _min(z_min, x[2])
             z_max = _max(z_max, x[2])
             roll_max = _max(roll_max, abs(cw[_D_ROLL]))
             pitch_max = _max(pitch_max, abs(cw[_D_PITCH]))
-            backup[:] = x
+            for j in range(n_x):
+                backup[j] = x[j]
             finite = True
             for j in range(_N_THR):
                 v = cw[_W_PWM + j]
@@ -169,7 +171,8 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, SER, EXT, XLAST
                     applied[j] = cmd[j]
             fast.steady_thrust(applied, grid, f_ss)
             if fast.step(x, f_ss, p, dt, work) < 0:
-                x[:] = backup
+                for j in range(n_x):
+                    x[j] = backup[j]
                 status, steps = ST_DIVERGED, k + 1
                 break
             seq = cw[_D_REACHED]
