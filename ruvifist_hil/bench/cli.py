@@ -32,6 +32,18 @@ class StopFlag:
         return self.reason is not None
 
 
+def _bitrate(text: str) -> int:
+    """A classic CAN bit rate in bit/s (a typo such as -5 or 5000000 reached the driver)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 5_000 <= value <= 1_000_000:
+        raise argparse.ArgumentTypeError(f"expected a CAN bit rate in bit/s from 5000 to 1000000 "
+                                         f"(e.g. 500000), got {text!r}")
+    return value
+
+
 def _host_port(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
     if not sep or not port.isdigit():
@@ -53,7 +65,7 @@ def register(subparsers) -> None:
     where.add_argument("--serve-slcan", type=_host_port, metavar="HOST:PORT",
                        help="serve the nodes as an SLCAN adapter on TCP (python-can slcan, socket://HOST:PORT)")
     em.add_argument("--channel", default="can0", help="CAN channel (default can0)")
-    em.add_argument("--bitrate", type=int, default=None)
+    em.add_argument("--bitrate", type=_bitrate, default=None, help="bit/s, e.g. 500000 (what the nodes use)")
     em.add_argument("--host", help="with --interface socketcand: the socketcand server host")
     em.add_argument("--port", type=int, help="with --interface socketcand: the socketcand server port")
     em.add_argument("--script", default="thesis_ch7",
@@ -70,7 +82,7 @@ def register(subparsers) -> None:
     lg = sub.add_parser("log", help="record a bench session from any python-can interface")
     lg.add_argument("--interface", required=True)
     lg.add_argument("--channel", required=True)
-    lg.add_argument("--bitrate", type=int, default=None)
+    lg.add_argument("--bitrate", type=_bitrate, default=None, help="bit/s, e.g. 500000 (what the nodes use)")
     lg.add_argument("--host", help="socketcand server host")
     lg.add_argument("--port", type=int, help="socketcand server port")
     lg.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
@@ -347,8 +359,15 @@ def cmd_report(args) -> int:
     if not tests:
         return _error("report", "no test found: the log needs a rest period, load steps held for "
                       f"{args.min_plateau_s:g} s or more, and the load removed again")
+    health = None
+    if args.source is not None and args.source.is_dir():
+        try:
+            health = json.loads((args.source / "health.json").read_text())
+        except (OSError, ValueError):  # no health.json (a copied log), or one being rewritten
+            health = None
     try:
-        data = report.write_report(tests, rig, out, source, plot=not args.no_plot, series=series)
+        data = report.write_report(tests, rig, out, source, plot=not args.no_plot, series=series,
+                                   health=health)
     except OSError as exc:
         return _error("report", f"cannot write the report to {out}: {exc.strerror or exc}")
     print(json.dumps(data, indent=2) if args.json else report.format_report(data), end="" if not args.json else "\n")

@@ -76,6 +76,54 @@ def build_report(tests: list[BenchTest], rig: RigGeometry, source: str) -> dict[
     }
 
 
+#: what each node of the bench measures (docs/can_bench.md)
+NODE_ROLES = {1: "held joint", 2: "free joint", 3: "Fd load cell", 4: "tension load cell"}
+_STOPPED = 4  # NodeState STOPPED (bench.dbc's NodeStateTable, CANopen's too)
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def session_summary(health: dict[str, Any]) -> dict[str, Any]:
+    """How the session went, in words, from its ``health.json``: how it ended, and each node's
+    dropouts (measured in time, per stream) and faults; a fine node gets no line."""
+    reason = health.get("reason") or "not closed (the logger was killed or is still running)"
+    if health.get("running", False):
+        reason = "not closed (the logger was killed or is still running)"
+    lines = []
+    not_stopped = []
+    for key, n in sorted(health.get("nodes", {}).items(), key=lambda kv: int(kv[0])):
+        node = int(key)
+        said = []
+        for stream in ("data", "heartbeat"):
+            d = (n.get("dropouts") or {}).get(stream) or {}
+            if d.get("dropouts"):
+                listed = d.get("list") or []
+                total = sum(x.get("duration_s") or 0.0 for x in listed)
+                ongoing = any(x.get("ongoing") for x in listed)
+                said.append(f"{stream} stopped {_plural(d['dropouts'], 'time')}"
+                            + (f", {total:.2f} s in all" if listed else "")
+                            + f" ({d.get('missing_frames', 0)} frames missing"
+                            + (", still silent at the end)" if ongoing else ")"))
+        for field, word in (("counter_gaps", "counter gap"), ("checksum_failures", "checksum failure"),
+                            ("out_of_range", "value out of range"), ("wrong_dlc", "wrong DLC"),
+                            ("babbling_episodes", "babbling episode")):
+            if n.get(field):
+                said.append(_plural(n[field], word).replace("value out of ranges", "values out of range"))
+        if n.get("lost"):
+            said.append("lost at the end")
+        if n.get("node_state") != _STOPPED:
+            not_stopped.append(node)
+        if said:
+            lines.append(f"node {node} ({NODE_ROLES.get(node, 'unknown role')}): {'; '.join(said)}")
+    if not_stopped and "closed the connection" in reason:
+        lines.append(f"node{'s' if len(not_stopped) > 1 else ''} {', '.join(map(str, not_stopped))} "
+                     "had not reported STOPPED when the connection closed: the nodes or their "
+                     "server stopped in the middle of the session")
+    return {"end": reason, "frames": health.get("frames"), "nodes": lines}
+
+
 def format_report(report: dict[str, Any]) -> str:
     """Plain-text tables in the thesis layout."""
     lines = [f"Bench report ({report['source']})", ""]
@@ -106,6 +154,10 @@ def format_report(report: dict[str, Any]) -> str:
         for t in preloads:
             p = t["preload"]
             lines.append(f"  {t['name']:22} {p['before_kg']:11.2f} {p['after_kg']:10.2f} {p['loss_percent']:6.1f}%")
+    session = report.get("session")
+    if session:
+        lines += ["", f"Session: {session['frames']} frames, ended: {session['end']}"]
+        lines += [f"  {line}" for line in session["nodes"]] or ["  every node: no dropout, no fault"]
     return "\n".join(lines) + "\n"
 
 
@@ -179,7 +231,7 @@ def plot_test_vs_time(test: BenchTest, series, rig: RigGeometry, path: Path) -> 
 
 
 def write_report(tests: list[BenchTest], rig: RigGeometry, out_dir: str | Path, source: str,
-                 plot: bool = True, series=None) -> dict[str, Any]:
+                 plot: bool = True, series=None, health: dict | None = None) -> dict[str, Any]:
     """Write ``report.json``, ``report.txt`` and the PNGs into ``out_dir``; return the report.
 
     With ``series`` (the session's samples, :mod:`~ruvifist_hil.bench.sessions`), each test
@@ -188,6 +240,8 @@ def write_report(tests: list[BenchTest], rig: RigGeometry, out_dir: str | Path, 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     report = build_report(tests, rig, source)
+    if health is not None:  # a session directory: how it went (health.json), in words
+        report["session"] = session_summary(health)
     report["figures"] = []
     if plot and report["tests"]:
         plot_opening_vs_torque(report, out_dir / FIGURE_PNG)

@@ -130,3 +130,59 @@ def test_no_bench_error_says_error_colon_like_no_other_command_does(capsys, tmp_
         code, _, err = run(capsys, *argv)
         assert code == 2, (argv, err)
         assert err.startswith(f"ruvifist-hil bench {command}: ") and "error:" not in err, (argv, err)
+
+
+@pytest.mark.parametrize("bitrate", ["-5", "0", "5000000", "fast"])
+def test_log_and_emulate_refuse_a_bitrate_no_can_bus_has(capsys, tmp_path, bitrate):
+    """Operator trial 7: --bitrate -5 was taken (the virtual bus logged on, pcan got 123)."""
+    for command in (["log", "--interface", "virtual", "--channel", "v", "--out", str(tmp_path / "s")],
+                    ["emulate", "--interface", "virtual", "--channel", "v"]):
+        with pytest.raises(SystemExit) as exit_:
+            main(["bench", *command, "--bitrate", bitrate])
+        assert exit_.value.code == 2
+        assert "CAN bit rate in bit/s from 5000 to 1000000" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
+
+
+def _health(running=False, reason="socketcand server closed the connection", **node1):
+    node = {"node_state": 5, "dropouts": {"data": {"dropouts": 0}, "heartbeat": {"dropouts": 0}}}
+    return {"running": running, "reason": reason, "frames": 1072,
+            "nodes": {"1": {**node, **node1}, "2": dict(node), "3": {**node, "node_state": 4}}}
+
+
+def test_the_report_says_in_words_how_the_session_ended_and_which_node_dropped_out():
+    """Operator trial 7: the emulator killed mid-test ended the log with exit 0 ('server closed
+    the connection') and a dropout was only in events.jsonl: the report said neither."""
+    from ruvifist_hil.bench.report import session_summary
+
+    s = session_summary(_health())
+    assert s["end"] == "socketcand server closed the connection"
+    assert s["nodes"] == ["nodes 1, 2 had not reported STOPPED when the connection closed: the "
+                          "nodes or their server stopped in the middle of the session"]
+    drop = {"data": {"dropouts": 1, "missing_frames": 100, "list": [
+                {"duration_s": 1.0, "ongoing": False}]},
+            "heartbeat": {"dropouts": 2, "missing_frames": 12, "list": [
+                {"duration_s": 1.0, "ongoing": False}, {"duration_s": 0.3, "ongoing": True}]}}
+    s = session_summary(_health(reason="--duration reached", dropouts=drop, counter_gaps=3,
+                                checksum_failures=1, lost=True))
+    assert s["nodes"] == ["node 1 (held joint): data stopped 1 time, 1.00 s in all (100 frames "
+                          "missing); heartbeat stopped 2 times, 1.30 s in all (12 frames missing, "
+                          "still silent at the end); 3 counter gaps; 1 checksum failure; lost at the end"]
+    assert session_summary(_health(running=True))["end"].startswith("not closed")
+
+
+def test_a_session_report_ends_with_its_summary(capsys, tmp_path):
+    """The report of a session directory carries its health.json in words (text and JSON)."""
+
+    from ruvifist_hil.bench import report
+    from ruvifist_hil.bench.geometry import load_rig
+    from ruvifist_hil.bench.results import from_printed
+    from ruvifist_hil.bench.thesis_data import TESTS
+
+    rig = load_rig(None)
+    data = report.write_report([from_printed(TESTS[0], rig)], rig, tmp_path, "s", plot=False,
+                               health=_health())
+    text = (tmp_path / report.REPORT_TEXT).read_text()
+    assert "Session: 1072 frames, ended: socketcand server closed the connection" in text
+    assert "nodes 1, 2 had not reported STOPPED" in text
+    assert json.loads((tmp_path / report.REPORT_JSON).read_text())["session"] == data["session"]
