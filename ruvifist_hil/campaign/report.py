@@ -68,6 +68,44 @@ def sensitivity(df, factors: list[str]) -> list[dict]:
     return sorted(out, key=lambda r: -1.0 if math.isnan(r["eta2"]) else -r["eta2"])
 
 
+def envelope_table(df) -> list[dict]:
+    """The current envelope in numbers, per direction the current flows towards (its grid
+    values, or 30-degree sectors of drawn ones): the largest speed up to which every case at
+    that speed and below succeeded, and the success rate at each speed above it."""
+    speed = df["current_speed_mps"].astype(float).to_numpy()
+    direction = np.mod(df["current_direction_deg"].astype(float).to_numpy(), 360.0)
+    ok = df["success"].astype(bool).to_numpy()
+    d_vals = np.unique(direction)
+    centres = d_vals if len(d_vals) <= 24 else np.arange(0.0, 360.0, 30.0)
+    d_idx = np.argmin(np.abs(((direction[:, None] - centres[None, :]) + 180.0) % 360.0 - 180.0), axis=1)
+    s_vals = np.unique(speed)
+    s_key = speed if len(s_vals) <= 12 else None
+    out = []
+    for i, centre in enumerate(centres):
+        sel = d_idx == i
+        if not sel.any():
+            continue
+        if s_key is None:  # drawn speeds: the fastest before the slowest failure
+            fails = speed[sel & ~ok]
+            safe = speed[sel & ok & (speed < (fails.min() if len(fails) else np.inf))]
+            out.append({"direction_deg": float(centre), "all_succeed_up_to_mps":
+                        float(safe.max()) if len(safe) else None, "above": []})
+            continue
+        up_to, above, broken = None, [], False
+        for v in s_vals:
+            at = sel & (speed == v)
+            if not at.any():
+                continue
+            rate = float(ok[at].mean())
+            if not broken and rate == 1.0:
+                up_to = float(v)
+            else:
+                broken = True
+                above.append((float(v), rate))
+        out.append({"direction_deg": float(centre), "all_succeed_up_to_mps": up_to, "above": above})
+    return out
+
+
 # ------------------------------------------------------------------------------- figures
 def figure_envelope(df, title: str = ""):
     """Success rate on a polar grid: direction the current flows towards, speed as radius."""
@@ -117,6 +155,8 @@ def figure_envelope(df, title: str = ""):
     if len(s_vals) <= 12:
         ax.set_rticks(s_vals[s_vals > 0], [f"{v:g}" for v in s_vals[s_vals > 0]], fontsize="small")
     ax.set_rlabel_position(202.5)
+    for label in ax.get_yticklabels():  # readable over a red or green ring
+        label.set_bbox({"facecolor": "white", "alpha": 0.75, "linewidth": 0, "pad": 1})
     ax.set_ylabel("current speed (m/s)", labelpad=28)
     ax.set_title(f"{title}\nsuccess rate against the current (direction it flows towards)".strip(),
                  pad=18)
@@ -130,6 +170,7 @@ def figure_envelope(df, title: str = ""):
 
 def figure_distributions(df, title: str = ""):
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     fig = Figure(figsize=(11, 3.6))
     axes = fig.subplots(1, 3)
@@ -147,6 +188,7 @@ def figure_distributions(df, title: str = ""):
                 label=["success", "failure"])
         ax.set_xlabel(label)
         ax.set_ylabel("cases")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # counts: no 2.5 cases
         ax.grid(True, alpha=0.4)
     axes[0].legend(fontsize="small")
     fig.suptitle(f"{title} distributions".strip())
@@ -228,6 +270,22 @@ def write_report(store) -> Path:
              f"{html.escape(', '.join(m.name for m in campaign.missions))}.</p>"]
     for name, _, caption in figures:
         parts += [f"<figure>{_img(out / name)}<figcaption>{html.escape(caption)}</figcaption></figure>"]
+    if {"current_speed_mps", "current_direction_deg"} <= set(factors):
+        env = envelope_table(df)
+        ups = [e["all_succeed_up_to_mps"] for e in env]
+        floor = min((u if u is not None else -1.0) for u in ups)
+        parts.append("<h2>Current envelope</h2><p>Every case succeeded up to "
+                     + (f"<b>{floor:g} m/s</b> in every direction" if floor >= 0 else
+                        "<b>no current speed</b> in some direction")
+                     + ". Per direction the current flows towards (clockwise from north): the "
+                     "fastest current up to which every case succeeded, then the success rate at "
+                     "each faster one.</p><table><tr><th>direction (deg)</th><th>all succeed up "
+                     "to (m/s)</th><th>above it: speed (m/s) success rate</th></tr>")
+        for e in env:
+            up = "none" if e["all_succeed_up_to_mps"] is None else f"{e['all_succeed_up_to_mps']:g}"
+            above = ", ".join(f"{v:g}: {100 * r:.0f}%" for v, r in e["above"])
+            parts.append(f"<tr><td>{e['direction_deg']:g}</td><td>{up}</td><td>{above}</td></tr>")
+        parts.append("</table>")
     if ranked:
         parts.append("<h2>Sensitivity of success</h2><table><tr><th>factor</th><th>η²</th>"
                      "<th>chance level</th><th>Spearman ρ</th><th>bins</th></tr>")

@@ -43,3 +43,26 @@ def test_the_report_of_a_campaign_is_one_page_with_its_plots_and_rerun_commands(
     assert page.count("data:image/png;base64,") == 3  # self-contained
     assert f"ruvifist-hil sweep {reference_run} --rerun c0000" in page
     assert "current_speed_mps" in page and "Sensitivity of success" in page
+    assert "Current envelope" in page and "Every case succeeded up to" in page
+
+
+def test_the_envelope_in_words_is_per_direction_the_speed_up_to_which_every_case_succeeded():
+    """Operator trial 7: the page said the overall success rate; the envelope was only a colour
+    map. Per direction: the largest grid speed with every case at it and below a success."""
+    import pandas as pd
+
+    from ruvifist_hil.campaign.report import envelope_table
+
+    rows = []
+    for direction, ok_at in ((0.0, {0.0: [1, 1], 0.1: [1, 1], 0.2: [1, 0]}),
+                             (90.0, {0.0: [1, 1], 0.1: [0, 1], 0.2: [1, 1]}),  # not monotone
+                             (180.0, {0.0: [0, 1], 0.1: [0, 0], 0.2: [0, 0]})):
+        for speed, oks in ok_at.items():
+            rows += [{"current_speed_mps": speed, "current_direction_deg": direction, "success": bool(o)}
+                     for o in oks]
+    env = envelope_table(pd.DataFrame(rows))
+    assert env == [
+        {"direction_deg": 0.0, "all_succeed_up_to_mps": 0.1, "above": [(0.2, 0.5)]},
+        {"direction_deg": 90.0, "all_succeed_up_to_mps": 0.0, "above": [(0.1, 0.5), (0.2, 1.0)]},
+        {"direction_deg": 180.0, "all_succeed_up_to_mps": None, "above": [(0.0, 0.5), (0.1, 0.0), (0.2, 0.0)]},
+    ]
