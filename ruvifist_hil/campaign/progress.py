@@ -49,12 +49,19 @@ class Progress:
     def line(self) -> str:
         return format_line(self.done, self.total, self.failures, self.rate)
 
+    def _padded(self) -> str:
+        """The line, padded with blanks over what is left of a longer one drawn before ("ETA
+        1 min 05 s" then "ETA 0 s" left "ed" on screen: operator trial 7)."""
+        line = self.line()
+        width, self._width = getattr(self, "_width", 0), len(line)
+        return line.ljust(width)
+
     def update(self, done: int, failures: int) -> None:
         self.done += done
         self.failures += failures
         now = self._clock()
         if self._tty:
-            self._stream.write("\r" + self.line() + "  ")
+            self._stream.write("\r" + self._padded())
             self._stream.flush()
         elif now - self._last >= self._interval:
             self._last = now
@@ -65,7 +72,7 @@ class Progress:
         if self.done == self._start_done and not hasattr(self, "_printed"):
             return  # nothing flown in this run (an error, a stop before the first chunk)
         if self._tty:
-            self._stream.write("\r" + self.line() + "  \n")
+            self._stream.write("\r" + self._padded() + "\n")
         elif self.line() != getattr(self, "_printed", None):
             print(self.line(), file=self._stream)
         self._stream.flush()

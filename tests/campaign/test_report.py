@@ -66,3 +66,28 @@ def test_the_envelope_in_words_is_per_direction_the_speed_up_to_which_every_case
         {"direction_deg": 90.0, "all_succeed_up_to_mps": 0.0, "above": [(0.1, 0.5), (0.2, 1.0)]},
         {"direction_deg": 180.0, "all_succeed_up_to_mps": None, "above": [(0.0, 0.5), (0.1, 0.0), (0.2, 0.0)]},
     ]
+
+
+def test_the_progress_line_redrawn_on_a_terminal_leaves_nothing_of_a_longer_one():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    def screen(text: str) -> list[str]:  # what a terminal shows: a carriage return overwrites
+        lines = []
+        for line in text.split("\n"):
+            shown = ""
+            for piece in line.split("\r"):
+                shown = piece + shown[len(piece):]
+            lines.append(shown.rstrip())
+        return lines
+
+    t = [0.0]
+    tty = Tty()
+    p = Progress(100, stream=tty, clock=lambda: t[0])
+    t[0] = 600.0
+    p.update(1, 0)   # 1/100 cases (1%), 0.0 cases/s, ETA 16 h 30 min, 0 failed
+    t[0] = 601.0
+    p.update(99, 0)  # 100/100 cases (100%), 0.2 cases/s, ETA 0 s, 0 failed: 5 characters less
+    p.close()
+    assert screen(tty.getvalue())[0] == format_line(100, 100, 0, 100 / 601.0)
