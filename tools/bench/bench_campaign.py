@@ -19,7 +19,15 @@ Every metric column of the sampled cases' rows must equal run_offline's (the bat
 no record and recomputes metrics_of's reductions: this checks it on the S-path). ``--repeat N``
 measures N times (baseline halves and sweep each time) and prints the medians.
 
+``--kernel-vs REV`` measures instead, in this one process, today's batch kernel against the one of
+git revision REV (its sim/ and ruvifist_hil/ extracted under other package names), interleaved on
+the same S-path cases, in thread CPU time per case-step (medians of ``--repeat``, default 5): the
+controller step alone (packed_step replayed over a recorded run's states), the plant alone
+(ESC chain + fast.step replayed over its commands), and fly_setups all-in; it checks that the
+two kernels' rows are equal. The host is shared: the ratio is the figure, not the microseconds.
+
 Usage: python tools/bench/bench_campaign.py [--cases 10000] [--sample 40] [--workers N] [--repeat 1]
+       python tools/bench/bench_campaign.py --kernel-vs REV [--cases 12] [--repeat 5]
 """
 from __future__ import annotations
 
@@ -124,13 +132,142 @@ def report(args, m: dict, workers: int, label: str) -> None:
           f"sweep would take ~{m['sweep_cpu'] / workers:.0f} s")
 
 
+def kernel_at(rev: str, folder: Path):
+    """(sim.fast, controller, batch) of git revision ``rev`` as packages simrev/ruvirev."""
+    import importlib
+    import re
+
+    root = Path(__file__).resolve().parents[2]
+    archive = subprocess.run(["git", "-C", str(root), "archive", rev, "sim", "ruvifist_hil"], check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
+    (folder / "sim").rename(folder / "simrev")
+    (folder / "ruvifist_hil").rename(folder / "ruvirev")
+    for path in list((folder / "simrev").rglob("*.py")) + list((folder / "ruvirev").rglob("*.py")):
+        text = path.read_text()
+        text = re.sub(r"\bruvifist_hil\b", "ruvirev", text)
+        text = re.sub(r"(?m)^(\s*)from sim([ .])", r"\1from simrev\2", text)
+        text = re.sub(r"(?m)^(\s*)import sim$", r"\1import simrev as sim", text)
+        text = text.replace('"sim.fast"', '"simrev.fast"')
+        path.write_text(text)
+    sys.path.insert(0, str(folder))
+    return (importlib.import_module("simrev.fast"), importlib.import_module("ruvirev.control.controller"),
+            importlib.import_module("ruvirev.campaign.batch"))
+
+
+def _replayers(fast, ctl):
+    from numba import njit
+    import numpy as np
+
+    packed_step, step, steady = ctl.packed_step, fast.step, fast.steady_thrust
+
+    @njit(nogil=True)
+    def controller(XS, wp, cw, pmap, dt):
+        k_wp = 0
+        for k in range(XS.shape[0]):
+            k_wp = packed_step(k * dt, XS[k], k_wp, wp, cw, pmap)
+        return k_wp
+
+    @njit(nogil=True)
+    def plant(x, CMD, ring, grid, p, dt, work):
+        nd = ring.shape[0]
+        applied, f_ss = np.empty(8), np.empty(8)
+        head = 0
+        for k in range(CMD.shape[0] - 1):
+            for j in range(8):
+                if nd > 0:
+                    applied[j] = ring[head, j]
+                    ring[head, j] = CMD[k, j]
+                else:
+                    applied[j] = CMD[k, j]
+            if nd > 0:
+                head = (head + 1) % nd
+            steady(applied, grid, f_ss)
+            if step(x, f_ss, p, dt, work) < 0:
+                return -1
+        return 0
+    return controller, plant
+
+
+def kernel_vs(args) -> int:
+    """Today's kernel against REV's, interleaved in this process (see the module docstring)."""
+    import numpy as np
+
+    from sim import fast
+    from ruvifist_hil.campaign import batch, cases, single
+    from ruvifist_hil.campaign.setup import setup_case
+    from ruvifist_hil.campaign.spec import loads_campaign
+    from ruvifist_hil.control import controller as ctl
+    from ruvifist_hil.offline import _C_F, _C_PWM, _C_X
+
+    dt = single.DT
+    clock = time.thread_time
+    with tempfile.TemporaryDirectory() as tmp:
+        old = kernel_at(args.kernel_vs, Path(tmp))
+        new = (fast, ctl, batch)
+        campaign = loads_campaign(CAMPAIGN.format(samples=10_000))
+        setups = [setup_case(campaign, cases.case(campaign, i)) for i in range(0, 37 * args.cases, 37)]
+        recorded = []
+        for s in setups[:max(4, len(setups) // 2)]:
+            rec = single.run_case(s)[0].record
+            recorded.append((s, np.ascontiguousarray(np.hstack([rec[:, _C_X:_C_X + 13], rec[:, _C_F:_C_F + 8]])),
+                             np.ascontiguousarray(np.clip(rec[:, _C_PWM:_C_PWM + 8], 1100, 1900))))
+        kernels = {"new": new, "old": old}
+        replay = {w: _replayers(k[0], k[1]) for w, k in kernels.items()}
+        steps = sum(len(XS) for _, XS, _ in recorded)
+        times = {(w, part): [] for w in ("new", "old") for part in ("controller", "plant", "fly_setups")}
+        rows = {}
+        for r in range(-1, args.repeat):  # round -1: compile and load, not counted
+            for w in ("new", "old") if r % 2 else ("old", "new"):
+                kfast, _, kbatch = kernels[w]
+                ctl_replay, plant_replay = replay[w]
+                controllers = kbatch._Controllers()
+                tc = tp = 0.0
+                for s, XS, CMD in recorded:
+                    cw, pmap, _, _ = controllers.packed(s)
+                    t0 = clock()
+                    ctl_replay(XS, s.path.table(), cw, pmap, dt)
+                    tc += clock() - t0
+                    p = kfast.pack(s.plant_vehicle, s.current_ned, lag=True)
+                    grid = np.ascontiguousarray(s.plant_vehicle.t200.at_voltage(s.plant_vehicle.voltage_v)[0])
+                    ring = np.full((int(round(s.plant_vehicle.dead_time_s / dt)), 8), 1500.0)
+                    x = XS[0].copy()
+                    t0 = clock()
+                    status = plant_replay(x, CMD, ring, grid, p, dt, kfast.new_work())
+                    tp += clock() - t0
+                    assert status == 0 and np.array_equal(x, XS[-1]), "the plant replay left the record"
+                t0 = clock()
+                rows[w] = kbatch.fly_setups(setups, dt)
+                tf = clock() - t0
+                if r >= 0:
+                    times[(w, "controller")].append(tc / steps * 1e6)
+                    times[(w, "plant")].append(tp / steps * 1e6)
+                    times[(w, "fly_setups")].append(tf / sum(m["steps"] for m, _ in rows[w]) * 1e6)
+    same = sum(a == b for a, b in zip(rows["new"], rows["old"]))
+    print(f"batch kernel today vs {args.kernel_vs}: {len(setups)} S-path cases ({len(recorded)} replayed), "
+          f"thread CPU time per case-step, medians of {args.repeat}, load {os.getloadavg()[0]:.2f}")
+    for part in ("controller", "plant", "fly_setups"):
+        a, b = (statistics.median(times[(w, part)]) for w in ("new", "old"))
+        print(f"  {part:10s} today {a:.3f} us, {args.kernel_vs} {b:.3f} us: {b / a:.2f}x")
+    print(f"  rows equal: {same}/{len(setups)}")
+    return 0 if same == len(setups) else 1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=10_000)
     ap.add_argument("--sample", type=int, default=40, help="cases flown by the sequential baseline")
     ap.add_argument("--workers", type=int, default=None, help="Dask workers (default: one per core)")
-    ap.add_argument("--repeat", type=int, default=1, help="measurements (medians printed)")
+    ap.add_argument("--repeat", type=int, default=None, help="measurements (medians printed; default 1, "
+                    "5 with --kernel-vs)")
+    ap.add_argument("--kernel-vs", metavar="REV", help="today's batch kernel against REV's, in this process")
     args = ap.parse_args()
+    if args.kernel_vs:
+        if args.cases == 10_000:
+            args.cases = 12
+        args.repeat = args.repeat or 5
+        return kernel_vs(args)
+    args.repeat = args.repeat or 1
 
     from ruvifist_hil.campaign import cases, single
     from ruvifist_hil.campaign.setup import setup_case
