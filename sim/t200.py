@@ -97,21 +97,25 @@ class T200Table:
         thrust, _ = self.at_voltage(voltage_v)
         return float(thrust.min())
 
-    def current_for_thrust_a(self, thrust_n, voltage_v: float):
-        """Current drawn while delivering a thrust (N): the table's current against its thrust.
-
-        Used for the lagged, actual thruster force: the rotor, not the command, draws current.
-        Forward and reverse branches are interpolated separately (thrust is monotone on each).
-        """
+    def current_branches(self, voltage_v: float):
+        """(fwd_thrust, fwd_current, rev_thrust, rev_current): the tables current_for_thrust_a
+        interpolates (the reverse branch from neutral outwards, as |thrust|)."""
         key = ("branches", float(voltage_v))
         hit = self._cache.get(key)
         if hit is None:
             thrust, current = self.at_voltage(voltage_v)
             fwd = self.pwm_grid > PWM_NEUTRAL_US
             rev = self.pwm_grid < PWM_NEUTRAL_US
-            # reverse branch from neutral outwards, as |thrust|
             hit = self._cache[key] = (thrust[fwd], current[fwd], -thrust[rev][::-1], current[rev][::-1])
-        fwd_thrust, fwd_current, rev_thrust, rev_current = hit
+        return hit
+
+    def current_for_thrust_a(self, thrust_n, voltage_v: float):
+        """Current drawn while delivering a thrust (N): the table's current against its thrust.
+
+        Used for the lagged, actual thruster force: the rotor, not the command, draws current.
+        Forward and reverse branches are interpolated separately (thrust is monotone on each).
+        """
+        fwd_thrust, fwd_current, rev_thrust, rev_current = self.current_branches(voltage_v)
         f = np.asarray(thrust_n, dtype=float)
         i_fwd = np.interp(f, fwd_thrust, fwd_current, left=0.0)
         i_rev = np.interp(-f, rev_thrust, rev_current, left=0.0)

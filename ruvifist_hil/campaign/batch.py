@@ -100,16 +100,86 @@ def _min(m, v):
     return m
 
 
+_LIKELY_IN_CACHE = 8  # numpy's LIKELY_IN_CACHE_SIZE
+
+
 @njit(cache=True, nogil=True)
-def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, SER, EXT, XLAST, REACHED, OUT):
+def _search_with_guess(key, arr, n, guess):
+    """numpy's binary_search_with_guess (numpy/_core/src/multiarray/compiled_base.c), step for
+    step: the index i with arr[i] <= key < arr[i + 1] (-1 below, n above) that np.interp uses.
+    Where the table is not monotone (the T200's reverse branch at 12 V) the answer depends on the
+    guess, so the guesses must follow np.interp's: the previous element's answer."""
+    imin, imax = 0, n
+    if key > arr[n - 1]:
+        return n
+    if key < arr[0]:
+        return -1
+    if n <= 4:
+        i = 1
+        while i < n and key >= arr[i]:
+            i += 1
+        return i - 1
+    guess = max(min(guess, n - 3), 1)
+    if key < arr[guess]:
+        if key < arr[guess - 1]:
+            imax = guess - 1
+            if guess > _LIKELY_IN_CACHE and key >= arr[guess - _LIKELY_IN_CACHE]:
+                imin = guess - _LIKELY_IN_CACHE
+        else:
+            return guess - 1
+    else:
+        if key < arr[guess + 1]:
+            return guess
+        if key < arr[guess + 2]:
+            return guess + 1
+        imin = guess + 2
+        if guess < n - _LIKELY_IN_CACHE - 1 and key < arr[guess + _LIKELY_IN_CACHE]:
+            imax = guess + _LIKELY_IN_CACHE
+    while imin < imax:
+        imid = imin + ((imax - imin) >> 1)
+        if key >= arr[imid]:
+            imin = imid + 1
+        else:
+            imax = imid
+    return imin - 1
+
+
+@njit(cache=True, nogil=True)
+def _interp(x, xp, fp, n, left, j):
+    """One element of np.interp(x, xp[:n], fp[:n], left=left) after the element that left the
+    search at ``j``: (value, new j), numpy's arithmetic and special cases in numpy's order."""
+    if x != x:
+        return x, j
+    j = _search_with_guess(x, xp, n, j)
+    if j == -1:
+        return left, j
+    if j == n:
+        return fp[n - 1], j
+    if j == n - 1 or xp[j] == x:
+        return fp[j], j
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    y = slope * (x - xp[j]) + fp[j]
+    if y != y:
+        y = slope * (x - xp[j + 1]) + fp[j + 1]
+        if y != y and fp[j] == fp[j + 1]:
+            y = fp[j]
+    return y, j
+
+
+@njit(cache=True, nogil=True)
+def fly_batch(X, P, G, NG, RING, ND, CW, PM, CUR, NCUR, wp, dt, NMAX, work, SER, EXT, XLAST, REACHED, OUT):
     """Fly every case of the batch.
 
     X (N, 21) plant states (in place: the final state), P (N, P_SIZE) packed vehicles, G (N, ng)
     T200 grids (NG[i] used), RING (N, nd, 8) dead-time rings at neutral (ND[i] used), CW (N,
     W_SIZE) controller work vectors after reset, PM (N, 4, m) inverse T200 curves, wp the
-    mission's waypoint table, NMAX (N,) step budgets, work a plant scratch (fast.new_work()).
+    mission's waypoint table, NMAX (N,) step budgets, work a plant scratch (fast.new_work()),
+    CUR (N, 4, m) the T200 current tables (rows fwd_thrust, fwd_current, rev_thrust, rev_current,
+    NCUR[i] = (n_fwd, n_rev) long: t200.current_branches).
     Out, of the offline record's rows (state and thrust at t, before the step; diagnostics and
-    PWM of the controller's step at t): SER (N, n, N_SERIES) the series, EXT (N, 4) the extremes
+    PWM of the controller's step at t): SER (N, n, N_SERIES) the series (the thrusts as the current
+    they draw: t200.current_for_thrust_a of the record's thrust columns, element by element in
+    the record's order, so the same floats), EXT (N, 4) the extremes
     (``E_*``), XLAST (N, 13) the last row's state, REACHED (N, n_wp, 2) (seq, t), OUT (N, 4):
     steps, status, waypoint index, reached count.
     """
@@ -134,6 +204,9 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, SER, EXT, XLAST
         status = ST_DONE
         n_max = NMAX[i]
         steps = n_max
+        cur = CUR[i]
+        n_fwd, n_rev = NCUR[i, 0], NCUR[i, 1]
+        j_fwd = j_rev = 0  # np.interp's guesses, one per branch, carried over the record
         z_min, z_max = np.inf, -np.inf
         roll_max, pitch_max = -np.inf, -np.inf
         for k in range(n_max):
@@ -143,8 +216,11 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, wp, dt, NMAX, work, SER, EXT, XLAST
             # not through a row view: a view costs two atomic reference-count updates)
             ser[k, S_CROSS] = cw[_D_CROSS]
             ser[k, S_DEPTH] = cw[_D_DEPTH]
-            for j in range(_N_THR):
-                ser[k, S_THRUST + j] = x[_N_BODY + j]
+            for j in range(_N_THR):  # current_for_thrust_a: both branches at every element
+                f = x[_N_BODY + j]
+                i_fwd, j_fwd = _interp(f, cur[0], cur[1], n_fwd, 0.0, j_fwd)
+                i_rev, j_rev = _interp(-f, cur[2], cur[3], n_rev, 0.0, j_rev)
+                ser[k, S_THRUST + j] = i_fwd if f > 0 else (i_rev if f < 0 else 0.0)
             z_min = _min(z_min, x[2])
             z_max = _max(z_max, x[2])
             roll_max = _max(roll_max, abs(cw[_D_ROLL]))
@@ -284,7 +360,14 @@ def _fly(setups, dt: float, slab: np.ndarray, controllers: _Controllers):
     XLAST = np.zeros((n, fast.N_BODY))
     REACHED = np.zeros((n, len(path), 2))
     OUT = np.zeros((n, 4))
-    fly_batch(X, P, G, np.array([len(g) for g in grids]), RING, np.array(nds), CW, PM, wp,
+    tables = [s.plant_vehicle.t200.current_branches(s.plant_vehicle.voltage_v) for s in setups]
+    CUR = np.zeros((n, 4, max(max(len(t[0]), len(t[2])) for t in tables)))
+    NCUR = np.zeros((n, 2), dtype=np.int64)
+    for i, t in enumerate(tables):
+        for row, values in enumerate(t):
+            CUR[i, row, :len(values)] = values
+        NCUR[i] = len(t[0]), len(t[2])
+    fly_batch(X, P, G, np.array([len(g) for g in grids]), RING, np.array(nds), CW, PM, CUR, NCUR, wp,
               float(dt), nmax, fast.new_work(), SER, EXT, XLAST, REACHED, OUT)
     results = []
     for i, (s, (_, _, _, params)) in enumerate(zip(setups, packed)):
@@ -319,8 +402,7 @@ def _metrics(ser, ext, x_end, s, path, dt, completed, reached, params) -> dict:
     voltage = s.plant_vehicle.voltage_v
     cross = ser[:, S_CROSS]
     depth_err = ser[:, S_DEPTH]
-    current = np.asarray(s.plant_vehicle.t200.current_for_thrust_a(
-        ser[:, S_THRUST:S_THRUST + _N_THR], voltage))
+    current = np.ascontiguousarray(ser[:, S_THRUST:S_THRUST + _N_THR])  # laid out as metrics_of's
     steps = len(ser)
     duration = steps * dt
     final = path.ned[-1]

@@ -117,3 +117,23 @@ def test_the_plants_sparse_derivative_is_the_dense_one_to_the_bit():
             assert a[:fast.N_FULL].tobytes() == b[:fast.N_FULL].tobytes()
     off_centre = vehicle.with_changes(r_g=np.array([0.0, 0.0, 0.01]))
     assert fast.pack(off_centre)[fast.P_SPARSE] == 0.0  # M⁻¹ not diagonal: the dense loops
+
+
+def test_the_kernels_current_lookup_is_np_interp_to_the_bit():
+    """The kernel turns each thrust into its current as it flies (t200.current_for_thrust_a is
+    np.interp of two branches): numpy's search with a guess, step for step, because where a
+    branch is not monotone (12 V) np.interp's answer depends on the element before."""
+    import sim
+
+    t200 = sim.load_vehicle().t200
+    rng = np.random.default_rng(5)
+    for voltage in (12.0, 14.0, 16.0):
+        fwd_thrust, fwd_current, rev_thrust, rev_current = t200.current_branches(voltage)
+        for xp, fp in ((fwd_thrust, fwd_current), (rev_thrust, rev_current)):
+            xs = np.concatenate([rng.uniform(-5, 1.1 * xp.max(), 3000), rng.choice(xp, 500),
+                                 np.cumsum(rng.normal(0, 0.3, 3000)) % (1.2 * xp.max())])
+            xs[::97], xs[5::101], xs[7::103] = np.nan, 0.0, -0.0
+            out, j = np.empty_like(xs), 0
+            for i, x in enumerate(xs):
+                out[i], j = batch._interp(x, xp, fp, len(xp), 0.0, j)
+            assert out.tobytes() == np.interp(xs, xp, fp, left=0.0).tobytes()
