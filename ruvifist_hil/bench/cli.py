@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import threading
 from pathlib import Path
@@ -44,6 +45,30 @@ def _bitrate(text: str) -> int:
     return value
 
 
+def _seconds(text: str) -> float:
+    """A positive, finite time in seconds (--duration -1 ended at once with exit 0, and
+    --silence-timeout 0 or -3 reported 'no CAN frame for 0.1 s')."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a time in seconds > 0, got {text!r}")
+    return value
+
+
+def _speed(text: str) -> float:
+    """--speed: simulated s per wall s, >= 0 (-2 ended in a traceback after the emulator started)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected simulated seconds per wall second >= 0 "
+                                         f"(0: as fast as possible), got {text!r}")
+    return value
+
+
 def _host_port(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
     if not sep or not port.isdigit():
@@ -70,7 +95,7 @@ def register(subparsers) -> None:
     em.add_argument("--port", type=int, help="with --interface socketcand: the socketcand server port")
     em.add_argument("--script", default="thesis_ch7",
                     help="test script YAML, or a packaged one: thesis_ch7, thesis_ch9, faults_demo")
-    em.add_argument("--speed", type=float, default=1.0, help="simulated s per wall s; 0 = as fast as possible")
+    em.add_argument("--speed", type=_speed, default=1.0, help="simulated s per wall s; 0 = as fast as possible")
     em.add_argument("--wait-clients", type=int, default=1,
                     help="with --serve-socketcand: start once this many clients connected")
     em.add_argument("--truth", type=Path, help="write what was sent and injected as JSON here")
@@ -85,11 +110,11 @@ def register(subparsers) -> None:
     lg.add_argument("--bitrate", type=_bitrate, default=None, help="bit/s, e.g. 500000 (what the nodes use)")
     lg.add_argument("--host", help="socketcand server host")
     lg.add_argument("--port", type=int, help="socketcand server port")
-    lg.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    lg.add_argument("--duration", type=_seconds, default=None, help="stop after this many seconds")
     lg.add_argument("--out", type=Path, required=True, help="session directory")
     lg.add_argument("--rig", type=Path, default=None, help="rig geometry YAML (default: packaged rig.yaml)")
     lg.add_argument("--convert", default="", help="also write the raw log as e.g. blf,asc,mf4 at the end")
-    lg.add_argument("--silence-timeout", type=float, default=2.0,
+    lg.add_argument("--silence-timeout", type=_seconds, default=2.0,
                     help="stop with an explanation when no frame arrives for this long (s)")
     lg.add_argument("--quiet", action="store_true", help="no live status line")
     lg.add_argument("--protocol", choices=("bench", "canopen"), default="bench",

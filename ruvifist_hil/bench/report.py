@@ -156,7 +156,8 @@ def format_report(report: dict[str, Any]) -> str:
             lines.append(f"  {t['name']:22} {p['before_kg']:11.2f} {p['after_kg']:10.2f} {p['loss_percent']:6.1f}%")
     session = report.get("session")
     if session:
-        lines += ["", f"Session: {session['frames']} frames, ended: {session['end']}"]
+        frames = "" if session["frames"] is None else f"{session['frames']} frames, "
+        lines += ["", f"Session: {frames}ended: {session['end']}"]
         lines += [f"  {line}" for line in session["nodes"]] or ["  every node: no dropout, no fault"]
     return "\n".join(lines) + "\n"
 

@@ -144,6 +144,29 @@ def test_log_and_emulate_refuse_a_bitrate_no_can_bus_has(capsys, tmp_path, bitra
     assert not (tmp_path / "s").exists()
 
 
+@pytest.mark.parametrize("option", ["--duration", "--silence-timeout"])
+@pytest.mark.parametrize("value", ["-1", "0", "nan"])
+def test_log_refuses_a_time_that_is_not_positive(capsys, tmp_path, option, value):
+    """Operator trial 7: --duration -1 stopped at once with exit 0; --silence-timeout 0 and -3
+    ended the session with 'no CAN frame for 0.1 s'."""
+    with pytest.raises(SystemExit) as exit_:
+        main(["bench", "log", "--interface", "virtual", "--channel", "v", "--out", str(tmp_path / "s"),
+              option, value])
+    assert exit_.value.code == 2
+    assert f"argument {option}: expected a time in seconds > 0, got '{value}'" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
+
+
+def test_emulate_refuses_a_negative_speed_before_it_plays(capsys):
+    """Operator trial 7: --speed -2 printed 'playing ... at speed -2', then a traceback (exit 1)."""
+    with pytest.raises(SystemExit) as exit_:
+        main(["bench", "emulate", "--interface", "virtual", "--channel", "v", "--speed", "-2"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --speed: expected simulated seconds per wall second >= 0" in err
+    assert "Traceback" not in err
+
+
 def _health(running=False, reason="socketcand server closed the connection", **node1):
     node = {"node_state": 5, "dropouts": {"data": {"dropouts": 0}, "heartbeat": {"dropouts": 0}}}
     return {"running": running, "reason": reason, "frames": 1072,
@@ -153,6 +176,7 @@ def _health(running=False, reason="socketcand server closed the connection", **n
 def test_the_report_says_in_words_how_the_session_ended_and_which_node_dropped_out():
     """Operator trial 7: the emulator killed mid-test ended the log with exit 0 ('server closed
     the connection') and a dropout was only in events.jsonl: the report said neither."""
+    from ruvifist_hil.bench import report
     from ruvifist_hil.bench.report import session_summary
 
     s = session_summary(_health())
@@ -168,7 +192,9 @@ def test_the_report_says_in_words_how_the_session_ended_and_which_node_dropped_o
     assert s["nodes"] == ["node 1 (held joint): data stopped 1 time, 1.00 s in all (100 frames "
                           "missing); heartbeat stopped 2 times, 1.30 s in all (12 frames missing, "
                           "still silent at the end); 3 counter gaps; 1 checksum failure; lost at the end"]
-    assert session_summary(_health(running=True))["end"].startswith("not closed")
+    killed = session_summary({**_health(running=True), "frames": None})  # health.json of a kill -9
+    assert killed["end"].startswith("not closed")
+    assert "Session: ended: not closed" in report.format_report({"source": "s", "tests": [], "session": killed})
 
 
 def test_a_session_report_ends_with_its_summary(capsys, tmp_path):
