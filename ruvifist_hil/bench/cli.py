@@ -392,7 +392,7 @@ def cmd_report(args) -> int:
             health = None
     try:
         data = report.write_report(tests, rig, out, source, plot=not args.no_plot, series=series,
-                                   health=health)
+                                   health=health, compare_thesis=not args.thesis)
     except OSError as exc:
         return _error("report", f"cannot write the report to {out}: {exc.strerror or exc}")
     print(json.dumps(data, indent=2) if args.json else report.format_report(data), end="" if not args.json else "\n")

@@ -162,8 +162,19 @@ def format_report(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_opening_vs_torque(report: dict[str, Any], path: Path) -> None:
-    """Figure 7.4: joint opening against the applied torque Fd bd, one line per test."""
+def thesis_figure_7_4(rig: RigGeometry) -> list[tuple[str, list[float], list[float]]]:
+    """The thesis's figure 7.4 as (label, torque N m, opening deg) per test: tables 7.1-7.3 (Fd
+    in kg as printed, torque Fd g bd with this rig's g and bd)."""
+    from ruvifist_hil.bench.thesis_data import TESTS
+
+    return [(f"thesis {t.name} (table {t.table})", [fd * rig.g_m_s2 * rig.bd_m for fd, _, _ in t.rows],
+             [opening for _, _, opening in t.rows]) for t in TESTS if t.table.startswith("7.")]
+
+
+def plot_opening_vs_torque(report: dict[str, Any], path: Path, reference=None) -> None:
+    """Figure 7.4: joint opening against the applied torque Fd bd, one line per test; with
+    ``reference`` (:func:`thesis_figure_7_4`) the thesis's own tests beside them, dashed, hollow
+    markers, in the colour of the session's test of the same number."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -172,11 +183,14 @@ def plot_opening_vs_torque(report: dict[str, Any], path: Path) -> None:
     for test in report["tests"]:
         rows = test["rows"]
         ax.plot([r["torque_nm"] for r in rows], [r["opening_deg"] for r in rows], marker="o", label=test["name"])
+    for k, (label, torque, opening) in enumerate(reference or ()):
+        ax.plot(torque, opening, ls="--", lw=1, marker="o", mfc="none", color=f"C{k}", alpha=0.7,
+                label=label)
     ax.set_xlabel("torque Fd·bd [N·m]")
     ax.set_ylabel("joint opening [deg]")
     ax.set_title("Joint opening under disturbance torque (cf. thesis fig. 7.4)")
     ax.grid(True, alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize="small" if reference else None)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -232,7 +246,8 @@ def plot_test_vs_time(test: BenchTest, series, rig: RigGeometry, path: Path) -> 
 
 
 def write_report(tests: list[BenchTest], rig: RigGeometry, out_dir: str | Path, source: str,
-                 plot: bool = True, series=None, health: dict | None = None) -> dict[str, Any]:
+                 plot: bool = True, series=None, health: dict | None = None,
+                 compare_thesis: bool = False) -> dict[str, Any]:
     """Write ``report.json``, ``report.txt`` and the PNGs into ``out_dir``; return the report.
 
     With ``series`` (the session's samples, :mod:`~ruvifist_hil.bench.sessions`), each test
@@ -245,7 +260,10 @@ def write_report(tests: list[BenchTest], rig: RigGeometry, out_dir: str | Path, 
         report["session"] = session_summary(health)
     report["figures"] = []
     if plot and report["tests"]:
-        plot_opening_vs_torque(report, out_dir / FIGURE_PNG)
+        reference = thesis_figure_7_4(rig) if compare_thesis else None
+        plot_opening_vs_torque(report, out_dir / FIGURE_PNG, reference=reference)
+        if reference:
+            report["figure_7_4_compared_with"] = [label for label, _, _ in reference]
         report["figures"].append(FIGURE_PNG)
         if series is not None:
             for i, test in enumerate(tests, 1):

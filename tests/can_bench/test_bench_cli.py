@@ -212,3 +212,24 @@ def test_a_session_report_ends_with_its_summary(capsys, tmp_path):
     assert "Session: 1072 frames, ended: socketcand server closed the connection" in text
     assert "nodes 1, 2 had not reported STOPPED" in text
     assert json.loads((tmp_path / report.REPORT_JSON).read_text())["session"] == data["session"]
+
+
+def test_a_sessions_figure_7_4_has_the_thesis_tests_beside_its_own(capsys, tmp_path):
+    """Operator trial 7: 'cf. thesis fig. 7.4' with nothing of the thesis on it: now its tests
+    7.1-7.3 are drawn beside the session's (torque Fd g bd of the printed Fd in kg)."""
+    from ruvifist_hil.bench import report
+    from ruvifist_hil.bench.geometry import load_rig
+    from ruvifist_hil.bench.results import from_printed
+    from ruvifist_hil.bench.thesis_data import TESTS
+
+    rig = load_rig(None)
+    ref = report.thesis_figure_7_4(rig)
+    assert [label for label, _, _ in ref] == ["thesis test 1 (table 7.1)", "thesis test 2 (table 7.2)",
+                                              "thesis test 3 (table 7.3)"]
+    assert ref[0][1][-1] == pytest.approx(28.00 * 9.81 * 0.115, rel=1e-3) and ref[0][2][-1] == 10.083
+    data = report.write_report([from_printed(TESTS[0], rig)], rig, tmp_path, "s", compare_thesis=True)
+    assert data["figure_7_4_compared_with"][0] == "thesis test 1 (table 7.1)"
+    assert (tmp_path / report.FIGURE_PNG).stat().st_size > 10_000
+    # the thesis's own report is not compared with itself
+    code, out, _ = run(capsys, "report", "--thesis", "--out", str(tmp_path / "t"), "--json")
+    assert code == 0 and "figure_7_4_compared_with" not in json.loads(out)
