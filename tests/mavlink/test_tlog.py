@@ -292,16 +292,20 @@ def test_a_failed_file_of_each_stops_that_recording_only(make_sim, connect, tmp_
     c = connect(h.port(0))
     assert sorted(p.name for p in tmp_path.glob("run.*.tlog")) == \
         ["run.0-gcs.tlog", "run.1-gcs.tlog", "run.2-controller.tlog"]
-    w0, w1 = h.server.tlogs[0], h.server.tlogs[1]
-    w1._f = _FullDisk()  # the next frame on link 1 (a heartbeat at the latest) fails
+    w0, w1 = h.call(lambda: (h.server.tlogs[0], h.server.tlogs[1]))
+
+    def disk_full():  # on the sim's thread: the next frame on link 1 (a heartbeat at the latest) fails
+        w1._f = _FullDisk()
+
+    h.call(disk_full)
     first = recv(c, "STATUSTEXT", timeout=10, condition=lambda m: m.text.startswith("Telemetry log stopped"))
     assert first.id != 0  # (two chunks)
     text = first.text + recv(c, "STATUSTEXT", condition=lambda m: m.id == first.id and m.chunk_seq == 1).text
     assert "No space left on device" in text and "run.1-gcs.tlog" in text
-    before = w0.frames
+    before = h.call(lambda: w0.frames)
     assert command(c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == \
         mavlink.MAV_RESULT_ACCEPTED
-    assert w0.error is None and w0.frames > before and w1.error is not None
+    assert h.call(lambda: w0.error is None and w0.frames > before and w1.error is not None)
     h.server.stop()
     h.thread.join(10)
     assert "AUTOPILOT_VERSION" in Tlog(tmp_path / "run.0-gcs.tlog").types()
