@@ -42,7 +42,15 @@ class Progress:
 
     @property
     def rate(self) -> float | None:
-        elapsed = self._clock() - self._t0
+        """Cases per second since the first finished chunk once a second has passed since it
+        (the cluster's start-up and the kernel's first compile are not the rate: they made the
+        first ETA of the example 58 min for 4.5 min of work, operator trial 7); before that,
+        since the start."""
+        now = self._clock()
+        first = getattr(self, "_first", None)
+        if first is not None and now - first[0] >= 1.0 and self.done > first[1]:
+            return (self.done - first[1]) / (now - first[0])
+        elapsed = now - self._t0
         new = self.done - self._start_done
         return new / elapsed if elapsed > 0 and new > 0 else None
 
@@ -60,6 +68,8 @@ class Progress:
         self.done += done
         self.failures += failures
         now = self._clock()
+        if getattr(self, "_first", None) is None:
+            self._first = (now, self.done)
         if self._tty:
             self._stream.write("\r" + self._padded())
             self._stream.flush()

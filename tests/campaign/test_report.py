@@ -88,6 +88,20 @@ def test_the_progress_line_redrawn_on_a_terminal_leaves_nothing_of_a_longer_one(
     t[0] = 600.0
     p.update(1, 0)   # 1/100 cases (1%), 0.0 cases/s, ETA 16 h 30 min, 0 failed
     t[0] = 601.0
-    p.update(99, 0)  # 100/100 cases (100%), 0.2 cases/s, ETA 0 s, 0 failed: 5 characters less
+    p.update(99, 0)  # 100/100 cases (100%), 99.0 cases/s, ETA 0 s, 0 failed: 3 characters less
     p.close()
-    assert screen(tty.getvalue())[0] == format_line(100, 100, 0, 100 / 601.0)
+    assert screen(tty.getvalue())[0] == format_line(100, 100, 0, 99.0)
+
+
+def test_the_rate_and_eta_leave_out_the_start_up_once_chunks_come_in():
+    """Operator trial 7: the first chunk after 160 s of cluster start-up and compile made the
+    rate 0.1 cases/s and the ETA 58 min for a campaign that took 4.5 min."""
+    t = [0.0]
+    out = io.StringIO()
+    p = Progress(252, stream=out, interval_s=0.0, clock=lambda: t[0])
+    t[0] = 160.0
+    p.update(16, 0)   # start-up and compile: the rate since the start is all there is
+    t[0] = 170.0
+    p.update(80, 0)   # 80 cases in the 10 s since the first chunk: 8/s, 156 to go
+    assert out.getvalue().splitlines() == ["16/252 cases (6%), 0.1 cases/s, ETA 39 min 20 s, 0 failed",
+                                           "96/252 cases (38%), 8.0 cases/s, ETA 20 s, 0 failed"]
