@@ -2,7 +2,8 @@
 
 ==============  ==================================================================
 ``url``         connection strings parsed into typed link addresses
-``transport``   UDP in/out, TCP server/client, serial byte transports with peers
+``transport``   UDP in/out, TCP server/client, serial byte transports with peers; an
+                in-process loop (tests whose point is a service, not the network)
 ``link``        transport + pymavlink codec (one parser per peer, never raises)
 ``fastpath``    faster codec for the mission-transfer messages (same bytes)
 ``message``     ``Peer``, ``Out``, ``Scope``, STATUSTEXT helper, target filter
