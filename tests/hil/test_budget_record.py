@@ -14,7 +14,7 @@ from ruvifist_hil.companion.record import ROW, Record, StreamRecord, write_recor
 from ruvifist_hil.control.guidance.path import path_from_points
 from ruvifist_hil.mavlink.heartbeat import CustomMode
 
-from tests.hil.test_controller_node import (  # the node's sans-IO harness
+from tests.support.companion import (  # the node's sans-IO harness
     MISSION, command, connected, feed, from_vehicle, heartbeat, item_int, mission_current, odometry,
 )
 
@@ -136,9 +136,9 @@ def test_control_record_stops_at_its_budget_with_the_reason_and_exit_1(rig, tmp_
     assert not (tmp_path / "rec" / "record.f64").exists()
 
 
-def test_an_empty_mission_is_said_once_however_often_it_is_downloaded(vehicle):
+def test_an_empty_mission_is_said_once_however_often_it_isdownloaded(vehicle):
     from ruvifist_hil.companion.node import CompanionNode
-    from tests.hil.test_controller_node import param
+    from tests.support.companion import param
 
     node = CompanionNode(vehicle)
     feed(node, [heartbeat()])

@@ -12,7 +12,7 @@ from ruvifist_hil.mavlink.heartbeat import CustomMode
 from ruvifist_hil.mavlink.modes import NO_TARGET, POSITION_ONLY
 from ruvifist_hil.mission.items import MissionItem
 
-from .test_controller_node import (MISSION, connected, feed, from_vehicle, heartbeat, item_int,
+from tests.support.companion import (MISSION, connected, feed, from_vehicle, heartbeat, item_int,
                                    odometry, param, rest, vehicle)  # noqa: F401 (vehicle: a fixture)
 
 
@@ -106,7 +106,7 @@ def test_after_a_completed_mission_poshold_holds_where_it_is_entered_not_at_the_
     import sim
     from ruvifist_hil.mavlink.hil import pwm_from_controls
 
-    from .test_controller_node import flying
+    from tests.support.companion import flying
 
     node = flying(vehicle)
     plant = sim.Plant(vehicle, x0=rest())

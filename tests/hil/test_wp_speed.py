@@ -13,8 +13,8 @@ from ruvifist_hil.mavlink.param import PARAMS, ParamStore, f32
 from ruvifist_hil.mission.geo import DEFAULT_HOME as VEHICLE_HOME
 from ruvifist_hil.mission.items import MissionItem
 
-from tests.hil.test_controller_node import DEFAULT_HOME, MISSION, _download, connected, feed, param, types
-from tests.hil.test_controller_node import vehicle  # noqa: F401 (fixture)
+from tests.support.companion import DEFAULT_HOME, MISSION, download, connected, feed, param, types
+from tests.support.companion import vehicle  # noqa: F401 (fixture)
 
 SPEED = MissionItem(9, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED, 1.0, 0.5, -1.0)
 
@@ -42,11 +42,11 @@ def test_the_controller_flies_the_vehicle_s_wp_speed_and_follows_its_changes(veh
     assert types(feed(node, [param("WP_SPEED", 0.0)], 1.0)) == []  # unchanged: nothing to do
     out = feed(node, [param("WP_SPEED", 0.3)], 1.1)  # a ground station's PARAM_SET, broadcast
     assert types(out) == ["MISSION_REQUEST_LIST"]  # the path is built anew with it
-    _download(node, MISSION, 1.2)
+    download(node, MISSION, 1.2)
     assert node.mission_path.speed_max_mps.tolist() == [f32(0.3)] * 3
     assert node.mission_ctl.path.speed_max_mps.tolist() == [f32(0.3)] * 3  # what the controller flies
     feed(node, [param("WP_SPEED", 0.0)], 2.0)
-    _download(node, MISSION, 2.1)
+    download(node, MISSION, 2.1)
     assert np.isinf(node.mission_path.speed_max_mps).all()
 
 
@@ -60,7 +60,7 @@ def test_the_controller_takes_the_vehicle_s_wp_accept_rad_for_items_without_a_ra
     no_radius = [it._replace(param2=0.0) for it in MISSION]
     out = feed(node, [param("WP_ACCEPT_RAD", 1.5)], 1.1)
     assert types(out) == ["MISSION_REQUEST_LIST"]
-    _download(node, no_radius, 1.2)
+    download(node, no_radius, 1.2)
     assert node.mission_path.radius_m.tolist() == [f32(1.5)] * 3
     assert node.mission_ctl.path.radius_m.tolist() == [f32(1.5)] * 3
 
