@@ -267,7 +267,8 @@ def paced_line(p: dict) -> str:
     lost = p["sent"] - p["frames"]
     return (f"lag p50 {_ms(p['p50_s'])} / p99 {_ms(p['p99_s'])} / max {_ms(p['max_lag_s'])} ms, "
             f"frames over 100 ms {100 * p['over_100ms']:.1f} %, lost {lost}; sent {p['sent']}  "
-            f"(load {p['load']:.2f}; server late <= {_ms(p['server_late_s'])} ms"
+            f"(load {p['load']:.2f}; the logger's CPU {p['cpu_s'] / max(1, p['sent']) * 1e6:.1f} us/frame, start-up "
+            f"included; server late <= {_ms(p['server_late_s'])} ms"
             + ("" if p.get("disk_max_write_s") is None else f"; longest disk write {_ms(p['disk_max_write_s'])} ms")
             + ")")
 
