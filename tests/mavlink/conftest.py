@@ -24,6 +24,22 @@ GCS_SYSID, GCS_COMPID = 255, 190
 _ENC = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
 
 
+def plant_at(depth_m: float, vehicle=None):
+    """A plant (RUVIFIST, or ``vehicle``) floating level with its origin at ``depth_m``."""
+    import sim
+
+    vehicle = vehicle or sim.load_vehicle()
+    x0 = sim.floating_state(vehicle)
+    x0[2] = depth_m
+    return sim.Plant(vehicle, x0=x0)
+
+
+def set_param(conn, name: str, value: float):
+    """PARAM_SET ``name`` on vehicle 1/1 and its PARAM_VALUE echo."""
+    conn.mav.param_set_send(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+    return recv(conn, "PARAM_VALUE", condition=lambda m: m.param_id == name)
+
+
 def wire(msg, sysid: int = GCS_SYSID, compid: int = GCS_COMPID):
     """``msg`` as the vehicle receives it: packed by a GCS and parsed back (header included)."""
     enc = mavlink.MAVLink(None, sysid, compid)

@@ -4,19 +4,7 @@ controller connecting - what it asks for and what this sim does."""
 import sim
 from pymavlink.dialects.v20 import common as mavlink
 
-from tests.mavlink.conftest import client, recv
-
-
-def plant_at(depth_m: float):
-    vehicle = sim.load_vehicle()
-    x0 = sim.floating_state(vehicle)
-    x0[2] = depth_m
-    return sim.Plant(vehicle, x0=x0)
-
-
-def set_param(conn, name: str, value: float):
-    conn.mav.param_set_send(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
-    return recv(conn, "PARAM_VALUE", condition=lambda m: m.param_id == name)
+from tests.mavlink.conftest import client, plant_at, recv, set_param
 
 
 def test_a_sea_floor_moved_above_the_vehicle_is_said(make_sim, connect, tmp_path):

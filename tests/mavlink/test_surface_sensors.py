@@ -1,7 +1,6 @@
 """Sensors that depend on the sea surface and floor, read by a pymavlink ground station and a
 controller on loop links (the sensors are the point, not the socket): GPS fix only at the surface, atmospheric pressure out of
 the water, the downward altimeter over a SIM_BOTTOM_M floor, bottom contact said in words."""
-import math
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
@@ -10,19 +9,7 @@ import sim
 from ruvifist_hil.mavlink.telemetry import SURFACE_PRESSURE_PA
 from ruvifist_hil.mavlink.surface_sensors import ALTIMETER_MAX_M
 from sim import surface
-from tests.mavlink.conftest import client, recv
-
-
-def plant_at(depth_m: float, vehicle=None):
-    vehicle = vehicle or sim.load_vehicle()
-    x0 = sim.floating_state(vehicle)
-    x0[2] = depth_m
-    return sim.Plant(vehicle, x0=x0)
-
-
-def set_param(conn, name: str, value: float):
-    conn.mav.param_set_send(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
-    return recv(conn, "PARAM_VALUE", condition=lambda m: m.param_id == name)
+from tests.mavlink.conftest import client, plant_at, recv, set_param
 
 
 def test_afloat_the_gps_has_a_fix_and_submerged_it_has_none(make_sim, connect):
