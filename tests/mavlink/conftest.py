@@ -24,6 +24,22 @@ GCS_SYSID, GCS_COMPID = 255, 190
 _ENC = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
 
 
+def ended_at_teardown(make, end):
+    """The body of a factory fixture: yields ``make``; everything it made is ended with ``end``
+    at teardown, also when the test failed (``yield from ended_at_teardown(...)``)."""
+    made = []
+
+    def start(*args, **kwargs):
+        made.append(make(*args, **kwargs))
+        return made[-1]
+
+    try:
+        yield start
+    finally:
+        for thing in made:
+            end(thing)
+
+
 def plant_at(depth_m: float, vehicle=None):
     """A plant (RUVIFIST, or ``vehicle``) floating level with its origin at ``depth_m``."""
     import sim

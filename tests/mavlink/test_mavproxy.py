@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.mavlink.conftest import ended_at_teardown
+
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 
 WPL = """QGC WPL 110
@@ -94,18 +96,7 @@ class MavProxy:
 
 @pytest.fixture
 def mavproxy(tmp_path):
-    procs = []
-
-    def start(port, **kw):
-        p = MavProxy(port, tmp_path, **kw)
-        procs.append(p)
-        return p
-
-    try:
-        yield start
-    finally:
-        for p in procs:
-            p.close()
+    yield from ended_at_teardown(lambda port, **kw: MavProxy(port, tmp_path, **kw), MavProxy.close)
 
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy is a test extra: pip install -e '.[test]'")

@@ -20,7 +20,7 @@ from ruvifist_hil.mavlink.param import PARAMS, ParamService, ParamStore
 from ruvifist_hil.mission.geo import DEFAULT_HOME
 from ruvifist_hil.mission.items import waypoint_from_local
 
-from .conftest import after, command, gcs_peer, of_type, recv, texts, wire
+from .conftest import after, command, ended_at_teardown, gcs_peer, of_type, recv, texts, wire
 
 
 @pytest.fixture
@@ -217,18 +217,7 @@ class SimProcess:
 
 @pytest.fixture
 def sim_process(tmp_path):
-    procs = []
-
-    def start(**kw):
-        p = SimProcess(tmp_path / "state", **kw)
-        procs.append(p)
-        return p
-
-    try:
-        yield start
-    finally:
-        for p in procs:
-            p.kill()
+    yield from ended_at_teardown(lambda **kw: SimProcess(tmp_path / "state", **kw), SimProcess.kill)
 
 
 def test_mission_and_params_survive_kill_9_and_restart(sim_process, connect):
