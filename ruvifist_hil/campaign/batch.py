@@ -204,7 +204,7 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, CUR, NCUR, wp, dt, NMAX, work, SER,
         status = ST_DONE
         n_max = NMAX[i]
         steps = n_max
-        cur = CUR[i]
+        fwd_x, fwd_y, rev_x, rev_y = CUR[i, 0], CUR[i, 1], CUR[i, 2], CUR[i, 3]  # views once a case
         n_fwd, n_rev = NCUR[i, 0], NCUR[i, 1]
         j_fwd = j_rev = 0  # np.interp's guesses, one per branch, carried over the record
         z_min, z_max = np.inf, -np.inf
@@ -218,8 +218,8 @@ def fly_batch(X, P, G, NG, RING, ND, CW, PM, CUR, NCUR, wp, dt, NMAX, work, SER,
             ser[k, S_DEPTH] = cw[_D_DEPTH]
             for j in range(_N_THR):  # current_for_thrust_a: both branches at every element
                 f = x[_N_BODY + j]
-                i_fwd, j_fwd = _interp(f, cur[0], cur[1], n_fwd, 0.0, j_fwd)
-                i_rev, j_rev = _interp(-f, cur[2], cur[3], n_rev, 0.0, j_rev)
+                i_fwd, j_fwd = _interp(f, fwd_x, fwd_y, n_fwd, 0.0, j_fwd)
+                i_rev, j_rev = _interp(-f, rev_x, rev_y, n_rev, 0.0, j_rev)
                 ser[k, S_THRUST + j] = i_fwd if f > 0 else (i_rev if f < 0 else 0.0)
             z_min = _min(z_min, x[2])
             z_max = _max(z_max, x[2])
