@@ -27,6 +27,38 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PARENT_ENV = "RUVIFIST_PARENT_PID"
 
 
+class StoppableLoop:
+    """A command's main loop (the sim's, the controller's): :meth:`run_once` until :meth:`stop`
+    - the graceful stop a signal calls through :func:`on_stop`, also before :meth:`run` - or
+    ``should_stop()``; :meth:`close` at the end whatever happened."""
+
+    running = False
+    _stop_requested = False
+
+    def run_once(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def starting(self) -> None:
+        """Called once before the first iteration (outside the loop's ``finally``)."""
+
+    def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
+        """Loop until ``should_stop()`` or :meth:`stop`."""
+        self.running = not self._stop_requested
+        self.starting()
+        try:
+            while self.running and not should_stop():
+                self.run_once()
+        finally:
+            self.close()
+
+    def stop(self) -> None:
+        self._stop_requested = True
+        self.running = False
+
+
 class Interrupted(KeyboardInterrupt):
     """Raised in the main thread by a stop signal (a ``KeyboardInterrupt``, so Ctrl-C's cleanup
     paths handle it)."""

@@ -15,6 +15,7 @@ from ruvifist_hil.mavlink.link import Link
 from ruvifist_hil.mavlink.message import Role
 from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, Chunk, Transport, open_transport, wait_readable
 from ruvifist_hil.mavlink.url import Serial, TcpIn, TcpOut, UdpIn, UdpOut, parse_url
+from ruvifist_hil.signals import StoppableLoop
 from ruvifist_hil.waiting import WaitNotice
 from ruvifist_hil.companion.node import CompanionNode
 
@@ -87,7 +88,7 @@ class SkipUnused(Transport):
         return self.inner.unreachable()
 
 
-class CompanionProcess:
+class CompanionProcess(StoppableLoop):
     """A :class:`CompanionNode` on a link.
 
     Parameters
@@ -106,8 +107,6 @@ class CompanionProcess:
         self.url = parse_url(url)
         transport = SkipUnused(open_transport(self.url))
         self.link = Link(transport, 0, Role.CONTROLLER, url, system_id=node.system_id, component_id=COMPONENT_ID)
-        self.running = False
-        self._stop_requested = False  # set by stop(), also before run() (a signal at start)
         self._state_gap = float("inf")  # between the last two states received, s
         self._wait = WaitNotice(node.on_event or (lambda text: None))
         self._next_wait_check = 0.0
@@ -167,18 +166,6 @@ class CompanionProcess:
                 send(node.handle(msg, self.clock()))
             if node.last_state_rx != last and last is not None:
                 self._state_gap = node.last_state_rx - last
-
-    def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
-        self.running = not self._stop_requested
-        try:
-            while self.running and not should_stop():
-                self.run_once()
-        finally:
-            self.close()
-
-    def stop(self) -> None:
-        self._stop_requested = True
-        self.running = False
 
     def close(self) -> None:
         self.link.close()

@@ -47,6 +47,7 @@ from ruvifist_hil.mavlink.transport import LOCKSTEP_SPIN_S, UDP_PEER_TIMEOUT_S, 
 from ruvifist_hil.mavlink.url import LinkUrl, parse_url
 from ruvifist_hil.mavlink.vehicle import Autopilot
 from ruvifist_hil.simulator.lockstep import PUBLISH_AGAIN, REAL_TIME, STEP, Lockstep
+from ruvifist_hil.signals import StoppableLoop
 from ruvifist_hil.waiting import WaitNotice
 
 log = logging.getLogger(__name__)
@@ -56,7 +57,7 @@ DEFAULT_GCS = "udpout:127.0.0.1:14550"
 MAX_LAG_S = 0.25
 
 
-class SimServer:
+class SimServer(StoppableLoop):
     """Plant + autopilot + links.
 
     Parameters
@@ -141,8 +142,6 @@ class SimServer:
         self.has_controller = bool(self._controller_links)
         self.step_index = 0
         self.physics_error: str | None = None
-        self.running = False
-        self._stop_requested = False  # set by stop(), also before run() (a signal at start)
         self._next_step_s = None
         self._lockstep = Lockstep(self.dt, active=lockstep)  # the decisions; the server executes them
         self._published_s = -1e9  # clock of the last state publication
@@ -368,20 +367,9 @@ class SimServer:
         for i, text in enumerate(ap.mission.problems + ap.params.problems):  # (also logged)
             self.send(statustext(text, mavlink.MAV_SEVERITY_WARNING, chunk_id=100 + i))
 
-    def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
-        """Loop until ``should_stop()`` or :meth:`stop`."""
-        self.running = not self._stop_requested
+    def starting(self) -> None:
         self._publish_state()
         self.start_banner()
-        try:
-            while self.running and not should_stop():
-                self.run_once()
-        finally:
-            self.close()
-
-    def stop(self) -> None:
-        self._stop_requested = True
-        self.running = False
 
     def close(self) -> None:
         for link in self.links:
