@@ -79,10 +79,11 @@ def _reachable(address: str) -> None:
 
 def client_for(workers: int | None, scheduler: str | None):
     """(client, cluster or None): an existing scheduler, else a local cluster."""
+    if scheduler:
+        _reachable(scheduler)  # before importing distributed (~2-5 s): an error said at once
     from distributed import Client, LocalCluster
 
     if scheduler:
-        _reachable(scheduler)
         return Client(scheduler, timeout="10s"), None
     cluster = LocalCluster(n_workers=workers or local_workers(), threads_per_worker=1,
                            processes=True, dashboard_address=":0", silence_logs=logging.ERROR,
@@ -93,11 +94,10 @@ def client_for(workers: int | None, scheduler: str | None):
 def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Event,
         workers: int | None = None, scheduler: str | None = None, engine: str = "batch") -> Outcome:
     """Fly the cases ``todo`` and store their rows as they finish."""
-    from .worker import run_chunk
-
     if not todo:
         return Outcome(0, 0, False)
     client, cluster = client_for(workers, scheduler)
+    from .worker import run_chunk  # numba and the kernel: after a scheduler found unreachable
     n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
     done = failures = 0
     try:
