@@ -24,6 +24,18 @@ GCS_SYSID, GCS_COMPID = 255, 190
 _ENC = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
 
 
+def kill_group(proc, timeout_s: float = 10.0) -> None:
+    """SIGKILL the process group of ``proc`` (started with ``start_new_session``) and reap it."""
+    import signal
+
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    proc.wait(timeout_s)
+
+
 def ended_at_teardown(make, end):
     """The body of a factory fixture: yields ``make``; everything it made is ended with ``end``
     at teardown, also when the test failed (``yield from ended_at_teardown(...)``)."""

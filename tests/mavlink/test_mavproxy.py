@@ -5,7 +5,6 @@ its start-up is slow."""
 import os
 import queue
 import re
-import signal
 import subprocess
 import sys
 import threading
@@ -14,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.mavlink.conftest import ended_at_teardown
+from tests.mavlink.conftest import ended_at_teardown, kill_group
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 
@@ -80,12 +79,7 @@ class MavProxy:
                 except subprocess.TimeoutExpired:
                     pass
         finally:
-            if self.proc.poll() is None:
-                try:
-                    os.killpg(self.proc.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                self.proc.wait(10)
+            kill_group(self.proc)
             self.proc.stdout.close()
             if self.proc.stdin:
                 try:

@@ -6,7 +6,6 @@ import json
 import math
 import os
 import select
-import signal
 import subprocess
 import sys
 import time
@@ -20,7 +19,7 @@ from ruvifist_hil.mavlink.param import PARAMS, ParamService, ParamStore
 from ruvifist_hil.mission.geo import DEFAULT_HOME
 from ruvifist_hil.mission.items import waypoint_from_local
 
-from .conftest import after, command, ended_at_teardown, gcs_peer, of_type, recv, texts, wire
+from .conftest import after, command, ended_at_teardown, kill_group, gcs_peer, of_type, recv, texts, wire
 
 
 @pytest.fixture
@@ -205,12 +204,7 @@ class SimProcess:
         self.port = self.ready["links"][0]["address"][1]
 
     def kill(self):
-        if self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        self.proc.wait(10)
+        kill_group(self.proc)
         for s in (self.proc.stdout, self.proc.stderr):
             s.close()
 
