@@ -6,7 +6,7 @@ Notifier start until the last frame is recorded, and the ratio ours / python-can
 
 * python-can baseline: ``can.Notifier(bus, [can.Logger("raw.log")])`` (candump writer only)
 * ours: ``BenchLogger`` = the same candump writer + DBC-compiled decode + CRC/counter check +
-  node health + dropouts + decoded-samples CSV + events, flushed every 50 ms
+  node health + dropouts + decoded-samples CSV + events, handed to the disk-writer thread every 50 ms
 
 The cross-process figures (the CLI over socketcand, paced lag, kill -9) are
 ``bench_can_throughput.py``'s.
