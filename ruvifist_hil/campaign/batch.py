@@ -103,7 +103,7 @@ def _min(m, v):
 _LIKELY_IN_CACHE = 8  # numpy's LIKELY_IN_CACHE_SIZE
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _search_with_guess(key, arr, n, guess):
     """numpy's binary_search_with_guess (numpy/_core/src/multiarray/compiled_base.c), step for
     step: the index i with arr[i] <= key < arr[i + 1] (-1 below, n above) that np.interp uses.
@@ -144,7 +144,7 @@ def _search_with_guess(key, arr, n, guess):
     return imin - 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _interp(x, xp, fp, n, left, j):
     """One element of np.interp(x, xp[:n], fp[:n], left=left) after the element that left the
     search at ``j``: (value, new j), numpy's arithmetic and special cases in numpy's order."""

@@ -85,7 +85,7 @@ def allocate_structured(tau, l_n, l_k, l_m, lo, hi, out):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def allocate_structured_at(buf, i_tau, l_n, l_k, l_m, lo, hi, i_out):
     """:func:`allocate_structured` of tau at ``buf[i_tau:i_tau + 6]`` into ``buf[i_out:i_out + 8]``
     (offsets in one buffer, no views: the compiled controller step)."""
@@ -93,7 +93,7 @@ def allocate_structured_at(buf, i_tau, l_n, l_k, l_m, lo, hi, i_out):
                 l_n, l_k, l_m, lo, hi, buf, i_out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _structured(tau_x, tau_z, tau_k, tau_m, tau_n, l_n, l_k, l_m, lo, hi, out, o):
     span = hi - lo
     # horizontal: yaw moment first, then surge
@@ -130,7 +130,7 @@ def allocate_pinv(tau, tcm_pinv, lo, hi, out):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def allocate_pinv_at(buf, i_tau, i_pinv, lo, hi, i_out):
     """:func:`allocate_pinv` with tau, T^+ (8 x 6, row-major) and the forces at offsets of one
     buffer."""
@@ -243,7 +243,7 @@ def pwm_from_forces(force_n, thrust_fwd, pwm_fwd, thrust_rev, pwm_rev, out):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _interp_row(f, pm, row, n, buf, i_hint):
     """:func:`_interp_knots` on knots ``pm[row, :n]`` -> ``pm[row + 1, :n]``, the knot found by
     walking from the index kept in ``buf[i_hint]`` (the last step's: a force moves little from one
@@ -262,7 +262,7 @@ def _interp_row(f, pm, row, n, buf, i_hint):
     return _lerp(f, pm[row, j - 1], pm[row, j], pm[row + 1, j - 1], pm[row + 1, j])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pwm_from_forces_at(buf, i_f, pmap, n_fwd, n_rev, i_out, i_hint):
     """:func:`pwm_from_forces` of the 8 forces at ``buf[i_f:]`` into ``buf[i_out:]``; ``pmap``
     rows thrust_fwd, pwm_fwd, thrust_rev, pwm_rev (``n_fwd``, ``n_rev`` long), 16 search hints at

@@ -146,7 +146,7 @@ def _surge_gate(err_abs, full, zero):
     return (zero - err_abs) / (zero - full)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _leg_geometry(dx, dy, wk):
     """(length, gamma_p, cos gamma_p, sin gamma_p) of the leg (dx, dy), through the memo at W_LEG
     (the signs compared too: atan2 tells -0.0 from +0.0)."""
@@ -158,7 +158,7 @@ def _leg_geometry(dx, dy, wk):
     return wk[W_LEG + 2], wk[W_LEG + 3], wk[W_LEG + 4], wk[W_LEG + 5]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _distance(dx, dy, wk):
     """math.hypot(dx, dy) through the memo at W_DIST."""
     if dx != wk[W_DIST] or dy != wk[W_DIST + 1]:
@@ -166,7 +166,7 @@ def _distance(dx, dy, wk):
     return wk[W_DIST + 2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _leg_start(k, x, wp, w):
     """Start (north, east, down) of the leg to waypoint ``k``: the previous waypoint, or a
     recorded position (the start of the mission, a re-approach of a stop point). Waypoint 0 has
@@ -178,7 +178,7 @@ def _leg_start(k, x, wp, w):
     return wp[k - 1, COL_N], wp[k - 1, COL_E], wp[k - 1, COL_D]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _progress(t, x, speed, k, wp, w):
     """Mission progress at position ``x`` and horizontal speed ``speed`` (module docstring):
     returns the target index and the sequence number reached at this step (-1: none). ``w`` is

@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pid_update(integ, i, kp, ki, kd, error, rate, dt, u_min, u_max):
     """One PID step; ``integ[i]`` holds ∫e dt and is updated in place. Returns u in [u_min, u_max].
 
