@@ -25,7 +25,7 @@ def test_the_cross_process_throughput_benchmark_runs_and_loses_nothing(processes
     """The CLI over socketcand against python-can on the same transport (a short run: the
     figures themselves are the benchmark's, not asserted here; that every frame was logged is)."""
     proc = processes.start([sys.executable, str(THROUGHPUT), "--frames", "3000", "--repeat", "1",
-                            "--rate", "3000", "--paced-s", "1", "--kills", "1", "--kill-after-s", "0.5"],
+                            "--rate", "3000", "--paced-s", "1", "--paced-runs", "1", "--kills", "1", "--kill-after-s", "0.5"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     out, err = proc.communicate(timeout=240)
     assert proc.returncode == 0, err
