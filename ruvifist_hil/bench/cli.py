@@ -303,9 +303,25 @@ def cmd_log(args) -> int:
         signals.on_stop(None)
     if not result.ok:
         _tell(f"ruvifist-hil bench log: {result.reason}; {result.frames} frames recorded in {args.out}")
+        _tell_session(args.out)
         return EXIT_FAILED
     _tell(f"stopped: {result.reason}; {result.frames} frames in {args.out}")
+    _tell_session(args.out)
     return EXIT_OK
+
+
+def _tell_session(out: Path) -> None:
+    """The session's dropouts, faults and nodes that did not finish, in words (the report's
+    Session section, from the health.json just written); nothing for a clean session."""
+    from ruvifist_hil.bench.logger import HEALTH_FILE
+    from ruvifist_hil.bench.report import session_summary
+
+    try:
+        health = json.loads((out / HEALTH_FILE).read_text())
+    except (OSError, ValueError):
+        return
+    for line in session_summary(health)["nodes"]:
+        _tell(f"  {line}")
 
 
 def _startup_commands(logger, args, stop: StopFlag) -> None:

@@ -233,3 +233,20 @@ def test_a_sessions_figure_7_4_has_the_thesis_tests_beside_its_own(capsys, tmp_p
     # the thesis's own report is not compared with itself
     code, out, _ = run(capsys, "report", "--thesis", "--out", str(tmp_path / "t"), "--json")
     assert code == 0 and "figure_7_4_compared_with" not in json.loads(out)
+
+
+def test_the_loggers_last_lines_name_a_dropout_in_words(virtual_pair, tmp_path, session_runner, capsys):
+    """Operator trial 7: `bench log` ended with 'stopped: ...; N frames' while node 3 had gone
+    silent for 0.9 s; the end of the run now says it (from the health.json the session wrote)."""
+    from ruvifist_hil.bench.cli import _tell_session
+    from ruvifist_hil.bench.script import parse_script
+
+    tx, rx = virtual_pair
+    script = parse_script({"hold_s": 0.5, "ramp_s": 0.1, "rest_s": 0.6,
+                           "tests": [{"preload_kg": 5, "loads_kg": [10]}],
+                           "faults": [{"at_s": 0.3, "node": 3, "kind": "dropout", "duration_s": 0.9}]})
+    session_runner(tx, rx, script, tmp_path)
+    capsys.readouterr()
+    _tell_session(tmp_path)
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("  node 3 (Fd load cell): data stopped 1 time") and "frames missing" in line
