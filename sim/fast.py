@@ -61,9 +61,6 @@ WORK_ROWS, WORK_COLS = 7, N_FULL + 18 + 42
 TINY = 1e-150
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
-# Inlined by numba into their callers: a call of a compiled function that is not inlined costs the
-# reference counting of its array arguments (the derivative is called 4 times a step).
-_jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 def pack(vehicle, current_ned=(0.0, 0.0, 0.0), lag: bool = True) -> np.ndarray:
@@ -136,7 +133,7 @@ def sparse_pattern(tcm, M_A, M_inv) -> bool:
                 or np.asarray(M_inv)[_OFF_DIAG].any())
 
 
-@_jit_inline
+@_jit
 def derivative(x, F_ss, p, out):
     """ẋ of the 21-state plant into ``out``; see dynamics.derivative for the equations.
 
@@ -149,7 +146,7 @@ def derivative(x, F_ss, p, out):
         derivative_submerged(x, F_ss, p, out)
 
 
-@_jit_inline
+@_jit
 def derivative_submerged(x, F_ss, p, out):
     """ẋ of the fully submerged plant (thesis ch. 2, dynamics.derivative) into ``out``."""
     e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
@@ -525,7 +522,7 @@ def contact_rate(x, p):
     return max(rate, max(friction / m, friction * r2 / inertia))
 
 
-@_jit_inline
+@_jit
 def n_substeps(x, p, dt):
     """Sub-steps that keep RK4 stable (integrator.fastest_rate / substeps, compiled)."""
     e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
@@ -553,7 +550,7 @@ def n_substeps(x, p, dt):
     return max(int(math.ceil(limit)), 1)
 
 
-@_jit_inline
+@_jit
 def rk4_step(x, F_ss, p, dt, work):
     """One RK4 step of the 21-state plant in place; ``work`` is a :func:`new_work` scratch."""
     k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
