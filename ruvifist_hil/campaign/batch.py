@@ -8,14 +8,15 @@ when it completes, diverges or runs out of time (nothing more is computed for it
 
 No record is kept: of the offline runner's 70-column row the kernel keeps per step only what
 :func:`ruvifist_hil.offline.metrics_of` reduces as a whole series - the cross-track and depth
-errors (rms sums, the steady depth figures from the step the depth was reached) and the 8
-thrusts (energy, through the T200 current table) - 10 floats in a slab reused batch after batch
+errors (rms sums, the steady depth figures from the step the depth was reached) and the
+current each of the 8 thrusts draws (energy; looked up as np.interp would, see :func:`_interp`) -
+10 floats in a slab reused batch after batch
 (at most :data:`SLAB_BYTES`), and the extremes (depth, roll, pitch) and the last row's state on
 the fly. :func:`_metrics` then takes metrics_of's reductions of those same numbers: the rows are
 bit for bit those of :func:`.single.run_case` and of ``ruvifist-hil run``
 (tests/campaign/test_kernel.py compares every key, so a change of metrics_of shows there).
 
-The kernel is cached by numba (compiling it takes ~10 s). numba's cache only notices a change of
+The kernel is cached by numba (compiling it takes ~20 s CPU). numba's cache only notices a change of
 this file, not of the functions it inlines from sim/fast.py and control/, and a stale plant in a
 campaign would be silent: :func:`_drop_stale_cache` therefore keeps a digest of those sources
 beside the cache and deletes the cached kernel when they change. Sizes (``fast.P_SIZE``, the
@@ -69,7 +70,8 @@ SLAB_BYTES = 64 * 2 ** 20
 #: Status of a case after the kernel.
 ST_DONE, ST_DIVERGED, ST_BAD_PWM = 0, 1, 2
 #: The per-step series the kernel keeps (what metrics_of reduces whole: the rms sums and the
-#: energy through the T200 current table), per step: cross-track, depth error, 8 thrusts.
+#: energy through the T200 current table), per step: cross-track, depth error, the current of
+#: each of the 8 thrusts (S_THRUST: the columns of the thrusts' currents).
 S_CROSS, S_DEPTH, S_THRUST, N_SERIES = 0, 1, 2, 2 + fast.N_THR
 #: Extremes kept on the fly (NaN-propagating like np.max/np.min): z min/max, |roll|, |pitch| max.
 E_ZMIN, E_ZMAX, E_ROLL, E_PITCH = range(4)
