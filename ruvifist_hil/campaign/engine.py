@@ -85,9 +85,14 @@ def client_for(workers: int | None, scheduler: str | None):
 
     if scheduler:
         return Client(scheduler, timeout="10s"), None
-    cluster = LocalCluster(n_workers=workers or local_workers(), threads_per_worker=1,
-                           processes=True, dashboard_address=":0", silence_logs=logging.ERROR,
-                           preload=["ruvifist_hil.campaign.worker_setup"])  # Ctrl-C: see there
+    import dask
+
+    # Dask's sampling profiler costs each worker 1-3 ms of CPU per case (a case's kernel is ~6 ms,
+    # docs/campaigns.md); the nannies hand the workers the config in force when they are made
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=workers or local_workers(), threads_per_worker=1,
+                               processes=True, dashboard_address=":0", silence_logs=logging.ERROR,
+                               preload=["ruvifist_hil.campaign.worker_setup"])  # Ctrl-C: see there
     return Client(cluster), cluster
 
 
