@@ -19,7 +19,7 @@ The sea floor (a flat bottom at ``bottom_depth_m``) pushes on the eight hull cor
 spring-damper that can only push (no sticking), plus Coulomb friction regularised to a viscous
 slope below ``slip_speed_m_s``: it removes energy and never adds it.
 
-``sim/fast.py`` compiles the same equations; ``tests/plant/test_surface.py`` checks both.
+``sim/fast.py`` compiles the same equations; ``tests/unit/plant/test_surface.py`` checks both.
 """
 from __future__ import annotations
 

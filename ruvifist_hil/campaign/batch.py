@@ -14,7 +14,7 @@ current each of the 8 thrusts draws (energy; looked up as np.interp would, see :
 (at most :data:`SLAB_BYTES`), and the extremes (depth, roll, pitch) and the last row's state on
 the fly. :func:`_metrics` then takes metrics_of's reductions of those same numbers: the rows are
 bit for bit those of :func:`.single.run_case` and of ``ruvifist-hil run``
-(tests/campaign/test_kernel.py compares every key, so a change of metrics_of shows there).
+(tests/unit/campaign/test_kernel.py compares every key, so a change of metrics_of shows there).
 
 The kernel is cached by numba (compiling it takes ~20 s CPU). numba's cache only notices a change of
 this file, not of the functions it inlines from sim/fast.py and control/, and a stale plant in a
@@ -399,7 +399,7 @@ def _metrics(ser, ext, x_end, s, path, dt, completed, reached, params) -> dict:
     """:func:`ruvifist_hil.offline.metrics_of` of the record the kernel did not keep, from its
     series and extremes: the same NumPy reductions of the same numbers (every sum over a whole
     column is taken over a contiguous copy there too: ``cross ** 2``, the current table), so
-    the same floats. tests/campaign/test_kernel.py compares the two key for key: a change of
+    the same floats. tests/unit/campaign/test_kernel.py compares the two key for key: a change of
     metrics_of shows there."""
     voltage = s.plant_vehicle.voltage_v
     cross = ser[:, S_CROSS]

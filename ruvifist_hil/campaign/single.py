@@ -3,7 +3,7 @@ with the plant's vehicle apart from the controller's (thruster faults, vehicle u
 a divergence ending the case with its reason instead of an exception.
 
 This is the reference the batch kernel (:mod:`.batch`) must reproduce bit for bit
-(tests/campaign), and what ``ruvifist-hil sweep DIR --rerun CASE_ID`` runs to write the full
+(tests/unit/campaign/test_kernel.py), and what ``ruvifist-hil sweep DIR --rerun CASE_ID`` runs to write the full
 outputs of ``ruvifist-hil run`` (run.csv, the PNG plots, metrics.json).
 """
 from __future__ import annotations

@@ -13,7 +13,7 @@ the mission express path and the controller's transport use it rather than index
 
 pymavlink's message objects are filled in here the way its own ``decode`` fills them, private
 attributes included (``_header``, ``_msgbuf``, ``_payload``, ``_crc``, ``_signed``): pyproject.toml
-pins pymavlink to the tested range, and tests/mavlink/test_fastpath.py compares the objects
+pins pymavlink to the tested range, and tests/unit/mavlink/test_fastpath.py compares the objects
 attribute for attribute, so a pymavlink that changes them fails there first.
 """
 from __future__ import annotations

@@ -21,7 +21,7 @@ path answers. Nothing here changes what the autopilot's generic bookkeeping watc
 mode, the stored mission, the current item). A failure while deciding leaves the datagram to the
 general path; one while answering (the datagram is taken by then) loses at most that answer,
 which the ground station's retry recovers; either switches the path off, logged.
-tests/mavlink/test_mission_express.py replays random transfers through both paths and compares
+tests/system/mavlink/test_mission_express.py replays random transfers through both paths and compares
 every byte and the state.
 """
 from __future__ import annotations

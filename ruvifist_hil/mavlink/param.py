@@ -8,7 +8,7 @@ are refused: the unchanged value is sent back and a STATUSTEXT says why.
 Every parameter travels as ``MAV_PARAM_TYPE_REAL32``, whole numbers included (all below 2**24,
 so exact in float32): ground stations disagree on how an INT32 sits in the float field -
 MAVSDK reads it byte-wise from any autopilot but ArduPilot (5000 came back as 1167867904 in
-tests/mavlink/test_mavsdk.py), MAVProxy and pymavlink scripts C-cast it - and a REAL32 reads the
+tests/system/mavlink/test_mavsdk.py), MAVProxy and pymavlink scripts C-cast it - and a REAL32 reads the
 same in all of them. AUTOPILOT_VERSION declares ``PARAM_ENCODE_C_CAST`` (the spec wants one
 bit; with no integer types on the wire both encodings agree).
 
