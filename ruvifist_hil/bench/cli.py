@@ -14,6 +14,7 @@ import threading
 from pathlib import Path
 
 from ruvifist_hil import signals
+from ruvifist_hil.commands.options import seconds
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -42,18 +43,6 @@ def _bitrate(text: str) -> int:
     if not 5_000 <= value <= 1_000_000:
         raise argparse.ArgumentTypeError(f"expected a CAN bit rate in bit/s from 5000 to 1000000 "
                                          f"(e.g. 500000), got {text!r}")
-    return value
-
-
-def _seconds(text: str) -> float:
-    """A positive, finite time in seconds (--duration -1 ended at once with exit 0, and
-    --silence-timeout 0 or -3 reported 'no CAN frame for 0.1 s')."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a time in seconds > 0, got {text!r}")
     return value
 
 
@@ -110,11 +99,11 @@ def register(subparsers) -> None:
     lg.add_argument("--bitrate", type=_bitrate, default=None, help="bit/s, e.g. 500000 (what the nodes use)")
     lg.add_argument("--host", help="socketcand server host")
     lg.add_argument("--port", type=int, help="socketcand server port")
-    lg.add_argument("--duration", type=_seconds, default=None, help="stop after this many seconds")
+    lg.add_argument("--duration", type=seconds, default=None, help="stop after this many seconds")
     lg.add_argument("--out", type=Path, required=True, help="session directory")
     lg.add_argument("--rig", type=Path, default=None, help="rig geometry YAML (default: packaged rig.yaml)")
     lg.add_argument("--convert", default="", help="also write the raw log as e.g. blf,asc,mf4 at the end")
-    lg.add_argument("--silence-timeout", type=_seconds, default=2.0,
+    lg.add_argument("--silence-timeout", type=seconds, default=2.0,
                     help="stop with an explanation when no frame arrives for this long (s)")
     lg.add_argument("--quiet", action="store_true", help="no live status line")
     lg.add_argument("--protocol", choices=("bench", "canopen"), default="bench",

@@ -153,7 +153,7 @@ def test_log_refuses_a_time_that_is_not_positive(capsys, tmp_path, option, value
         main(["bench", "log", "--interface", "virtual", "--channel", "v", "--out", str(tmp_path / "s"),
               option, value])
     assert exit_.value.code == 2
-    assert f"argument {option}: expected a time in seconds > 0, got '{value}'" in capsys.readouterr().err
+    assert f"argument {option}: expected a time in s above 0, got '{value}'" in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
 
 
