@@ -12,7 +12,7 @@ import pytest
 from ruvifist_hil.launch import START_TIMEOUT_S, HilLaunch, stop
 from ruvifist_hil.mission.files import Plan, load_plan
 
-ROOT = Path(__file__).resolve().parents[3]
+ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "ruvifist_hil" / "mission" / "plans"
 START_S = START_TIMEOUT_S  # a fresh machine compiles the numba kernels at the first start
 __all__ = ["kill", "Rig", "START_S", "MISSIONS"]
