@@ -15,7 +15,7 @@ from ruvifist_hil.mission.files import Plan, load_plan
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "ruvifist_hil" / "mission" / "plans"
 START_S = START_TIMEOUT_S  # a fresh machine compiles the numba kernels at the first start
-__all__ = ["kill", "Rig", "START_S", "MISSIONS"]
+__all__ = ["kill", "Rig", "START_S", "MISSIONS", "rig"]
 
 
 def kill(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 15.0) -> None:
