@@ -199,6 +199,21 @@ def mavutil_times(port: int, msgs: list, repeat: int) -> tuple[list[float], list
         conn.close()
 
 
+def _timed_transfers(upload, download, n: int, repeat: int) -> tuple[list[float], list[float]]:
+    """Wall times of ``repeat`` uploads and downloads by a client's own calls; each download
+    must return the ``n`` items."""
+    ups, downs = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        upload()
+        ups.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        got = download()
+        downs.append(time.perf_counter() - t0)
+        assert len(got) == n
+    return ups, downs
+
+
 def ground_station_times(port: int, items, repeat: int) -> tuple[list[float], list[float]]:
     """Upload and download times of the project's ground station (``GroundStation``, the demo's
     and the tests': mavutil + ``recv_match`` driving the sans-IO transfers of mission_client.py,
@@ -208,16 +223,7 @@ def ground_station_times(port: int, items, repeat: int) -> tuple[list[float], li
     gcs = GroundStation(f"udpout:127.0.0.1:{port}")
     try:
         gcs.wait_heartbeat(30.0)
-        ups, downs = [], []
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            gcs.upload(items)
-            ups.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            n = len(gcs.download())
-            downs.append(time.perf_counter() - t0)
-            assert n == len(items)
-        return ups, downs
+        return _timed_transfers(lambda: gcs.upload(items), gcs.download, len(items), repeat)
     finally:
         gcs.close()
 
@@ -236,16 +242,8 @@ def mavsdk_times(port: int, items, repeat: int) -> tuple[list[float], list[float
         mission = MissionRaw(system)
         mitems = [MissionItem(it.seq, it.frame, it.command, 1 if it.seq == 0 else 0, it.autocontinue,
                               it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, 0) for it in items]
-        ups, downs = [], []
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            mission.upload_mission(mitems)
-            ups.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            got = mission.download_mission()
-            downs.append(time.perf_counter() - t0)
-            assert len(got) == len(items)
-        return ups, downs
+        return _timed_transfers(lambda: mission.upload_mission(mitems), mission.download_mission,
+                                len(items), repeat)
     finally:
         m.destroy()
 
