@@ -84,8 +84,9 @@ def _codec(items: int, rounds: int) -> None:
 
 
 def _instructions(kind: str, items: int, rounds: int) -> int:
-    # a fixed hash seed: set and dict layouts (and so start-up work) the same in every run
-    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    # a fixed hash seed: set and dict layouts (and so start-up work) the same in every run; one
+    # BLAS thread: OpenBLAS's idle workers spin, and valgrind counts a spin by how long it ran
+    env = {**os.environ, "PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     out = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable,
                           __file__, "--inner", kind, "--items", str(items), "--rounds", str(rounds)],
                          capture_output=True, text=True, check=True, env=env)
