@@ -281,10 +281,10 @@ class Autopilot:
     def poll(self, now: float) -> list[Out]:
         """Timers: heartbeat, mission retries, telemetry streams, failsafe."""
         outs = self.heartbeat.poll(now) + self.mission.poll(now)
-        snap = self.snapshot
         mode = self.state.mode
-        # (checked every 0.1 s of simulated time; nothing to do without a fence)
-        outs += self.fence.poll(now, float(snap.x[0]), float(snap.x[1]), snap.t)
+        if self.fence.items:  # (checked every 0.1 s of simulated time; nothing to do without a fence)
+            snap = self.snapshot
+            outs += self.fence.poll(now, float(snap.x[0]), float(snap.x[1]), snap.t)
         outs += self._check_failsafe(now)
         if mode is CustomMode.SURFACE:
             outs += self.modes.poll(now)  # SURFACE -> ALT_HOLD at the surface
