@@ -43,6 +43,8 @@ class CaseSetup:
 
 @functools.lru_cache(maxsize=8)
 def _mission(text: str, name: str):
+    """(items, home, guidance path) of a mission file's text: the same for every case of it."""
+    from ruvifist_hil.control.guidance.path import path_from_mission
     from ruvifist_hil.mission.files import loads_plan, loads_wpl
     from ruvifist_hil.mission.geo import DEFAULT_HOME
 
@@ -50,7 +52,8 @@ def _mission(text: str, name: str):
         items, home = loads_wpl(text, name), None
     else:
         items, home = loads_plan(text, name)
-    return items, home or DEFAULT_HOME
+    home = home or DEFAULT_HOME
+    return items, home, path_from_mission(items, home)
 
 
 @functools.lru_cache(maxsize=4)
@@ -107,7 +110,6 @@ def start_state(vehicle, path) -> np.ndarray:
 
 def setup_case(campaign: Campaign, case: Case) -> CaseSetup:
     """The concrete case; :class:`CaseError` if its values make no vehicle or controller."""
-    from ruvifist_hil.control.guidance.path import path_from_mission
     from ruvifist_hil.mission import budget
 
     from .spec import check_value
@@ -117,8 +119,7 @@ def setup_case(campaign: Campaign, case: Case) -> CaseSetup:
         if why:
             raise CaseError(f"{name}: {why}")
     mission = campaign.missions[case.mission]
-    items, home = _mission(mission.text, mission.name)
-    path = path_from_mission(items, home)
+    items, home, path = _mission(mission.text, mission.name)
     nominal = _base_vehicle(campaign.vehicle_text, campaign.vehicle_name)
     if "supply_voltage_v" in case.values:
         nominal = nominal.with_changes(voltage_v=case.values["supply_voltage_v"])

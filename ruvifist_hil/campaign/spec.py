@@ -276,12 +276,10 @@ def _read(where: str, path: Path) -> str:
 def _check_mission(where: str, mission: Mission) -> None:
     """A mission file that the cases cannot fly is the campaign's mistake, said before anything
     runs (not a row per case): parsed and made a path as :func:`.setup.setup_case` does."""
-    from ruvifist_hil.control.guidance.path import path_from_mission
-
     from .setup import _mission
 
     try:
-        path_from_mission(*_mission(mission.text, mission.name))
+        _mission(mission.text, mission.name)
     except ValueError as exc:  # MissionFileError, MissionItemError, an empty path
         why = " ".join(str(exc).split())
         raise CampaignError(f"{where}: {why if mission.name in why else f'{mission.name}: {why}'}") from None
