@@ -144,11 +144,42 @@ def energy(vehicle, x, bottom=None):
     return kinetic + potential
 
 
+def energies(vehicle, rows, bottom=None):
+    """``energy`` of every state of ``rows`` (n, 13) at once: the same terms, the wet length and
+    midpoint of each column as ``surface.column_segments`` takes them, for all states together.
+    Returns the energies and the depth of the deepest hull corner of each state."""
+    e = np.array([rotation(x[3:7])[2] for x in rows])  # (n, 3): depth = z + e · r_body
+    nu, z = rows[:, 7:13], rows[:, 2]
+    kinetic = 0.5 * np.einsum("ni,ij,nj->n", nu, vehicle.M_RB, nu)
+    potential = -vehicle.W * (z + e @ vehicle.r_g)
+    hull, cols = vehicle.hull, vehicle.hull.columns()
+    top, base = hull.center_m[2] - hull.height_m / 2, hull.center_m[2] + hull.height_m / 2
+    d0 = z[:, None] + cols[:, 0] * e[:, :1] + cols[:, 1] * e[:, 1:2]  # (n, columns) at body z = 0
+    e3 = e[:, 2:3]
+    flat = np.abs(e3) < 1e-12  # columns horizontal: all in or all out
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zeta = np.clip(np.where(flat, 0.0, -d0 / np.where(flat, 1.0, e3)), top, base)
+    lo, hi = np.where(e3 > 0.0, zeta, top), np.where(e3 > 0.0, base, zeta)
+    length = np.where(flat, np.where(d0 > 0.0, base - top, 0.0), hi - lo)
+    mid = np.where(flat, 0.5 * (top + base), 0.5 * (lo + hi))
+    beta = vehicle.B / hull.volume_m3
+    potential += beta * np.sum(cols[:, 2] * length * (d0 + mid * e3), axis=1)
+    corner_depth = z[:, None] + e @ hull.corners().T
+    if bottom is not None:
+        k, _ = surface.contact_gains(vehicle)
+        potential += 0.5 * k * np.sum(np.clip(corner_depth - bottom, 0, None) ** 2, axis=1)
+    total = kinetic + potential
+    # the vectorised sums are energy()'s, state by state (a sample of the run)
+    sample = slice(None, None, max(1, len(rows) // 40))
+    assert np.allclose(total[sample], [energy(vehicle, x, bottom) for x in rows[sample]], rtol=1e-12, atol=1e-9)
+    return total, corner_depth.max(axis=1)
+
+
 def test_crossing_the_waterline_conserves_energy_without_damping(ruvifist):
     v = undamped(ruvifist, added_mass=False)
     x0 = at(-0.25, phi=0.3, theta=0.2, nu=(0.2, 0.1, 0.0, 0.3, -0.2, 0.1))  # dropped, tumbling
     t, rows = run_direct(v, x0, 4.0, dt=0.0005)
-    e = np.array([energy(v, x) for x in rows])
+    e, _ = energies(v, rows)
     assert rows[:, 2].max() > 0.3 and rows[:, 2].min() < -0.2  # in and out of the water
     assert np.abs(e - e[0]).max() < 1e-4 * abs(v.W * 0.25)
 
@@ -157,8 +188,7 @@ def test_damping_and_the_bottom_never_add_energy(ruvifist):
     v = ruvifist.with_changes(M_A=np.zeros((6, 6)), bottom_depth_m=0.4)
     x0 = at(-0.2, phi=0.2, theta=-0.3, nu=(0.5, 0.0, 1.5, 0.0, 0.4, 0.2))  # falls, hits the floor
     t, rows = run_direct(v, x0, 5.0, dt=0.0005)
-    e = np.array([energy(v, x, bottom=0.4) for x in rows])
-    corner_depth = np.array([surface.depth_of(x, v.hull.corners()).max() for x in rows])
+    e, corner_depth = energies(v, rows, bottom=0.4)
     assert corner_depth.max() > 0.4  # it did touch
     assert np.all(np.diff(e) < 1e-6)  # never gains (integration error only)
 
