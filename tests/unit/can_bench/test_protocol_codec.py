@@ -27,7 +27,17 @@ def is_protected(message):
 
 
 def frame_values(message):
-    """Strategy of valid physical values on the signal's resolution grid."""
+    """Strategy of valid physical values on the signal's resolution grid (built once a frame:
+    a strategy is immutable, and one built afresh for each example is validated afresh)."""
+    if message.name not in _FRAME_VALUES:
+        _FRAME_VALUES[message.name] = _frame_values(message)
+    return _FRAME_VALUES[message.name]
+
+
+_FRAME_VALUES = {}
+
+
+def _frame_values(message):
     fields = {}
     for s in user_signals(message):
         if s.choices:
