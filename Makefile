@@ -18,8 +18,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-test-fast: $(STAMP)  # the sans-IO tier: no sockets, no processes, well under a minute
-	$(BIN)/python -m pytest -q tests/unit
+# The sans-IO tier: no sockets, no processes, under 30 s. Bytecode is written even where the
+# environment says not to (PYTHONDONTWRITEBYTECODE, set on the lab hosts): without the .pyc
+# files every run compiles the project and pytest rewrites every test module again, ~2.5 s CPU.
+test-fast: $(STAMP)
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q tests/unit
 
 bench: $(STAMP)
 	$(BIN)/python tools/bench/run_all.py
