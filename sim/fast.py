@@ -61,6 +61,9 @@ WORK_ROWS, WORK_COLS = 7, N_FULL + 18 + 42
 TINY = 1e-150
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+#: Inlined by numba into its one caller, rk4_step (a call of a compiled function costs the
+#: reference counting of its array arguments, and the derivative is evaluated 4 times a step).
+_jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 def pack(vehicle, current_ned=(0.0, 0.0, 0.0), lag: bool = True) -> np.ndarray:
@@ -133,7 +136,7 @@ def sparse_pattern(tcm, M_A, M_inv) -> bool:
                 or np.asarray(M_inv)[_OFF_DIAG].any())
 
 
-@_jit
+@_jit_inline
 def derivative(x, F_ss, p, out):
     """ẋ of the 21-state plant into ``out``; see dynamics.derivative for the equations.
 
@@ -146,7 +149,7 @@ def derivative(x, F_ss, p, out):
         derivative_submerged(x, F_ss, p, out)
 
 
-@_jit
+@_jit_inline
 def derivative_submerged(x, F_ss, p, out):
     """ẋ of the fully submerged plant (thesis ch. 2, dynamics.derivative) into ``out``."""
     e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
@@ -552,20 +555,33 @@ def n_substeps(x, p, dt):
 
 @_jit
 def rk4_step(x, F_ss, p, dt, work):
-    """One RK4 step of the 21-state plant in place; ``work`` is a :func:`new_work` scratch."""
-    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
-    derivative(x, F_ss, p, k1)
+    """One RK4 step of the 21-state plant in place; ``work`` is a :func:`new_work` scratch.
+
+    The four stages are one loop around one derivative call, so that numba inlines the
+    derivative once (four copies took 3x the compile time). ``acc`` sums k1 + 2 k2 + 2 k3 + k4
+    left to right, the order of the written-out formula: the same floats."""
+    k, acc, xt = work[0], work[1], work[4]
     for i in range(N_FULL):
-        xt[i] = x[i] + 0.5 * dt * k1[i]
-    derivative(xt, F_ss, p, k2)
+        xt[i] = x[i]
+    for stage in range(4):
+        derivative(xt, F_ss, p, k)
+        if stage == 0:
+            for i in range(N_FULL):
+                acc[i] = k[i]
+                xt[i] = x[i] + 0.5 * dt * k[i]
+        elif stage == 1:
+            for i in range(N_FULL):
+                acc[i] = acc[i] + 2.0 * k[i]
+                xt[i] = x[i] + 0.5 * dt * k[i]
+        elif stage == 2:
+            for i in range(N_FULL):
+                acc[i] = acc[i] + 2.0 * k[i]
+                xt[i] = x[i] + dt * k[i]
+        else:
+            for i in range(N_FULL):
+                acc[i] = acc[i] + k[i]
     for i in range(N_FULL):
-        xt[i] = x[i] + 0.5 * dt * k2[i]
-    derivative(xt, F_ss, p, k3)
-    for i in range(N_FULL):
-        xt[i] = x[i] + dt * k3[i]
-    derivative(xt, F_ss, p, k4)
-    for i in range(N_FULL):
-        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        x[i] += dt / 6.0 * acc[i]
 
 
 @_jit
