@@ -61,8 +61,8 @@ WORK_ROWS, WORK_COLS = 7, N_FULL + 18 + 42
 TINY = 1e-150
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
-#: Inlined by numba into its one caller, rk4_step (a call of a compiled function costs the
-#: reference counting of its array arguments, and the derivative is evaluated 4 times a step).
+#: Inlined by numba into its one caller (derivative -> rk4_step -> step; a call of a compiled
+#: function costs the reference counting of its array arguments, 4 derivatives a step).
 _jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
@@ -525,7 +525,7 @@ def contact_rate(x, p):
     return max(rate, max(friction / m, friction * r2 / inertia))
 
 
-@_jit
+@_jit_inline
 def n_substeps(x, p, dt):
     """Sub-steps that keep RK4 stable (integrator.fastest_rate / substeps, compiled)."""
     e0, e1, e2, e3 = x[3], x[4], x[5], x[6]
@@ -553,7 +553,7 @@ def n_substeps(x, p, dt):
     return max(int(math.ceil(limit)), 1)
 
 
-@_jit
+@_jit_inline
 def rk4_step(x, F_ss, p, dt, work):
     """One RK4 step of the 21-state plant in place; ``work`` is a :func:`new_work` scratch.
 
