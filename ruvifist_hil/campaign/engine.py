@@ -96,13 +96,20 @@ def client_for(workers: int | None, scheduler: str | None):
     return Client(cluster), cluster
 
 
+def run_chunk(campaign_json: str, indices: list[int], engine: str = "batch") -> list[dict]:
+    """The task: :func:`.worker.run_chunk`, imported on the worker (the sweep process itself
+    never loads numba or the kernel)."""
+    from .worker import run_chunk as fly
+
+    return fly(campaign_json, indices, engine)
+
+
 def run(campaign: Campaign, store, todo: list[int], progress, stop: threading.Event,
         workers: int | None = None, scheduler: str | None = None, engine: str = "batch") -> Outcome:
     """Fly the cases ``todo`` and store their rows as they finish."""
     if not todo:
         return Outcome(0, 0, False)
     client, cluster = client_for(workers, scheduler)
-    from .worker import run_chunk  # numba and the kernel: after a scheduler found unreachable
     n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
     done = failures = 0
     try:
