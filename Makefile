@@ -21,8 +21,10 @@ test: $(STAMP)
 # The sans-IO tier: no sockets, no processes, under 30 s. Bytecode is written even where the
 # environment says not to (PYTHONDONTWRITEBYTECODE, set on the lab hosts): without the .pyc
 # files every run compiles the project and pytest rewrites every test module again, ~2.5 s CPU.
+# Two pytest-xdist workers, a test file to one worker (its module fixtures built once): ~6 s
+# more CPU (each worker imports and collects the tier), ~7 s less wall on the 2 cores.
 test-fast: $(STAMP)
-	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q tests/unit
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -n 2 --dist loadfile tests/unit
 
 bench: $(STAMP)
 	$(BIN)/python tools/bench/run_all.py
