@@ -15,8 +15,9 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/ruvifist-hil demo --out out/demo
 
+# Bytecode written here too (see test-fast): the e2e tier starts ~100 processes of the project.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q
 
 # The sans-IO tier: no sockets, no processes, under 30 s. Bytecode is written even where the
 # environment says not to (PYTHONDONTWRITEBYTECODE, set on the lab hosts): without the .pyc
