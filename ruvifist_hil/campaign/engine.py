@@ -29,22 +29,29 @@ class Outcome:
     interrupted: bool
 
 
-#: Cases per task at most: each finished task is one Parquet part and a CSV append in the sweep
-#: process (~10 ms); the worker cuts a task into kernel batches itself (batch.fly_setups).
-CHUNK_MAX = 64
+#: Cases per task at most: each finished task is a Parquet part and a CSV append in the sweep
+#: process (~17 ms) and a few ms of the scheduler's; the worker cuts a task into kernel batches
+#: itself (batch.fly_setups). At least CHUNK_MIN, but for a mission of fewer cases.
+CHUNK_MAX, CHUNK_MIN = 256, 4
 
 
 def chunks(campaign: Campaign, todo: list[int], workers: int) -> list[list[int]]:
-    """Chunks of the cases ``todo``: one mission each, at most one kernel slab, and small enough
-    that every worker gets several (load balance, progress, little lost to a kill)."""
+    """Chunks of the cases ``todo``, one mission each, in the order they are submitted: as large
+    as CHUNK_MAX while much is left, then each a ``2 * workers``-th of what is left (guided
+    self-scheduling), so that the workers finish within a few cases of each other, few tasks
+    are made (10,000 cases on 2 workers: ~50) and a kill loses little."""
     per_mission = campaign.n_cases // len(campaign.missions)
     by_mission: dict[int, list[int]] = {}
     for i in sorted(todo):
         by_mission.setdefault(i // per_mission, []).append(i)
     out = []
+    share = 2 * max(workers, 1)
     for idx in by_mission.values():
-        size = min(CHUNK_MAX, max(4, math.ceil(len(idx) / (8 * max(workers, 1)))))
-        out += [idx[k:k + size] for k in range(0, len(idx), size)]
+        k = 0
+        while k < len(idx):
+            size = min(CHUNK_MAX, max(CHUNK_MIN, math.ceil((len(idx) - k) / share)))
+            out.append(idx[k:k + size])
+            k += size
     return out
 
 
@@ -87,9 +94,14 @@ def client_for(workers: int | None, scheduler: str | None):
         return Client(scheduler, timeout="10s"), None
     import dask
 
-    # Dask's sampling profiler costs each worker 1-3 ms of CPU per case (a case's kernel is ~6 ms,
-    # docs/campaigns.md); the nannies hand the workers the config in force when they are made
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    # Dask's sampling profiler costs each worker 1-3 ms of CPU per case (a case's kernel is ~6 ms),
+    # its system monitor and event-loop tick ~3 s of CPU per minute in the three processes, and
+    # the few large tasks leave work stealing nothing to do (docs/campaigns.md). The nannies hand
+    # the workers the config in force when they are made.
+    with dask.config.set({"distributed.worker.profile.enabled": False,
+                          "distributed.admin.system-monitor.interval": "2s",
+                          "distributed.admin.tick.interval": "200ms",
+                          "distributed.scheduler.work-stealing": False}):
         cluster = LocalCluster(n_workers=workers or local_workers(), threads_per_worker=1,
                                processes=True, dashboard_address=":0", silence_logs=logging.ERROR,
                                preload=["ruvifist_hil.campaign.worker_setup"])  # Ctrl-C: see there

@@ -33,15 +33,11 @@ BYTES_PER_PART = 25_000
 def estimate_bytes(campaign: Campaign, workers: int = 2) -> int:
     """About how much disk the results of ``campaign`` take (reruns and report not counted), with
     the chunks of :func:`.engine.chunks` on ``workers`` workers (a part per chunk)."""
-    import math
-
-    from .engine import CHUNK_MAX
+    from .engine import chunks
     from .rows import columns
 
     n = campaign.n_cases
-    per_mission = math.ceil(n / len(campaign.missions))
-    chunk = min(CHUNK_MAX, max(4, math.ceil(per_mission / (8 * workers))))
-    parts = len(campaign.missions) * math.ceil(per_mission / chunk) + 1
+    parts = len(chunks(campaign, range(n), workers)) + 1
     return n * len(columns(campaign)) * BYTES_PER_CELL + parts * BYTES_PER_PART
 
 
