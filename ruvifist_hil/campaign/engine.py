@@ -45,14 +45,22 @@ def chunks(campaign: Campaign, todo: list[int], workers: int) -> list[list[int]]
     for i in sorted(todo):
         by_mission.setdefault(i // per_mission, []).append(i)
     out = []
-    share = 2 * max(workers, 1)
     for idx in by_mission.values():
         k = 0
-        while k < len(idx):
-            size = min(CHUNK_MAX, max(CHUNK_MIN, math.ceil((len(idx) - k) / share)))
+        for size in chunk_sizes(len(idx), workers):
             out.append(idx[k:k + size])
             k += size
     return out
+
+
+def chunk_sizes(n: int, workers: int):
+    """The sizes :func:`chunks` cuts ``n`` cases of one mission into."""
+    share = 2 * max(workers, 1)
+    left = n
+    while left > 0:
+        size = min(CHUNK_MAX, max(CHUNK_MIN, math.ceil(left / share)), left)
+        yield size
+        left -= size
 
 
 def local_workers() -> int:

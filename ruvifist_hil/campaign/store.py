@@ -33,11 +33,12 @@ BYTES_PER_PART = 25_000
 def estimate_bytes(campaign: Campaign, workers: int = 2) -> int:
     """About how much disk the results of ``campaign`` take (reruns and report not counted), with
     the chunks of :func:`.engine.chunks` on ``workers`` workers (a part per chunk)."""
-    from .engine import chunks
+    from .engine import chunk_sizes
     from .rows import columns
 
     n = campaign.n_cases
-    parts = len(chunks(campaign, range(n), workers)) + 1
+    per_mission = n // len(campaign.missions)
+    parts = len(campaign.missions) * sum(1 for _ in chunk_sizes(per_mission, workers)) + 1
     return n * len(columns(campaign)) * BYTES_PER_CELL + parts * BYTES_PER_PART
 
 
