@@ -86,6 +86,15 @@ def plain_frame(data: bytes) -> Header | None:
     return _tuple(Header, (2, plen, 0, compat, seq, sysid, compid, lo | hi << 16, n))
 
 
+def plain_ids(data: bytes) -> tuple[int, int, int] | None:
+    """(message id, system id, component id) of ``data`` if it is what :func:`plain_frame`
+    takes; else None. (The mission express path's question, for every datagram of a transfer.)"""
+    n = len(data)
+    if n < _V2_OVERHEAD or data[0] != V2 or data[2] or n != data[1] + _V2_OVERHEAD:
+        return None
+    return data[7] | data[8] << 8 | data[9] << 16, data[5], data[6]
+
+
 def _supported(cls) -> bool:
     return not any(t == "char" for t in cls.fieldtypes)
 

@@ -24,6 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from ruvifist_hil.mavlink.message import Out, Peer, Scope, statustext
 from ruvifist_hil.mavlink.param import ParamStore
 from ruvifist_hil.mission.geo import Home
+from ruvifist_hil.mission.sanity import Area
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_SET_GPS_GLOBAL_ORIGIN})
 ORIGIN_IDS = ("HOME_LAT", "HOME_LON", "HOME_ALT")
@@ -49,6 +50,7 @@ class HomeService:
         self.params = params
         self.position = position
         self._origin: Home | None = None
+        self._area: Area | None = None
         self._home: Home | None = None  # None: home is the origin
 
     # ------------------------------------------------------------------ values
@@ -61,6 +63,18 @@ class HomeService:
     def origin_changed(self) -> None:
         """A HOME_* parameter changed."""
         self._origin = None
+        self._area = None
+
+    def area(self) -> Area:
+        """Where mission items and GUIDED targets may lie: below the surface, within
+        MIS_MAX_DIST_M of the origin (one :class:`Area` until either changes)."""
+        if self._area is None:
+            self._area = Area(self.origin(), self.params["MIS_MAX_DIST_M"])
+        return self._area
+
+    def area_changed(self) -> None:
+        """MIS_MAX_DIST_M changed."""
+        self._area = None
 
     def home(self) -> Home:
         return self._home if self._home is not None else self.origin()

@@ -3,7 +3,7 @@
 Sans-IO: :meth:`MissionService.handle` takes a received message, :meth:`MissionService.poll`
 the time, and both return the messages to send. Time is injected, so the spec's timeouts and
 retries are tested without sleeping. The per-item steps of a transfer are decided by
-:meth:`MissionService.take_next_item` and :meth:`MissionService.requested_item`, for
+:meth:`MissionService.next_item_request` and :meth:`MissionService.requested_item`, for
 :meth:`~MissionService.handle` and for the datagram-to-answer path of :mod:`.mission_express` alike.
 
 Behaviour (spec, and where it differs from ArduPilot / PX4 / MAVSDK):
@@ -49,10 +49,9 @@ from typing import Callable
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.fence import check_fence
-from ruvifist_hil.mission.geo import Home
 from ruvifist_hil.mission.items import (FENCE, RALLY, TYPE_NAMES, MissionItem, MissionItemError, coordinate_scale,
                                         check_item, item_from_int)
-from ruvifist_hil.mission.sanity import check_in_area
+from ruvifist_hil.mission.sanity import Area
 from ruvifist_hil.mavlink import persist
 from ruvifist_hil.mavlink.fastpath import Prepacked
 from ruvifist_hil.mavlink.heartbeat import CustomMode, VehicleState
@@ -181,8 +180,8 @@ class MissionService:
     on_change : callable, optional
         Called with the new item tuple after every accepted upload or clear of the mission.
     area : callable, optional
-        Returns (home, max distance from home in m) for :func:`~ruvifist_hil.mission.sanity.check_in_area`;
-        None: no such check.
+        Returns the :class:`~ruvifist_hil.mission.sanity.Area` items must lie in (home,
+        ``MIS_MAX_DIST_M``); None: no such check.
     on_fence_change : callable, optional
         Called with the new fence items after every accepted fence upload or clear.
     """
@@ -192,7 +191,7 @@ class MissionService:
     def __init__(self, state: VehicleState, capacity: Callable[[], int] = lambda: 1000,
                  path: Path | None = None, timeouts: MissionTimeouts = MissionTimeouts(),
                  on_change: Callable[[tuple], None] | None = None,
-                 area: Callable[[], tuple[Home, float]] | None = None,
+                 area: Callable[[], Area] | None = None,
                  on_fence_change: Callable[[tuple], None] | None = None) -> None:
         self.state = state
         self.capacity = capacity
@@ -377,8 +376,9 @@ class MissionService:
             item = item_from_legacy(msg) if legacy else item_from_int(msg)
         except MissionItemError as err:
             return self._reject(peer, msg.seq, err, up.mission_type)
-        request = self.take_next_item(up.endpoint, item, now, legacy)
+        request = self.next_item_request(up.endpoint, item, legacy)
         if request is not None:  # the usual case, decided as for the express path
+            self.take(item, now, legacy)
             return [Out(request, peer)]
         try:  # not taken: invalid, the last item, or not a mission item
             self.check(item)
@@ -386,8 +386,8 @@ class MissionService:
                 check_fence(up.items + [item])
         except MissionItemError as err:
             return self._reject(peer, msg.seq, err, up.mission_type)
-        self._take(up, item, now, legacy)
-        if up.expected < up.count:  # a fence or rally item (take_next_item takes mission items only)
+        self.take(item, now, legacy)
+        if up.expected < up.count:  # a fence or rally item (next_item_request decides mission items only)
             return [self._request(up)]
         self.upload = None
         self._last_result = (_endpoint(peer), msg.seq, mavlink.MAV_MISSION_ACCEPTED, up.mission_type)
@@ -395,11 +395,10 @@ class MissionService:
 
     def check(self, item: MissionItem) -> None:
         """The decision on one item of an upload: well formed (:func:`check_item`, by its type)
-        and, with ``area``, where the vehicle can go (:func:`check_in_area`)."""
+        and, with ``area``, where the vehicle can go (:meth:`Area.check`)."""
         check_item(item)
         if self.area is not None and item.mission_type != FENCE:
-            home, max_dist_m = self.area()
-            check_in_area(item, home, max_dist_m)
+            self.area().check(item)
 
     def _reject(self, peer: Peer, seq: int, err: MissionItemError, mtype: int = _MISSION) -> list[Out]:
         self.upload = None
@@ -408,15 +407,16 @@ class MissionService:
             f"{_title(mtype)} rejected, item {err.seq}: {err.reason}; previous {TYPE_NAMES[mtype]} kept",
             mavlink.MAV_SEVERITY_ERROR, peer)
 
-    def take_next_item(self, endpoint: tuple, item: MissionItem, now: float, legacy: bool):
-        """The per-item step of an upload, decided here for both paths (:meth:`handle` and
-        :mod:`.mission_express`): ``item`` from ``endpoint`` (link, key, sysid, compid) that is
-        the next item of the upload in progress from there, valid, and not its last is taken,
-        and the request for the item after it returned.
+    def next_item_request(self, endpoint: tuple, item: MissionItem, legacy: bool):
+        """The per-item decision of an upload, made here for both paths (:meth:`handle` and
+        :mod:`.mission_express`): if ``item`` from ``endpoint`` (link, key, sysid, compid) is the
+        next item of the upload in progress from there, valid, and not its last, the request for
+        the item after it; the caller sends it and then :meth:`take` s the item (the ground
+        station waits for the request, not for the bookkeeping).
 
         Anything else - no upload from ``endpoint``, another sequence number, an invalid item,
-        the last item (accepting it commits the mission), another mission type - returns None
-        and changes nothing: :meth:`handle` answers it.
+        the last item (accepting it commits the mission), another mission type - returns None:
+        :meth:`handle` answers it. Nothing changes here.
         """
         up = self.upload
         if (up is None or up.endpoint != endpoint or item.seq != up.expected
@@ -427,12 +427,11 @@ class MissionService:
             self.check(item)
         except MissionItemError:
             return None
-        request = request_message(item.seq + 1, endpoint[2], endpoint[3], legacy)
-        self._take(up, item, now, legacy)
-        return request
+        return request_message(item.seq + 1, endpoint[2], endpoint[3], legacy)
 
-    def _take(self, up: _Upload, item: MissionItem, now: float, legacy: bool) -> None:
-        """Add the next item (checked) to the upload."""
+    def take(self, item: MissionItem, now: float, legacy: bool) -> None:
+        """Add the next item (checked) to the upload in progress."""
+        up = self.upload
         up.legacy = legacy
         up.items.append(item)
         up.retries = 0
@@ -493,7 +492,7 @@ class MissionService:
         about the mission (:meth:`handle` answers it)."""
         if mission_type != _MISSION:
             return None  # fence and rally: the general path (few items, no hot path)
-        items = self.download_items(endpoint)
+        items = self._snapshots.get(endpoint, self.items)  # (download_items of the mission, inlined)
         if not 0 <= seq < len(items):
             return None
         self.last_transfer_s = now

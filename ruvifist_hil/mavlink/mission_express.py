@@ -7,11 +7,12 @@ station waits for every answer. :class:`MissionExpress` is only plumbing around 
 service's own decisions: a plain MISSION_ITEM_INT or MISSION_REQUEST_INT datagram (one whole
 unsigned MAVLink 2 frame, good CRC) addressed to the vehicle the way the autopilot routes
 (:func:`~.message.targets_us`, not our own frame) is turned into fields, given to
-:meth:`MissionService.take_next_item` / :meth:`MissionService.requested_item` - the very
+:meth:`MissionService.next_item_request` / :meth:`MissionService.requested_item` - the very
 methods :meth:`MissionService.handle` decides with - and their answer sent back:
 
 * MISSION_ITEM_INT: the next item of the upload in progress, from the uploading endpoint, valid,
-  not the last (accepting that one commits the mission) - taken, the next one requested;
+  not the last (accepting that one commits the mission) - the next one requested, then the item
+  taken (:meth:`MissionService.take`; the ground station waits for the request);
 * MISSION_REQUEST_INT: an item of the mission (or download snapshot) the endpoint sees.
 
 When the service says None (anything else: an item out of sequence or invalid, a request out of
@@ -33,7 +34,7 @@ from typing import Callable, Hashable
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.mission.items import MissionItem
-from ruvifist_hil.mavlink.fastpath import AVAILABLE, WireType, plain_frame
+from ruvifist_hil.mavlink.fastpath import AVAILABLE, WireType, plain_ids
 from ruvifist_hil.mavlink.message import COMPONENT_ID, targets_us
 from ruvifist_hil.mavlink.mission import MissionService
 
@@ -74,11 +75,18 @@ class MissionExpress:
         self.enabled = AVAILABLE
 
     def __call__(self, data: bytes, key: Hashable) -> bool:
-        h = plain_frame(data) if self.enabled else None
-        if h is None or h.msgid not in (_ITEM_ID, _REQUEST_ID):
+        ids = plain_ids(data) if self.enabled else None
+        if ids is None:
             return False
-        try:  # deciding: after a failure the general path takes the datagram
-            answer = self._item(data, h, key) if h.msgid == _ITEM_ID else self._request(data, h, key)
+        mid, sysid, compid = ids
+        if mid != _ITEM_ID and mid != _REQUEST_ID:
+            return False
+        item = None
+        try:  # deciding (nothing changes): after a failure the general path takes the datagram
+            if mid == _ITEM_ID:
+                answer, item = self._item(data, sysid, compid, key)
+            else:
+                answer = self._request(data, sysid, compid, key)
         except Exception:
             self._switch_off("deciding on")
             return False
@@ -88,6 +96,8 @@ class MissionExpress:
         try:  # answering: the datagram is taken; after a failure the ground station's retry recovers
             link.count_received(data)
             link.send(answer, key)
+            if item is not None:
+                self.mission.take(item, self.clock(), False)
         except Exception:
             self._switch_off("answering")
         return True
@@ -97,26 +107,25 @@ class MissionExpress:
         log.exception("mission express path failed %s a datagram on %s; switched off", doing, self.link.name)
         self.enabled = False
 
-    def _item(self, data: bytes, h, key: Hashable):
-        """MISSION_ITEM_INT: the service's answer (the next request), None if not taken."""
+    def _item(self, data: bytes, sysid: int, compid: int, key: Hashable):
+        """MISSION_ITEM_INT: (the service's answer - the next request -, the item to take once
+        it is sent); (None, None) if the service does not take it here."""
         payload = _ITEM.payload(data)
         if payload is None:
-            return None  # bad CRC: the general path counts it as garbage
+            return None, None  # bad CRC: the general path counts it as garbage
         vals = _ITEM.unpacker.unpack(payload)
-        sysid, compid = h.sysid, h.compid
         ts, tc = _item_targets(vals)
         if not targets_us(ts, tc, self.system_id) or (sysid, compid) == (self.system_id, COMPONENT_ID):
-            return None  # not routed to the mission service (see Autopilot.handle)
-        return self.mission.take_next_item((self.link.index, key, sysid, compid), _make_item(_item_fields(vals)),
-                                           self.clock(), False)
+            return None, None  # not routed to the mission service (see Autopilot.handle)
+        item = _make_item(_item_fields(vals))
+        return self.mission.next_item_request((self.link.index, key, sysid, compid), item, False), item
 
-    def _request(self, data: bytes, h, key: Hashable):
+    def _request(self, data: bytes, sysid: int, compid: int, key: Hashable):
         """MISSION_REQUEST_INT: the service's answer (the item), None if out of range."""
         payload = _REQUEST.payload(data)
         if payload is None:
             return None
         seq, ts, tc, mtype = _request_fields(_REQUEST.unpacker.unpack(payload))
-        sysid, compid = h.sysid, h.compid
         if not targets_us(ts, tc, self.system_id) or (sysid, compid) == (self.system_id, COMPONENT_ID):
             return None  # not routed to the mission service (see Autopilot.handle)
         return self.mission.requested_item((self.link.index, key, sysid, compid), seq, self.clock(), False, mtype)

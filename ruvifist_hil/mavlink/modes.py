@@ -45,7 +45,7 @@ from ruvifist_hil.mavlink.mission import MissionService
 from ruvifist_hil.mavlink.spec_messages import MAVLink_available_modes_message
 from ruvifist_hil.mavlink.telemetry import euler
 from ruvifist_hil.mission.items import LOCAL_SCALE, MissionItem, MissionItemError
-from ruvifist_hil.mission.sanity import check_in_area
+from ruvifist_hil.mission.sanity import Area
 
 HANDLES = frozenset({mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
                      mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT})
@@ -102,7 +102,7 @@ class Modes:
     time_s : callable
         Simulated time since boot, s (POSITION_TARGET_LOCAL_NED.time_boot_ms, as the telemetry's).
     area : callable, optional
-        ``area() -> (home, MIS_MAX_DIST_M)``: targets are checked as mission items are
+        ``area() -> Area`` (home, MIS_MAX_DIST_M): targets are checked as mission items are
         (:func:`~ruvifist_hil.mission.sanity.check_ned`); None: not checked (sans-IO tests).
     """
 
@@ -112,7 +112,7 @@ class Modes:
                  home: HomeService, pose: Callable[[], tuple],
                  surface_depth_m: Callable[[], float] = lambda: SURFACE_DEPTH_M,
                  time_s: Callable[[], float] = lambda: 0.0,
-                 area: Callable[[], tuple] | None = None) -> None:
+                 area: Callable[[], Area] | None = None) -> None:
         self.surface_depth_m = surface_depth_m  # the SURFACE_DEPTH parameter
         self.time_s = time_s
         self.area = area
@@ -221,15 +221,14 @@ class Modes:
     def out_of_area(self, ned: Ned) -> MissionItemError | None:
         """Why a target at ``ned`` is refused - above the surface, or farther than MIS_MAX_DIST_M
         from home - with the mission upload's code and words (the same decision,
-        :func:`~ruvifist_hil.mission.sanity.check_in_area`, of a LOCAL_NED waypoint there); None: fine."""
+        :meth:`~ruvifist_hil.mission.sanity.Area.check`, of a LOCAL_NED waypoint there); None: fine."""
         if self.area is None:
             return None
-        home, max_dist_m = self.area()
         n, e, d = ned
         item = MissionItem(0, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT,
                            x=round(n * LOCAL_SCALE), y=round(e * LOCAL_SCALE), z=d)
         try:
-            check_in_area(item, home, max_dist_m)
+            self.area().check(item)
         except MissionItemError as exc:
             return exc
         return None

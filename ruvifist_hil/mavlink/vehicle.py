@@ -89,7 +89,7 @@ class Autopilot:
         self.heartbeat = HeartbeatService(self.state)
         self.mission = _VehicleMission(self.state, lambda: self.params["MIS_CAPACITY"],
                                       state_dir / "mission.json" if state_dir else None,
-                                      mission_timeouts, area=lambda: (self.home(), self.params["MIS_MAX_DIST_M"]),
+                                      mission_timeouts, area=self.homes.area,
                                       on_fence_change=lambda items: self.fence.set_items(items))
         # the fence (stored by the mission service) against the plant's position; FENCE_ACTION
         # switches mode through the vehicle's own mode logic, as a ground station's request would
@@ -106,7 +106,7 @@ class Autopilot:
         self.modes = Modes(self.state, self.heartbeat, self.mission, self.homes,
                            lambda: (self.snapshot.x[0:3], self.snapshot.x[3:7]),
                            lambda: self.params["SURFACE_DEPTH"], lambda: self.snapshot.t,
-                           area=lambda: (self.home(), self.params["MIS_MAX_DIST_M"]))
+                           area=self.homes.area)
         self.command = CommandService(self.heartbeat, self.mission, self.produce,
                                       self._set_interval, self._get_interval, self.modes, self.homes)
         self.command.arm_check = self.fence.arm_refusal  # no arming outside the fence (hold/surface)
@@ -137,6 +137,8 @@ class Autopilot:
     def _on_param(self, name: str, value: float) -> None:
         if name.startswith("HOME_"):
             self.homes.origin_changed()
+        if name == "MIS_MAX_DIST_M":
+            self.homes.area_changed()
         if name.startswith("SR_"):
             self.telemetry.rates_changed()
         if name == "SIM_VOLTAGE" and self.manual is not None:

@@ -166,11 +166,11 @@ def check_item(item: MissionItem) -> None:
     Fence and rally items (their ``mission_type``) are checked by :func:`check_fence_item` and
     :func:`check_rally_item`.
     """
-    if item.mission_type == FENCE:
-        return check_fence_item(item)
-    if item.mission_type == RALLY:
-        return check_rally_item(item)
     if item.mission_type != MISSION:
+        if item.mission_type == FENCE:
+            return check_fence_item(item)
+        if item.mission_type == RALLY:
+            return check_rally_item(item)
         raise MissionItemError(item.seq, mavlink.MAV_MISSION_UNSUPPORTED,
                                f"mission_type {item.mission_type} is not one of 0 (mission), 1 (fence), 2 (rally)")
     name = SUPPORTED_COMMANDS.get(item.command)

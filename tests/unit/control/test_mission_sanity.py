@@ -2,7 +2,11 @@
 upload and by ``ruvifist-hil run`` / ``demo`` before flying, with the same words (one decision)."""
 from __future__ import annotations
 
+import math
+
 import pytest
+from hypothesis import assume, example, given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from ruvifist_hil.cli import main
@@ -12,7 +16,7 @@ from ruvifist_hil.mavlink.mission import MissionService
 from ruvifist_hil.mission import sanity
 from ruvifist_hil.mission.files import dumps_plan
 from ruvifist_hil.mission.geo import DEFAULT_HOME, Home
-from ruvifist_hil.mission.items import RALLY, MissionItem, MissionItemError, waypoint_from_local
+from ruvifist_hil.mission.items import RALLY, MissionItem, MissionItemError, to_local_ned, waypoint_from_local
 
 GCS = Peer(0, ("127.0.0.1", 40000), Role.GCS, 255, 190)
 
@@ -56,9 +60,42 @@ def test_a_limit_of_a_few_metres_refuses_the_first_waypoint_beyond_it():
     assert sanity.first_problem(items, DEFAULT_HOME, 20.0) is None
 
 
+@settings(max_examples=400, deadline=None)
+@given(lat=st.floats(-70.0, 70.0), lon=st.floats(-180.0, 180.0), max_dist_m=st.floats(1.0, 100000.0),
+       r=st.floats(0.0, 1.5), bearing=st.floats(0.0, 2.0 * math.pi), z=st.sampled_from([-0.01, 0.0, 5e-4, 2e-3]))
+@example(lat=43.768, lon=11.2531, max_dist_m=1000.0, r=1.001, bearing=math.pi / 4, z=0.0)  # the box's corner
+def test_the_area_decides_as_the_distance_in_ned_does(lat, lon, max_dist_m, r, bearing, z):
+    """Area.check's shortcut (a degE7 box inside the circle) changes no decision: an item is
+    refused exactly when its local NED position is above the surface or outside the circle."""
+    home = Home(lat, lon, 0.0)
+    north, east = r * math.cos(bearing), r * math.sin(bearing)
+    item = MissionItem(0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, 0.0, 0.5,
+                       x=round((lat + math.degrees(north * max_dist_m / home._radii[0])) * 1e7),
+                       y=round((lon + math.degrees(east * max_dist_m / home._radii[1])) * 1e7), z=z)
+    assume(-90e7 <= item.x <= 90e7 and -180e7 <= item.y <= 180e7)
+    n, e, down = to_local_ned(item, home)
+    assume(abs(math.hypot(n, e) - max_dist_m) > 1e-9 * max_dist_m)  # not on the circle to rounding
+    refused = down < -sanity.SURFACE_TOLERANCE_M or math.hypot(n, e) > max_dist_m
+    try:
+        sanity.Area(home, max_dist_m).check(item)
+    except MissionItemError:
+        assert refused
+    else:
+        assert not refused
+
+
+def test_a_waypoint_across_the_antimeridian_is_as_far_as_it_is_in_metres():
+    home = Home(43.768, 179.9999, 0.0)
+    near = MissionItem(0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, 0.0, 0.5,
+                       x=round(43.768e7), y=round(-179.9995e7), z=-1.0)  # ~48 m east, 1 m deep
+    sanity.Area(home, 100.0).check(near)
+    with pytest.raises(MissionItemError, match="48 m from home"):
+        sanity.Area(home, 40.0).check(near)
+
+
 def _vehicle_says(items) -> str:
     """The STATUSTEXT of the mission service refusing ``items`` (default MIS_MAX_DIST_M)."""
-    svc = MissionService(VehicleState(), area=lambda: (DEFAULT_HOME, sanity.DEFAULT_MAX_DIST_M))
+    svc = MissionService(VehicleState(), area=lambda: sanity.Area(DEFAULT_HOME))
     svc.handle(_wire(mavlink.MAVLink_mission_count_message(1, 1, len(items), 0)), GCS, 0.0)
     outs = []
     for it in items:
@@ -99,7 +136,7 @@ def test_run_and_demo_refuse_a_rally_point_above_the_water_in_the_vehicles_words
     plan.write_text(json.dumps(doc))
     rc = main([command, "--mission", str(plan), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
-    svc = MissionService(VehicleState(), area=lambda: (DEFAULT_HOME, sanity.DEFAULT_MAX_DIST_M))
+    svc = MissionService(VehicleState(), area=lambda: sanity.Area(DEFAULT_HOME))
     from ruvifist_hil.mission.files import load_plan
     svc.handle(_wire(mavlink.MAVLink_mission_count_message(1, 1, 2, RALLY)), GCS, 0.0)
     outs = []

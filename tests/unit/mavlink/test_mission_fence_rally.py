@@ -11,6 +11,7 @@ from ruvifist_hil.mavlink.mission import MissionService
 from ruvifist_hil.mavlink.vehicle import Autopilot
 from ruvifist_hil.mission.geo import DEFAULT_HOME
 from ruvifist_hil.mission.items import FENCE, RALLY, MissionItem, waypoint_from_local
+from ruvifist_hil.mission.sanity import Area
 
 from tests.support.mavlink import gcs_peer, of_type, texts, wire
 
@@ -74,7 +75,7 @@ def bits(items):
 @pytest.fixture
 def svc(tmp_path):
     return MissionService(VehicleState(), capacity=lambda: 100, path=tmp_path / "mission.json",
-                          area=lambda: (DEFAULT_HOME, 1000.0))
+                          area=lambda: Area(DEFAULT_HOME, 1000.0))
 
 
 def test_fence_and_rally_are_stores_of_their_own_persisted_and_downloaded_bit_exact(svc, tmp_path):
@@ -260,7 +261,7 @@ def test_a_lost_final_ack_of_a_fence_upload_is_repeated_with_the_fence_type_and_
 
 
 def test_a_bad_legacy_item_in_a_fence_upload_is_refused_as_a_fence():
-    svc = MissionService(VehicleState(), capacity=lambda: 100, area=lambda: (DEFAULT_HOME, 1000.0))
+    svc = MissionService(VehicleState(), capacity=lambda: 100, area=lambda: Area(DEFAULT_HOME, 1000.0))
     send(svc, square(), FENCE)
     svc.handle(wire(mavlink.MAVLink_mission_count_message(1, 1, 4, FENCE)), A, 1.0)
     outs = svc.handle(wire(mavlink.MAVLink_mission_item_message(
