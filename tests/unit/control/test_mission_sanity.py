@@ -160,3 +160,30 @@ def test_run_says_that_a_plans_fence_and_rally_points_are_not_used_offline(tmp_p
     out = capsys.readouterr().out
     assert rc == 0
     assert f"{plan}: its geofence (1 items) and rally points (0) are not used offline" in out
+
+
+def test_the_vehicle_s_area_follows_the_origin_and_mis_max_dist_m():
+    """The Autopilot keeps one Area; after a PARAM_SET of MIS_MAX_DIST_M or HOME_LAT, or a
+    SET_GPS_GLOBAL_ORIGIN, the next upload is decided with the values now."""
+    from ruvifist_hil.mavlink.vehicle import Autopilot
+
+    a = Autopilot()
+    far = [wp(0, 1.0, 1.0), wp(1, 600.0, 1.0)]  # 600 m north of the default origin
+
+    def upload(items):
+        outs = a.handle(_wire(mavlink.MAVLink_mission_count_message(1, 1, len(items), 0)), GCS, 0.0)
+        for it in items:
+            outs = a.handle(_wire(mavlink.MAVLink_mission_item_int_message(
+                1, 1, it.seq, it.frame, it.command, 0, 1, it.param1, it.param2, it.param3, it.param4,
+                it.x, it.y, it.z, 0)), GCS, 0.0)
+        return [o.msg.type for o in outs if o.msg.get_type() == "MISSION_ACK"]
+
+    assert upload(far) == [mavlink.MAV_MISSION_ACCEPTED]
+    a.params.set("MIS_MAX_DIST_M", 500.0)
+    assert upload(far) == [mavlink.MAV_MISSION_INVALID_PARAM5_X]
+    a.params.set("MIS_MAX_DIST_M", 1000.0)
+    a.params.set("HOME_LAT", DEFAULT_HOME.lat_deg - 0.005)  # the origin ~555 m south: item 1 1155 m away
+    assert upload(far) == [mavlink.MAV_MISSION_INVALID_PARAM5_X]
+    a.handle(_wire(mavlink.MAVLink_set_gps_global_origin_message(1, round(DEFAULT_HOME.lat_deg * 1e7),
+                                                                  round(DEFAULT_HOME.lon_deg * 1e7), 0, 0)), GCS, 0.0)
+    assert upload(far) == [mavlink.MAV_MISSION_ACCEPTED]  # the origin back where the items were made
