@@ -29,7 +29,10 @@ the vehicle's own system id):
 * reports each waypoint reached with MISSION_ITEM_REACHED (repeated until the vehicle's
   MISSION_CURRENT moves past it); the vehicle broadcasts it and MISSION_CURRENT to ground
   stations, and a restarted controller resumes from the vehicle's MISSION_CURRENT;
-* commands neutral when states stop arriving for ``state_timeout_s``.
+* commands neutral when states stop arriving for ``state_timeout_s``;
+* tells its operator (``on_event``) what changes: the vehicle found, armed or disarmed and its
+  mode, lost (no HEARTBEAT for :data:`VEHICLE_LOST_S`) and back - then asked for its origin, home
+  and parameters again, as a restarted vehicle needs -, the mission downloaded.
 """
 from __future__ import annotations
 
@@ -71,6 +74,8 @@ HOLD_RADIUS_M = 0.3
 DOWNLOAD_BACKOFF_S = 5.0  # after a failed mission download, before the next try
 CURRENT_POLL_S = 2.0  # MISSION_CURRENT is asked for this often (a lost broadcast heals)
 INTERVAL_RETRY_S = 1.0  # SET_MESSAGE_INTERVAL is sent again until the vehicle answers it
+#: no HEARTBEAT for this long (the vehicle sends one a second): the vehicle is lost (MAVSDK: 3 s)
+VEHICLE_LOST_S = 3.0
 
 
 def _same_f32(a: float, b: float) -> bool:
@@ -78,6 +83,14 @@ def _same_f32(a: float, b: float) -> bool:
     if math.isnan(a) or math.isnan(b):
         return math.isnan(a) and math.isnan(b)
     return struct.pack("<f", a) == struct.pack("<f", b)
+
+
+def _mode_name(custom_mode: int) -> str:
+    """ArduSub's name of a HEARTBEAT custom_mode, or the number."""
+    try:
+        return CustomMode(custom_mode).name
+    except ValueError:
+        return str(custom_mode)
 
 
 def _has_rtl(items) -> bool:
@@ -154,6 +167,8 @@ class CompanionNode:
         self._hold_setpoint: tuple | None = None  # what hold_ctl was built for
         self.mission_version: int | None = None  # the vehicle's MIS_VERSION parameter
         self.connected = False
+        self.lost = False  # connected, but no HEARTBEAT for VEHICLE_LOST_S
+        self._last_heartbeat_rx = -math.inf
         self.armed = False
         self.custom_mode: int | None = None
         self.mission_seq: int | None = None
@@ -216,13 +231,21 @@ class CompanionNode:
         if mtype == "ODOMETRY":
             return out + self._on_state(msg, now)
         if mtype == "HEARTBEAT":
-            if not self.connected:
-                self.connected = True
-                self._note(f"vehicle found: system {self.target[0]}, component {self.target[1]}")
+            if not self.connected or self.lost:  # found, or back (perhaps restarted): ask anew
+                if self.lost:
+                    self._note(f"vehicle back after {now - self._last_heartbeat_rx:.1f} s without HEARTBEAT")
+                else:
+                    self._note(f"vehicle found: system {self.target[0]}, component {self.target[1]}")
+                self.connected, self.lost = True, False
+                self._last_heartbeat_rx = now
                 out += ([self._request(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN),
                          self._request(mavlink.MAVLINK_MSG_ID_HOME_POSITION)] + self._request_params(now)
                         + self._unsubscribe(now) + self.poll(now))
-            self.armed = bool(msg.base_mode & ARMED_FLAG)
+            self._last_heartbeat_rx = now
+            armed = bool(msg.base_mode & ARMED_FLAG)
+            if armed != self.armed or msg.custom_mode != self.custom_mode:
+                self._note(f"vehicle {'armed' if armed else 'disarmed'}, mode {_mode_name(msg.custom_mode)}")
+            self.armed = armed
             if msg.custom_mode != self.custom_mode:  # the target (if any) belongs to the old mode
                 self.vehicle_target, self.target_known = None, False
                 self._next_target_request = now
@@ -268,6 +291,10 @@ class CompanionNode:
 
     def poll(self, now: float) -> list:
         out = []
+        if self.connected and not self.lost and now - self._last_heartbeat_rx > VEHICLE_LOST_S:
+            self.lost = True
+            self._note(f"vehicle lost: no HEARTBEAT for {VEHICLE_LOST_S:g} s; waiting for it"
+                       + (" (commanding neutral while its states are missing)" if self.last_state_rx is not None else ""))
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
             out.append(mavlink.MAVLink_heartbeat_message(
@@ -327,6 +354,8 @@ class CompanionNode:
     def next_deadline(self) -> float:
         d = min(self._next_heartbeat, self.download.next_deadline() if self.download else math.inf,
                 min(self.pending_reached.values(), default=math.inf), self._interval_retry_at)
+        if self.connected and not self.lost:
+            d = min(d, self._last_heartbeat_rx + VEHICLE_LOST_S)
         if self.last_state_rx is not None:
             d = min(d, self.last_state_rx + self.state_timeout_s)
         return d
