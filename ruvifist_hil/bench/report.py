@@ -30,6 +30,7 @@ def test_report(test: BenchTest, rig: RigGeometry) -> dict[str, Any]:
             "torque_nm": step.disturbance_force_n * rig.bd_m,
             "fd_n": step.disturbance_force_n, "fc_n": fc_n, "opening_rad": step.opening_rad,
             "start_s": step.start_s, "end_s": step.end_s,
+            "mean_window_s": None if step.mean_window_s is None else list(step.mean_window_s),
         })
     out: dict[str, Any] = {"name": test.name, "rows": rows, "notes": list(test.notes)}
     loss = test.preload_loss_fraction()
@@ -200,6 +201,11 @@ def plot_opening_vs_torque(report: dict[str, Any], path: Path, reference=None) -
 AFTER_TEST_S = 1.5
 
 
+def _window(step) -> tuple[float, float]:
+    """The time span a step's means are taken over (its plateau if not known)."""
+    return step.mean_window_s if step.mean_window_s is not None else (step.start_s, step.end_s)
+
+
 def time_figure_name(index: int) -> str:
     """``test_1_vs_time.png``: test ``index`` (1-based) against time."""
     return f"test_{index}_vs_time.png"
@@ -207,8 +213,9 @@ def time_figure_name(index: int) -> str:
 
 def plot_test_vs_time(test: BenchTest, series, rig: RigGeometry, path: Path) -> bool:
     """One test against time, three panels: the applied load Fd [kg], the free joint's opening
-    [deg] and the rope tension [kg]; the load steps the tables average are shaded, with each
-    step's mean opening marked. False (nothing written) if the series do not cover the test."""
+    [deg] and the rope tension [kg]; what the tables average is shaded (each step's averaging
+    window, lighter the rest of its plateau), with each step's mean opening marked at the middle
+    of its window. False (nothing written) if the series do not cover the test."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -232,13 +239,15 @@ def plot_test_vs_time(test: BenchTest, series, rig: RigGeometry, path: Path) -> 
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
         for st in timed:
-            ax.axvspan(st.start_s - t0, st.end_s - t0, color="tab:orange" if st.direction != "rest" else "tab:green",
-                       alpha=0.12, lw=0)
-    axes[1].plot([0.5 * (st.start_s + st.end_s) - t0 for st in timed], [math.degrees(st.opening_rad) for st in timed],
+            color = "tab:orange" if st.direction != "rest" else "tab:green"
+            a, b = _window(st)
+            ax.axvspan(st.start_s - t0, st.end_s - t0, color=color, alpha=0.06, lw=0)  # the plateau
+            ax.axvspan(a - t0, b - t0, color=color, alpha=0.18, lw=0)  # what is averaged
+    axes[1].plot([0.5 * sum(_window(st)) - t0 for st in timed], [math.degrees(st.opening_rad) for st in timed],
                  "o", color="tab:red", ms=4, label="step mean (tables)")
     axes[1].legend(loc="upper left", fontsize=8)
     axes[-1].set_xlabel("time since the test's rest period began [s]")
-    axes[0].set_title(f"{test.name}: load, joint opening and rope tension (shaded: the averaged steps)")
+    axes[0].set_title(f"{test.name}: load, joint opening and rope tension (shaded: what is averaged)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -19,6 +19,8 @@ class LoadStep:
     """One plateau of the disturbance force, SI units.
 
     ``direction`` is "rest" (no load), "loading" or "unloading" relative to the previous step.
+    ``start_s``/``end_s``: the plateau; ``mean_window_s``: the part of it the opening and the
+    rope tension are averaged over (the end of a rest, a loaded step without its edges).
     """
 
     disturbance_force_n: float
@@ -27,6 +29,7 @@ class LoadStep:
     start_s: float | None = None
     end_s: float | None = None
     rope_tension_n: float | None = None
+    mean_window_s: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)

@@ -158,7 +158,7 @@ def tests_from_series(series: dict[tuple[int, str], Series], rest_force_n: float
                          f"{t0 - origin:.1f}-{t1 - origin:.1f} s into the session: left out")
             return None
         return LoadStep(p.force_n, opening, direction, p.start_s, p.end_s,
-                        tension.mean_between(t0, t1) if tension is not None else None)
+                        tension.mean_between(t0, t1) if tension is not None else None, (t0, t1))
 
     def tension_at(t0: float, t1: float) -> float | None:
         return tension.mean_between(t0, t1) if tension is not None else None
@@ -337,7 +337,7 @@ def tests_from_marks(series: dict[tuple[int, str], Series], marks: list[Mark],
         fd, opening = force.mean_between(t0, t1), angle.mean_between(t0, t1)
         if fd is None or opening is None:
             raise SessionError(f"no samples in the {window_s:g} s before the mark at {mark.t_s:.2f} s")
-        return LoadStep(fd, opening, direction, t0, t1, tension.mean_between(t0, t1) if tension else None)
+        return LoadStep(fd, opening, direction, t0, t1, tension.mean_between(t0, t1) if tension else None, (t0, t1))
 
     tests: list[BenchTest] = []
     rest: Mark | None = None
@@ -352,7 +352,7 @@ def tests_from_marks(series: dict[tuple[int, str], Series], marks: list[Mark],
             for m in loads:
                 s = step(m, "loading")
                 if s.disturbance_force_n < previous - 2.0:
-                    s = LoadStep(s.disturbance_force_n, s.opening_rad, "unloading", s.start_s, s.end_s, s.rope_tension_n)
+                    s = replace(s, direction="unloading")
                 steps.append(s)
                 previous = s.disturbance_force_n
             tests.append(BenchTest(f"test {len(tests) + 1}", tuple(steps), steps[0].rope_tension_n,

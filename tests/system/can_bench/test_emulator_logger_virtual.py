@@ -70,6 +70,25 @@ def test_the_cli_report_plots_each_test_against_time_next_to_figure_7_4(thesis_s
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_each_row_says_which_part_of_its_plateau_was_averaged(thesis_session):
+    """The tables average the end of a rest (after any re-tensioning: the preload is applied at
+    rest) and a loaded step without its edges; report.json and the time plots show that window,
+    and the rest's opening is the one after the preload, not the plateau's mean."""
+    out, _, _ = thesis_session
+    samples = sessions.read_samples(out / SAMPLES_FILE)
+    angle = samples[(sessions.FREE_JOINT_NODE, "joint_angle")]
+    report = bench_report.build_report(sessions.tests_from_session(out), RIG, "emulated ch. 7")
+    for test in report["tests"]:
+        rest, *loaded = test["rows"]
+        a, b = rest["mean_window_s"]
+        assert rest["start_s"] <= a < b == rest["end_s"] and b - a == pytest.approx(0.3, abs=1e-6)  # (epoch seconds)
+        assert math.radians(rest["opening_deg"]) == pytest.approx(angle.mean_between(a, b))
+        for row in loaded:
+            a, b = row["mean_window_s"]
+            trim = 0.1 * (row["end_s"] - row["start_s"])
+            assert (a, b) == pytest.approx((row["start_s"] + trim, row["end_s"] - trim))
+
+
 def test_every_sent_frame_is_in_the_raw_log_and_decoded_samples(thesis_session):
     out, summary, result = thesis_session
     assert result.frames == summary.frames_sent
