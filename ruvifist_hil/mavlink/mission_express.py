@@ -20,8 +20,9 @@ range, another mission type), and for any other datagram - another message, a si
 frame, a bad CRC (so that the link counts it) - the express path returns False and the general
 path answers. Nothing here changes what the autopilot's generic bookkeeping watches (arming,
 mode, the stored mission, the current item). A failure while deciding leaves the datagram to the
-general path; one while answering (the datagram is taken by then) loses at most that answer,
-which the ground station's retry recovers; either switches the path off, logged.
+general path; one while answering (the datagram is taken by then, and an item stored as the
+general path would) loses at most that answer, which the ground station's retry recovers; either
+switches the path off, logged.
 tests/system/mavlink/test_mission_express.py replays random transfers through both paths and compares
 every byte and the state.
 """
@@ -96,10 +97,13 @@ class MissionExpress:
         try:  # answering: the datagram is taken; after a failure the ground station's retry recovers
             link.count_received(data)
             link.send(answer, key)
-            if item is not None:
-                self.mission.take(item, self.clock(), False)
         except Exception:
             self._switch_off("answering")
+        if item is not None:  # taken whatever the send did, as the general path does
+            try:
+                self.mission.take(item, self.clock(), False)
+            except Exception:
+                self._switch_off("taking")
         return True
 
     def _switch_off(self, doing: str) -> None:

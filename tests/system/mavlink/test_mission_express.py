@@ -309,6 +309,28 @@ def test_a_failure_while_answering_sends_no_second_answer_and_the_retry_recovers
         item_bits(i) for i in twin.general.autopilot.mission.items]
 
 
+def test_an_answer_that_cannot_be_sent_leaves_both_paths_in_the_same_state(twin, caplog):
+    """A send that fails before anything goes out (here: the link raises at once) costs the
+    answer on both paths alike: the general path has taken the item (the server logs the send
+    error), and so does the express path, which sends first and stores after."""
+    enc = mavlink.MAVLink(None, 255, 190)
+    twin.datagrams([(0, 0, mavlink.MAVLink_mission_count_message(1, 1, 3, 0).pack(enc))])
+    sends = [(s.links[0], s.links[0].send) for s in twin.servers]
+
+    def broken(msg, peer=None):
+        raise RuntimeError("simulated packing bug")
+
+    for link, _ in sends:
+        link.send = broken
+    got = twin.datagrams([(0, 0, _three_items()[0].pack(enc))])
+    for link, send in sends:
+        link.send = send
+    assert got == [[], []]  # no answer from either
+    assert twin.state(twin.express) == twin.state(twin.general)
+    assert len(twin.express.autopilot.mission.upload.items) == 1  # the item is taken
+    assert "mission express path failed answering" in caplog.text and "cannot send" in caplog.text
+
+
 def test_signed_sims_take_every_message_the_general_way(tmp_path):
     from ruvifist_hil.simulator.server import SimServer
 
