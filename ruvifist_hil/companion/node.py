@@ -289,9 +289,13 @@ class CompanionNode:
         self.target = (sysid, msg.get_srcComponent())
         return True
 
+    def lost_due(self, now: float) -> bool:
+        """True if :meth:`poll` at ``now`` would call the vehicle lost (read what is waiting first)."""
+        return self.connected and not self.lost and now - self._last_heartbeat_rx > VEHICLE_LOST_S
+
     def poll(self, now: float) -> list:
         out = []
-        if self.connected and not self.lost and now - self._last_heartbeat_rx > VEHICLE_LOST_S:
+        if self.lost_due(now):
             self.lost = True
             self._note(f"vehicle lost: no HEARTBEAT for {VEHICLE_LOST_S:g} s; waiting for it"
                        + (" (commanding neutral while its states are missing)" if self.last_state_rx is not None else ""))

@@ -142,6 +142,8 @@ class CompanionProcess(StoppableLoop):
 
     def run_once(self, max_wait_s: float = 0.05) -> None:
         now = self.clock()
+        if self.node.lost_due(now):  # after a stall the vehicle's HEARTBEAT may be unread: read first
+            self._receive()
         self.send(self.node.poll(now))
         if now >= self._next_wait_check:  # (cheap, but not at every lockstep step)
             self._next_wait_check = now + 0.5
@@ -160,12 +162,16 @@ class CompanionProcess(StoppableLoop):
             time.sleep(wait)
             ready = []
         if ready:
-            node, send = self.node, self.send
-            last = node.last_state_rx
-            for _, msg in self.link.receive():
-                send(node.handle(msg, self.clock()))
-            if node.last_state_rx != last and last is not None:
-                self._state_gap = node.last_state_rx - last
+            self._receive()
+
+    def _receive(self) -> None:
+        """Handle everything readable now, each message answered before the next."""
+        node, send = self.node, self.send
+        last = node.last_state_rx
+        for _, msg in self.link.receive():
+            send(node.handle(msg, self.clock()))
+        if node.last_state_rx != last and last is not None:
+            self._state_gap = node.last_state_rx - last
 
     def close(self) -> None:
         self.link.close()

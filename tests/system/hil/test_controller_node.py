@@ -9,6 +9,7 @@ from ruvifist_hil.control.controller import Controller
 from ruvifist_hil.companion.node import CompanionNode, controls_from_pwm
 from ruvifist_hil.control.guidance.path import path_from_mission
 from ruvifist_hil.mavlink.heartbeat import CustomMode
+from ruvifist_hil.mavlink.transport import wait_readable
 from ruvifist_hil.mission.items import waypoint_from_local
 
 from tests.support.companion import (  # the node's sans-IO harness
@@ -420,3 +421,35 @@ def test_a_sim_with_another_mav_sys_id_is_flown_end_to_end(vehicle, tmp_path):
         if proc is not None:
             proc.close()
         server.close()
+
+
+def test_a_heartbeat_waiting_in_the_socket_after_a_stall_is_read_before_the_vehicle_is_called_lost(vehicle):  # noqa: F811
+    """The loop came round 3.2 s after the last HEARTBEAT it read (a stall), but the next one
+    arrived on time and waits in the socket: the process reads it first, no 'lost'."""
+    import socket
+
+    from ruvifist_hil.companion.process import CompanionProcess
+
+    t = [0.0]
+    node = CompanionNode(vehicle)
+    proc = CompanionProcess("udpin:127.0.0.1:0", node, clock=lambda: t[0])
+    veh = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        mav = mavlink.MAVLink(None, 1, 1)
+        beat = bytes(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_GENERIC,
+                                                       mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, 4, 3).pack(mav))
+        veh.sendto(beat, proc.link.local_address())
+        while not node.connected:
+            proc.run_once(5.0)
+        t[0] = 2.9
+        veh.sendto(beat, proc.link.local_address())
+        assert wait_readable(proc.link.filenos(), 10.0)  # it is there, unread
+        t[0] = 3.2
+        proc.run_once(0.0)
+        assert node.connected and not node.lost and not any("lost" in e for e in node.events), node.events
+        t[0] = 6.3
+        proc.run_once(0.0)  # and with nothing waiting, 3.1 s on: lost
+        assert node.lost and node.events[-1].startswith("vehicle lost")
+    finally:
+        veh.close()
+        proc.close()
