@@ -22,6 +22,10 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from ruvifist_hil import signals  # noqa: E402
+
 _HIL_ROW = re.compile(r"^lockstep HIL.*?\s(\d+)\s+[\d.]+x$", re.M)
 
 
@@ -59,9 +63,10 @@ def main(argv=None) -> int:
         benches = {args.only: benches[args.only]}
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "base"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base), args.base],
-                       check=True, capture_output=True)
+        signals.install()  # SIGTERM and SIGHUP as Ctrl-C: the finally below removes the worktree
         try:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base), args.base],
+                           check=True, capture_output=True)
             results = {}
             for key, (name, measure) in benches.items():
                 measure(base)  # numba compiles the base's kernels into its fresh worktree
@@ -73,6 +78,7 @@ def main(argv=None) -> int:
                 results[key] = (name, ours, theirs)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], capture_output=True)
     print(f"this tree against {args.base}, {args.pairs} pairs each, in the order A B B A ... "
           f"(higher is faster)")
     print(f"{'':36}{'this tree':>11}{'base':>9}{'pair ratio (this/base)':>25}")
@@ -84,4 +90,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except signals.Interrupted as exc:  # the worktree and the processes are gone by now
+        print(f"{Path(__file__).name}: interrupted ({exc}): stopped, nothing left behind", file=sys.stderr)
+        sys.exit(signals.exit_status(exc.signum))
