@@ -61,9 +61,10 @@ def test_a_limit_of_a_few_metres_refuses_the_first_waypoint_beyond_it():
 
 
 @settings(max_examples=400, deadline=None)
-@given(lat=st.floats(-70.0, 70.0), lon=st.floats(-180.0, 180.0), max_dist_m=st.floats(1.0, 100000.0),
+@given(lat=st.floats(-89.9, 89.9), lon=st.floats(-180.0, 180.0), max_dist_m=st.floats(1.0, 100000.0),
        r=st.floats(0.0, 1.5), bearing=st.floats(0.0, 2.0 * math.pi), z=st.sampled_from([-0.01, 0.0, 5e-4, 2e-3]))
 @example(lat=43.768, lon=11.2531, max_dist_m=1000.0, r=1.001, bearing=math.pi / 4, z=0.0)  # the box's corner
+@example(lat=89.9, lon=-170.0, max_dist_m=100000.0, r=0.7, bearing=3 * math.pi / 4, z=0.0)  # box > 360 deg wide
 def test_the_area_decides_as_the_distance_in_ned_does(lat, lon, max_dist_m, r, bearing, z):
     """Area.check's shortcut (a degE7 box inside the circle) changes no decision: an item is
     refused exactly when its local NED position is above the surface or outside the circle."""
