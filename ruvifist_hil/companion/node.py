@@ -393,7 +393,9 @@ class CompanionNode:
             self.download_wanted = True  # global items move with the origin
 
     def _missing_params(self) -> bool:
-        return self.home is None
+        """Home's parameters not all heard yet (asked every poll: no Home built here)."""
+        values = self.home_values
+        return not all(k in values for k in HOME_IDS)
 
     def _request_params(self, now: float) -> list:
         self._next_param_request = now + 1.0
