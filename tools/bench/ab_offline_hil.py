@@ -5,9 +5,9 @@ Each tree runs its own ``bench_offline.py --repeat 1`` (real-time factor of the 
 other in the order A B B A ... (``--base`` checked out into a temporary git worktree, numba's
 cache compiled there first), so that the host's drift (1.5-2x within minutes on this VM) falls
 on both alike. Printed: the median of each tree and the median of the pair ratios.
-(The mission transfer has its own, finer-grained A/B: ``bench_mission_ab.py``.)
+(The mission transfer has its own, finer-grained A/B: ``ab_mission.py``.)
 
-    .venv/bin/python tools/bench/bench_ab.py --base 10af704 [--pairs 8] [--only offline|hil]
+    .venv/bin/python tools/bench/ab_offline_hil.py --base 10af704 [--pairs 8] [--only offline|hil]
 """
 from __future__ import annotations
 

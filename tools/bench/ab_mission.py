@@ -8,7 +8,7 @@ each in turn, alternating which goes first: each pair is measured ~0.1 s apart. 
 starts second reads a few per cent slower (measured with the same tree twice), so the session
 is run twice with the start order swapped and the ratio is the geometric mean of the two.
 
-    .venv/bin/python tools/bench/bench_mission_ab.py --base 10af704 [--rounds 40] [--items 1000]
+    .venv/bin/python tools/bench/ab_mission.py --base 10af704 [--rounds 40] [--items 1000]
 """
 from __future__ import annotations
 
