@@ -27,9 +27,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools" / "bench"))
 
 from bench_mission import Gcs  # noqa: E402
+from revision import checkout, run_main  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from ruvifist_hil import signals  # noqa: E402
 from ruvifist_hil.launch import read_line, spawn, stop  # noqa: E402
 from ruvifist_hil.mission.geo import DEFAULT_HOME  # noqa: E402
 from ruvifist_hil.mission.items import waypoint_from_local  # noqa: E402
@@ -83,16 +83,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     items = [waypoint_from_local(i, 0.5 * i, (i % 7) * 0.3, 1.0 + (i % 5) * 0.1, DEFAULT_HOME)
              for i in range(args.items)]
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "base"
-        signals.install()  # SIGTERM and SIGHUP as Ctrl-C: the finally below removes the worktree
-        try:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base), args.base],
-                           check=True, capture_output=True)
-            runs = [session(ROOT, base, items, args.rounds), session(base, ROOT, items, args.rounds)]
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], capture_output=True)
+    with checkout(args.base) as base:
+        runs = [session(ROOT, base, items, args.rounds), session(base, ROOT, items, args.rounds)]
     print(f"mission transfer, {args.items} items, this tree against {args.base}: one polling pymavlink ground "
           f"station, {args.rounds} pairs in each of two sessions (start order swapped)")
     print(f"{'':10}{'this tree median s':>20}{'base median s':>15}{'pair ratio (this/base)':>24}")
@@ -108,8 +100,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except signals.Interrupted as exc:  # the worktree and the processes are gone by now
-        print(f"{Path(__file__).name}: interrupted ({exc}): stopped, nothing left behind", file=sys.stderr)
-        sys.exit(signals.exit_status(exc.signum))
+    run_main(main, __file__)

@@ -18,13 +18,12 @@ import re
 import statistics
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ruvifist_hil import signals  # noqa: E402
+from revision import checkout, run_main  # noqa: E402
 
 _HIL_ROW = re.compile(r"^lockstep HIL.*?\s(\d+)\s+[\d.]+x$", re.M)
 
@@ -61,24 +60,16 @@ def main(argv=None) -> int:
                "hil": ("lockstep HIL, S-path, steps/s", hil_steps_per_s)}
     if args.only:
         benches = {args.only: benches[args.only]}
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "base"
-        signals.install()  # SIGTERM and SIGHUP as Ctrl-C: the finally below removes the worktree
-        try:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base), args.base],
-                           check=True, capture_output=True)
-            results = {}
-            for key, (name, measure) in benches.items():
-                measure(base)  # numba compiles the base's kernels into its fresh worktree
-                ours, theirs = [], []
-                for i in range(args.pairs):
-                    order = ((ROOT, ours), (base, theirs)) if i % 2 == 0 else ((base, theirs), (ROOT, ours))
-                    for tree, into in order:
-                        into.append(measure(tree))
-                results[key] = (name, ours, theirs)
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], capture_output=True)
+    results = {}
+    with checkout(args.base) as base:
+        for key, (name, measure) in benches.items():
+            measure(base)  # numba compiles the base's kernels into its fresh worktree
+            ours, theirs = [], []
+            for i in range(args.pairs):
+                order = ((ROOT, ours), (base, theirs)) if i % 2 == 0 else ((base, theirs), (ROOT, ours))
+                for tree, into in order:
+                    into.append(measure(tree))
+            results[key] = (name, ours, theirs)
     print(f"this tree against {args.base}, {args.pairs} pairs each, in the order A B B A ... "
           f"(higher is faster)")
     print(f"{'':36}{'this tree':>11}{'base':>9}{'pair ratio (this/base)':>25}")
@@ -90,8 +81,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except signals.Interrupted as exc:  # the worktree and the processes are gone by now
-        print(f"{Path(__file__).name}: interrupted ({exc}): stopped, nothing left behind", file=sys.stderr)
-        sys.exit(signals.exit_status(exc.signum))
+    run_main(main, __file__)
