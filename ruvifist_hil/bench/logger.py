@@ -197,8 +197,10 @@ class SessionRecorder(can.Listener):
             self._fail(f"internal error while recording a frame ({msg!r}): {exc!r}")
 
     def write_failed(self, exc: OSError) -> None:
+        """The session files could not be written: the session fails, also when it had already
+        ended (the last lines are written at close) - the files are incomplete either way."""
         self._fail(f"cannot write the session files in {self.out_dir}: {exc.strerror or exc}"
-                   + (" (disk full)" if getattr(exc, "errno", None) == errno.ENOSPC else ""))
+                   + (" (disk full)" if getattr(exc, "errno", None) == errno.ENOSPC else ""), after_end=True)
 
     def on_error(self, exc: Exception) -> None:
         if isinstance(exc, ConnectionClosed):
@@ -207,8 +209,8 @@ class SessionRecorder(can.Listener):
             self._fail(f"the CAN interface reported an error and stopped delivering frames: {exc} "
                        "(adapter unplugged, bus-off, or the transport closed)")
 
-    def _fail(self, reason: str) -> None:
-        if self.fatal is None and self.ended is None:   # the first reason stands
+    def _fail(self, reason: str, after_end: bool = False) -> None:
+        if self.fatal is None and (self.ended is None or after_end):   # the first reason stands
             self.fatal = reason
         self.stop_requested.set()
 

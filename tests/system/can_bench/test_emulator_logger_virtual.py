@@ -243,6 +243,42 @@ def test_disk_full_stops_the_logger_and_names_the_problem(virtual_pair, tmp_path
         assert sum(1 for _ in reader) > 50
 
 
+def test_a_disk_that_fills_at_the_last_write_fails_a_session_that_had_ended(virtual_pair, tmp_path, monkeypatch,
+                                                                          session_runner):
+    """The emulator ends its script (every node STOPPED: a normal end), and samples.csv's last
+    lines, written when the logger closes, do not fit: the session is not "ok", it says why."""
+    tx, rx = virtual_pair
+    original_open, original_close = SessionRecorder._open, SessionRecorder.close
+    closing = []
+
+    class FullAtClose:
+        def __init__(self, f):
+            self.f = f
+
+        def write(self, text):
+            if closing:
+                raise OSError(28, "No space left on device")
+            return self.f.write(text)
+
+        def flush(self):
+            self.f.flush()
+
+        def close(self):
+            self.f.close()
+
+    def close(self):
+        closing.append(True)
+        original_close(self)
+
+    monkeypatch.setattr(SessionRecorder, "_open", staticmethod(
+        lambda path: FullAtClose(original_open(path)) if path.name == SAMPLES_FILE else original_open(path)))
+    monkeypatch.setattr(SessionRecorder, "close", close)
+    script = parse_script({"hold_s": 0.5, "ramp_s": 0.1, "rest_s": 0.4, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
+    _, result = session_runner(tx, rx, script, tmp_path)
+    assert closing and not result.ok
+    assert "disk full" in result.reason and "cannot write the session files" in result.reason
+
+
 def test_a_second_session_into_the_same_directory_is_refused_and_the_first_kept(virtual_pair, tmp_path,
                                                                                   session_runner):
     tx, rx = virtual_pair
