@@ -209,33 +209,40 @@ def test_a_failing_adapter_stops_the_logger_with_a_readable_log(tmp_path):
         assert [m.arbitration_id for m in reader] == [0x704] * 3
 
 
+class FullDisk:
+    """A session file on a disk that is full once ``full(text)`` says so (ENOSPC from then on)."""
+
+    def __init__(self, f, full):
+        self.f, self.full = f, full
+
+    def write(self, text):   # the logger writes many lines at once
+        if self.full(text):
+            raise OSError(28, "No space left on device")
+        return self.f.write(text)
+
+    def flush(self):
+        self.f.flush()
+
+    def close(self):
+        self.f.close()
+
+
+def _samples_on(monkeypatch, full) -> None:
+    """samples.csv of the next session on a :class:`FullDisk`."""
+    original = SessionRecorder._open
+    monkeypatch.setattr(SessionRecorder, "_open", staticmethod(
+        lambda path: FullDisk(original(path), full) if path.name == SAMPLES_FILE else original(path)))
+
+
 def test_disk_full_stops_the_logger_and_names_the_problem(virtual_pair, tmp_path, monkeypatch, session_runner):
     tx, rx = virtual_pair
-    original = SessionRecorder._open
+    lines = [0]
 
-    class FillingDisk:
-        """samples.csv on a disk that is full after 50 lines written."""
+    def after_50_lines(text):
+        lines[0] += text.count("\n")
+        return lines[0] > 50
 
-        def __init__(self, f):
-            self.f, self.n = f, 0
-
-        def write(self, text):   # the logger writes many lines at once
-            self.n += text.count("\n")
-            if self.n > 50:
-                raise OSError(28, "No space left on device")
-            return self.f.write(text)
-
-        def flush(self):
-            self.f.flush()
-
-        def close(self):
-            self.f.close()
-
-    def open_session_file(path):
-        f = original(path)
-        return FillingDisk(f) if path.name == SAMPLES_FILE else f
-
-    monkeypatch.setattr(SessionRecorder, "_open", staticmethod(open_session_file))
+    _samples_on(monkeypatch, after_50_lines)
     script = parse_script({"hold_s": 0.5, "ramp_s": 0.1, "rest_s": 0.4, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
     _, result = session_runner(tx, rx, script, tmp_path)
     assert not result.ok and "disk full" in result.reason
@@ -248,30 +255,14 @@ def test_a_disk_that_fills_at_the_last_write_fails_a_session_that_had_ended(virt
     """The emulator ends its script (every node STOPPED: a normal end), and samples.csv's last
     lines, written when the logger closes, do not fit: the session is not "ok", it says why."""
     tx, rx = virtual_pair
-    original_open, original_close = SessionRecorder._open, SessionRecorder.close
+    original_close = SessionRecorder.close
     closing = []
-
-    class FullAtClose:
-        def __init__(self, f):
-            self.f = f
-
-        def write(self, text):
-            if closing:
-                raise OSError(28, "No space left on device")
-            return self.f.write(text)
-
-        def flush(self):
-            self.f.flush()
-
-        def close(self):
-            self.f.close()
 
     def close(self):
         closing.append(True)
         original_close(self)
 
-    monkeypatch.setattr(SessionRecorder, "_open", staticmethod(
-        lambda path: FullAtClose(original_open(path)) if path.name == SAMPLES_FILE else original_open(path)))
+    _samples_on(monkeypatch, lambda text: bool(closing))
     monkeypatch.setattr(SessionRecorder, "close", close)
     script = parse_script({"hold_s": 0.5, "ramp_s": 0.1, "rest_s": 0.4, "tests": [{"preload_kg": 5, "loads_kg": [10]}]})
     _, result = session_runner(tx, rx, script, tmp_path)
