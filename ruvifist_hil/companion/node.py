@@ -231,17 +231,16 @@ class CompanionNode:
         if mtype == "ODOMETRY":
             return out + self._on_state(msg, now)
         if mtype == "HEARTBEAT":
+            silent_s, self._last_heartbeat_rx = now - self._last_heartbeat_rx, now
             if not self.connected or self.lost:  # found, or back (perhaps restarted): ask anew
                 if self.lost:
-                    self._note(f"vehicle back after {now - self._last_heartbeat_rx:.1f} s without HEARTBEAT")
+                    self._note(f"vehicle back after {silent_s:.1f} s without HEARTBEAT")
                 else:
                     self._note(f"vehicle found: system {self.target[0]}, component {self.target[1]}")
                 self.connected, self.lost = True, False
-                self._last_heartbeat_rx = now
                 out += ([self._request(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN),
                          self._request(mavlink.MAVLINK_MSG_ID_HOME_POSITION)] + self._request_params(now)
                         + self._unsubscribe(now) + self.poll(now))
-            self._last_heartbeat_rx = now
             armed = bool(msg.base_mode & ARMED_FLAG)
             if armed != self.armed or msg.custom_mode != self.custom_mode:
                 self._note(f"vehicle {'armed' if armed else 'disarmed'}, mode {_mode_name(msg.custom_mode)}")

@@ -32,7 +32,7 @@ class Home:
             raise ValueError(f"home altitude {self.alt_m!r} m is not a finite number")
 
     @cached_property
-    def _radii(self) -> tuple[float, float]:
+    def radii(self) -> tuple[float, float]:
         """(meridian radius, parallel radius) at home, m (computed once per home: every uploaded
         item is converted, see mission.sanity)."""
         s = math.sin(math.radians(self.lat_deg))
@@ -43,7 +43,7 @@ class Home:
 
     def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """(north, east, down) in metres of a point given in degrees and metres AMSL."""
-        r_n, r_e = self._radii
+        r_n, r_e = self.radii
         dlon = (lon_deg - self.lon_deg + 180.0) % 360.0 - 180.0
         return (
             math.radians(lat_deg - self.lat_deg) * r_n,
@@ -53,7 +53,7 @@ class Home:
 
     def to_geodetic(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
         """Inverse of :meth:`to_ned`: (lat_deg, lon_deg, alt_m AMSL)."""
-        r_n, r_e = self._radii
+        r_n, r_e = self.radii
         lon = self.lon_deg + math.degrees(east_m / r_e)
         lon = (lon + 180.0) % 360.0 - 180.0
         return self.lat_deg + math.degrees(north_m / r_n), lon, self.alt_m - down_m

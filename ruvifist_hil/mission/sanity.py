@@ -48,7 +48,7 @@ class Area:
         # a latitude/longitude box (degE7, as MISSION_ITEM_INT carries them) inside the circle
         # of max_dist_m: a point in it is in the circle without converting it to NED (its corner
         # is 1e-6 of the radius inside, far more than the rounding of the conversion)
-        r_n, r_e = home._radii
+        r_n, r_e = home.radii
         half_m = max_dist_m / math.sqrt(2.0) * (1.0 - 1e-6)
         self._lat_e7, self._lon_e7 = home.lat_deg * 1e7, home.lon_deg * 1e7
         self._half_lat_e7 = math.degrees(half_m / r_n) * 1e7

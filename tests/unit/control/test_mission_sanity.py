@@ -71,8 +71,8 @@ def test_the_area_decides_as_the_distance_in_ned_does(lat, lon, max_dist_m, r, b
     home = Home(lat, lon, 0.0)
     north, east = r * math.cos(bearing), r * math.sin(bearing)
     item = MissionItem(0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, 0.0, 0.5,
-                       x=round((lat + math.degrees(north * max_dist_m / home._radii[0])) * 1e7),
-                       y=round((lon + math.degrees(east * max_dist_m / home._radii[1])) * 1e7), z=z)
+                       x=round((lat + math.degrees(north * max_dist_m / home.radii[0])) * 1e7),
+                       y=round((lon + math.degrees(east * max_dist_m / home.radii[1])) * 1e7), z=z)
     assume(-90e7 <= item.x <= 90e7 and -180e7 <= item.y <= 180e7)
     n, e, down = to_local_ned(item, home)
     assume(abs(math.hypot(n, e) - max_dist_m) > 1e-9 * max_dist_m)  # not on the circle to rounding
